@@ -1,0 +1,1 @@
+"""coafp.constraints: limits, singularity measures, workspaces, AFP process limits and collision."""

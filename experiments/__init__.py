@@ -1,0 +1,1 @@
+"""coafp.experiments: the thesis's tests and the comparisons; each module has a ``run()``."""

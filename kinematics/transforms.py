@@ -1,0 +1,232 @@
+"""Batched rigid transforms, ZYX Euler angles (Eq. 5-3), SO(3) exp/log and the pose error.
+
+Conventions:
+- a pose is a homogeneous matrix ``(..., 4, 4)``; ``T_a_b`` is the pose of frame b seen from frame a;
+- Euler angles follow Eq. 5-3: ``R = Rz(alpha) @ Ry(beta) @ Rx(gamma)``; a pose vector is
+  ``(x, y, z, alpha, beta, gamma)`` in [m] and [rad];
+- :func:`pose_error` is the one 6-vector error used everywhere: ``[p_target - p; log(R_target R^T)]``,
+  both parts expressed in the common (left) frame, so that for a geometric Jacobian ``J`` (base-aligned
+  ``[v; w]``) a small joint step ``dq`` changes the error by ``-J dq``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import InvalidInputError
+
+Array = NDArray[np.float64]
+
+__all__ = [
+    "as_array", "check_finite", "check_transform", "check_rotation",
+    "rot_x", "rot_y", "rot_z", "trans", "make_T", "inv_T",
+    "matrix_from_euler_zyx", "euler_zyx_from_matrix", "T_from_pose", "pose_from_T",
+    "skew", "so3_exp", "so3_log", "T_from_twist", "pose_error", "interpolate_T",
+]
+
+
+def as_array(x: ArrayLike, name: str, shape_tail: tuple[int, ...] | None = None) -> Array:
+    """Convert to a float64 array, checking the trailing shape and finiteness (error names ``name``)."""
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise InvalidInputError(f"{name}: cannot be read as a float array ({exc})") from None
+    if shape_tail is not None:
+        k = len(shape_tail)
+        if a.ndim < k or a.shape[a.ndim - k:] != shape_tail:
+            want = "(..., " + ", ".join(map(str, shape_tail)) + ")"
+            raise InvalidInputError(f"{name}: expected shape {want}, got {a.shape}")
+    check_finite(a, name)
+    return a
+
+
+def check_finite(a: Array, name: str) -> None:
+    """Raise :class:`InvalidInputError` naming ``name`` and the first bad index if ``a`` has NaN/inf."""
+    if not np.all(np.isfinite(a)):
+        bad = np.argwhere(~np.isfinite(a))[0]
+        raise InvalidInputError(f"{name}: non-finite value {a[tuple(bad)]} at index {tuple(int(i) for i in bad)}")
+
+
+def check_rotation(R: Array, name: str, tol: float = 1e-6) -> None:
+    """Raise if ``R (..., 3, 3)`` is not a proper rotation (orthonormal, det = +1) within ``tol``."""
+    err = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(-1, -2))
+    det = np.linalg.det(R)
+    bad = (err > tol) | (np.abs(det - 1.0) > tol)
+    if np.any(bad):
+        idx = tuple(int(i) for i in np.argwhere(np.atleast_1d(bad))[0]) if np.ndim(bad) else ()
+        e = np.atleast_1d(err)[idx] if idx else float(err)
+        d = np.atleast_1d(det)[idx] if idx else float(det)
+        raise InvalidInputError(
+            f"{name}: rotation part is not orthonormal at index {idx} (|R^T R - I| = {e:.3g}, det = {d:.6g})"
+        )
+
+
+def check_transform(T: ArrayLike, name: str = "T", tol: float = 1e-6) -> Array:
+    """Validate a homogeneous transform ``(..., 4, 4)``: shape, finiteness, rotation, last row."""
+    T = as_array(T, name, (4, 4))
+    if np.any(np.abs(T[..., 3, :] - np.array([0.0, 0.0, 0.0, 1.0])) > tol):
+        raise InvalidInputError(f"{name}: last row must be [0, 0, 0, 1]")
+    check_rotation(T[..., :3, :3], name, tol)
+    return T
+
+
+def _rot(axis: int, angle: ArrayLike) -> Array:
+    a = np.asarray(angle, dtype=float)
+    c, s = np.cos(a), np.sin(a)
+    R = np.zeros(a.shape + (3, 3))
+    i, j = [(1, 2), (2, 0), (0, 1)][axis]
+    R[..., axis, axis] = 1.0
+    R[..., i, i] = c
+    R[..., j, j] = c
+    R[..., i, j] = -s
+    R[..., j, i] = s
+    return R
+
+
+def rot_x(angle: ArrayLike) -> Array:
+    """Rotation ``(..., 3, 3)`` about x by ``angle`` [rad]."""
+    return _rot(0, angle)
+
+
+def rot_y(angle: ArrayLike) -> Array:
+    """Rotation ``(..., 3, 3)`` about y by ``angle`` [rad]."""
+    return _rot(1, angle)
+
+
+def rot_z(angle: ArrayLike) -> Array:
+    """Rotation ``(..., 3, 3)`` about z by ``angle`` [rad]."""
+    return _rot(2, angle)
+
+
+def make_T(R: ArrayLike | None = None, p: ArrayLike | None = None) -> Array:
+    """Homogeneous transform ``(..., 4, 4)`` from a rotation ``(..., 3, 3)`` and a translation ``(..., 3)`` [m]."""
+    R = np.eye(3) if R is None else np.asarray(R, dtype=float)
+    p = np.zeros(3) if p is None else np.asarray(p, dtype=float)
+    batch = np.broadcast_shapes(R.shape[:-2], p.shape[:-1])
+    T = np.zeros(batch + (4, 4))
+    T[..., :3, :3] = R
+    T[..., :3, 3] = p
+    T[..., 3, 3] = 1.0
+    return T
+
+
+def trans(x: float = 0.0, y: float = 0.0, z: float = 0.0) -> Array:
+    """Pure translation ``(4, 4)`` [m]."""
+    return make_T(None, [x, y, z])
+
+
+def inv_T(T: ArrayLike) -> Array:
+    """Inverse of rigid transforms ``(..., 4, 4)``."""
+    T = np.asarray(T, dtype=float)
+    Rt = np.swapaxes(T[..., :3, :3], -1, -2)
+    return make_T(Rt, -(Rt @ T[..., :3, 3:4])[..., 0])
+
+
+def matrix_from_euler_zyx(alpha: ArrayLike, beta: ArrayLike, gamma: ArrayLike) -> Array:
+    """Eq. 5-3: ``R = Rz(alpha) Ry(beta) Rx(gamma)``, angles [rad], batched."""
+    return rot_z(alpha) @ rot_y(beta) @ rot_x(gamma)
+
+
+def euler_zyx_from_matrix(R: ArrayLike) -> Array:
+    """Inverse of :func:`matrix_from_euler_zyx`: ``(..., 3, 3)`` -> ``(..., 3)`` (alpha, beta, gamma) [rad].
+
+    beta is in [-pi/2, pi/2]; at beta = ±pi/2 (gimbal lock) gamma is set to 0.
+    """
+    R = np.asarray(R, dtype=float)
+    sb = np.clip(-R[..., 2, 0], -1.0, 1.0)
+    beta = np.arcsin(sb)
+    cb = np.sqrt(R[..., 2, 1] ** 2 + R[..., 2, 2] ** 2)
+    lock = cb < 1e-12
+    alpha = np.where(lock, np.arctan2(-R[..., 0, 1], R[..., 1, 1]), np.arctan2(R[..., 1, 0], R[..., 0, 0]))
+    gamma = np.where(lock, 0.0, np.arctan2(R[..., 2, 1], R[..., 2, 2]))
+    beta = np.where(lock, np.sign(sb) * np.pi / 2, np.arctan2(sb, cb))
+    return np.stack([alpha, beta, gamma], axis=-1)
+
+
+def T_from_pose(pose: ArrayLike) -> Array:
+    """Pose vector ``(..., 6)`` = (x, y, z [m], alpha, beta, gamma [rad]) -> ``(..., 4, 4)``."""
+    pose = as_array(pose, "pose", (6,))
+    return make_T(matrix_from_euler_zyx(pose[..., 3], pose[..., 4], pose[..., 5]), pose[..., :3])
+
+
+def pose_from_T(T: ArrayLike) -> Array:
+    """``(..., 4, 4)`` -> pose vector ``(..., 6)`` (x, y, z, alpha, beta, gamma)."""
+    T = np.asarray(T, dtype=float)
+    return np.concatenate([T[..., :3, 3], euler_zyx_from_matrix(T[..., :3, :3])], axis=-1)
+
+
+def skew(w: ArrayLike) -> Array:
+    """Skew-symmetric matrix ``(..., 3, 3)`` of ``w (..., 3)``: ``skew(w) @ v == cross(w, v)``."""
+    w = np.asarray(w, dtype=float)
+    S = np.zeros(w.shape[:-1] + (3, 3))
+    S[..., 0, 1], S[..., 0, 2] = -w[..., 2], w[..., 1]
+    S[..., 1, 0], S[..., 1, 2] = w[..., 2], -w[..., 0]
+    S[..., 2, 0], S[..., 2, 1] = -w[..., 1], w[..., 0]
+    return S
+
+
+def so3_exp(w: ArrayLike) -> Array:
+    """Rotation ``(..., 3, 3)`` of the rotation vector ``w (..., 3)`` [rad] (Rodrigues)."""
+    w = np.asarray(w, dtype=float)
+    th = np.linalg.norm(w, axis=-1)[..., None, None]
+    K = skew(w)
+    small = th < 1e-8
+    ths = np.where(small, 1.0, th)
+    a = np.where(small, 1.0 - th**2 / 6.0, np.sin(ths) / ths)
+    b = np.where(small, 0.5 - th**2 / 24.0, (1.0 - np.cos(ths)) / ths**2)
+    return np.eye(3) + a * K + b * (K @ K)
+
+
+def so3_log(R: ArrayLike) -> Array:
+    """Rotation vector ``(..., 3)`` [rad] of ``R (..., 3, 3)``, angle in [0, pi]; accurate near 0 and pi."""
+    R = np.asarray(R, dtype=float)
+    tr = R[..., 0, 0] + R[..., 1, 1] + R[..., 2, 2]
+    c = np.clip((tr - 1.0) / 2.0, -1.0, 1.0)
+    v = np.stack([R[..., 2, 1] - R[..., 1, 2], R[..., 0, 2] - R[..., 2, 0], R[..., 1, 0] - R[..., 0, 1]], -1)
+    s = 0.5 * np.linalg.norm(v, axis=-1)
+    th = np.arctan2(s, c)
+    small = th < 1e-6
+    fac = np.where(small, 0.5 + th**2 / 12.0, th / (2.0 * np.where(small, 1.0, np.sin(th))))
+    w = fac[..., None] * v
+    near_pi = c < -0.99
+    if np.any(near_pi):
+        # axis from the symmetric part: R + I = 2 n n^T (1 - cos) + ..., robust near pi
+        Rp = R[near_pi]
+        thp = th[near_pi]
+        B = (Rp + np.swapaxes(Rp, -1, -2)) / 2.0 - np.cos(thp)[..., None, None] * np.eye(3)
+        k = np.argmax(np.diagonal(B, axis1=-2, axis2=-1), axis=-1)
+        col = B[np.arange(len(k)), :, k]
+        n = col / np.linalg.norm(col, axis=-1, keepdims=True)
+        vp = v[near_pi]
+        sgn = np.where(np.sum(n * vp, axis=-1) < 0, -1.0, 1.0)
+        w[near_pi] = (sgn * thp)[..., None] * n
+    return w
+
+
+def T_from_twist(xi: ArrayLike) -> Array:
+    """Small-motion transform from a twist ``(..., 6)`` = [dp; dw]: rotation exp(dw), translation dp.
+
+    This is the update used by the Newton iterations (translation and rotation decoupled), not the SE(3)
+    exponential.
+    """
+    xi = np.asarray(xi, dtype=float)
+    return make_T(so3_exp(xi[..., 3:]), xi[..., :3])
+
+
+def pose_error(T: ArrayLike, T_target: ArrayLike) -> Array:
+    """The pose error ``(..., 6)``: ``[p_target - p; log(R_target R^T)]`` in the common frame [m, rad]."""
+    T = np.asarray(T, dtype=float)
+    T_target = np.asarray(T_target, dtype=float)
+    dp = T_target[..., :3, 3] - T[..., :3, 3]
+    dw = so3_log(T_target[..., :3, :3] @ np.swapaxes(T[..., :3, :3], -1, -2))
+    return np.concatenate([dp, dw], axis=-1)
+
+
+def interpolate_T(T0: ArrayLike, T1: ArrayLike, s: ArrayLike) -> Array:
+    """Pose between ``T0`` and ``T1`` at fraction ``s``: linear translation, geodesic rotation."""
+    T0, T1 = np.asarray(T0, float), np.asarray(T1, float)
+    s = np.asarray(s, float)[..., None]
+    w = so3_log(T1[..., :3, :3] @ np.swapaxes(T0[..., :3, :3], -1, -2))
+    R = so3_exp(s * w) @ T0[..., :3, :3]
+    return make_T(R, (1 - s) * T0[..., :3, 3] + s * T1[..., :3, 3])

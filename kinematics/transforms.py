@@ -17,12 +17,13 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import InvalidInputError
 
 Array = NDArray[np.float64]
+_I3 = np.eye(3)
 
 __all__ = [
     "as_array", "check_finite", "check_transform", "check_rotation",
     "rot_x", "rot_y", "rot_z", "trans", "make_T", "inv_T",
     "matrix_from_euler_zyx", "euler_zyx_from_matrix", "T_from_pose", "pose_from_T",
-    "skew", "so3_exp", "so3_log", "T_from_twist", "pose_error", "interpolate_T",
+    "skew", "so3_exp", "so3_log", "T_from_twist", "pose_error", "interpolate_T", "euler_zyx_rate_matrix",
 ]
 
 
@@ -50,6 +51,12 @@ def check_finite(a: Array, name: str) -> None:
 
 def check_rotation(R: Array, name: str, tol: float = 1e-6) -> None:
     """Raise if ``R (..., 3, 3)`` is not a proper rotation (orthonormal, det = +1) within ``tol``."""
+    if R.shape == (3, 3):  # fast path (single pose, online use)
+        (a, b, c), (d, e, f), (g, h, i) = R.tolist()
+        det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+        err = float(np.abs(R.T @ R - _I3).max())
+        if err <= tol and abs(det - 1.0) <= tol:
+            return
     err = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(-1, -2))
     det = np.linalg.det(R)
     bad = (err > tol) | (np.abs(det - 1.0) > tol)
@@ -230,3 +237,18 @@ def interpolate_T(T0: ArrayLike, T1: ArrayLike, s: ArrayLike) -> Array:
     w = so3_log(T1[..., :3, :3] @ np.swapaxes(T0[..., :3, :3], -1, -2))
     R = so3_exp(s * w) @ T0[..., :3, :3]
     return make_T(R, (1 - s) * T0[..., :3, 3] + s * T1[..., :3, 3])
+
+
+def euler_zyx_rate_matrix(pose: ArrayLike) -> Array:
+    """``E (..., 3, 3)`` with ω = E · (α̇, β̇, γ̇) for R = Rz(α)Ry(β)Rx(γ) (ω in the left frame).
+
+    ``pose`` is a pose vector ``(..., 6)`` (only α and β are used).
+    """
+    pose = np.asarray(pose, dtype=float)
+    a, b = pose[..., 3], pose[..., 4]
+    ca, sa, cb, sb = np.cos(a), np.sin(a), np.cos(b), np.sin(b)
+    E = np.zeros(pose.shape[:-1] + (3, 3))
+    E[..., 2, 0] = 1.0
+    E[..., 0, 1], E[..., 1, 1] = -sa, ca
+    E[..., 0, 2], E[..., 1, 2], E[..., 2, 2] = ca * cb, sa * cb, -sb
+    return E

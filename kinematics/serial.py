@@ -271,13 +271,16 @@ class SerialRobot:
                     out.append(tuple(math.remainder(th[i] - off[i], 2.0 * math.pi) for i in range(6)))
         return out
 
-    def ik(self, T_base_flange: ArrayLike, near: ArrayLike | None = None, margin: float = 0.0) -> Array:
+    def ik(self, T_base_flange: ArrayLike, near: ArrayLike | None = None, margin: float = 0.0,
+           apply_limits: bool = True) -> Array:
         """The valid branch inside the joint limits closest to ``near`` (Eq. 3-21: least Σ|Δq|).
 
         Joints whose range exceeds 2π are unwrapped to the equivalent angle nearest ``near``. On the wrist
         singularity, θ4 is kept at ``near``'s value. ``T_base_flange (..., 4, 4)``, ``near (..., 6)`` (default:
         the controller's zero). Returns ``q (..., 6)`` [rad]; raises :class:`UnreachableError` naming why
-        (``out_of_reach`` or ``outside_limits``) and the first failing pose index.
+        (``out_of_reach`` or ``outside_limits``) and the first failing pose index. With
+        ``apply_limits=False`` the nearest existing branch is returned whatever the limits say (to report
+        which joint a plan would push past its limit).
         """
         T = check_transform(T_base_flange, "T_base_flange")
         batch = T.shape[:-2]
@@ -288,9 +291,10 @@ class SerialRobot:
             Q = np.array([r if r is not None else (0.0,) * 6 for r in rows])
         else:
             Q, ok = self.ik_all(T, check=False)
-        return self._select_branch(Q, ok, near, margin, batch)
+        return self._select_branch(Q, ok, near, margin, batch, apply_limits)
 
-    def _select_branch(self, Q: Array, ok: Array, near: Array, margin: float, batch: tuple[int, ...]) -> Array:
+    def _select_branch(self, Q: Array, ok: Array, near: Array, margin: float, batch: tuple[int, ...],
+                       apply_limits: bool = True) -> Array:
         nq = np.broadcast_to(near, batch + (6,))[..., None, :]
         # wrist singularity: keep θ4 at near; θ5 = 0 fixes only θ4 + θ6, θ5 = π only θ4 − θ6
         th5 = Q[..., 4] + self.params.theta_offset[4]
@@ -307,6 +311,8 @@ class SerialRobot:
         Jc = self.controller_from_dh(cand)
         lo, hi = self.limits.lower + margin, self.limits.upper - margin
         ins = np.all((Jc >= lo) & (Jc <= hi), axis=-1)
+        if not apply_limits:
+            ins[..., 0] = True
         first = np.argmax(ins, axis=-1)
         inside = np.any(ins, axis=-1)
         Q = np.take_along_axis(cand, first[..., None, None], axis=-2)[..., 0, :]

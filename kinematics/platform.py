@@ -44,7 +44,8 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import ConvergenceError, InvalidInputError, UnreachableError
 from .transforms import (
-    T_from_pose, as_array, check_finite, euler_zyx_from_matrix, matrix_from_euler_zyx, so3_exp,
+    T_from_pose, as_array, check_finite, euler_zyx_from_matrix, euler_zyx_rate_matrix, matrix_from_euler_zyx,
+    so3_exp,
 )
 
 Array = NDArray[np.float64]

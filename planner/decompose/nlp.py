@@ -1,0 +1,308 @@
+r"""Optimal decomposition over the 13 cell joints: one CasADi NLP over all waypoints, solved by IPOPT.
+
+Decision variables, per waypoint i (columns of ``X``, 13 x N): 6 serial DH joints q, the platform pose
+(x, y, z, α, β, γ), the spindle angle φ.
+
+.. math::
+
+    \min_X \; \sum_i \|W_1 (x_{i+1} - x_i)\|^2 + \|W_2 (x_{i+1} - 2 x_i + x_{i-1})\|^2
+             + \|W_p (p_i - p_{home})\|^2 + w_l \|(J_i - J_{mid}) / J_{half}\|^2
+
+    \text{s.t.}\quad T_{mandrel,roller}(x_i) = T^{task}_i \quad (\text{position and rotation residuals}),
+    \quad J_{lo} + m_J \le M q_i + c \le J_{hi} - m_J,
+    \quad |\theta(p_i)| \le \theta_{max} - m_\theta,\; D(p_i) \ge D_{min},
+    \quad s_w \theta_{5,i} \ge \Delta_5,\quad s_e f_{elbow}(q_i) \ge \sin\Delta_e,\quad \rho_{wrist}(q_i)^2 \ge \Delta_s^2
+
+Structure: one SX function of a single waypoint (expanded), ``map``-ped over the N waypoints inside an MX
+graph, so IPOPT sees a block-banded problem whose nonzeros grow linearly with N. Warm start: the
+rule-based plan. Infeasibility: an elastic re-solve (slacks on every constraint) reports the worst
+(waypoint, constraint) pairs in :class:`InfeasiblePlanError`.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field, replace
+from functools import lru_cache
+from typing import Any
+
+import casadi as ca
+import numpy as np
+
+from kinematics.platform_casadi import platform_ik_expressions
+from kinematics.serial_casadi import dh_link_sx, roller_in_mandrel_sx, rot_log_sx
+from kinematics.transforms import pose_error
+
+from .result import Decomposition, InfeasiblePlanError, TaskTrajectory
+from .rule_based import Thresholds, joint_issues, rule_based
+
+__all__ = ["NlpOptions", "optimal", "build_nlp", "NlpProblem"]
+
+
+@dataclass(frozen=True)
+class NlpOptions:
+    """Weights and margins of the NLP (SI: rad, m).
+
+    Every joint enters the objective divided by ``scale`` (13,) [rad or m]: a 1 cm platform shift costs as
+    much as 1 rad of serial joint motion per metre of course.
+
+    Attributes:
+        scale: ``(13,)`` normalisation of the joints.
+        w_velocity: ``(13,)`` weights of first differences (per unit arclength).
+        w_accel: ``(13,)`` weights of second differences.
+        w_platform: ``(6,)`` weights of the platform's excursion from home.
+        w_limits: weight of the normalised distance from mid-range of the serial controller joints.
+        joint_margin: margin to every serial joint limit [rad] (default 0.2°, the thesis's trigger).
+        crank_margin: margin inside ±0.9948 rad [rad].
+        wrist_margin: |θ5| ≥ this [rad] (default 4°, the thesis's wrist trigger).
+        elbow_margin: the forearm at least this far from stretched/folded [rad].
+        shoulder_margin: wrist centre at least this far from axis 1 [m].
+        disc_min: minimum discriminant of every platform leg [m²].
+        max_iter, tol: IPOPT settings; ``print_level`` 0..12.
+    """
+
+    scale: tuple[float, ...] = (1.0,) * 6 + (0.01,) * 3 + (0.05,) * 3 + (1.0,)
+    w_velocity: tuple[float, ...] = (1.0,) * 13
+    w_accel: tuple[float, ...] = (1e-4,) * 13
+    w_platform: tuple[float, ...] = (1.0,) * 6
+    w_limits: float = 1e-3
+    joint_margin: float = math.radians(0.2)
+    crank_margin: float = 0.02
+    wrist_margin: float = math.radians(4.0)
+    elbow_margin: float = math.radians(5.0)
+    shoulder_margin: float = 0.05
+    disc_min: float = 1e-6
+    max_iter: int = 300
+    tol: float = 1e-6
+    print_level: int = 0
+
+
+CONSTRAINT_NAMES = (["pos_x", "pos_y", "pos_z", "rot_x", "rot_y", "rot_z"]
+                    + [f"J{k}" for k in range(1, 7)] + [f"crank{k}" for k in range(1, 7)]
+                    + [f"leg{k}_reach" for k in range(1, 7)] + ["wrist", "elbow", "shoulder"])
+N_EQ = 6
+
+
+def _waypoint_function(cell) -> ca.Function:
+    """SX function of one waypoint: g(x (13), T_task (12: R col-major 9 + p 3), s_w, s_e) -> (27,)."""
+    x = ca.SX.sym("x", 13)
+    Pt = ca.SX.sym("Pt", 12)
+    sw = ca.SX.sym("sw")
+    se = ca.SX.sym("se")
+    q, pose, phi = x[:6], x[6:12], x[12]
+    T = roller_in_mandrel_sx(cell, q, pose, phi)
+    Rt = ca.reshape(Pt[:9], 3, 3)
+    pos = T[:3, 3] - Pt[9:12]
+    rot = rot_log_sx(ca.mtimes(Rt.T, T[:3, :3]))
+    p = cell.robot.params
+    Jc = ca.mtimes(ca.DM(p.limits.M), q) + ca.DM(p.limits.c)
+    theta, disc = platform_ik_expressions(cell.platform.params, pose)
+    th3 = q[2] + p.theta_offset[2]
+    R3 = math.hypot(p.a[3], p.d[3])
+    f_elbow = (p.a[3] * ca.sin(th3) + p.d[3] * ca.cos(th3)) / R3
+    # wrist centre = origin of frame 4 in the base frame
+    T4 = ca.DM(p.T_base_0)
+    for i in range(4):
+        T4 = ca.mtimes(T4, dh_link_sx(p.alpha[i], p.a[i], p.d[i], q[i] + p.theta_offset[i]))
+    rho2 = T4[0, 3] ** 2 + T4[1, 3] ** 2
+    wrist = sw * (q[4] + p.theta_offset[4])
+    g = ca.vertcat(pos, rot, Jc, theta, disc, wrist, se * f_elbow, rho2)
+    return ca.Function("waypoint", [x, Pt, sw, se], [g]).expand()
+
+
+@lru_cache(maxsize=8)
+def _cached_waypoint_function(cell_key: int, cell) -> ca.Function:
+    return _waypoint_function(cell)
+
+
+@dataclass
+class NlpProblem:
+    """The assembled NLP (inspectable): the CasADi ``nlp`` dict, bounds, parameters, the solver."""
+
+    n: int
+    nlp: dict[str, Any]
+    lbg: np.ndarray
+    ubg: np.ndarray
+    params: np.ndarray
+    solver: Any = None
+    meta: dict[str, Any] = field(default_factory=dict)
+
+
+def _bounds(cell, opts: NlpOptions, n: int) -> tuple[np.ndarray, np.ndarray]:
+    lim = cell.robot.limits
+    th = cell.platform.params.theta_limit - opts.crank_margin
+    lo = np.r_[np.zeros(6), lim.lower + opts.joint_margin, -th * np.ones(6), opts.disc_min * np.ones(6),
+               opts.wrist_margin, math.sin(opts.elbow_margin), opts.shoulder_margin ** 2]
+    hi = np.r_[np.zeros(6), lim.upper - opts.joint_margin, th * np.ones(6), np.inf * np.ones(6),
+               np.inf, np.inf, np.inf]
+    return np.tile(lo, n), np.tile(hi, n)
+
+
+def build_nlp(task: TaskTrajectory, cell, opts: NlpOptions, sw: float, se: float,
+              elastic: bool = False) -> NlpProblem:
+    """Assemble the NLP for ``task`` (see the module docstring). ``elastic`` adds slacks to every constraint."""
+    n = task.n
+    F = _cached_waypoint_function(id(cell), cell)
+    m = F.size1_out(0)
+    X = ca.MX.sym("X", 13, n)
+    P = ca.MX.sym("P", 12, n)
+    G = F.map(n, "serial")(X, P, sw, se)          # (m, n)
+    ds = np.diff(task.s)
+    h = float(np.median(ds)) if n > 1 else 1.0
+    S = np.asarray(opts.scale)
+    W1 = ca.DM(np.asarray(opts.w_velocity) / S**2)
+    W2 = ca.DM(np.asarray(opts.w_accel) / S**2)
+    D1 = (X[:, 1:] - X[:, :-1]) / h
+    f = ca.sum2(ca.mtimes(W1.T, D1 ** 2)) * h
+    if n > 2:
+        D2 = (X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2]) / h**2
+        f = f + ca.sum2(ca.mtimes(W2.T, D2 ** 2)) * h
+    home = ca.DM(cell.pose_home)
+    dP = X[6:12, :] - ca.repmat(home, 1, n)
+    f = f + ca.sum2(ca.mtimes(ca.DM(np.asarray(opts.w_platform) / S[6:12] ** 2).T, dP ** 2)) / n
+    lim = cell.robot.limits
+    mid = (lim.upper + lim.lower) / 2
+    half = (lim.upper - lim.lower) / 2
+    Jc = ca.mtimes(ca.DM(lim.M), X[:6, :]) + ca.repmat(ca.DM(lim.c - mid), 1, n)
+    f = f + opts.w_limits * ca.sumsqr(Jc / ca.repmat(ca.DM(half), 1, n)) / n
+    g = ca.vec(G)
+    lbg, ubg = _bounds(cell, opts, n)
+    x = ca.vec(X)
+    if elastic:
+        Sp = ca.MX.sym("Sp", m * n)
+        Sm = ca.MX.sym("Sm", m * n)
+        g = g + Sp - Sm
+        x = ca.vertcat(x, Sp, Sm)
+        f = 1e-3 * f + 1e3 * (ca.sum1(Sp) + ca.sum1(Sm))
+    Pt = np.concatenate([task.T_mandrel_roller[:, :3, :3].transpose(0, 2, 1).reshape(n, 9),
+                         task.T_mandrel_roller[:, :3, 3]], axis=1).T
+    # column-major R: reshape of R^T rows == columns of R
+    nlp = {"x": x, "f": f, "g": g, "p": ca.vec(P)}
+    params = Pt.reshape(-1, order="F")
+    hess = _lagrangian_hessian(F, nlp, X, P, n, m, sw, se, params)
+    return NlpProblem(n=n, nlp=nlp, lbg=lbg, ubg=ubg, params=params,
+                      meta={"m_per_waypoint": m, "elastic": elastic, "hess_lag": hess})
+
+
+def _lagrangian_hessian(F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m: int, sw: float, se: float,
+                        params: np.ndarray) -> ca.Function:
+    """Hessian of the Lagrangian, assembled from per-waypoint SX Hessians (block diagonal) and the
+    objective's constant Hessian (the objective is quadratic in X). Upper triangle, as IPOPT takes it.
+
+    CasADi's generic MX Hessian through ``map`` costs far more; this keeps the Hessian evaluation linear
+    in the number of waypoints.
+    """
+    x = ca.SX.sym("x", 13)
+    pt = ca.SX.sym("pt", 12)
+    lam = ca.SX.sym("lam", m)
+    Hw = ca.Function("Hw", [x, pt, lam], [ca.hessian(ca.dot(lam, F(x, pt, sw, se)), x)[0]]).expand()
+    xv = nlp["x"]
+    lam_f = ca.MX.sym("lam_f")
+    lam_g = ca.MX.sym("lam_g", nlp["g"].size1())
+    Hb = Hw.map(n, "serial")(X, P, ca.reshape(lam_g[: m * n], m, n))
+    H = ca.diagcat(*ca.horzsplit(Hb, 13))
+    nx = xv.size1()
+    if nx > 13 * n:  # elastic slacks enter linearly
+        H = ca.diagcat(H, ca.MX(nx - 13 * n, nx - 13 * n))
+    Hf = ca.Function("hess_f", [xv, nlp["p"]], [ca.hessian(nlp["f"], xv)[0]])(np.zeros(nx), params)
+    return ca.Function("nlp_hess_l", [xv, nlp["p"], lam_f, lam_g], [ca.triu(lam_f * Hf + H)],
+                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+
+
+def _solver(problem: NlpProblem, opts: NlpOptions, elastic: bool) -> Any:
+    ipopt = {"print_level": opts.print_level, "max_iter": opts.max_iter, "tol": opts.tol,
+             "constr_viol_tol": 1e-10, "acceptable_tol": 1e-4, "acceptable_iter": 3,
+             "acceptable_constr_viol_tol": 1e-10, "mu_strategy": "adaptive",
+             "linear_solver": "mumps", "sb": "yes", "mu_init": 1e-5 if not elastic else 1e-1,
+             "bound_relax_factor": 0.0}
+    solver_opts = {"ipopt": ipopt, "print_time": False, "hess_lag": problem.meta["hess_lag"]}
+    nx = problem.nlp["x"].size1()
+    if elastic:
+        solver_opts["ipopt"]["warm_start_init_point"] = "no"
+    return ca.nlpsol("decompose", "ipopt", problem.nlp, solver_opts), nx
+
+
+def _recheck(cell, task: TaskTrajectory, q, pose, phi) -> tuple[float, float]:
+    T = cell.roller_in_mandrel(q, pose, phi)
+    e = pose_error(T, task.T_mandrel_roller)
+    return float(np.linalg.norm(e[:, :3], axis=1).max()), float(np.linalg.norm(e[:, 3:], axis=1).max())
+
+
+def optimal(task: TaskTrajectory, cell, options: NlpOptions | None = None,
+            warm_start: Decomposition | None = None) -> Decomposition:
+    """Optimal 13-joint decomposition of ``task`` (see module docstring); raises :class:`InfeasiblePlanError`
+    naming the worst waypoints and constraints when no plan satisfies every constraint."""
+    opts = options or NlpOptions()
+    t0 = time.perf_counter()
+    ws = warm_start if warm_start is not None else rule_based(task, cell)
+    x0 = ws.joints.T.copy()
+    p = cell.robot.params
+    th5 = ws.q[:, 4] + p.theta_offset[4]
+    sw = 1.0 if np.sum(np.sign(th5)) >= 0 else -1.0
+    th3 = ws.q[:, 2] + p.theta_offset[2]
+    fe = p.a[3] * np.sin(th3) + p.d[3] * np.cos(th3)
+    se = 1.0 if np.sum(np.sign(fe)) >= 0 else -1.0
+    problem = build_nlp(task, cell, opts, sw, se)
+    solver, _ = _solver(problem, opts, elastic=False)
+    t_build = time.perf_counter() - t0
+    sol = solver(x0=x0.reshape(-1, order="F"), lbg=problem.lbg, ubg=problem.ubg, p=problem.params)
+    st = solver.stats()
+    X = np.array(sol["x"]).reshape(13, task.n, order="F")
+    q, pose, phi = X[:6].T, X[6:12].T, X[12]
+    pos_err, rot_err = _recheck(cell, task, q, pose, phi)
+    g = np.array(sol["g"]).ravel()
+    viol = np.maximum(problem.lbg - g, g - problem.ubg).max()
+    stats = {"status": st["return_status"], "success": bool(st["success"]), "iterations": int(st["iter_count"]),
+             "solve_time_s": time.perf_counter() - t0 - t_build, "build_time_s": t_build,
+             "n_waypoints": task.n, "n_variables": int(problem.nlp["x"].size1()),
+             "n_constraints": int(problem.nlp["g"].size1()), "max_constraint_violation": float(viol),
+             "max_pos_err_m": pos_err, "max_rot_err_rad": rot_err, "wrist_side": sw, "elbow_side": se,
+             "objective": float(sol["f"])}
+    try:
+        stats["jacobian_nnz"] = int(solver.get_function("nlp_jac_g").sparsity_out(1).nnz())
+    except Exception:  # pragma: no cover - casadi version differences
+        pass
+    # IPOPT sometimes ends a converged run with a failed final step (dual residual at round-off):
+    # the point is kept when it is feasible and re-checks on the numeric model, and the status says so.
+    stalled = st["return_status"] in ("Error_In_Step_Computation", "Restoration_Failed")
+    ok = (st["success"] or stalled) and viol < 1e-7 and pos_err < 1e-6 and rot_err < 1e-6
+    stats["accepted_stalled"] = bool(ok and not st["success"])
+    if not ok:
+        violations = _elastic_report(task, cell, opts, sw, se, x0)
+        where = ", ".join(f"waypoint {i}: {c} by {v:.3g}" for i, c, v in violations[:5])
+        raise InfeasiblePlanError(f"{task.name}: no decomposition satisfies every constraint "
+                                  f"(IPOPT: {st['return_status']}); worst: {where}", violations, stats)
+    theta = cell.platform.ik(pose)
+    issues = joint_issues(cell, q, theta, Thresholds())
+    G = g.reshape(task.n, -1)
+    lo = problem.lbg.reshape(task.n, -1)
+    hi = problem.ubg.reshape(task.n, -1)
+    slack = np.minimum(G - lo, hi - G)
+    margins = {"joint_limit": slack[:, 6:12].min(axis=1) + opts.joint_margin,
+               "crank": slack[:, 12:18].min(axis=1) + opts.crank_margin,
+               "wrist": G[:, 24] - Thresholds().wrist_stop,
+               "elbow": G[:, 25], "shoulder": np.sqrt(np.maximum(G[:, 26], 0.0))}
+    return Decomposition(task=task, q=q, pose=pose, phi=phi, theta=theta, method="nlp", issues=issues,
+                         margins=margins, stats=stats)
+
+
+def _elastic_report(task, cell, opts, sw, se, x0) -> list[tuple[int, str, float]]:
+    """Solve with slacks on every constraint; the (waypoint, constraint, slack) triples, largest first."""
+    problem = build_nlp(task, cell, replace(opts, max_iter=200), sw, se, elastic=True)
+    solver, nx = _solver(problem, opts, elastic=True)
+    m = problem.meta["m_per_waypoint"]
+    n = task.n
+    z0 = np.r_[x0.reshape(-1, order="F"), np.zeros(2 * m * n)]
+    lbx = np.r_[-np.inf * np.ones(13 * n), np.zeros(2 * m * n)]
+    sol = solver(x0=z0, lbx=lbx, lbg=problem.lbg, ubg=problem.ubg, p=problem.params)
+    z = np.array(sol["x"]).ravel()
+    s = (z[13 * n:13 * n + m * n] + z[13 * n + m * n:]).reshape(n, m)
+    order = np.argsort(s, axis=None)[::-1]
+    out = []
+    for k in order[:20]:
+        i, c = divmod(int(k), m)
+        if s[i, c] < 1e-6:
+            break
+        out.append((i, CONSTRAINT_NAMES[c], float(s[i, c])))
+    return out

@@ -1,0 +1,137 @@
+import numpy as np
+import pytest
+
+from kinematics import Cell, InvalidInputError
+from kinematics.transforms import pose_error
+from planner.decompose import (InfeasiblePlanError, NlpOptions, optimal, rule_based, task_from_frames,
+                               task_trajectory)
+
+CELL = Cell.default()
+
+
+def helix_task(n=120, R=0.05, alpha_deg=45.0, L=0.25, z0=0.06):
+    """Roller frames along a helix on a cylinder of radius R about the mandrel's z axis (analytic)."""
+    a = np.deg2rad(alpha_deg)
+    s = np.linspace(0, L, n)
+    th = s * np.sin(a) / R
+    p = np.stack([R * np.cos(th), R * np.sin(th), z0 + s * np.cos(a)], 1)
+    nrm = np.stack([np.cos(th), np.sin(th), 0 * th], 1)
+    t = np.stack([-np.sin(th) * np.sin(a), np.cos(th) * np.sin(a), np.full(n, np.cos(a))], 1)
+
+    class C:  # a Course-like object
+        name = "helix"
+    C.s, C.points, C.tangents, C.normals = s, p, t, nrm
+    return task_trajectory(C, CELL)
+
+
+def joint_space_task(j5_deg, n=80):
+    """A task traced by the stationary cell when J5 follows ``j5_deg`` (controller convention), the other
+    joints moving a little: the roller path over the mandrel that the thesis's stationary plan produces."""
+    robot = CELL.robot
+    u = np.linspace(0, 1, n)
+    J = np.zeros((n, 6))
+    J[:, 0] = np.deg2rad(-2 + 4 * u)
+    J[:, 1] = np.deg2rad(25 + 3 * u)
+    J[:, 2] = np.deg2rad(-25 + 5 * u)
+    J[:, 3] = np.deg2rad(10 * u)
+    J[:, 4] = np.deg2rad(j5_deg)
+    J[:, 5] = np.deg2rad(20 * u)
+    q = robot.dh_from_controller(J)
+    T = CELL.roller_in_mandrel(q, CELL.pose_home, 0.0)
+    s = np.r_[0, np.cumsum(np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1))]
+    s += np.arange(n) * 1e-6  # strictly increasing even where the roller pauses
+    return task_from_frames(s, T, "joint_space")
+
+
+def check_nlp_plan(task, d):
+    T = CELL.roller_in_mandrel(d.q, d.pose, d.phi)  # numeric model, not the CasADi twin
+    e = pose_error(T, task.T_mandrel_roller)
+    assert np.linalg.norm(e[:, :3], axis=1).max() <= 1e-6
+    assert np.linalg.norm(e[:, 3:], axis=1).max() <= 1e-6
+    J = np.rad2deg(CELL.robot.controller_from_dh(d.q))
+    lo, hi = np.rad2deg(CELL.robot.limits.lower), np.rad2deg(CELL.robot.limits.upper)
+    assert np.all(J >= lo + 0.2 - 1e-6) and np.all(J <= hi - 0.2 + 1e-6)
+    assert np.all(np.abs(J[:, 4]) >= 4.0 - 1e-6)
+    assert np.all(np.abs(CELL.platform.ik(d.pose)) <= 0.9948)
+
+
+def test_task_frames_are_roller_frames():
+    task = helix_task()
+    R = task.T_mandrel_roller[:, :3, :3]
+    np.testing.assert_allclose(R.transpose(0, 2, 1) @ R, np.broadcast_to(np.eye(3), R.shape), atol=1e-12)
+    np.testing.assert_allclose(np.linalg.det(R), 1.0, atol=1e-12)
+    # z into the surface: towards the cylinder axis
+    p = task.T_mandrel_roller[:, :3, 3]
+    radial = p[:, :2] / np.linalg.norm(p[:, :2], axis=1, keepdims=True)
+    np.testing.assert_allclose(task.T_mandrel_roller[:, :2, 2], -radial, atol=1e-12)
+
+
+def test_rule_based_helix_is_spindle_rotation_plus_a_line():
+    task = helix_task()
+    d = rule_based(task, CELL)
+    assert d.feasible and not d.issues
+    T = CELL.roller_in_mandrel(d.q, d.pose, d.phi)
+    assert np.abs(pose_error(T, task.T_mandrel_roller)).max() < 1e-9
+    # the contact point stays in front of the robot: the roller moves on a straight vertical line
+    p = CELL.T_robot_roller(d.q)[:, :3, 3]
+    assert np.ptp(p[:, 0]) < 1e-9 and np.ptp(p[:, 1]) < 1e-9
+    assert np.ptp(d.pose, axis=0).max() == 0.0
+
+
+def test_rule_based_reports_the_j5_limit_and_the_wrist_zone():
+    up = 100 + 22 * np.sin(np.linspace(0, np.pi, 80))          # 100 -> 122 -> 100 deg
+    d = rule_based(joint_space_task(up), CELL, spindle="fixed")
+    over = [i for i in d.issues if i.kind == "outside_limits"]
+    assert over and {i.joint for i in over} == {"J5"} and not d.feasible
+    dip = 15 - 13 * np.sin(np.linspace(0, np.pi, 80))           # 15 -> 2 -> 15 deg
+    d = rule_based(joint_space_task(dip), CELL, spindle="fixed")
+    assert any(i.kind == "wrist_zone" and i.joint == "J5" for i in d.issues)
+
+
+@pytest.mark.parametrize("profile", ["limit", "wrist"])
+def test_nlp_keeps_every_margin_where_the_rule_based_plan_fails(profile):
+    u = np.linspace(0, np.pi, 80)
+    j5 = 100 + 22 * np.sin(u) if profile == "limit" else 15 - 13 * np.sin(u)
+    task = joint_space_task(j5)
+    ws = rule_based(task, CELL, spindle="fixed")
+    assert not ws.feasible
+    d = optimal(task, CELL, warm_start=ws)
+    assert d.feasible and d.stats["success"]
+    check_nlp_plan(task, d)
+    assert np.abs(d.pose - CELL.pose_home).max() > 1e-3  # the platform did the work
+
+
+def test_nlp_on_a_feasible_course_is_exact_and_stays_near_home():
+    task = helix_task(n=100)
+    d = optimal(task, CELL)
+    check_nlp_plan(task, d)
+    assert d.stats["n_variables"] == 13 * task.n
+
+
+def test_nlp_jacobian_nonzeros_grow_linearly():
+    nnz = []
+    for n in (40, 80):
+        d = optimal(helix_task(n=n), CELL)
+        nnz.append(d.stats["jacobian_nnz"])
+    assert nnz[1] == 2 * nnz[0]
+
+
+def test_infeasible_waypoint_is_named():
+    task = helix_task(n=40)
+    T = task.T_mandrel_roller.copy()
+    T[23, :3, 3] += [0.0, 0.0, 3.0]   # 3 m above the mandrel: out of every reach
+    bad = task_from_frames(task.s, T, "bad")
+    with pytest.raises(InfeasiblePlanError) as e:
+        optimal(bad, CELL, NlpOptions(max_iter=60))
+    assert e.value.violations and e.value.violations[0][0] == 23
+    assert "waypoint 23" in str(e.value)
+
+
+def test_bad_task_input():
+    task = helix_task(n=10)
+    with pytest.raises(InvalidInputError, match="waypoint 3"):
+        task_from_frames(np.r_[task.s[:3], task.s[2], task.s[4:]], task.T_mandrel_roller)
+    with pytest.raises(InvalidInputError, match="spindle"):
+        rule_based(task, CELL, spindle="spin")
+    with pytest.raises(InvalidInputError, match="direction"):
+        task_trajectory(object(), CELL, direction=2)

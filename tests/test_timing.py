@@ -1,0 +1,55 @@
+import numpy as np
+import pytest
+
+from kinematics import Cell, InvalidInputError
+from planner.decompose import rule_based
+from planner.plan import Plan
+from planner.timing import actuator_limits, actuators_of, time_parameterize
+
+from test_decompose import helix_task
+
+CELL = Cell.default()
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return time_parameterize(rule_based(helix_task(n=150), CELL), CELL, layup_speed=0.05)
+
+
+def test_limits_hold_when_rechecked_by_finite_differences(plan):
+    x = actuators_of(CELL, plan.q, plan.theta, plan.phi)
+    v_lim, a_lim = actuator_limits(CELL)
+    dt = plan.dt
+    assert dt == pytest.approx(0.008)
+    assert np.all(np.abs(np.diff(x, axis=0) / dt) <= v_lim)
+    assert np.all(np.abs(np.diff(x, 2, axis=0) / dt**2) <= a_lim)
+    assert np.all(np.diff(plan.s) / dt <= 0.05 * (1 + 1e-6))
+
+
+def test_the_course_is_laid_mostly_at_nominal_speed_and_covers_all_of_it(plan):
+    assert plan.s[0] == 0.0 and plan.s[-1] == pytest.approx(0.25, abs=1e-9)
+    tm = plan.meta["timing"]
+    assert 0.9 < tm["nominal_fraction"] <= 1.0
+    # time at 50 mm/s plus a short ramp at each end
+    assert 0.25 / 0.05 < tm["duration_s"] < 0.25 / 0.05 + 1.0
+
+
+def test_planned_roller_pose_follows_the_task(plan):
+    T = CELL.roller_in_mandrel(plan.q, plan.pose, plan.phi)
+    # between waypoints the joints are splines, the task is interpolated on SE(3): both agree to ~spline error
+    assert np.abs(T[:, :3, 3] - plan.T_mandrel_roller[:, :3, 3]).max() < 2e-5
+
+
+def test_plan_round_trips_through_npz_json(plan, tmp_path):
+    path = plan.save(tmp_path / "p")
+    back = Plan.load(path)
+    np.testing.assert_array_equal(back.q, plan.q)
+    assert back.meta["timing"]["duration_s"] == plan.meta["timing"]["duration_s"]
+    (tmp_path / "p.json").write_text('{"format_version": 99}')
+    with pytest.raises(InvalidInputError, match="format_version"):
+        Plan.load(tmp_path / "p")
+
+
+def test_bad_layup_speed():
+    with pytest.raises(InvalidInputError, match="layup_speed"):
+        time_parameterize(rule_based(helix_task(n=20), CELL), CELL, layup_speed=0.0)

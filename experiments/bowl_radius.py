@@ -3,7 +3,7 @@
 Courses (the thesis's decomposition of the bowl, §6.4.2): on the flat **rim**, parallel lines across the
 annulus with the spindle still (one layer; the spindle turns between layers); on the curved **shell**,
 hoops one course width apart, each laid by one spindle turn while the roller holds still (Fig. 6.3).
-A radius R can be planned when every waypoint of every course is reached inside the joint limits,
+A radius R (scanned in 1 mm steps) can be planned when every waypoint of every course is reached inside the joint limits,
 outside the wrist zone (|J5| > 3.5°) and with every crank inside ±0.9948 rad. Three set-ups:
 
 - ``stationary``: rule-based, the platform at home;
@@ -26,7 +26,7 @@ from pathlib import Path
 import numpy as np
 
 from kinematics import Cell
-from planner.decompose import InfeasiblePlanError, optimal, rule_based, task_from_frames
+from planner.decompose import InfeasiblePlanError, NlpOptions, optimal, rule_based, task_from_frames
 from planner.decompose.result import TaskTrajectory
 from planner.mandrels import Bowl
 
@@ -81,12 +81,18 @@ def bowl_courses(bowl: Bowl, width: float = COURSE_WIDTH, n_hoop: int = 36, n_li
     return courses
 
 
+# The NLP keeps the same safe set as the rule-based check (no extra margins), so the three set-ups are
+# compared on one criterion.
+NLP_OPTIONS = NlpOptions(joint_margin=0.0, crank_margin=0.0, wrist_margin=np.deg2rad(3.6),
+                         elbow_margin=np.deg2rad(1.0), shoulder_margin=0.01)
+
+
 def feasible(cell: Cell, radius: float, mode: str) -> bool:
     """Can every course of a bowl of ``radius`` [m] be planned in ``mode``?"""
     bowl = Bowl(radius=radius)
-    pose = cell.pose_home + (THESIS_OFFSET if mode == "thesis_offset" else 0.0)
-    if not cell.platform.in_actuator_range(cell.platform.ik_detail(pose).theta):
-        return False
+    home = cell.pose_home
+    offset = home + THESIS_OFFSET
+    pose = offset if mode == "thesis_offset" else home
     for task in bowl_courses(bowl):
         spindle = "follow" if task.name.startswith("hoop") else "fixed"
         d = rule_based(task, cell, platform_pose=pose, spindle=spindle)
@@ -94,37 +100,51 @@ def feasible(cell: Cell, radius: float, mode: str) -> bool:
             continue
         if mode != "nlp":
             return False
+        d2 = rule_based(task, cell, platform_pose=offset, spindle=spindle)
+        ws = d2 if len(d2.issues) < len(d.issues) else d
         try:
-            optimal(task, cell, warm_start=d)
+            optimal(task, cell, NLP_OPTIONS, warm_start=ws)
         except InfeasiblePlanError:
             return False
     return True
 
 
-def largest_radius(cell: Cell, mode: str, lo: float = 0.02, hi: float = 0.16, tol: float = 5e-4) -> float:
-    """Bisection for the largest feasible radius [m] in [lo, hi] (``lo`` must be feasible)."""
-    if not feasible(cell, lo, mode):
-        return float("nan")
-    if feasible(cell, hi, mode):
-        return hi
-    while hi - lo > tol:
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if feasible(cell, mid, mode) else (lo, mid)
-    return lo
+def radius_scan(cell: Cell, mode: str, start: float = 0.03, stop: float = 0.12, step: float = 1e-3,
+                give_up: int = 8) -> tuple[float, list[float]]:
+    """Scan radii ``start, start + step, …`` [m]; returns the largest feasible radius and the infeasible
+    radii below it ("holes": the rim lines' positions change with R, so feasibility is not monotonic).
+    The scan stops after ``give_up`` infeasible radii in a row."""
+    best, failed, streak = float("nan"), [], 0
+    for r in np.arange(start, stop + 0.5 * step, step):
+        r = round(float(r), 6)
+        if feasible(cell, r, mode):
+            best, streak = r, 0
+        else:
+            failed.append(r)
+            streak += 1
+            if streak >= give_up:
+                break
+    return best, [r for r in failed if r < best]
 
 
 def run(out_dir: str | Path = "results/bowl_radius", seed: int = 0, figures: bool = True) -> dict:
     """Compute the three radii; write ``table.md``, ``results.json`` and a figure to ``out_dir``."""
     cell = Cell.denso_bowl()
-    res = {f"{m}_mm": round(1e3 * largest_radius(cell, m), 1) for m in ("stationary", "thesis_offset", "nlp")}
+    res: dict = {}
+    holes: dict = {}
+    for m in ("stationary", "thesis_offset", "nlp"):
+        best, gaps = radius_scan(cell, m)
+        res[f"{m}_mm"] = round(1e3 * best, 1)
+        holes[m] = [round(1e3 * g, 1) for g in gaps]
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "results.json").write_text(json.dumps(res, indent=2))
+    (out / "results.json").write_text(json.dumps({**res, "infeasible_below_mm": holes}, indent=2))
     rows = [("platform at home (rule-based)", res["stationary_mm"], 62),
             ("thesis offset 4° / 13 mm / 8 mm (rule-based)", res["thesis_offset_mm"], 75),
             ("NLP, platform free", res["nlp_mm"], None)]
-    table = ["| set-up | largest R [mm] | thesis [mm] |", "|---|---|---|"]
-    table += [f"| {a} | {b} | {'' if c is None else c} |" for a, b, c in rows]
+    table = ["| set-up | largest R [mm] | thesis [mm] | infeasible radii below it [mm] |", "|---|---|---|---|"]
+    table += [f"| {a} | {b} | {'' if c is None else c} | {', '.join(map(str, h)) or '-'} |"
+              for (a, b, c), h in zip(rows, holes.values())]
     (out / "table.md").write_text("\n".join(table) + "\n")
     if figures:
         _figure(cell, res, out / "bowl_radius.png")

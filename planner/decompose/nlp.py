@@ -14,7 +14,9 @@ Decision variables, per waypoint i (columns of ``X``, 13 x N): 6 serial DH joint
     \quad s_w \theta_{5,i} \ge \Delta_5,\quad s_e f_{elbow}(q_i) \ge \sin\Delta_e,\quad \rho_{wrist}(q_i)^2 \ge \Delta_s^2
 
 Structure: one SX function of a single waypoint (expanded), ``map``-ped over the N waypoints inside an MX
-graph, so IPOPT sees a block-banded problem whose nonzeros grow linearly with N. Warm start: the
+graph, so IPOPT sees a block-banded problem whose nonzeros grow linearly with N; the constraint Jacobian
+and the Lagrangian Hessian are assembled from mapped per-waypoint SX derivatives (block diagonal, plus
+the objective's constant banded Hessian). Warm start: the
 rule-based plan. Infeasibility: an elastic re-solve (slacks on every constraint) reports the worst
 (waypoint, constraint) pairs in :class:`InfeasiblePlanError`.
 """
@@ -180,34 +182,58 @@ def build_nlp(task: TaskTrajectory, cell, opts: NlpOptions, sw: float, se: float
     # column-major R: reshape of R^T rows == columns of R
     nlp = {"x": x, "f": f, "g": g, "p": ca.vec(P)}
     params = Pt.reshape(-1, order="F")
-    hess = _lagrangian_hessian(F, nlp, X, P, n, m, sw, se, params)
+    derivatives = {"hess_lag": _lagrangian_hessian(F, nlp, X, P, n, m, sw, se, params)}
+    if not elastic:
+        derivatives["jac_g"] = _constraint_jacobian(F, nlp, X, P, n, m, sw, se)
     return NlpProblem(n=n, nlp=nlp, lbg=lbg, ubg=ubg, params=params,
-                      meta={"m_per_waypoint": m, "elastic": elastic, "hess_lag": hess})
+                      meta={"m_per_waypoint": m, "elastic": elastic, "derivatives": derivatives})
+
+
+def _nonzeros(M: ca.SX) -> ca.SX:
+    """The structural nonzeros of ``M`` as a column, in column-major order."""
+    return ca.vertcat(*[M.nz[k] for k in range(M.nnz())])
+
+
+def _block_diagonal(block: ca.Sparsity, n: int) -> ca.Sparsity:
+    """``n`` copies of ``block`` on the diagonal: each copy's nonzeros are contiguous, in its own order."""
+    return ca.diagcat(*([ca.DM(block, 1.0)] * n)).sparsity()
 
 
 def _lagrangian_hessian(F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m: int, sw: float, se: float,
                         params: np.ndarray) -> ca.Function:
-    """Hessian of the Lagrangian, assembled from per-waypoint SX Hessians (block diagonal) and the
-    objective's constant Hessian (the objective is quadratic in X). Upper triangle, as IPOPT takes it.
+    """Hessian of the Lagrangian (upper triangle, as IPOPT takes it): per-waypoint SX Hessians of the
+    constraints, ``map``-ped and laid into one block-diagonal sparsity by their nonzeros, plus the
+    objective's constant Hessian (the objective is quadratic in X).
 
-    CasADi's generic MX Hessian through ``map`` costs far more; this keeps the Hessian evaluation linear
-    in the number of waypoints.
+    CasADi's generic MX Hessian through ``map`` costs an order of magnitude more per evaluation.
     """
     x = ca.SX.sym("x", 13)
     pt = ca.SX.sym("pt", 12)
     lam = ca.SX.sym("lam", m)
-    Hw = ca.Function("Hw", [x, pt, lam], [ca.hessian(ca.dot(lam, F(x, pt, sw, se)), x)[0]]).expand()
+    Hi = ca.triu(ca.hessian(ca.dot(lam, F(x, pt, sw, se)), x)[0])
+    block = Hi.sparsity()
+    Hw = ca.Function("Hw", [x, pt, lam], [_nonzeros(Hi)]).expand()
     xv = nlp["x"]
+    nx = xv.size1()
     lam_f = ca.MX.sym("lam_f")
     lam_g = ca.MX.sym("lam_g", nlp["g"].size1())
-    Hb = Hw.map(n, "serial")(X, P, ca.reshape(lam_g[: m * n], m, n))
-    H = ca.diagcat(*ca.horzsplit(Hb, 13))
-    nx = xv.size1()
+    Hb = ca.MX(_block_diagonal(block, n), ca.vec(Hw.map(n, "serial")(X, P, ca.reshape(lam_g[: m * n], m, n))))
     if nx > 13 * n:  # elastic slacks enter linearly
-        H = ca.diagcat(H, ca.MX(nx - 13 * n, nx - 13 * n))
+        Hb = ca.diagcat(Hb, ca.MX(nx - 13 * n, nx - 13 * n))
     Hf = ca.Function("hess_f", [xv, nlp["p"]], [ca.hessian(nlp["f"], xv)[0]])(np.zeros(nx), params)
-    return ca.Function("nlp_hess_l", [xv, nlp["p"], lam_f, lam_g], [ca.triu(lam_f * Hf + H)],
+    return ca.Function("nlp_hess_l", [xv, nlp["p"], lam_f, lam_g], [lam_f * ca.triu(Hf) + Hb],
                        ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+
+
+def _constraint_jacobian(F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m: int, sw: float,
+                         se: float) -> ca.Function:
+    """Constraints and their block-diagonal Jacobian from the mapped per-waypoint SX Jacobian."""
+    x = ca.SX.sym("x", 13)
+    pt = ca.SX.sym("pt", 12)
+    Ji = ca.jacobian(F(x, pt, sw, se), x)
+    Jw = ca.Function("Jw", [x, pt], [_nonzeros(Ji)]).expand()
+    Jb = ca.MX(_block_diagonal(Ji.sparsity(), n), ca.vec(Jw.map(n, "serial")(X, P)))
+    return ca.Function("nlp_jac_g", [nlp["x"], nlp["p"]], [nlp["g"], Jb], ["x", "p"], ["g", "jac_g_x"])
 
 
 def _solver(problem: NlpProblem, opts: NlpOptions, elastic: bool) -> Any:
@@ -216,7 +242,7 @@ def _solver(problem: NlpProblem, opts: NlpOptions, elastic: bool) -> Any:
              "acceptable_constr_viol_tol": 1e-10, "mu_strategy": "adaptive",
              "linear_solver": "mumps", "sb": "yes", "mu_init": 1e-5 if not elastic else 1e-1,
              "bound_relax_factor": 0.0}
-    solver_opts = {"ipopt": ipopt, "print_time": False, "hess_lag": problem.meta["hess_lag"]}
+    solver_opts = {"ipopt": ipopt, "print_time": False, **problem.meta["derivatives"]}
     nx = problem.nlp["x"].size1()
     if elastic:
         solver_opts["ipopt"]["warm_start_init_point"] = "no"
@@ -259,10 +285,7 @@ def optimal(task: TaskTrajectory, cell, options: NlpOptions | None = None,
              "n_constraints": int(problem.nlp["g"].size1()), "max_constraint_violation": float(viol),
              "max_pos_err_m": pos_err, "max_rot_err_rad": rot_err, "wrist_side": sw, "elbow_side": se,
              "objective": float(sol["f"])}
-    try:
-        stats["jacobian_nnz"] = int(solver.get_function("nlp_jac_g").sparsity_out(1).nnz())
-    except Exception:  # pragma: no cover - casadi version differences
-        pass
+    stats["jacobian_nnz"] = int(problem.meta["derivatives"]["jac_g"].sparsity_out(1).nnz())
     # IPOPT sometimes ends a converged run with a failed final step (dual residual at round-off):
     # the point is kept when it is feasible and re-checks on the numeric model, and the status says so.
     stalled = st["return_status"] in ("Error_In_Step_Computation", "Restoration_Failed")

@@ -27,6 +27,8 @@ if TYPE_CHECKING:  # pragma: no cover
 Array = np.ndarray
 TWO_PI = 2.0 * np.pi
 _SHIFTS = np.concatenate([np.zeros((1, 6)), np.kron(np.eye(6), [[1.0], [-1.0]]) * TWO_PI])  # (13, 6)
+_TIE = 1e-9  # [rad] branches whose Σ|q - near| differ by less than this tie; the lowest index wins
+_BLOCK = 1024  # ik_all works through a batch in blocks of this many poses (the temporaries stay in cache)
 
 __all__ = ["SerialRobot", "fanuc_m20ia", "denso_vp6242g", "wrap_angle"]
 
@@ -37,11 +39,10 @@ def wrap_angle(x: ArrayLike) -> Array:
     return x - TWO_PI * np.ceil((x - np.pi) / TWO_PI)
 
 
-def _dh_links(p: SerialParams, q: Array) -> Array:
-    """Link transforms ``(..., 6, 4, 4)``: T_{i-1,i}(q_i), modified DH."""
+def _dh_links(p: SerialParams, q: Array, ca: Array, sa: Array) -> Array:
+    """Link transforms ``(..., 6, 4, 4)``: T_{i-1,i}(q_i), modified DH (``ca, sa`` = cos, sin of α)."""
     th = q + p.theta_offset
     ct, st = np.cos(th), np.sin(th)
-    ca, sa = np.cos(p.alpha), np.sin(p.alpha)
     T = np.zeros(q.shape + (4, 4))
     T[..., 0, 0] = ct
     T[..., 0, 1] = -st
@@ -76,6 +77,19 @@ class SerialRobot:
         self._T_flange_6 = inv_T(p.T_6_flange)
         self._s4 = s4
         self._s1 = math.sin(p.alpha[1])
+        self._ca, self._sa = np.cos(p.alpha), np.sin(p.alpha)
+        # constants of the scalar IK and branch selection (Python floats, read once)
+        a1, a2, a3, d1, d4 = (float(v) for v in (p.a[1], p.a[2], p.a[3], p.d[0], p.d[3]))
+        self._ik_const = (float(p.d[5]), a1, a2, a3, d1, d4, a2 * a2 + a3 * a3 + d4 * d4, 2.0 * a2,
+                          math.hypot(a3, d4), math.atan2(d4, a3), self._s1, s4, math.cos(p.alpha[1]),
+                          math.cos(p.alpha[3]), math.sin(p.alpha[3]), tuple(p.theta_offset.tolist()))
+        M = p.limits.M
+        self._ctrl_rows = tuple(  # per controller joint: (c_i, ((k, M_ik) for the nonzero M_ik))
+            (float(p.limits.c[i]), tuple((k, float(M[i, k])) for k in range(6) if M[i, k] != 0.0)) for i in range(6))
+        self._lower, self._upper = p.limits.lower.tolist(), p.limits.upper.tolist()
+        # both machines place frame 0 and the flange by pure translations: then T06 is a shift of the rows
+        pure = all(np.array_equal(T[:3, :3], np.eye(3)) for T in (self._T_0_base, self._T_flange_6))
+        self._shifts_06 = (self._T_0_base[:3, 3].tolist(), self._T_flange_6[:3, 3].tolist()) if pure else None
 
     # ------------------------------------------------------------------ conventions and limits
     @property
@@ -115,7 +129,7 @@ class SerialRobot:
     def frames(self, q: ArrayLike) -> Array:
         """Poses of DH frames 1..6 and the flange in the robot base, ``(..., 7, 4, 4)`` [m]."""
         q = self._check_q(q)
-        L = _dh_links(self.params, q)
+        L = _dh_links(self.params, q, self._ca, self._sa)
         out = np.empty(q.shape[:-1] + (7, 4, 4))
         T = np.broadcast_to(self.params.T_base_0, q.shape[:-1] + (4, 4))
         for i in range(6):
@@ -127,7 +141,7 @@ class SerialRobot:
     def fk(self, q: ArrayLike) -> Array:
         """Flange pose ``T_base_flange (..., 4, 4)`` [m] from DH joint variables ``q (..., 6)`` [rad]."""
         q = self._check_q(q)
-        L = _dh_links(self.params, q)
+        L = _dh_links(self.params, q, self._ca, self._sa)
         T = self.params.T_base_0 @ L[..., 0, :, :]
         for i in range(1, 6):
             T = T @ L[..., i, :, :]
@@ -137,10 +151,15 @@ class SerialRobot:
         """Geometric Jacobian ``(..., 6, 6)`` at the flange, base-aligned, rows ``[v; ω]``."""
         F = self.frames(q)
         z = F[..., :6, :3, 2]
-        p = F[..., :6, :3, 3]
-        pf = F[..., 6, :3, 3]
-        Jv = np.cross(z, pf[..., None, :] - p)
-        return np.concatenate([np.swapaxes(Jv, -1, -2), np.swapaxes(z, -1, -2)], axis=-2)
+        r = F[..., 6, None, :3, 3] - F[..., :6, :3, 3]  # joint axis origins -> flange
+        zx, zy, zz = z[..., 0], z[..., 1], z[..., 2]
+        rx, ry, rz = r[..., 0], r[..., 1], r[..., 2]
+        J = np.empty(z.shape[:-2] + (6, 6))
+        J[..., 0, :] = zy * rz - zz * ry  # z x r, written out (np.cross costs more than the rest for one q)
+        J[..., 1, :] = zz * rx - zx * rz
+        J[..., 2, :] = zx * ry - zy * rx
+        J[..., 3:, :] = np.swapaxes(z, -1, -2)
+        return J
 
     def wrist_center(self, q: ArrayLike) -> Array:
         """Wrist centre (origin of frames 4 and 5) in the robot base ``(..., 3)`` [m]."""
@@ -155,125 +174,125 @@ class SerialRobot:
         singularity (sin θ5 = 0) θ4 is set to 0 and θ6 takes the whole rotation.
         """
         T = check_transform(T_base_flange, "T_base_flange") if check else np.asarray(T_base_flange, float)
-        p = self.params
-        T06 = self._T_0_base @ T @ self._T_flange_6
-        R = T06[..., :3, :3]
-        pw = T06[..., :3, 3] - p.d[5] * R[..., :, 2]
-        px, py, pz = pw[..., 0], pw[..., 1], pw[..., 2]
-        batch = px.shape
+        batch = T.shape[:-2]
+        T = T.reshape(-1, 4, 4)
+        Q = np.empty((len(T), 2, 2, 2, 6))
+        ok = np.empty((len(T), 2, 2, 2), dtype=bool)
+        for s in range(0, len(T), _BLOCK):
+            self._ik_block(T[s:s + _BLOCK], Q[s:s + _BLOCK], ok[s:s + _BLOCK])
+        return Q.reshape(batch + (8, 6)), ok.reshape(batch + (8,))
 
-        a1, a2, a3, d1, d4 = p.a[1], p.a[2], p.a[3], p.d[0], p.d[3]
-        sgn1 = self._s1  # alpha1 = ∓90°: frame-1 z-coordinate of a point is -s1 * (...)
+    def _ik_block(self, T_base_flange: Array, Q: Array, ok: Array) -> None:
+        """:meth:`ik_all` for ``(n, 4, 4)`` poses, written into ``Q (n, 2, 2, 2, 6)`` and ``ok (n, 2, 2, 2)``.
+
+        Axes of ``Q``: shoulder, elbow, wrist, joint. :meth:`_ik_one` is the same computation for one pose.
+        """
+        d6, a1, a2, a3, d1, d4, l2, two_a2, R3, phi, sg1, s4, ca1, ca3, sa3 = self._ik_const[:15]
+        T06 = self._T_0_base @ T_base_flange @ self._T_flange_6
+        R = T06[:, :3, :3]
+        r = [[R[:, k, j, None, None] for j in range(3)] for k in range(3)]  # r[k][j] = R_kj (n, 1, 1)
+        px = T06[:, 0, 3] - d6 * R[:, 0, 2]  # wrist centre
+        py = T06[:, 1, 3] - d6 * R[:, 1, 2]
+        pz = T06[:, 2, 3] - d6 * R[:, 2, 2]
+
         th1a = np.arctan2(py, px)
         rxy = np.hypot(px, py)
-        th1 = np.stack([th1a, th1a + np.pi], axis=-1)  # (..., 2)
-        rho = np.stack([rxy, -rxy], axis=-1)
-        u = rho - a1
-        w = np.broadcast_to(((d1 - pz) * -sgn1)[..., None], u.shape)
-        R3 = math.hypot(a3, d4)
-        phi = math.atan2(d4, a3)
-        K = (u * u + w * w - a2 * a2 - a3 * a3 - d4 * d4) / (2.0 * a2)   # Eq. 3-12, denominator 2*l3
-        c = K / R3
+        th1 = np.stack([th1a, th1a + math.pi], axis=-1)  # (n, 2) [shoulder]
+        u = np.stack([rxy, -rxy], axis=-1) - a1
+        w = ((d1 - pz) * -sg1)[:, None]  # alpha1 = ∓90°: frame-1 z-coordinate of a point is -s1 * (...)
+        c = (u * u + w * w - l2) / two_a2 / R3  # Eq. 3-12 (K, denominator 2*l3) over R3
         reach = np.abs(c) <= 1.0 + 1e-12
         acs = np.arccos(np.clip(c, -1.0, 1.0))
-        th3 = np.stack([-phi + acs, -phi - acs], axis=-1)  # (..., 2, 2) [shoulder, elbow]
+        th3 = np.stack([-phi + acs, -phi - acs], axis=-1)  # (n, 2, 2) [shoulder, elbow]
         c3, s3 = np.cos(th3), np.sin(th3)
-        vx = a2 + a3 * c3 - d4 * s3
-        vy = a3 * s3 + d4 * c3
-        th2 = np.arctan2(w, u)[..., None] - np.arctan2(vy, vx)
+        th2 = np.arctan2(w, u)[..., None] - np.arctan2(a3 * s3 + d4 * c3, a2 + a3 * c3 - d4 * s3)
 
-        # wrist: M = Rx(-alpha3) R03^T R06 = Rz(th4) Ry(-s4 th5) Rz(th6)
-        t1 = th1[..., :, None]
+        # wrist: M = Rx(-alpha3) R03^T R06 = Rz(th4) Ry(-s4 th5) Rz(th6); R03 = Rz(t1) Rx(alpha1) Rz(t2 + t3)
+        t1 = th1[..., None]
         c1, s1 = np.cos(t1), np.sin(t1)
+        s1ca1, c1ca1 = s1 * ca1, c1 * ca1
         c23, s23 = np.cos(th2 + th3), np.sin(th2 + th3)
-        # R03 = Rz(t1) Rx(alpha1) Rz(t2 + t3) with alpha2 = 0; columns x3, y3, z3 in frame 0
-        ca1 = math.cos(p.alpha[1])
-        x3 = np.stack([c1 * c23 - s1 * ca1 * s23, s1 * c23 + c1 * ca1 * s23, sgn1 * s23 * np.ones_like(c1)], -1)
-        y3 = np.stack([-c1 * s23 - s1 * ca1 * c23, -s1 * s23 + c1 * ca1 * c23, sgn1 * c23 * np.ones_like(c1)], -1)
-        z3 = np.stack([s1 * sgn1 * np.ones_like(c23), -c1 * sgn1 * np.ones_like(c23), ca1 * np.ones_like(c23)], -1)
-        R03 = np.stack([x3, y3, z3], axis=-1)  # (..., 2, 2, 3, 3)
-        R36 = np.swapaxes(R03, -1, -2) @ R[..., None, None, :, :]
-        ca3, sa3 = math.cos(p.alpha[3]), math.sin(p.alpha[3])
-        # Rx(-alpha3) @ R36
-        M0 = R36[..., 0, :]
-        M1 = ca3 * R36[..., 1, :] + sa3 * R36[..., 2, :]
-        M2 = -sa3 * R36[..., 1, :] + ca3 * R36[..., 2, :]
-        sb = np.hypot(M0[..., 2], M1[..., 2])
-        cb = M2[..., 2]
+        x3 = (c1 * c23 - s1ca1 * s23, s1 * c23 + c1ca1 * s23, sg1 * s23)  # columns of R03 in frame 0
+        y3 = (-c1 * s23 - s1ca1 * c23, -s1 * s23 + c1ca1 * c23, sg1 * c23)
+        z3 = (s1 * sg1, -c1 * sg1, ca1)
+
+        def dot(v: tuple, j: int) -> Array:  # v . (column j of R06) = entry of R03^T R06
+            return v[0] * r[0][j] + v[1] * r[1][j] + v[2] * r[2][j]
+
+        m00, m02 = dot(x3, 0), dot(x3, 2)
+        ry = [dot(y3, j) for j in range(3)]
+        rz = [dot(z3, j) for j in range(3)]
+        m10, m12 = ca3 * ry[0] + sa3 * rz[0], ca3 * ry[2] + sa3 * rz[2]
+        m20, m21, m22 = (-sa3 * ry[j] + ca3 * rz[j] for j in range(3))
+        sb = np.hypot(m02, m12)
         sing = sb < 1e-12
-        Q = np.empty(batch + (2, 2, 2, 6))
-        ok = np.empty(batch + (2, 2, 2), dtype=bool)
         for k, sig in enumerate((1.0, -1.0)):
-            b = np.arctan2(sig * sb, cb)
-            a = np.where(sing, 0.0, np.arctan2(sig * M1[..., 2], sig * M0[..., 2]))
-            cc = np.where(sing, np.arctan2(M1[..., 0], M0[..., 0]) - a, np.arctan2(sig * M2[..., 1], -sig * M2[..., 0]))
-            Q[..., k, 0] = th1[..., :, None]
+            a = np.where(sing, 0.0, np.arctan2(sig * m12, sig * m02))
+            Q[..., k, 0] = t1
             Q[..., k, 1] = th2
             Q[..., k, 2] = th3
             Q[..., k, 3] = a
-            Q[..., k, 4] = -self._s4 * b
-            Q[..., k, 5] = cc
-            ok[..., k] = reach[..., None]
-        Q = wrap_angle(Q - p.theta_offset).reshape(batch + (8, 6))
-        return Q, ok.reshape(batch + (8,))
+            Q[..., k, 4] = -s4 * np.arctan2(sig * sb, m22)
+            Q[..., k, 5] = np.where(sing, np.arctan2(m10, m00) - a, np.arctan2(sig * m21, -sig * m20))
+        ok[...] = reach[..., None, None]
+        Q[...] = wrap_angle(Q - self.params.theta_offset)
 
-    def _ik_one(self, T06: Array) -> list[tuple[float, ...] | None]:
-        """Scalar twin of :meth:`ik_all` for one pose of frame 6 in frame 0 (pure ``math``, for latency).
+    def _ik_one(self, T06: list[list[float]]) -> list[list[float] | None]:
+        """Scalar twin of :meth:`_ik_block` for one pose of frame 6 in frame 0 (rows of the 4x4, pure ``math``).
 
-        Same branch order and formulas; ``None`` marks a branch that does not exist. Tested equal to
-        :meth:`ik_all`.
+        Same branch order and formulas; ``None`` marks a branch that does not exist. Angles wrapped to
+        [-π, π]. Tested equal to :meth:`ik_all`.
         """
-        p = self.params
-        R = T06[:3, :3].tolist()
-        d6 = float(p.d[5])
-        px = float(T06[0, 3]) - d6 * R[0][2]
-        py = float(T06[1, 3]) - d6 * R[1][2]
-        pz = float(T06[2, 3]) - d6 * R[2][2]
-        a1, a2, a3, d1, d4 = (float(v) for v in (p.a[1], p.a[2], p.a[3], p.d[0], p.d[3]))
-        sg1, s4 = self._s1, self._s4
-        ca1, ca3, sa3 = math.cos(p.alpha[1]), math.cos(p.alpha[3]), math.sin(p.alpha[3])
-        off = p.theta_offset.tolist()
-        R3, phi = math.hypot(a3, d4), math.atan2(d4, a3)
+        d6, a1, a2, a3, d1, d4, l2, two_a2, R3, phi, sg1, s4, ca1, ca3, sa3, off = self._ik_const
+        o1, o2, o3, o4, o5, o6 = off
+        (r00, r01, r02, x), (r10, r11, r12, y), (r20, r21, r22, z) = T06[0], T06[1], T06[2]
+        px, py, pz = x - d6 * r02, y - d6 * r12, z - d6 * r22
         th1a, rxy = math.atan2(py, px), math.hypot(px, py)
         w = (d1 - pz) * -sg1
-        out: list[tuple[float, ...] | None] = []
+        rem, atan2, cos, sin = math.remainder, math.atan2, math.cos, math.sin
+        out: list[list[float] | None] = []
         for t1, rho in ((th1a, rxy), (th1a + math.pi, -rxy)):
             u = rho - a1
-            c = (u * u + w * w - a2 * a2 - a3 * a3 - d4 * d4) / (2.0 * a2) / R3
+            c = (u * u + w * w - l2) / two_a2 / R3
             if abs(c) > 1.0 + 1e-12:
                 out.extend([None] * 4)
                 continue
             acs = math.acos(max(-1.0, min(1.0, c)))
-            c1, s1 = math.cos(t1), math.sin(t1)
+            c1, s1 = cos(t1), sin(t1)
+            s1ca1, c1ca1 = s1 * ca1, c1 * ca1
+            z0, z1 = s1 * sg1, -c1 * sg1
+            rz0 = z0 * r00 + z1 * r10 + ca1 * r20
+            rz1 = z0 * r01 + z1 * r11 + ca1 * r21
+            rz2 = z0 * r02 + z1 * r12 + ca1 * r22
+            atwu = atan2(w, u)
+            q1 = rem(t1 - o1, TWO_PI)
             for t3 in (-phi + acs, -phi - acs):
-                c3, s3 = math.cos(t3), math.sin(t3)
-                t2 = math.atan2(w, u) - math.atan2(a3 * s3 + d4 * c3, a2 + a3 * c3 - d4 * s3)
-                c23, s23 = math.cos(t2 + t3), math.sin(t2 + t3)
-                x3 = (c1 * c23 - s1 * ca1 * s23, s1 * c23 + c1 * ca1 * s23, sg1 * s23)
-                y3 = (-c1 * s23 - s1 * ca1 * c23, -s1 * s23 + c1 * ca1 * c23, sg1 * c23)
-                z3 = (s1 * sg1, -c1 * sg1, ca1)
-                # R36 = R03^T R; then Rx(-alpha3) @ R36
-                r0, r1, r2 = R
-                m0 = [x3[0] * r0[j] + x3[1] * r1[j] + x3[2] * r2[j] for j in (0, 1, 2)]
-                ry = [y3[0] * r0[j] + y3[1] * r1[j] + y3[2] * r2[j] for j in (0, 1, 2)]
-                rz = [z3[0] * r0[j] + z3[1] * r1[j] + z3[2] * r2[j] for j in (0, 1, 2)]
-                m1 = [ca3 * ry[j] + sa3 * rz[j] for j in (0, 1, 2)]
-                m2 = [-sa3 * ry[j] + ca3 * rz[j] for j in (0, 1, 2)]
-                sb, cb = math.hypot(m0[2], m1[2]), m2[2]
+                c3, s3 = cos(t3), sin(t3)
+                t2 = atwu - atan2(a3 * s3 + d4 * c3, a2 + a3 * c3 - d4 * s3)
+                c23, s23 = cos(t2 + t3), sin(t2 + t3)
+                x0, x1, x2 = c1 * c23 - s1ca1 * s23, s1 * c23 + c1ca1 * s23, sg1 * s23
+                y0, y1, y2 = -c1 * s23 - s1ca1 * c23, -s1 * s23 + c1ca1 * c23, sg1 * c23
+                m00, m02 = x0 * r00 + x1 * r10 + x2 * r20, x0 * r02 + x1 * r12 + x2 * r22
+                ry0 = y0 * r00 + y1 * r10 + y2 * r20
+                ry1 = y0 * r01 + y1 * r11 + y2 * r21
+                ry2 = y0 * r02 + y1 * r12 + y2 * r22
+                m10, m12 = ca3 * ry0 + sa3 * rz0, ca3 * ry2 + sa3 * rz2
+                m20, m21, m22 = -sa3 * ry0 + ca3 * rz0, -sa3 * ry1 + ca3 * rz1, -sa3 * ry2 + ca3 * rz2
+                sb = math.hypot(m02, m12)
+                q2, q3 = rem(t2 - o2, TWO_PI), rem(t3 - o3, TWO_PI)
                 for sig in (1.0, -1.0):
-                    b = math.atan2(sig * sb, cb)
                     if sb < 1e-12:
-                        a, cc = 0.0, math.atan2(m1[0], m0[0])
+                        a, cc = 0.0, atan2(m10, m00)
                     else:
-                        a = math.atan2(sig * m1[2], sig * m0[2])
-                        cc = math.atan2(sig * m2[1], -sig * m2[0])
-                    th = (t1, t2, t3, a, -s4 * b, cc)
-                    out.append(tuple(math.remainder(th[i] - off[i], 2.0 * math.pi) for i in range(6)))
+                        a, cc = atan2(sig * m12, sig * m02), atan2(sig * m21, -sig * m20)
+                    out.append([q1, q2, q3, rem(a - o4, TWO_PI), rem(-s4 * atan2(sig * sb, m22) - o5, TWO_PI),
+                                rem(cc - o6, TWO_PI)])
         return out
 
     def ik(self, T_base_flange: ArrayLike, near: ArrayLike | None = None, margin: float = 0.0,
            apply_limits: bool = True) -> Array:
-        """The valid branch inside the joint limits closest to ``near`` (Eq. 3-21: least Σ|Δq|).
+        """The valid branch inside the joint limits closest to ``near`` (Eq. 3-21: least Σ|Δq|; branches within
+        1e-9 rad of the least count as tied and the lowest branch index wins).
 
         Joints whose range exceeds 2π are unwrapped to the equivalent angle nearest ``near``. On the wrist
         singularity, θ4 is kept at ``near``'s value. ``T_base_flange (..., 4, 4)``, ``near (..., 6)`` (default:
@@ -285,16 +304,39 @@ class SerialRobot:
         T = check_transform(T_base_flange, "T_base_flange")
         batch = T.shape[:-2]
         near = self.home if near is None else as_array(near, "near", (6,))
-        if not batch and near.shape == (6,):
-            rows = self._ik_one(self._T_0_base @ T @ self._T_flange_6)
-            ok = np.array([r is not None for r in rows])
-            Q = np.array([r if r is not None else (0.0,) * 6 for r in rows])
-        else:
-            Q, ok = self.ik_all(T, check=False)
+        if not batch and near.shape == (6,):  # one pose: pure-math twins of ik_all and _select_branch
+            rows = self._ik_one(self._T06_rows(T))
+            return np.array(self._select_one(rows, near.tolist(), margin, apply_limits))
+        Q, ok = self.ik_all(T, check=False)
         return self._select_branch(Q, ok, near, margin, batch, apply_limits)
+
+    def _T06_rows(self, T_base_flange: Array) -> list[list[float]]:
+        """Rows of ``T_0_6 = T_0_base T_base_flange T_flange_6`` (3 x 4 used) for one pose, as Python floats."""
+        if self._shifts_06 is None:
+            return (self._T_0_base @ T_base_flange @ self._T_flange_6).tolist()
+        (ax, ay, az), (bx, by, bz) = self._shifts_06
+        rows = T_base_flange.tolist()
+        for row, a in zip(rows, (ax, ay, az)):
+            row[3] = row[0] * bx + row[1] * by + row[2] * bz + row[3] + a
+        return rows
+
+    def _unreachable(self, idx: tuple[int, ...], exists: bool) -> UnreachableError:
+        """The error for pose ``idx`` (``()`` for one pose): no branch exists, or none inside the limits."""
+        if not exists:
+            return UnreachableError(f"{self.name}: flange pose {idx} is out of reach (wrist centre beyond the arm)",
+                                    reason="out_of_reach", index=idx[0] if idx else None)
+        return UnreachableError(f"{self.name}: flange pose {idx} is reachable only outside the joint limits",
+                                reason="outside_limits", index=idx[0] if idx else None)
 
     def _select_branch(self, Q: Array, ok: Array, near: Array, margin: float, batch: tuple[int, ...],
                        apply_limits: bool = True) -> Array:
+        """The branch rule of :meth:`ik` on ``Q (..., 8, 6)``, ``ok (..., 8)``; :meth:`_select_one` is its
+        one-pose twin (tested equal). Per branch: (1) on the wrist singularity move θ4 to ``near`` and θ6 by
+        the compensating amount; (2) unwrap every joint to the 2π-equivalent nearest ``near``; (3) take the
+        first of the 13 candidates (that vector, then +2π / −2π on joint 1, ..., joint 6) inside the limits
+        (the first when ``apply_limits`` is False); (4) return the existing branch with a candidate of least
+        Σ|q − near|, the lowest index among those within ``_TIE`` of the least (so rounding never decides).
+        """
         nq = np.broadcast_to(near, batch + (6,))[..., None, :]
         # wrist singularity: keep θ4 at near; θ5 = 0 fixes only θ4 + θ6, θ5 = π only θ4 − θ6
         th5 = Q[..., 4] + self.params.theta_offset[4]
@@ -307,29 +349,119 @@ class SerialRobot:
         # unwrap every joint to the 2π-equivalent nearest `near`; where that leaves the limits, try the
         # other equivalent of one joint (candidates: the unwrapped vector and its 12 single-joint shifts)
         Q = nq + wrap_angle(Q - nq)
-        cand = Q[..., None, :] + _SHIFTS
-        Jc = self.controller_from_dh(cand)
-        lo, hi = self.limits.lower + margin, self.limits.upper - margin
-        ins = np.all((Jc >= lo) & (Jc <= hi), axis=-1)
-        if not apply_limits:
-            ins[..., 0] = True
-        first = np.argmax(ins, axis=-1)
-        inside = np.any(ins, axis=-1)
-        Q = np.take_along_axis(cand, first[..., None, None], axis=-2)[..., 0, :]
+        if apply_limits:
+            lo, hi = self.limits.lower + margin, self.limits.upper - margin
+
+            def ins(q: Array) -> Array:
+                J = self.controller_from_dh(q)
+                return np.all((J >= lo) & (J <= hi), axis=-1)
+
+            inside = ins(Q)
+            # only branches outside the box that could still win need the 12 shifted candidates (a shift adds
+            # to Σ|q - near|, so a branch whose unwrapped vector already costs more than the best inside loses)
+            cost0 = np.abs(Q - nq).sum(axis=-1)
+            best_in = np.where(ok & inside, cost0, np.inf).min(axis=-1, keepdims=True)
+            redo = np.nonzero(ok & ~inside & (cost0 <= best_in + _TIE))
+            if len(redo[0]):
+                cand = Q[redo][:, None, :] + _SHIFTS[1:]  # (m, 12, 6)
+                ic = ins(cand)
+                first = np.argmax(ic, axis=-1)
+                found = ic[np.arange(len(first)), first]
+                Q[redo] = np.where(found[:, None], cand[np.arange(len(first)), first], Q[redo])
+                inside[redo] = found
+        else:
+            inside = np.ones(ok.shape, dtype=bool)
         good = ok & inside
         cost = np.where(good, np.abs(Q - nq).sum(axis=-1), np.inf)
-        best = np.argmin(cost, axis=-1)
+        best = np.argmax(cost <= cost.min(axis=-1, keepdims=True) + _TIE, axis=-1)
         q = np.take_along_axis(Q, best[..., None, None], axis=-2)[..., 0, :]
         feasible = np.any(good, axis=-1)
         if not np.all(feasible):
             idx = tuple(int(i) for i in np.argwhere(np.atleast_1d(~feasible))[0]) if batch else ()
             okb = np.atleast_2d(ok)[idx] if batch else ok
-            if not np.any(okb):
-                raise UnreachableError(f"{self.name}: flange pose {idx} is out of reach (wrist centre beyond the arm)",
-                                       reason="out_of_reach", index=idx[0] if idx else None)
-            raise UnreachableError(f"{self.name}: flange pose {idx} is reachable only outside the joint limits",
-                                   reason="outside_limits", index=idx[0] if idx else None)
+            raise self._unreachable(idx, bool(np.any(okb)))
         return q
+
+    def _select_one(self, rows: list[list[float] | None], near: list[float], margin: float | ArrayLike,
+                    apply_limits: bool) -> list[float]:
+        """:meth:`_select_branch` for one pose, pure ``math`` (``rows``: the 8 branches, ``None`` = none).
+
+        Same steps (1)-(4); the branches are visited by increasing Σ|q − near| of their unwrapped vector,
+        which bounds the candidate's from below, so the search stops at the first branch that cannot win.
+        """
+        n4 = near[3]
+        off5 = self._ik_const[-1][4]
+        base = []
+        for b, q in enumerate(rows):
+            if q is None:
+                continue
+            th5 = q[4] + off5
+            if abs(math.sin(th5)) < 1e-9:  # (1)
+                q[5] = q[5] + (1.0 if math.cos(th5) > 0 else -1.0) * (q[3] - n4)
+                q[3] = n4
+            cost = 0.0
+            for k in range(6):  # (2), the arithmetic of wrap_angle (which leaves |d| < 3 alone)
+                d = q[k] - near[k]
+                if not -3.0 < d < 3.0:
+                    d -= TWO_PI * math.ceil((d - math.pi) / TWO_PI)
+                q[k] = near[k] + d
+                cost += abs(d)
+            base.append((cost, b, q))
+        if not base:
+            raise self._unreachable((), False)
+        if not apply_limits:
+            return self._lowest_within_tie(base)
+        if isinstance(margin, (int, float)):
+            lo = [v + margin for v in self._lower]
+            hi = [v - margin for v in self._upper]
+        else:
+            m = np.broadcast_to(np.asarray(margin, dtype=float), (6,)).tolist()
+            lo = [v + mk for v, mk in zip(self._lower, m)]
+            hi = [v - mk for v, mk in zip(self._upper, m)]
+        found = []
+        least = math.inf
+        for cost, b, q in sorted(base):
+            if cost > least + _TIE:
+                break  # this branch and every later one cost more than the least found plus the tie band
+            cand = self._first_inside(q, lo, hi)  # (3)
+            if cand is None:
+                continue
+            if cand is not q:
+                cost = sum([abs(cand[k] - near[k]) for k in range(6)])
+            found.append((cost, b, cand))
+            least = min(least, cost)
+        if not found:
+            raise self._unreachable((), True)
+        return self._lowest_within_tie(found)
+
+    @staticmethod
+    def _lowest_within_tie(found: list[tuple[float, int, list[float]]]) -> list[float]:
+        """Step (4): of ``(cost, branch, q)``, the lowest branch index with cost within ``_TIE`` of the least."""
+        least = min(f[0] for f in found)
+        return min((b, q) for cost, b, q in found if cost <= least + _TIE)[1]
+
+    def _first_inside(self, q: list[float], lo: list[float], hi: list[float]) -> list[float] | None:
+        """The first of the 13 candidates of ``q`` whose controller joints lie in ``[lo, hi]``, else ``None``."""
+        if self._inside(q, lo, hi):
+            return q
+        for k in range(6):
+            for shift in (TWO_PI, -TWO_PI):
+                c = list(q)
+                c[k] = q[k] + shift
+                if self._inside(c, lo, hi):
+                    return c
+        return None
+
+    def _inside(self, q: list[float], lo: list[float], hi: list[float]) -> bool:
+        """Controller joints ``J = M q + c`` of ``q`` inside ``[lo, hi]`` (``M``'s nonzeros only)."""
+        for (c, terms), low, high in zip(self._ctrl_rows, lo, hi):
+            s = 0.0
+            for k, m in terms:
+                s += m * q[k]
+            s += c
+            if not low <= s <= high:
+                return False
+        return True
 
     # ------------------------------------------------------------------ other models of the same robot
     def pinocchio_model(self) -> "pinocchio.Model":

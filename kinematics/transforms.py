@@ -11,13 +11,15 @@ Conventions:
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .errors import InvalidInputError
 
 Array = NDArray[np.float64]
-_I3 = np.eye(3)
+_SMALL = 16  # 1-D arrays up to this size are checked in pure Python (one joint vector or pose)
 
 __all__ = [
     "as_array", "check_finite", "check_transform", "check_rotation",
@@ -44,21 +46,42 @@ def as_array(x: ArrayLike, name: str, shape_tail: tuple[int, ...] | None = None)
 
 def check_finite(a: Array, name: str) -> None:
     """Raise :class:`InvalidInputError` naming ``name`` and the first bad index if ``a`` has NaN/inf."""
-    if not np.all(np.isfinite(a)):
+    if a.ndim == 1 and a.size <= _SMALL and math.isfinite(sum(a.tolist())):
+        return  # fast path (one joint vector or pose): a finite sum proves every entry finite
+    if not np.isfinite(a).all():
         bad = np.argwhere(~np.isfinite(a))[0]
         raise InvalidInputError(f"{name}: non-finite value {a[tuple(bad)]} at index {tuple(int(i) for i in bad)}")
 
 
+def _is_rotation(rows: list[list[float]], tol: float) -> bool:
+    """Pure-``math`` test of one 3x3 ``rows`` (the first three entries of each row): orthonormal, det = +1."""
+    (a, b, c), (d, e, f), (g, h, i) = rows[0][:3], rows[1][:3], rows[2][:3]
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    # NaN fails every comparison, so a non-finite entry never passes
+    return (abs(a * a + d * d + g * g - 1.0) <= tol and abs(b * b + e * e + h * h - 1.0) <= tol
+            and abs(c * c + f * f + i * i - 1.0) <= tol and abs(a * b + d * e + g * h) <= tol
+            and abs(a * c + d * f + g * i) <= tol and abs(b * c + e * f + h * i) <= tol and abs(det - 1.0) <= tol)
+
+
+def _rotation_residuals(R: Array) -> tuple[Array, Array]:
+    """``max |R^T R - I|`` and ``det R`` for ``R (..., 3, 3)``, entrywise (no per-matrix LAPACK calls)."""
+    c = [[R[..., k, j] for j in range(3)] for k in range(3)]  # c[k][j] = R[..., k, j]
+    err = None
+    for i in range(3):
+        for j in range(i, 3):
+            g = c[0][i] * c[0][j] + c[1][i] * c[1][j] + c[2][i] * c[2][j]
+            r = np.abs(g - 1.0) if i == j else np.abs(g)
+            err = r if err is None else np.maximum(err, r)
+    (a, b, cc), (d, e, f), (g, h, i) = c
+    det = a * (e * i - f * h) - b * (d * i - f * g) + cc * (d * h - e * g)
+    return err, det
+
+
 def check_rotation(R: Array, name: str, tol: float = 1e-6) -> None:
     """Raise if ``R (..., 3, 3)`` is not a proper rotation (orthonormal, det = +1) within ``tol``."""
-    if R.shape == (3, 3):  # fast path (single pose, online use)
-        (a, b, c), (d, e, f), (g, h, i) = R.tolist()
-        det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
-        err = float(np.abs(R.T @ R - _I3).max())
-        if err <= tol and abs(det - 1.0) <= tol:
-            return
-    err = np.abs(np.swapaxes(R, -1, -2) @ R - np.eye(3)).max(axis=(-1, -2))
-    det = np.linalg.det(R)
+    if R.shape == (3, 3) and _is_rotation(R.tolist(), tol):
+        return  # fast path (single pose, online use)
+    err, det = _rotation_residuals(R)
     bad = (err > tol) | (np.abs(det - 1.0) > tol)
     if np.any(bad):
         idx = tuple(int(i) for i in np.argwhere(np.atleast_1d(bad))[0]) if np.ndim(bad) else ()
@@ -71,6 +94,12 @@ def check_rotation(R: Array, name: str, tol: float = 1e-6) -> None:
 
 def check_transform(T: ArrayLike, name: str = "T", tol: float = 1e-6) -> Array:
     """Validate a homogeneous transform ``(..., 4, 4)``: shape, finiteness, rotation, last row."""
+    if type(T) is np.ndarray and T.shape == (4, 4) and T.dtype == np.float64:  # fast path (one pose, online use)
+        rows = T.tolist()
+        r3 = rows[3]
+        if (math.isfinite(rows[0][3] + rows[1][3] + rows[2][3]) and abs(r3[0]) <= tol and abs(r3[1]) <= tol
+                and abs(r3[2]) <= tol and abs(r3[3] - 1.0) <= tol and _is_rotation(rows, tol)):
+            return T
     T = as_array(T, name, (4, 4))
     if np.any(np.abs(T[..., 3, :] - np.array([0.0, 0.0, 0.0, 1.0])) > tol):
         raise InvalidInputError(f"{name}: last row must be [0, 0, 0, 1]")

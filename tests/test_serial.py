@@ -143,3 +143,140 @@ def test_ik_errors_are_typed_and_say_why():
         robot.fk(np.zeros(5))
     with pytest.raises(InvalidInputError, match="non-finite"):
         robot.fk([0, 0, np.nan, 0, 0, 0])
+
+
+def _outcome(fn, *args, **kwargs):
+    """The result of ``fn(*args, **kwargs)`` or the reason of the UnreachableError it raises."""
+    try:
+        return fn(*args, **kwargs)
+    except UnreachableError as e:
+        return e.reason
+
+
+@pytest.mark.parametrize("robot", ROBOTS, ids=IDS)
+def test_single_pose_ik_chooses_exactly_as_the_batched_rule_on_hard_cases(robot):
+    # the one-pose path (_ik_one + _select_one, pure math) against the numpy path (batch of one pose):
+    # wrist-singular poses, theta4 = 0 (branch joints at ±π), unreachable poses, far-away `near` (unwrapping
+    # and 2π shifts), margins as a float and per joint, and apply_limits off
+    rng = np.random.default_rng(8)
+    n = 900
+    q = robot.random_q(n, rng)
+    q[::7, 4] = 0.0
+    q[::13, 3] = 0.0
+    T = robot.fk(q)
+    T[::11, 0, 3] += rng.uniform(0.0, 3.0, size=T[::11, 0, 3].shape)
+    near = robot.random_q(n, rng) + rng.uniform(-1, 1, (n, 6)) * np.pi * rng.integers(0, 3, (n, 1))
+    near[n // 2:] = q[n // 2:] + 0.3 * rng.normal(size=(n - n // 2, 6))
+    margins = [0.0, np.deg2rad(5.0), np.deg2rad([1.0, 2, 3, 40, 5, 60])]
+    seen, unwrapped = set(), 0
+    for i in range(n):
+        margin, limits = margins[i % 3], i % 5 != 0
+        one = _outcome(robot.ik, T[i], near=near[i], margin=margin, apply_limits=limits)
+        batched = _outcome(robot.ik, T[i:i + 1], near=near[i:i + 1], margin=margin, apply_limits=limits)
+        if isinstance(one, str) or isinstance(batched, str):
+            assert one == batched, i
+            seen.add(one)
+            continue
+        seen.add("ok")
+        np.testing.assert_allclose(one, batched[0], atol=1e-10, err_msg=f"pose {i}")
+        np.testing.assert_allclose(robot.fk(one), T[i], atol=1e-9)
+        if limits:
+            assert robot.within_limits(one, margin)
+        unwrapped += bool(np.any(np.abs(one) > np.pi))
+    assert seen == {"ok", "out_of_reach", "outside_limits"}
+    assert unwrapped > 0
+
+
+@pytest.mark.parametrize("robot", ROBOTS, ids=IDS)
+def test_ik_all_keeps_any_batch_shape_across_blocks(robot):
+    rng = np.random.default_rng(9)
+    T = robot.fk(robot.random_q(2 * 1024 + 6, rng))  # more than one block, the last one partial
+    Q, ok = robot.ik_all(T)
+    Qn, okn = robot.ik_all(T.reshape(2, 1027, 4, 4))
+    np.testing.assert_array_equal(Qn.reshape(Q.shape), Q)
+    np.testing.assert_array_equal(okn.reshape(ok.shape), ok)
+    for i in (0, 1023, 1024, 2053):
+        Qi, oki = robot.ik_all(T[i])
+        assert Qi.shape == (8, 6) and oki.shape == (8,)
+        np.testing.assert_allclose(Qi, Q[i], atol=1e-12)
+        np.testing.assert_array_equal(oki, ok[i])
+    Q0, ok0 = robot.ik_all(T[:0])
+    assert Q0.shape == (0, 8, 6) and ok0.shape == (0, 8)
+
+
+@pytest.mark.parametrize("robot", ROBOTS, ids=IDS)
+def test_fk_frames_jacobian_of_one_q_equal_the_batched_rows(robot):
+    rng = np.random.default_rng(10)
+    q = robot.random_q(60, rng).reshape(3, 20, 6)
+    for f in (robot.fk, robot.frames, robot.jacobian):
+        batched = f(q)
+        for i, j in [(0, 0), (1, 7), (2, 19)]:
+            np.testing.assert_allclose(f(q[i, j]), batched[i, j], rtol=0, atol=1e-12)
+
+
+def test_single_and_batched_pose_validation_agree_near_the_tolerance():
+    # the single-pose validator (pure math) and the batched one accept and reject the same matrices
+    robot = fanuc_m20ia()
+    T = robot.fk(robot.home + 0.3)
+    cases = []
+    for eps in (0.4e-6, 0.9e-6, 1.1e-6, 3e-6):
+        scaled = T.copy()
+        scaled[:3, :3] *= 1.0 + eps  # |R^T R - I| = 2 eps
+        skew = T.copy()
+        skew[:3, 0] += eps * T[:3, 1]  # |x . y| = eps
+        row = T.copy()
+        row[3, 2] = eps
+        cases += [scaled, skew, row]
+    for bad_value in (np.nan, np.inf):
+        for k in [(0, 3), (1, 1), (3, 3)]:
+            bad = T.copy()
+            bad[k] = bad_value
+            cases.append(bad)
+    rejected = 0
+    for case in cases:
+        try:
+            robot.ik(case)
+            one = "accepted"
+        except InvalidInputError as e:
+            one = str(e).split(":")[1].split()[0]
+        try:
+            robot.ik(case[None])
+            batched = "accepted"
+        except InvalidInputError as e:
+            batched = str(e).split(":")[1].split()[0]
+        assert one == batched
+        rejected += one != "accepted"
+    assert 0 < rejected < len(cases)
+
+
+def test_ik_tie_between_branches_is_broken_alike_single_and_batched():
+    # a wrist-singular pose whose branches 1 (after a 2π shift of θ3) and 2 lie at the same Σ|q - near| up to
+    # rounding (5e-15 apart): the two paths once chose differently; ties now go to the lower branch index
+    robot = fanuc_m20ia()
+    q = np.array([-0.3795174908614176, -2.606249545752229, -1.3130327201041374, 2.375594801323434, 0.0,
+                  -3.3821594552209397])
+    near = np.array([1.819816770199865, -1.535204485131715, -3.3647442702497385, -2.6041677918737602,
+                     1.3454717317096798, -2.24873102233603])
+    T = robot.fk(q)
+    one, batched = robot.ik(T, near=near), robot.ik(T[None], near=near[None])[0]
+    np.testing.assert_allclose(one, batched, atol=1e-10)
+    np.testing.assert_allclose(robot.fk(one), T, atol=1e-9)
+    Q, _ = robot.ik_all(T)
+    dist = np.abs(wrap_angle(Q - one)).max(axis=1)
+    assert np.argmin(dist) == 1 and dist[1] < 1e-9  # the lower of the two tied branches
+
+
+@pytest.mark.parametrize("robot", ROBOTS, ids=IDS)
+def test_scalar_ik_twin_equals_ik_all_branch_by_branch(robot):
+    rng = np.random.default_rng(11)
+    q = robot.random_q(400, rng)
+    q[::5, 4] = 0.0  # wrist singular
+    T = robot.fk(q)
+    T[::4, 2, 3] += 2.0  # out of reach
+    Q, ok = robot.ik_all(T)
+    for i in range(len(T)):
+        rows = robot._ik_one(robot._T06_rows(T[i]))
+        assert [r is not None for r in rows] == ok[i].tolist()
+        for b in np.flatnonzero(ok[i]):
+            assert np.abs(wrap_angle(np.array(rows[b]) - Q[i, b])).max() < 1e-9
+    assert 0 < ok.any(axis=1).mean() < 1

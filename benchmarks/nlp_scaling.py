@@ -11,18 +11,22 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import sys
 import time
 
 import numpy as np
 
-sys.path.insert(0, os.path.join(os.path.dirname(__file__), "..", "tests"))
+from kinematics import Cell
+from planner.decompose import optimal, rule_based, task_trajectory
+from planner.mandrels import Cylinder
+from planner.paths import constant_angle
+from planner.timing import time_parameterize
 
-from kinematics import Cell  # noqa: E402
-from planner.decompose import optimal, rule_based  # noqa: E402
-from planner.timing import time_parameterize  # noqa: E402
-from test_decompose import helix_task  # noqa: E402
+
+def helix_task(n: int, length: float = 0.5):
+    """A 45° constant-angle course (a helix) on a 50 mm cylinder, ``n`` waypoints over ``length`` [m]."""
+    cyl = Cylinder(radius=0.05, length=0.6)
+    course = constant_angle(cyl, [0.05, 0.0, 0.05], np.deg2rad(45.0), length=length, step=length / (n - 1))
+    return task_trajectory(course)
 
 
 def main() -> None:
@@ -35,7 +39,7 @@ def main() -> None:
     seconds: dict[str, float] = {}
     out: dict[str, float] = {}
     for n in args.sizes:
-        task = helix_task(n=n, L=0.5, z0=0.05)
+        task = helix_task(n)
         ws = rule_based(task, cell)
         times, cpu = [], []
         for _ in range(args.repeat):

@@ -14,9 +14,9 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
+from scipy.interpolate import PchipInterpolator
 
-from kinematics.errors import InvalidInputError
+from kinematics.errors import InvalidInputError, UnreachableError
 from kinematics.transforms import interpolate_T
 
 from .decompose.result import Decomposition, InfeasiblePlanError
@@ -103,15 +103,26 @@ def time_parameterize(decomp: Decomposition, cell, layup_speed: float = 0.05, dt
     t[-1] = min(t[-1], T_total)
     Y = traj(np.minimum(t, T_total))
     s_t = np.maximum.accumulate(np.clip(Y[:, 13], s[0], s[-1]))
-    q = cell.robot.dh_from_controller(Y[:, :6])
-    pose = CubicSpline(s, decomp.pose, axis=0)(s_t)
-    if np.ptp(decomp.pose, axis=0).max() < 1e-12:
-        pose = np.broadcast_to(decomp.pose[0], pose.shape).copy()
+    # platform: shape-preserving interpolation (no overshoot out of the reachable set between waypoints)
+    pose = PchipInterpolator(s, decomp.pose, axis=0)(s_t)
     theta = cell.platform.ik(pose)
     phi = Y[:, 12]
     k = np.clip(np.searchsorted(s, s_t, side="right") - 1, 0, len(s) - 2)
     frac = (s_t - s[k]) / (s[k + 1] - s[k])
     T_task = interpolate_T(decomp.task.T_mandrel_roller[k], decomp.task.T_mandrel_roller[k + 1], frac)
+    # serial robot: exact IK of the interpolated task at every sample, on the branch of toppra's spline,
+    # so the roller pose relative to the mandrel equals the (interpolated) plan at every 8 ms sample
+    q_spline = cell.robot.dh_from_controller(Y[:, :6])
+    T_flange = cell.flange_target(T_task, pose, phi)
+    try:
+        q = cell.robot.ik(T_flange, near=q_spline, apply_limits=False)
+    except UnreachableError:  # a sample between waypoints out of reach: keep the spline there
+        q = q_spline.copy()
+        for i in range(len(q)):
+            try:
+                q[i] = cell.robot.ik(T_flange[i], near=q_spline[i], apply_limits=False)
+            except UnreachableError:
+                pass
     sd = np.gradient(s_t, opts.dt)
     ds = np.diff(s_t)
     nominal = float(np.sum(ds[(sd[1:] >= 0.99 * opts.layup_speed)]) / max(s[-1] - s[0], 1e-12))

@@ -34,10 +34,15 @@ def test_the_course_is_laid_mostly_at_nominal_speed_and_covers_all_of_it(plan):
     assert 0.25 / 0.05 < tm["duration_s"] < 0.25 / 0.05 + 1.0
 
 
-def test_planned_roller_pose_follows_the_task(plan):
+def test_planned_roller_pose_follows_the_task_at_every_sample(plan):
+    from kinematics.transforms import pose_error
     T = CELL.roller_in_mandrel(plan.q, plan.pose, plan.phi)
-    # between waypoints the joints are splines, the task is interpolated on SE(3): both agree to ~spline error
-    assert np.abs(T[:, :3, 3] - plan.T_mandrel_roller[:, :3, 3]).max() < 2e-5
+    e = pose_error(T, plan.T_mandrel_roller)
+    assert np.abs(e).max() < 1e-9
+    # and the interpolated task lies on the course: samples at waypoint arclengths equal the waypoints
+    task = helix_task(n=150)
+    i = np.searchsorted(plan.s, task.s[75])
+    assert np.linalg.norm(plan.T_mandrel_roller[i, :3, 3] - task.T_mandrel_roller[75, :3, 3]) < 0.06 * 0.008
 
 
 def test_plan_round_trips_through_npz_json(plan, tmp_path):

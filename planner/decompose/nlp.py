@@ -242,7 +242,10 @@ def _solver(problem: NlpProblem, opts: NlpOptions, elastic: bool) -> Any:
              "acceptable_constr_viol_tol": 1e-10, "mu_strategy": "adaptive",
              "linear_solver": "mumps", "sb": "yes", "mu_init": 1e-5 if not elastic else 1e-1,
              "bound_relax_factor": 0.0}
-    solver_opts = {"ipopt": ipopt, "print_time": False, **problem.meta["derivatives"]}
+    # evaluation warnings (NaN where a trial step leaves a platform leg's reach) are expected: IPOPT
+    # cuts the step back
+    solver_opts = {"ipopt": ipopt, "print_time": False, "show_eval_warnings": False,
+                   **problem.meta["derivatives"]}
     nx = problem.nlp["x"].size1()
     if elastic:
         solver_opts["ipopt"]["warm_start_init_point"] = "no"

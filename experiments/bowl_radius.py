@@ -84,7 +84,7 @@ def bowl_courses(bowl: Bowl, width: float = COURSE_WIDTH, n_hoop: int = 36, n_li
 # The NLP keeps the same safe set as the rule-based check (no extra margins), so the three set-ups are
 # compared on one criterion.
 NLP_OPTIONS = NlpOptions(joint_margin=0.0, crank_margin=0.0, wrist_margin=np.deg2rad(3.6),
-                         elbow_margin=np.deg2rad(1.0), shoulder_margin=0.01)
+                         elbow_margin=0.005, shoulder_margin=0.01, min_tangency=0.01)
 
 
 def feasible(cell: Cell, radius: float, mode: str) -> bool:

@@ -10,8 +10,8 @@ Decision variables, per waypoint i (columns of ``X``, 13 x N): 6 serial DH joint
 
     \text{s.t.}\quad T_{mandrel,roller}(x_i) = T^{task}_i \quad (\text{position and rotation residuals}),
     \quad J_{lo} + m_J \le M q_i + c \le J_{hi} - m_J,
-    \quad |\theta(p_i)| \le \theta_{max} - m_\theta,\; D(p_i) \ge D_{min},
-    \quad s_w \theta_{5,i} \ge \Delta_5,\quad s_e f_{elbow}(q_i) \ge \sin\Delta_e,\quad \rho_{wrist}(q_i)^2 \ge \Delta_s^2
+    \quad |\theta(p_i)| \le \theta_{max} - m_\theta,\; \sqrt{D(p_i)}/L \ge t_{min},
+    \quad s_w \theta_{5,i} \ge \Delta_5,\quad s_e f_{elbow}(q_i) \ge \Delta_e,\quad s_s f_{shoulder}(q_i) \ge \Delta_s
 
 Structure: one SX function of a single waypoint (expanded), ``map``-ped over the N waypoints inside an MX
 graph, so IPOPT sees a block-banded problem whose nonzeros grow linearly with N; the constraint Jacobian
@@ -32,8 +32,10 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+from constraints.platform_singularity import tangency_margins_sx
+from constraints.singularity import elbow_sx, shoulder_sx, singularity_factors
 from kinematics.platform_casadi import platform_ik_expressions
-from kinematics.serial_casadi import dh_link_sx, roller_in_mandrel_sx, rot_log_sx
+from kinematics.serial_casadi import roller_in_mandrel_sx, rot_log_sx
 from kinematics.transforms import pose_error
 
 from .result import Decomposition, InfeasiblePlanError, TaskTrajectory
@@ -58,9 +60,10 @@ class NlpOptions:
         joint_margin: margin to every serial joint limit [rad] (default 0.2°, the thesis's trigger).
         crank_margin: margin inside ±0.9948 rad [rad].
         wrist_margin: |θ5| ≥ this [rad] (default 4°, the thesis's wrist trigger).
-        elbow_margin: the forearm at least this far from stretched/folded [rad].
-        shoulder_margin: wrist centre at least this far from axis 1 [m].
-        disc_min: minimum discriminant of every platform leg [m²].
+        elbow_margin: the elbow factor of :func:`constraints.singularity.serial_singularity` (the wrist
+            centre's distance from the stretched/folded arm) at least this [m].
+        shoulder_margin: the wrist centre at least this far from axis 1 [m].
+        min_tangency: every platform leg at least this far from tangency (sqrt(D)/L, dimensionless).
         max_iter, tol: IPOPT settings; ``print_level`` 0..12.
     """
 
@@ -72,9 +75,9 @@ class NlpOptions:
     joint_margin: float = math.radians(0.2)
     crank_margin: float = 0.02
     wrist_margin: float = math.radians(4.0)
-    elbow_margin: float = math.radians(5.0)
+    elbow_margin: float = 0.02
     shoulder_margin: float = 0.05
-    disc_min: float = 1e-6
+    min_tangency: float = 0.05
     max_iter: int = 300
     tol: float = 1e-6
     print_level: int = 0
@@ -82,16 +85,20 @@ class NlpOptions:
 
 CONSTRAINT_NAMES = (["pos_x", "pos_y", "pos_z", "rot_x", "rot_y", "rot_z"]
                     + [f"J{k}" for k in range(1, 7)] + [f"crank{k}" for k in range(1, 7)]
-                    + [f"leg{k}_reach" for k in range(1, 7)] + ["wrist", "elbow", "shoulder"])
+                    + [f"leg{k}_tangency" for k in range(1, 7)] + ["wrist", "elbow", "shoulder"])
 N_EQ = 6
 
 
 def _waypoint_function(cell) -> ca.Function:
-    """SX function of one waypoint: g(x (13), T_task (12: R col-major 9 + p 3), s_w, s_e) -> (27,)."""
+    """SX function of one waypoint: g(x (13), T_task (12: R col-major 9 + p 3), s_w, s_e, s_s) -> (27,).
+
+    Rows: position and rotation residuals (6), controller joints J = M q + c (6), crank angles (6), leg
+    tangency margins (6), wrist / elbow / shoulder margins (3) — the last two groups are the CasADi forms of
+    :mod:`constraints` (one definition of each singularity measure).
+    """
     x = ca.SX.sym("x", 13)
     Pt = ca.SX.sym("Pt", 12)
-    sw = ca.SX.sym("sw")
-    se = ca.SX.sym("se")
+    sides = ca.SX.sym("sides", 3)
     q, pose, phi = x[:6], x[6:12], x[12]
     T = roller_in_mandrel_sx(cell, q, pose, phi)
     Rt = ca.reshape(Pt[:9], 3, 3)
@@ -99,18 +106,12 @@ def _waypoint_function(cell) -> ca.Function:
     rot = rot_log_sx(ca.mtimes(Rt.T, T[:3, :3]))
     p = cell.robot.params
     Jc = ca.mtimes(ca.DM(p.limits.M), q) + ca.DM(p.limits.c)
-    theta, disc = platform_ik_expressions(cell.platform.params, pose)
-    th3 = q[2] + p.theta_offset[2]
-    R3 = math.hypot(p.a[3], p.d[3])
-    f_elbow = (p.a[3] * ca.sin(th3) + p.d[3] * ca.cos(th3)) / R3
-    # wrist centre = origin of frame 4 in the base frame
-    T4 = ca.DM(p.T_base_0)
-    for i in range(4):
-        T4 = ca.mtimes(T4, dh_link_sx(p.alpha[i], p.a[i], p.d[i], q[i] + p.theta_offset[i]))
-    rho2 = T4[0, 3] ** 2 + T4[1, 3] ** 2
-    wrist = sw * (q[4] + p.theta_offset[4])
-    g = ca.vertcat(pos, rot, Jc, theta, disc, wrist, se * f_elbow, rho2)
-    return ca.Function("waypoint", [x, Pt, sw, se], [g]).expand()
+    theta, _ = platform_ik_expressions(cell.platform.params, pose)
+    tangency = tangency_margins_sx(cell.platform, pose, 0.0)
+    t5 = q[4] + p.theta_offset[4]
+    sing = ca.vertcat(sides[0] * t5, sides[1] * elbow_sx(cell.robot, q), sides[2] * shoulder_sx(cell.robot, q))
+    g = ca.vertcat(pos, rot, Jc, theta, tangency, sing)
+    return ca.Function("waypoint", [x, Pt, sides], [g]).expand()
 
 
 @lru_cache(maxsize=8)
@@ -134,14 +135,14 @@ class NlpProblem:
 def _bounds(cell, opts: NlpOptions, n: int) -> tuple[np.ndarray, np.ndarray]:
     lim = cell.robot.limits
     th = cell.platform.params.theta_limit - opts.crank_margin
-    lo = np.r_[np.zeros(6), lim.lower + opts.joint_margin, -th * np.ones(6), opts.disc_min * np.ones(6),
-               opts.wrist_margin, math.sin(opts.elbow_margin), opts.shoulder_margin ** 2]
+    lo = np.r_[np.zeros(6), lim.lower + opts.joint_margin, -th * np.ones(6), opts.min_tangency * np.ones(6),
+               opts.wrist_margin, opts.elbow_margin, opts.shoulder_margin]
     hi = np.r_[np.zeros(6), lim.upper - opts.joint_margin, th * np.ones(6), np.inf * np.ones(6),
                np.inf, np.inf, np.inf]
     return np.tile(lo, n), np.tile(hi, n)
 
 
-def build_nlp(task: TaskTrajectory, cell, opts: NlpOptions, sw: float, se: float,
+def build_nlp(task: TaskTrajectory, cell, opts: NlpOptions, sides: tuple[float, float, float],
               elastic: bool = False) -> NlpProblem:
     """Assemble the NLP for ``task`` (see the module docstring). ``elastic`` adds slacks to every constraint."""
     n = task.n
@@ -149,7 +150,7 @@ def build_nlp(task: TaskTrajectory, cell, opts: NlpOptions, sw: float, se: float
     m = F.size1_out(0)
     X = ca.MX.sym("X", 13, n)
     P = ca.MX.sym("P", 12, n)
-    G = F.map(n, "serial")(X, P, sw, se)          # (m, n)
+    G = F.map(n, "serial")(X, P, ca.DM(list(sides)))          # (m, n)
     ds = np.diff(task.s)
     h = float(np.median(ds)) if n > 1 else 1.0
     S = np.asarray(opts.scale)
@@ -182,9 +183,9 @@ def build_nlp(task: TaskTrajectory, cell, opts: NlpOptions, sw: float, se: float
     # column-major R: reshape of R^T rows == columns of R
     nlp = {"x": x, "f": f, "g": g, "p": ca.vec(P)}
     params = Pt.reshape(-1, order="F")
-    derivatives = {"hess_lag": _lagrangian_hessian(F, nlp, X, P, n, m, sw, se, params)}
+    derivatives = {"hess_lag": _lagrangian_hessian(F, nlp, X, P, n, m, sides, params)}
     if not elastic:
-        derivatives["jac_g"] = _constraint_jacobian(F, nlp, X, P, n, m, sw, se)
+        derivatives["jac_g"] = _constraint_jacobian(F, nlp, X, P, n, m, sides)
     return NlpProblem(n=n, nlp=nlp, lbg=lbg, ubg=ubg, params=params,
                       meta={"m_per_waypoint": m, "elastic": elastic, "derivatives": derivatives})
 
@@ -199,7 +200,7 @@ def _block_diagonal(block: ca.Sparsity, n: int) -> ca.Sparsity:
     return ca.diagcat(*([ca.DM(block, 1.0)] * n)).sparsity()
 
 
-def _lagrangian_hessian(F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m: int, sw: float, se: float,
+def _lagrangian_hessian(F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m: int, sides: tuple,
                         params: np.ndarray) -> ca.Function:
     """Hessian of the Lagrangian (upper triangle, as IPOPT takes it): per-waypoint SX Hessians of the
     constraints, ``map``-ped and laid into one block-diagonal sparsity by their nonzeros, plus the
@@ -210,7 +211,7 @@ def _lagrangian_hessian(F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m
     x = ca.SX.sym("x", 13)
     pt = ca.SX.sym("pt", 12)
     lam = ca.SX.sym("lam", m)
-    Hi = ca.triu(ca.hessian(ca.dot(lam, F(x, pt, sw, se)), x)[0])
+    Hi = ca.triu(ca.hessian(ca.dot(lam, F(x, pt, ca.DM(list(sides)))), x)[0])
     block = Hi.sparsity()
     Hw = ca.Function("Hw", [x, pt, lam], [_nonzeros(Hi)]).expand()
     xv = nlp["x"]
@@ -225,12 +226,12 @@ def _lagrangian_hessian(F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m
                        ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
 
 
-def _constraint_jacobian(F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m: int, sw: float,
-                         se: float) -> ca.Function:
+def _constraint_jacobian(F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m: int,
+                         sides: tuple) -> ca.Function:
     """Constraints and their block-diagonal Jacobian from the mapped per-waypoint SX Jacobian."""
     x = ca.SX.sym("x", 13)
     pt = ca.SX.sym("pt", 12)
-    Ji = ca.jacobian(F(x, pt, sw, se), x)
+    Ji = ca.jacobian(F(x, pt, ca.DM(list(sides))), x)
     Jw = ca.Function("Jw", [x, pt], [_nonzeros(Ji)]).expand()
     Jb = ca.MX(_block_diagonal(Ji.sparsity(), n), ca.vec(Jw.map(n, "serial")(X, P)))
     return ca.Function("nlp_jac_g", [nlp["x"], nlp["p"]], [nlp["g"], Jb], ["x", "p"], ["g", "jac_g_x"])
@@ -266,13 +267,10 @@ def optimal(task: TaskTrajectory, cell, options: NlpOptions | None = None,
     t0 = time.perf_counter()
     ws = warm_start if warm_start is not None else rule_based(task, cell)
     x0 = ws.joints.T.copy()
-    p = cell.robot.params
-    th5 = ws.q[:, 4] + p.theta_offset[4]
-    sw = 1.0 if np.sum(np.sign(th5)) >= 0 else -1.0
-    th3 = ws.q[:, 2] + p.theta_offset[2]
-    fe = p.a[3] * np.sin(th3) + p.d[3] * np.cos(th3)
-    se = 1.0 if np.sum(np.sign(fe)) >= 0 else -1.0
-    problem = build_nlp(task, cell, opts, sw, se)
+    # each singularity margin keeps the side of its factor that most of the warm start is on
+    f = singularity_factors(cell.robot, ws.q)
+    sides = tuple(1.0 if np.sum(np.sign(v)) >= 0 else -1.0 for v in (f.wrist, f.elbow, f.shoulder))
+    problem = build_nlp(task, cell, opts, sides)
     solver, _ = _solver(problem, opts, elastic=False)
     t_build = time.perf_counter() - t0
     sol = solver(x0=x0.reshape(-1, order="F"), lbg=problem.lbg, ubg=problem.ubg, p=problem.params)
@@ -286,7 +284,7 @@ def optimal(task: TaskTrajectory, cell, options: NlpOptions | None = None,
              "solve_time_s": time.perf_counter() - t0 - t_build, "build_time_s": t_build,
              "n_waypoints": task.n, "n_variables": int(problem.nlp["x"].size1()),
              "n_constraints": int(problem.nlp["g"].size1()), "max_constraint_violation": float(viol),
-             "max_pos_err_m": pos_err, "max_rot_err_rad": rot_err, "wrist_side": sw, "elbow_side": se,
+             "max_pos_err_m": pos_err, "max_rot_err_rad": rot_err, "sides": list(sides),
              "objective": float(sol["f"])}
     stats["jacobian_nnz"] = int(problem.meta["derivatives"]["jac_g"].sparsity_out(1).nnz())
     # IPOPT sometimes ends a converged run with a failed final step (dual residual at round-off):
@@ -295,7 +293,7 @@ def optimal(task: TaskTrajectory, cell, options: NlpOptions | None = None,
     ok = (st["success"] or stalled) and viol < 1e-7 and pos_err < 1e-6 and rot_err < 1e-6
     stats["accepted_stalled"] = bool(ok and not st["success"])
     if not ok:
-        violations = _elastic_report(task, cell, opts, sw, se, x0)
+        violations = _elastic_report(task, cell, opts, sides, x0)
         where = ", ".join(f"waypoint {i}: {c} by {v:.3g}" for i, c, v in violations[:5])
         raise InfeasiblePlanError(f"{task.name}: no decomposition satisfies every constraint "
                                   f"(IPOPT: {st['return_status']}); worst: {where}", violations, stats)
@@ -307,15 +305,16 @@ def optimal(task: TaskTrajectory, cell, options: NlpOptions | None = None,
     slack = np.minimum(G - lo, hi - G)
     margins = {"joint_limit": slack[:, 6:12].min(axis=1) + opts.joint_margin,
                "crank": slack[:, 12:18].min(axis=1) + opts.crank_margin,
+               "tangency": G[:, 18:24].min(axis=1),
                "wrist": G[:, 24] - Thresholds().wrist_stop,
-               "elbow": G[:, 25], "shoulder": np.sqrt(np.maximum(G[:, 26], 0.0))}
+               "elbow": G[:, 25], "shoulder": G[:, 26]}
     return Decomposition(task=task, q=q, pose=pose, phi=phi, theta=theta, method="nlp", issues=issues,
                          margins=margins, stats=stats)
 
 
-def _elastic_report(task, cell, opts, sw, se, x0) -> list[tuple[int, str, float]]:
+def _elastic_report(task, cell, opts, sides, x0) -> list[tuple[int, str, float]]:
     """Solve with slacks on every constraint; the (waypoint, constraint, slack) triples, largest first."""
-    problem = build_nlp(task, cell, replace(opts, max_iter=200), sw, se, elastic=True)
+    problem = build_nlp(task, cell, replace(opts, max_iter=200), sides, elastic=True)
     solver, nx = _solver(problem, opts, elastic=True)
     m = problem.meta["m_per_waypoint"]
     n = task.n

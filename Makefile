@@ -21,7 +21,8 @@ demo: $(STAMP)
 	$(VPY) -m planner.cli demo -o out/demo
 
 bench: $(STAMP)
-	for f in benchmarks/bench_*.py; do $(VPY) $$f || exit 1; done
+	for f in benchmarks/bench_*.py benchmarks/nlp_scaling.py benchmarks/online_step.py; do \
+		echo "== $$f"; $(VPY) $$f || exit 1; done
 
 clean:
 	rm -rf out results .pytest_cache

@@ -1,0 +1,103 @@
+"""Benchmark: ``OnlineCorrector.step`` over real closed-loop runs (the experiments' courses).
+
+``python benchmarks/online_step.py [--json] [--cycles 10000]``
+
+Runs the Test One, Test Two and crossing courses (seeds 0, 1, ...) in the simulator, recording every
+measurement the corrector received, until at least ``--cycles`` cycles were collected per policy. Then the
+recorded stream is replayed through a fresh corrector of the same policy — deterministic, so it computes
+exactly the commands of the real run (checked) — and each ``step`` is timed alone, as in the cell
+controller's loop (timed inside the simulator the step also pays for the simulator's cache and BLAS-thread
+traffic between cycles; those in-loop numbers are printed too). Goals: ``QpOffsets`` p50 <= 200 us and p99
+<= 500 us (1/16 of the 8 ms cycle), ``RuleBasedOffsets`` p50 <= 50 us. The thread CPU time of each step is
+printed too: on a shared machine the wall-clock p99 is set by the scheduler (the process waiting for a
+core), the CPU time is the step's own. Last line with ``--json``: ``{"qp": {"p50_us", "p99_us",
+"cpu_p50_us", "cpu_p99_us", "in_sim_p50_us", "in_sim_p99_us"}, "rule": {...}, "cycles"}``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from experiments._courses import JOINT_LIMIT, WRIST_CROSSING, WRIST_DIP, default_course_plan
+from kinematics.cell import Cell
+from planner.online import NoCorrection, QpOffsets, RuleBasedOffsets
+from planner.simulate import simulate
+
+
+def bench(policy_cls, cycles: int) -> dict:
+    """Step times [us] of at least ``cycles`` recorded cycles: replayed alone (``replay``) and as timed
+    inside the simulator (``in_sim``); plus the fallback count and the number of runs."""
+    from planner.online import OnlineCorrector
+
+    cell = Cell.default()
+    specs = [WRIST_DIP, WRIST_CROSSING, JOINT_LIMIT]
+    replay, cpu_t, in_sim, fallbacks, seed = [], [], [], 0, 0
+    while sum(len(t) for t in replay) < cycles:
+        plan = default_course_plan(specs[seed % len(specs)])
+        r = simulate(cell, plan, policy_cls(), seed=seed, record=True)
+        in_sim.append(r.log.step_us[: r.log.length - 1].copy())
+        fallbacks += r.corrector.counts["FALLBACK"]
+        corr = OnlineCorrector(cell, plan, policy_cls())
+        ts = np.empty(len(r.measurements))
+        cs = np.empty(len(r.measurements))
+        poses = np.empty((len(r.measurements), 6))
+        clock, cpu = time.perf_counter, time.thread_time
+        for i, m in enumerate(r.measurements):
+            c0 = cpu()
+            t0 = clock()
+            cmd = corr.step(m)
+            t1 = clock()
+            cs[i] = cpu() - c0
+            ts[i] = t1 - t0
+            poses[i] = cmd.platform_pose
+        if not np.array_equal(poses, r.log.pose_cmd[1: len(poses) + 1]):
+            raise RuntimeError("replay differs from the run: the corrector is not deterministic")
+        replay.append(ts * 1e6)
+        cpu_t.append(cs * 1e6)
+        seed += 1
+    return {"replay": np.concatenate(replay), "cpu": np.concatenate(cpu_t), "in_sim": np.concatenate(in_sim),
+            "fallback_cycles": fallbacks, "runs": seed}
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--json", action="store_true")
+    ap.add_argument("--cycles", type=int, default=10_000)
+    a = ap.parse_args(argv)
+    out = {}
+    n_min = None
+    for name, cls in (("qp", QpOffsets), ("rule", RuleBasedOffsets), ("none", NoCorrection)):
+        t0 = time.time()
+        b = bench(cls, a.cycles)
+        ts, si = b["replay"], b["in_sim"]
+        p50, p90, p99 = np.percentile(ts, [50, 90, 99])
+        s50, s99 = np.percentile(si, [50, 99])
+        c50, c99 = np.percentile(b["cpu"], [50, 99])
+        out[name] = {"p50_us": round(float(p50), 1), "p99_us": round(float(p99), 1),
+                     "cpu_p50_us": round(float(c50), 1), "cpu_p99_us": round(float(c99), 1),
+                     "in_sim_p50_us": round(float(s50), 1), "in_sim_p99_us": round(float(s99), 1)}
+        n_min = len(ts) if n_min is None else min(n_min, len(ts))
+        print(f"{name:5s} cycles={len(ts):6d} wall p50={p50:6.1f} p90={p90:6.1f} p99={p99:7.1f} max={ts.max():8.1f} us"
+              f" | thread CPU p50={c50:6.1f} p99={c99:6.1f} us | in the simulator loop p50={s50:6.1f}"
+              f" p99={s99:7.1f} us | fallback cycles={b['fallback_cycles']} ({time.time() - t0:.0f} s)")
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        load = float("nan")
+    print(f"goals: qp p50 <= 200 us, p99 <= 500 us; rule p50 <= 50 us  (load average {load:.2f}, "
+          f"{os.cpu_count()} cores)")
+    if a.json:
+        print(json.dumps({"qp": out["qp"], "rule": out["rule"], "cycles": int(n_min)}))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,318 @@
+"""Batch planning: many job files, local worker processes or a Dask distributed cluster.
+
+Guarantees:
+- one failing job (an exception, an invalid file, even a worker process that dies) does not stop the others;
+- each job's outputs appear atomically: the job is planned into a staging folder ``<out>/.staging/...``
+  which is renamed to ``<out>/<job name>/`` only when complete (with ``job.json``, the "done" marker,
+  written last);
+- re-running skips a job whose ``<out>/<job name>/job.json`` records the same content hash
+  (:attr:`planner.jobs.Job.content_hash`: the validated job, the files it refers to, the pipeline version);
+- ``<out>/batch.json`` summarises the last run.
+
+With ``scheduler`` (a Dask scheduler address) the jobs run as Dask tasks; workers write their outputs
+directly, so they must see ``out_dir`` (same machine or a shared file system).
+
+This module imports light (no numpy): worker processes set their thread limits before numpy is loaded.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import time
+import traceback
+import uuid
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable, Literal, Sequence
+
+if TYPE_CHECKING:  # pragma: no cover
+    from .jobs import Job
+
+__all__ = ["JobOutcome", "BatchResult", "run_batch", "run_one", "is_done", "DONE_MARKER", "Status"]
+
+DONE_MARKER = "job.json"
+Status = Literal["done", "skipped", "failed", "invalid"]
+PlanFn = Callable[["Job", Path], dict]
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
+                "VECLIB_MAXIMUM_THREADS")
+
+
+@dataclass(frozen=True)
+class JobOutcome:
+    """What happened to one job of a batch.
+
+    Attributes:
+        job: the job's name (its output folder under the batch's ``out_dir``), or the file name when invalid.
+        source: the job file.
+        status: ``done`` (planned now), ``skipped`` (already done with the same content), ``failed``
+            (planning raised or the worker died), ``invalid`` (the job file is malformed).
+        content_hash: the job's content hash (``None`` when invalid).
+        out_dir: the job's output folder (``None`` unless done/skipped).
+        message: the error for failed/invalid jobs, else a short note.
+        seconds: wall time of the planning [s].
+        summary: what the planning function returned (plans, durations, issues ...).
+    """
+
+    job: str
+    source: str
+    status: Status
+    content_hash: str | None = None
+    out_dir: str | None = None
+    message: str = ""
+    seconds: float = 0.0
+    summary: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class BatchResult:
+    """All outcomes of a batch, in the order the jobs were given."""
+
+    outcomes: list[JobOutcome]
+    out_dir: Path
+    seconds: float
+
+    def count(self, status: Status) -> int:
+        """How many jobs ended with ``status``."""
+        return sum(o.status == status for o in self.outcomes)
+
+    @property
+    def ok(self) -> bool:
+        """True when every job is done or skipped."""
+        return all(o.status in ("done", "skipped") for o in self.outcomes)
+
+    @property
+    def exit_code(self) -> int:
+        """0 when every job is done or skipped, 1 when a job failed or was invalid."""
+        return 0 if self.ok else 1
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary."""
+        return {"out_dir": str(self.out_dir), "seconds": self.seconds,
+                "counts": {s: self.count(s) for s in ("done", "skipped", "failed", "invalid")},
+                "jobs": [asdict(o) for o in self.outcomes]}
+
+
+# --------------------------------------------------------------------------------------------- one job
+def is_done(final_dir: Path, content_hash: str) -> bool:
+    """True when ``final_dir`` holds a completed job with this content hash."""
+    marker = Path(final_dir) / DONE_MARKER
+    try:
+        d = json.loads(marker.read_text())
+    except (OSError, ValueError):
+        return False
+    return d.get("status") == "done" and d.get("content_hash") == content_hash
+
+
+def _default_plan_fn(job: "Job", out_dir: Path) -> dict:
+    from .pipeline import run_job
+
+    return run_job(job, out_dir, quiet=True).to_dict()
+
+
+def run_one(job: "Job", out_root: str | Path, plan_fn: PlanFn | None = None) -> JobOutcome:
+    """Plan one job into ``<out_root>/<job.name>/`` atomically (skip when already done); never raises for a
+    planning error (the outcome says ``failed``)."""
+    out_root = Path(out_root)
+    final = out_root / job.name
+    src = str(job.source) if job.source else ""
+    if is_done(final, job.content_hash):
+        return JobOutcome(job.name, src, "skipped", job.content_hash, str(final), "already done (same content hash)")
+    staging = out_root / ".staging"
+    staging.mkdir(parents=True, exist_ok=True)
+    _clean_stage(out_root, job)  # left by a killed run of this job
+    stage = staging / f"{job.name}-{job.content_hash[:12]}-{uuid.uuid4().hex[:8]}"
+    stage.mkdir()
+    t0 = time.perf_counter()
+    try:
+        summary = (plan_fn or _default_plan_fn)(job, stage)
+    except BaseException as exc:  # noqa: BLE001 - a job's failure is an outcome, not a crash of the batch
+        shutil.rmtree(stage, ignore_errors=True)
+        if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+            raise
+        tb = traceback.format_exception_only(type(exc), exc)
+        return JobOutcome(job.name, src, "failed", job.content_hash, None, "".join(tb).strip(),
+                          time.perf_counter() - t0)
+    seconds = time.perf_counter() - t0
+    marker = {"status": "done", "job": job.name, "source": src, "content_hash": job.content_hash,
+              "seconds": seconds, "summary": summary}
+    (stage / DONE_MARKER).write_text(json.dumps(marker, indent=2, default=str))
+    _commit(stage, final, staging)
+    return JobOutcome(job.name, src, "done", job.content_hash, str(final), "", seconds, summary)
+
+
+def _clean_stage(out_root: Path, job: "Job") -> None:
+    """Remove the staging folders of ``job`` (left by a killed run or a dead worker)."""
+    for stale in (out_root / ".staging").glob(f"{job.name}-{job.content_hash[:12]}-*"):
+        shutil.rmtree(stale, ignore_errors=True)
+
+
+def _commit(stage: Path, final: Path, staging: Path) -> None:
+    """Move the completed ``stage`` folder to ``final`` (replacing an older result)."""
+    trash = None
+    if final.exists():
+        trash = staging / f"old-{final.name}-{uuid.uuid4().hex[:8]}"
+        os.replace(final, trash)
+    os.replace(stage, final)
+    if trash is not None:
+        shutil.rmtree(trash, ignore_errors=True)
+
+
+def _init_worker() -> None:
+    for k in _THREAD_VARS:
+        os.environ[k] = "1"
+
+
+def _worker_entry(job: "Job", out_root: str, plan_fn: PlanFn | None) -> JobOutcome:
+    _init_worker()
+    return run_one(job, out_root, plan_fn)
+
+
+# --------------------------------------------------------------------------------------------- the batch
+def _load_all(paths: Sequence[str | Path]) -> tuple[list["Job | None"], list[JobOutcome | None]]:
+    from .jobs import JobFileError, load_job
+
+    jobs: list[Job | None] = []
+    pre: list[JobOutcome | None] = []
+    names: dict[str, str] = {}
+    for p in paths:
+        try:
+            job = load_job(p)
+        except JobFileError as exc:
+            jobs.append(None)
+            pre.append(JobOutcome(Path(p).name, str(p), "invalid", message=str(exc)))
+            continue
+        other = names.get(job.name)
+        if other is not None and other != job.content_hash:
+            jobs.append(None)
+            pre.append(JobOutcome(job.name, str(p), "invalid", job.content_hash,
+                                  message=f"{p}: name '{job.name}' is already used by another job of this batch"))
+            continue
+        names[job.name] = job.content_hash
+        jobs.append(job)
+        pre.append(None)
+    return jobs, pre
+
+
+def run_batch(job_paths: Sequence[str | Path], out_dir: str | Path, *, workers: int | None = None,
+              scheduler: str | None = None, plan_fn: PlanFn | None = None,
+              on_outcome: Callable[[JobOutcome], None] | None = None) -> BatchResult:
+    """Plan every job of ``job_paths`` into ``out_dir/<job name>/``.
+
+    ``workers``: local worker processes (default: min(#jobs, #cores)); 0 runs in this process.
+    ``scheduler``: a Dask scheduler address (``tcp://host:port``) — the jobs then run on that cluster.
+    ``plan_fn(job, stage_dir) -> summary dict`` plans one job (default: :func:`planner.pipeline.run_job`);
+    it must be importable by the workers (a module-level function). ``on_outcome`` is called as each
+    job ends (progress). Returns the outcomes in the given order; also writes ``out_dir/batch.json``.
+    """
+    t0 = time.perf_counter()
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    jobs, outcomes = _load_all(job_paths)
+    for o in outcomes:
+        if o is not None and on_outcome:
+            on_outcome(o)
+    todo: list[int] = []
+    for i, job in enumerate(jobs):
+        if job is None:
+            continue
+        if is_done(out / job.name, job.content_hash):
+            outcomes[i] = JobOutcome(job.name, str(job.source or ""), "skipped", job.content_hash,
+                                     str(out / job.name), "already done (same content hash)")
+            if on_outcome:
+                on_outcome(outcomes[i])
+        elif any(jobs[k] is not None and jobs[k].name == job.name for k in todo):
+            outcomes[i] = JobOutcome(job.name, str(job.source or ""), "skipped", job.content_hash,
+                                     str(out / job.name), "duplicate of an earlier job in this batch")
+            if on_outcome:
+                on_outcome(outcomes[i])
+        else:
+            todo.append(i)
+
+    def finish(i: int, o: JobOutcome) -> None:
+        outcomes[i] = o
+        if on_outcome:
+            on_outcome(o)
+
+    if todo:
+        if scheduler:
+            _run_dask(scheduler, [(i, jobs[i]) for i in todo], out, plan_fn, finish)
+        elif workers == 0:
+            for i in todo:
+                finish(i, run_one(jobs[i], out, plan_fn))
+        else:
+            n = max(1, min(workers or (os.cpu_count() or 1), len(todo)))
+            _run_local(n, [(i, jobs[i]) for i in todo], out, plan_fn, finish)
+    result = BatchResult([o for o in outcomes if o is not None], out, time.perf_counter() - t0)
+    tmp = out / f".batch.json.{uuid.uuid4().hex[:8]}"
+    tmp.write_text(json.dumps(result.to_dict(), indent=2, default=str))
+    os.replace(tmp, out / "batch.json")
+    staging = out / ".staging"
+    if staging.is_dir() and not any(staging.iterdir()):
+        staging.rmdir()
+    return result
+
+
+def _run_local(n: int, items: list[tuple[int, "Job"]], out: Path, plan_fn: PlanFn | None,
+               finish: Callable[[int, JobOutcome], None]) -> None:
+    """Local worker processes (spawned: safe with threads; thread pools limited to 1 per worker).
+
+    If a worker process dies (killed, segfault, out of memory) the pool breaks and every job not yet
+    finished is retried alone in a fresh one-worker pool; a job whose worker dies there has failed.
+    """
+    broken = _pool_round(n, items, out, plan_fn, finish)
+    for i, job in broken:
+        again = _pool_round(1, [(i, job)], out, plan_fn, finish)
+        if again:
+            _clean_stage(out, job)
+            finish(i, JobOutcome(job.name, str(job.source or ""), "failed", job.content_hash,
+                                 message="the worker process died while planning this job"))
+
+
+def _pool_round(n: int, items: list[tuple[int, "Job"]], out: Path, plan_fn: PlanFn | None,
+                finish: Callable[[int, JobOutcome], None]) -> list[tuple[int, "Job"]]:
+    """Run ``items`` on a pool of ``n`` processes; returns the jobs lost to a broken pool."""
+    import multiprocessing as mp
+
+    lost: list[tuple[int, Job]] = []
+    pool = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=_init_worker)
+    try:
+        futs: dict[Future, tuple[int, Job]] = {pool.submit(_worker_entry, job, str(out), plan_fn): (i, job)
+                                               for i, job in items}
+        remaining = set(futs)
+        while remaining:
+            done, remaining = wait(remaining, return_when=FIRST_COMPLETED)
+            for f in done:
+                i, job = futs[f]
+                try:
+                    finish(i, f.result())
+                except BrokenProcessPool:
+                    lost.append((i, job))
+                except Exception as exc:  # noqa: BLE001 - e.g. an unpicklable result
+                    finish(i, JobOutcome(job.name, str(job.source or ""), "failed", job.content_hash,
+                                         message=f"{type(exc).__name__}: {exc}"))
+    finally:
+        pool.shutdown(wait=True, cancel_futures=True)
+    return sorted(lost, key=lambda x: x[0])
+
+
+def _run_dask(address: str, items: list[tuple[int, "Job"]], out: Path, plan_fn: PlanFn | None,
+              finish: Callable[[int, JobOutcome], None]) -> None:
+    """The jobs as tasks on the Dask cluster at ``address``."""
+    try:
+        from distributed import Client, as_completed
+    except ImportError as exc:  # pragma: no cover - dask is an optional extra
+        raise RuntimeError("--scheduler needs dask.distributed (pip install 'coafp[dask]')") from exc
+    with Client(address, timeout=30) as client:
+        futs = {client.submit(_worker_entry, job, str(out), plan_fn, key=f"coafp-{job.name}-{job.content_hash[:12]}",
+                              pure=False, retries=1): (i, job) for i, job in items}
+        for f in as_completed(futs):
+            i, job = futs[f]
+            try:
+                finish(i, f.result())
+            except Exception as exc:  # noqa: BLE001 - a lost worker, a cancelled task...
+                finish(i, JobOutcome(job.name, str(job.source or ""), "failed", job.content_hash,
+                                     message=f"{type(exc).__name__}: {exc}"))

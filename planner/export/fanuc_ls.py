@@ -1,0 +1,141 @@
+"""Fanuc TP program (``.LS`` text) of a plan's robot motion: joint-position points with speeds.
+
+The robot's 8 ms trajectory is decimated to one point every ``point_period`` seconds (and the last sample);
+each point is a ``J P[i] <v>% CNT100`` move (``FINE`` at the first and last point) in the controller's
+joint convention, degrees (:meth:`kinematics.serial.SerialRobot.controller_from_dh`). The speed of each
+move is the smallest joint-speed percentage that covers the plan's timing: ``v = ceil(100 · max_j
+|ΔJ_j| / (Δt · v_max,j))``, clipped to 1 … 100 (a comment flags any clipped move). Only the robot (motion
+group 1) is in the program: the platform and the spindle have their own controllers (see the CSV export).
+"""
+
+from __future__ import annotations
+
+
+import re
+from dataclasses import dataclass
+from datetime import datetime, timezone
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from kinematics.errors import InvalidInputError
+
+from ..plan import Plan
+from ._atomic import atomic_write_text
+
+if TYPE_CHECKING:  # pragma: no cover
+    from kinematics.cell import Cell
+
+__all__ = ["LsProgram", "ls_program", "write_ls", "program_name"]
+
+
+@dataclass(frozen=True, eq=False)
+class LsProgram:
+    """A generated TP program.
+
+    Attributes:
+        name: the program name (``/PROG``).
+        text: the ``.LS`` text.
+        t: ``(P,)`` [s] plan times of the points.
+        J_deg: ``(P, 6)`` [deg] controller joints of the points (as written, rounded to 0.001 deg).
+        speed_pct: ``(P,)`` joint speed [%] of the move to each point (the first point: 100 %, its approach).
+        clipped: number of moves whose speed needed more than 100 %.
+    """
+
+    name: str
+    text: str
+    t: np.ndarray
+    J_deg: np.ndarray
+    speed_pct: np.ndarray
+    clipped: int
+
+
+def program_name(name: str) -> str:
+    """A valid TP program name: upper-case letters, digits and ``_``, starting with a letter, at most 36 chars."""
+    s = re.sub(r"[^A-Z0-9_]", "_", name.upper())
+    if not s or not s[0].isalpha():
+        s = "P" + s
+    return s[:36]
+
+
+def _decimate(t: np.ndarray, period: float) -> np.ndarray:
+    """Sample indices about every ``period`` seconds, always with the first and the last."""
+    if len(t) == 1:
+        return np.array([0])
+    marks = np.arange(t[0], t[-1], period)
+    idx = np.unique(np.searchsorted(t, marks - 1e-9))
+    if idx[-1] != len(t) - 1:
+        idx = np.append(idx, len(t) - 1)
+    return idx
+
+
+def ls_program(plan: Plan, cell: "Cell", name: str = "COAFP", point_period: float = 0.1, uframe: int = 0,
+               utool: int = 1, comment: str = "coafp plan") -> LsProgram:
+    """Build the TP program of ``plan``'s robot motion (see the module doc for the format)."""
+    if not point_period > 0:
+        raise InvalidInputError(f"point_period must be > 0 [s], got {point_period!r}")
+    if not (0 <= uframe <= 9 and 0 <= utool <= 10):
+        raise InvalidInputError(f"uframe must be 0..9 and utool 0..10, got {uframe}, {utool}")
+    prog = program_name(name)
+    idx = _decimate(plan.t, point_period)
+    t = plan.t[idx]
+    J = np.round(np.rad2deg(cell.robot.controller_from_dh(plan.q[idx])), 3)
+    vmax = np.rad2deg(cell.robot.limits.velocity)
+    speed = np.full(len(idx), 100)
+    clipped = 0
+    if len(idx) > 1:
+        need = 100.0 * np.max(np.abs(np.diff(J, axis=0)) / (np.diff(t)[:, None] * vmax), axis=1)
+        clipped = int(np.sum(need > 100.0 + 1e-9))
+        speed[1:] = np.clip(np.ceil(need - 1e-9), 1, 100).astype(int)
+    now = datetime.now(timezone.utc).strftime("%y-%m-%d  TIME %H:%M:%S")
+    n = len(idx)
+    mn = []
+    for i in range(n):
+        term = "FINE" if i in (0, n - 1) else "CNT100"
+        mn.append(f"{i + 1:4d}:J P[{i + 1}] {speed[i]}% {term}    ;")
+    pos = []
+    for i in range(n):
+        j = J[i]
+        pos.append(
+            f"P[{i + 1}]{{\n   GP1:\n\tUF : {uframe}, UT : {utool},\t\n"
+            f"\tJ1= {j[0]:10.3f} deg,\tJ2= {j[1]:10.3f} deg,\tJ3= {j[2]:10.3f} deg,\n"
+            f"\tJ4= {j[3]:10.3f} deg,\tJ5= {j[4]:10.3f} deg,\tJ6= {j[5]:10.3f} deg\n}};")
+    safe_comment = re.sub(r"[^A-Za-z0-9 _.\-]", "_", comment)[:16]
+    head = [
+        f"/PROG  {prog}",
+        "/ATTR",
+        "OWNER\t\t= MNEDITOR;",
+        f'COMMENT\t\t= "{safe_comment}";',
+        "PROG_SIZE\t= 0;",
+        f"CREATE\t\t= DATE {now};",
+        f"MODIFIED\t= DATE {now};",
+        "FILE_NAME\t= ;",
+        "VERSION\t\t= 0;",
+        f"LINE_COUNT\t= {n};",
+        "MEMORY_SIZE\t= 0;",
+        "PROTECT\t\t= READ_WRITE;",
+        "TCD:  STACK_SIZE\t= 0,",
+        "      TASK_PRIORITY\t= 50,",
+        "      TIME_SLICE\t= 0,",
+        "      BUSY_LAMP_OFF\t= 0,",
+        "      ABORT_REQUEST\t= 0,",
+        "      PAUSE_REQUEST\t= 0;",
+        "DEFAULT_GROUP\t= 1,*,*,*,*;",
+        "CONTROL_CODE\t= 00000000 00000000;",
+        "/MN",
+    ]
+    text = "\n".join(head + mn + ["/POS"] + pos + ["/END"]) + "\n"
+    return LsProgram(prog, text, t, J, speed, clipped)
+
+
+def write_ls(plan: Plan, cell: "Cell", path: str | Path, name: str | None = None, point_period: float = 0.1,
+             uframe: int = 0, utool: int = 1) -> LsProgram:
+    """Write the TP program to ``path`` (atomically); the program name defaults to the file's stem."""
+    path = Path(path)
+    prog = ls_program(plan, cell, name or path.stem, point_period, uframe, utool,
+                      comment=str(plan.meta.get("course", "coafp plan")))
+    atomic_write_text(path, prog.text)
+    return prog
+
+

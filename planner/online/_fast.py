@@ -1,0 +1,91 @@
+"""Scalar (``math``) twins of a few :mod:`kinematics.transforms` functions for the 8 ms loop.
+
+Same formulas and conventions (tested equal to the batched versions); they exist only because numpy's
+per-call overhead dominates for single 3x3/4x4 objects.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+Array = np.ndarray
+
+__all__ = ["T_from_pose_into", "all_finite", "euler_zyx", "pose_error_into", "rot_exp_into", "rot_log"]
+
+
+def all_finite(a) -> bool:
+    """True if every element of the small 1-D array ``a`` is finite (no NaN/inf): the sum of finite
+    floats is finite unless it overflows, which the element check then settles."""
+    lst = a.tolist()
+    if math.isfinite(sum(lst)):
+        return True
+    return all(math.isfinite(v) for v in lst)
+
+
+def rot_exp_into(w0: float, w1: float, w2: float, out: Array) -> Array:
+    """Rodrigues: the rotation of the rotation vector (w0, w1, w2) [rad] into ``out (3, 3)``."""
+    th2 = w0 * w0 + w1 * w1 + w2 * w2
+    if th2 < 1e-16:
+        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        th = math.sqrt(th2)
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    out[0, 0] = 1.0 - b * (w1 * w1 + w2 * w2)
+    out[0, 1] = -a * w2 + b * w0 * w1
+    out[0, 2] = a * w1 + b * w0 * w2
+    out[1, 0] = a * w2 + b * w0 * w1
+    out[1, 1] = 1.0 - b * (w0 * w0 + w2 * w2)
+    out[1, 2] = -a * w0 + b * w1 * w2
+    out[2, 0] = -a * w1 + b * w0 * w2
+    out[2, 1] = a * w0 + b * w1 * w2
+    out[2, 2] = 1.0 - b * (w0 * w0 + w1 * w1)
+    return out
+
+
+def T_from_pose_into(pose: Array, out: Array) -> Array:
+    """Pose vector ``(6,)`` -> ``out (4, 4)`` (R = Rz(a) Ry(b) Rx(g), Eq. 5-3); returns ``out``."""
+    x, y, z, a, b, g = pose.tolist()
+    ca, sa, cb, sb, cg, sg = math.cos(a), math.sin(a), math.cos(b), math.sin(b), math.cos(g), math.sin(g)
+    out[0, 0] = ca * cb
+    out[0, 1] = ca * sb * sg - sa * cg
+    out[0, 2] = ca * sb * cg + sa * sg
+    out[1, 0] = sa * cb
+    out[1, 1] = sa * sb * sg + ca * cg
+    out[1, 2] = sa * sb * cg - ca * sg
+    out[2, 0] = -sb
+    out[2, 1] = cb * sg
+    out[2, 2] = cb * cg
+    out[0, 3] = x
+    out[1, 3] = y
+    out[2, 3] = z
+    out[3, 0] = out[3, 1] = out[3, 2] = 0.0
+    out[3, 3] = 1.0
+    return out
+
+
+def euler_zyx(R: Array) -> tuple[float, float, float]:
+    """(alpha, beta, gamma) of ``R (3, 3)`` (away from gimbal lock; as :func:`euler_zyx_from_matrix`)."""
+    r = R.tolist()
+    sb = max(-1.0, min(1.0, -r[2][0]))
+    cb = math.hypot(r[2][1], r[2][2])
+    return math.atan2(r[1][0], r[0][0]), math.atan2(sb, cb), math.atan2(r[2][1], r[2][2])
+
+
+def rot_log(R: Array) -> tuple[float, float, float]:
+    """Rotation vector of ``R (3, 3)`` [rad] (angle < pi - 1e-3; as :func:`so3_log` there)."""
+    r = R.tolist()
+    v0, v1, v2 = r[2][1] - r[1][2], r[0][2] - r[2][0], r[1][0] - r[0][1]
+    s = 0.5 * math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    c = max(-1.0, min(1.0, 0.5 * (r[0][0] + r[1][1] + r[2][2] - 1.0)))
+    th = math.atan2(s, c)
+    f = 0.5 + th * th / 12.0 if th < 1e-6 else th / (2.0 * math.sin(th))
+    return f * v0, f * v1, f * v2
+
+
+def pose_error_into(T: Array, T_target: Array, out: Array) -> Array:
+    """``out (6,)`` = ``[p_target - p; log(R_target R^T)]`` (:func:`kinematics.transforms.pose_error`)."""
+    out[:3] = T_target[:3, 3] - T[:3, 3]
+    out[3:] = rot_log(T_target[:3, :3] @ T[:3, :3].T)
+    return out

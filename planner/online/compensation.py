@@ -1,0 +1,206 @@
+"""The compensation pose (thesis §6.6, Eq. 6-40 … 6-48) and the platform pose estimate it uses.
+
+Eq. 6-45/6-46 (a constant relation between the two tool frames): the serial robot's desired pose is its
+previous pose carried along by the platform's motion::
+
+    T_b_cs(k) = T_b_po(k) · T_b_p(k-1)^-1 · T_b_s(k-1)
+
+Eq. 6-47/6-48 (a pre-planned relation whose change ``dT = psi(k-1)^-1 psi(k)`` is known): the thesis prints
+``T_b_po dT T_b_p^-1 T_b_s dT``; with ``psi = T_b_p^-1 T_b_s`` the relation ``T_b_cs = T_b_po psi(k)`` holds
+only for ``T_b_po T_b_p^-1 T_b_s dT`` (the first ``dT`` would act in the world frame), which is what
+:func:`compensation_planned` computes (erratum, tested against the relation).
+
+In the corrector the reference ``T_b_p, T_b_s`` is the *plan's* sample (platform at its planned pose, the
+roller on its planned pose), so the correction of the serial path is exactly the platform's deviation from
+its plan; the mandrel frame (platform top · spindle · chuck) stands in for F_t^P so that the spindle
+encoder is honoured too. The platform pose itself comes from :class:`PlatformPoseEstimator`: the
+commanded pose (feed-forward, it is known exactly and has no latency) corrected by a low-pass
+"bias" fitted to the photogrammetry frames (29 Hz, one frame late, noisy, dropouts): the sensor closes the
+loop on what the platform really did, the command supplies the timing.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+from kinematics.errors import InvalidInputError
+from kinematics.transforms import T_from_pose, inv_T
+
+from ._fast import rot_exp_into
+from .policy import PlanData
+
+Array = np.ndarray
+
+__all__ = ["CompensationPose", "PlatformPoseEstimator", "compensation_constant", "compensation_planned"]
+
+
+def compensation_constant(T_b_po: ArrayLike, T_b_p_prev: ArrayLike, T_b_s_prev: ArrayLike) -> Array:
+    """Eq. 6-45/6-46: ``T_b_po · T_b_p_prev^-1 · T_b_s_prev`` ``(..., 4, 4)``.
+
+    ``T_b_po``: platform tool frame with the offset now; ``T_b_p_prev``: platform tool frame before;
+    ``T_b_s_prev``: serial tool frame before; all in the base frame F_b [m].
+    """
+    return np.asarray(T_b_po, float) @ inv_T(T_b_p_prev) @ np.asarray(T_b_s_prev, float)
+
+
+def compensation_planned(T_b_po: ArrayLike, T_b_p_prev: ArrayLike, T_b_s_prev: ArrayLike, dT: ArrayLike) -> Array:
+    """Eq. 6-47/6-48 (erratum fixed, see the module docstring): ``T_b_po T_b_p_prev^-1 T_b_s_prev dT``.
+
+    ``dT (..., 4, 4)`` is the planned change of the relation, ``psi(k-1)^-1 psi(k)``.
+    """
+    return compensation_constant(T_b_po, T_b_p_prev, T_b_s_prev) @ np.asarray(dT, float)
+
+
+class PlatformPoseEstimator:
+    """``T_world_top`` every cycle from the commands (feed-forward) and the sensor frames (bias).
+
+    The command issued at cycle ``k`` is reached at ``k + delay`` (the platform link and servo). The bias
+    ``b = [dp; dw]`` (world frame) maps the modelled pose onto the measured one, ``T = (exp(dw) R, p + dp)``;
+    each frame updates it by ``b += gain (pose_error(T_model(stamp), T_meas) - b)`` unless the innovation
+    exceeds ``gate`` (outliers). Frames whose stamp is older than the command history are ignored.
+
+    Args:
+        T_world_platform: ``(4, 4)`` platform base in the world.
+        dt: cycle [s]; delay: command-to-pose delay [cycles]; history: commands kept [cycles].
+        gain: bias update gain in (0, 1]; gate: ``(position [m], rotation [rad])`` innovation gates.
+    """
+
+    def __init__(self, T_world_platform: ArrayLike, dt: float, *, delay: int = 1, history: int = 64,
+                 gain: float = 0.15, gate: tuple[float, float] = (2e-3, math.radians(0.3))):
+        if not 0.0 < gain <= 1.0:
+            raise InvalidInputError(f"gain: must be in (0, 1], got {gain}")
+        if delay < 0 or history < delay + 8:
+            raise InvalidInputError(f"delay/history: need delay >= 0 and history >= delay + 8, got {delay}, {history}")
+        self.T_wp = np.asarray(T_world_platform, float)
+        self.dt = float(dt)
+        self.delay = int(delay)
+        self.gain = float(gain)
+        self.gate = (float(gate[0]), float(gate[1]))
+        self._hist = np.zeros((int(history), 4, 4))
+        self._hist_k = np.full(int(history), -10**9, dtype=np.int64)
+        self.bias = np.zeros(6)
+        self._Rb = np.eye(3)
+        self._bias_rot = False
+        self.accepted = 0
+        self.rejected = 0
+
+    def reset(self, pose0: ArrayLike, k0: int = 0) -> None:
+        """Forget the history; the platform is at ``pose0 (6,)`` at cycle ``k0``; zero bias."""
+        T = self.T_wp @ T_from_pose(np.asarray(pose0, float))
+        self._hist[:] = T
+        self._hist_k[:] = -10**9
+        for j in range(self.delay + 1):
+            self._record(k0 - j, T)
+        self.bias[:] = 0.0
+        self._Rb[:] = np.eye(3)
+        self._bias_rot = False
+        self.accepted = self.rejected = 0
+
+    def _record(self, k: int, T: Array) -> None:
+        i = k % len(self._hist_k)
+        self._hist[i] = T
+        self._hist_k[i] = k
+
+    def push_command(self, k: int, T_world_top_cmd: Array) -> None:
+        """Record the platform frame commanded at cycle ``k`` (``(4, 4)``, world)."""
+        self._record(k, T_world_top_cmd)
+
+    def push_command_product(self, k: int, T_a: Array, T_b: Array) -> None:
+        """Record ``T_a @ T_b`` as the frame commanded at cycle ``k`` (no temporary)."""
+        i = k % len(self._hist_k)
+        np.matmul(T_a, T_b, out=self._hist[i])
+        self._hist_k[i] = k
+
+    def model(self, k: int) -> Array:
+        """Modelled (bias-free) ``T_world_top`` at cycle ``k``: the command of ``k - delay`` (a view)."""
+        j = k - self.delay
+        i = j % len(self._hist_k)
+        if self._hist_k[i] != j:
+            # older than the history: the oldest kept command
+            i = int(np.argmin(np.where(self._hist_k > -10**9, self._hist_k, 10**18)))
+        return self._hist[i]
+
+    def feed(self, T_meas: Array, stamp: float, k_now: int) -> bool:
+        """Use one sensor frame ``T_meas (4, 4)`` captured at ``stamp`` [s]; False if rejected."""
+        k = round(stamp / self.dt)
+        if k > k_now or k_now - k >= len(self._hist_k) - self.delay - 1 or not np.all(np.isfinite(T_meas)):
+            self.rejected += 1
+            return False
+        Tm = self.model(k)
+        b = self.bias
+        dp = T_meas[:3, 3] - Tm[:3, 3]
+        Rm = Tm[:3, :3]
+        Rs = T_meas[:3, :3]
+        Rd = Rs @ Rm.T
+        v = np.array([Rd[2, 1] - Rd[1, 2], Rd[0, 2] - Rd[2, 0], Rd[1, 0] - Rd[0, 1]])
+        sn = 0.5 * math.sqrt(float(v @ v))
+        cs = 0.5 * (Rd[0, 0] + Rd[1, 1] + Rd[2, 2] - 1.0)
+        ang = math.atan2(sn, max(-1.0, min(1.0, cs)))
+        dw = v * (0.5 if ang < 1e-9 else ang / (2.0 * math.sin(ang)))
+        if math.sqrt(float((dp - b[:3]) @ (dp - b[:3]))) > self.gate[0] or \
+                math.sqrt(float((dw - b[3:]) @ (dw - b[3:]))) > self.gate[1]:
+            self.rejected += 1
+            return False
+        g = self.gain
+        b[:3] += g * (dp - b[:3])
+        b[3:] += g * (dw - b[3:])
+        w0, w1, w2 = b[3:].tolist()
+        rot_exp_into(w0, w1, w2, self._Rb)
+        self._bias_rot = w0 * w0 + w1 * w1 + w2 * w2 > 1e-24      # below 1e-12 rad: no rotation
+        self.accepted += 1
+        return True
+
+    def apply_bias(self, T_model: Array, out: Array) -> Array:
+        """``out (4, 4)`` = the bias applied to ``T_model``; returns ``out``."""
+        b = self.bias
+        if not self._bias_rot:
+            out[:] = T_model
+            out[:3, 3] += b[:3]
+        else:
+            np.matmul(self._Rb, T_model[:3, :3], out=out[:3, :3])
+            np.add(T_model[:3, 3], b[:3], out=out[:3, 3])
+            out[3] = (0.0, 0.0, 0.0, 1.0)
+        return out
+
+    def estimate(self, k: int, out: Array) -> Array:
+        """``T_world_top`` estimated at cycle ``k`` into ``out (4, 4)``; returns ``out``."""
+        return self.apply_bias(self.model(k), out)
+
+
+class CompensationPose:
+    """Eq. 6-45 in the corrector: the serial robot's corrected flange target for a plan sample.
+
+    ``T_world_roller_cmd = T_world_mandrel_est · T_world_mandrel_plan(k)^-1 · T_world_roller_plan(k)``
+    (:func:`compensation_constant` with the plan's sample as reference) = ``T_world_mandrel_est · psi(k)``;
+    the mandrel frame estimate is ``T_world_top_est · Rz(phi_encoder) · T_top_mandrel``.
+    """
+
+    def __init__(self, cell, data: PlanData):
+        self.T_robot_world = inv_T(cell.T_world_robot)
+        self.T_roller_flange = inv_T(cell.T_flange_roller)
+        self.T_top_mandrel = np.asarray(cell.T_top_mandrel, float)
+        self.psi = np.ascontiguousarray(data.plan.T_mandrel_roller)
+        # psi · T_roller_flange, precomputed per sample
+        self._psi_rf = self.psi @ self.T_roller_flange
+        self._Rz = np.eye(4)
+        self._RzT = np.array(self.T_top_mandrel)        # Rz(phi) @ T_top_mandrel, cached for _phi
+        self._phi = 0.0
+        self._A = np.eye(4)
+
+    def flange_target(self, k: int, T_world_top: Array, phi: float) -> Array:
+        """``T_robot_flange (4, 4)`` that keeps the roller at ``psi(k)`` on the mandrel at ``T_world_top``
+        (world) and spindle angle ``phi`` [rad]."""
+        if phi != self._phi:
+            c, s = math.cos(phi), math.sin(phi)
+            Rz = self._Rz
+            Rz[0, 0] = c
+            Rz[0, 1] = -s
+            Rz[1, 0] = s
+            Rz[1, 1] = c
+            np.matmul(Rz, self.T_top_mandrel, out=self._RzT)
+            self._phi = phi
+        A = np.matmul(self.T_robot_world, T_world_top, out=self._A)
+        return (A @ self._RzT) @ self._psi_rf[k]

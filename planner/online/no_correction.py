@@ -1,0 +1,31 @@
+"""The baseline without correction: the platform stays at its planned pose, the serial robot follows the
+plan as it is (no compensation pose) — the thesis's "without the algorithm" runs (Fig. 7.13/7.15, solid)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .policy import CellState, PlanData, PolicyOutput
+
+__all__ = ["NoCorrection"]
+
+
+class NoCorrection:
+    """Platform at the plan's pose; ``compensate`` is False."""
+
+    name = "none"
+    compensate = False
+    tracking = False
+    uses_estimate = False
+
+    def bind(self, cell, data: PlanData, dt: float) -> None:
+        """Keep the plan's platform poses."""
+        self._pose = data.plan.pose
+        self._zero6 = np.zeros(6)
+
+    def reset(self, state: CellState | None) -> None:
+        """Nothing to reset."""
+
+    def decide(self, state: CellState) -> PolicyOutput:
+        """The plan's platform pose of the next sample."""
+        return PolicyOutput(self._pose[state.k_next], self._zero6, "")

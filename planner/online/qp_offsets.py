@@ -1,0 +1,765 @@
+"""Online offsets as one small QP per cycle (OSQP), assembled from task and limit objects (mink style).
+
+Decision variables ``x = [dq (6); dp (6)]``: the increments of the serial DH joints and of the platform
+pose over the next cycle. With the cell linearised at the measured state (encoders ``q``, platform pose
+estimate ``p``, spindle encoder ``phi``)::
+
+    min  sum_tasks ||.||^2
+    s.t. J_q dq + J_p dp = e                      relative pose (Eq. 6-6 with eps -> 0; hard equality)
+         l <= A_limits x <= u                      joint box with margins and rates, wrist / elbow /
+                                                   shoulder margins, crank range and rates, pose rates
+
+where ``e = pose_error(T_mandrel_roller(q, p, phi), psi(k+1))`` minus the spindle's planned step and
+``[J_q J_p]`` the first 12 columns of :meth:`kinematics.cell.Cell.roller_jacobian`, both rotated from the
+mandrel's into the platform base's axes (the same equality, no rotation of the Jacobian blocks needed); the
+serial columns come from pinocchio (the robot's model with a roller frame), tested equal to the cell's.
+
+Tasks (objective): :class:`PlanTrackingTask` (the serial joints follow a reference built once from the
+offline plan, :func:`avoidance_reference`), :class:`PlatformHomeTask` (small excursion, first-order return
+home), :class:`PlatformRateTask` (small, smooth platform rates). Limits (rows): :class:`RelativePoseLimit`
+(the equality), :class:`SerialBoxLimit` (Table 4-1 box with margins, rate limits, and the wrist margin
+``s (J5 + dJ5) >= m`` with ``s`` the branch sign), :class:`ElbowLimit`, :class:`ShoulderLimit`,
+:class:`CrankLimit` (crank range with margin, crank rates and accelerations through ``d theta / d pose``;
+within ±0.9948 rad the platform is free of singularities, §4.3.1, so the range is also its conditioning
+margin), :class:`PlatformBoxLimit` (pose-axis rates and rate changes of the mover; jerk is ruckig's).
+
+The sparsity is fixed: :func:`build_qp` lays out the rows once, OSQP is set up once, and each cycle only
+``q``, ``l``, ``u`` and the values of the state-dependent blocks (``Ax``) are updated, warm-started from the
+previous solution. Settings are fixed (no adaptive rho, no polishing, an iteration budget ``max_iter``) so
+the run time cannot drift and the result is deterministic. A failed solve (infeasible, or not solved within
+the budget, or "solved inaccurate" with a row violated) is reported (``ok=False``) and the policy falls back
+to its last platform rate, decaying; the corrector still shapes and checks that command.
+
+**Reference (set up once).** Where the plan passes a joint's box the reference is the plan softly clamped
+inside it. Where the plan's wrist comes near the J5 = 0 pole the reference goes *around* it: in the plane
+of the wrist's tilt ``P = q5 (cos q4, sin q4)`` the plan's path is pushed out of a disc of radius
+``r_detour`` (radially if it comes back on the same side, sideways if it crosses — then q4 swings by pi and
+q6 the other way, ``q4 + q6`` kept, on the side that keeps J4/J6 inside their limits). A rotation about
+joint 5's axis alone (the thesis's rule) can only shift q5, so it cannot avoid a crossing; the sideways
+detour is made possible by the platform's other rotations, which the equality supplies.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+import scipy.sparse as sp
+
+from kinematics.transforms import inv_T
+
+from ._fast import T_from_pose_into, rot_log
+from .policy import CellState, PlanData, PolicyOutput
+
+Array = np.ndarray
+
+__all__ = [
+    "CrankLimit",
+    "ElbowLimit",
+    "PlanTrackingTask",
+    "PlatformBoxLimit",
+    "PlatformHomeTask",
+    "PlatformRateTask",
+    "QpContext",
+    "QpOffsets",
+    "QpProblem",
+    "QpSettings",
+    "RelativePoseLimit",
+    "SerialBoxLimit",
+    "ShoulderLimit",
+    "avoidance_reference",
+    "build_qp",
+]
+
+NX = 12
+_SCALE = np.r_[np.full(3, 1.0 / 0.005**2), np.full(3, 1.0 / 0.1**2)]   # platform pose: 5 mm ~ 0.1 rad (rotations preferred)
+
+
+@dataclass(frozen=True)
+class QpSettings:
+    """Weights, margins and solver settings of :class:`QpOffsets` (angles [rad], lengths [m]).
+
+    Attributes:
+        joint_margin: hard margin inside the serial box; reference_margin: the reference's soft clamp.
+        wrist_margin: hard ``|J5| >= wrist_margin``; wrist_detour: radius the reference keeps.
+        elbow_margin: hard margin of the elbow index; shoulder_margin: wrist centre from joint 1's axis.
+        crank_margin: inside ±theta_limit.
+        track_gain: fraction of the joints' deviation from the reference corrected per cycle (the serial
+            joints' target step is the reference's own step plus this fraction of the deviation; 1 would
+            be dead-beat, which the loop's delays (servo lag, platform link) turn into an oscillation of
+            the nearly-singular wrist).
+        w_track, w_track_wrist: reference tracking weights (per rad^2); w_home: platform excursion;
+        w_rate: platform rate; w_smooth: platform rate change (serial per rad^2; platform pose per its range, 5 mm ~ 0.1 rad).
+        max_iter, eps, rho, check_termination, time_limit [s]: OSQP settings (fixed; no adaptive rho, no
+            polishing). ``eps`` is on the rates [rad/s, m/s]: 1e-4 m/s is 0.8 um a cycle. The solve budget
+            is ``max_iter`` (deterministic: the same inputs give the same command); ``time_limit`` is a
+            wall-clock guard only (1 s by default) — a tight one would make the output depend on the
+            machine's load.
+    """
+
+    joint_margin: float = math.radians(0.1)
+    reference_margin: float = math.radians(1.5)
+    wrist_margin: float = math.radians(3.8)
+    wrist_detour: float = math.radians(6.0)
+    elbow_margin: float = math.radians(2.0)
+    shoulder_margin: float = 0.05
+    crank_margin: float = 0.03
+    track_gain: float = 0.05
+    w_track: float = 2000.0
+    w_track_wrist: float = 4000.0
+    w_home: float = 0.01
+    w_rate: float = 2.0
+    w_smooth: float = 2.0
+    max_iter: int = 200
+    eps: float = 1e-4
+    rho: float = 1.0
+    check_termination: int = 5
+    time_limit: float = 1.0
+
+
+# ---------------------------------------------------------------------------------------------- context
+@dataclass
+class QpContext:
+    """The linearisation of one cycle (preallocated, filled in place by :meth:`QpOffsets.linearise`).
+
+
+
+
+
+    """
+
+    q: Array = field(default_factory=lambda: np.zeros(6))
+    J: Array = field(default_factory=lambda: np.zeros(6))
+    pose: Array = field(default_factory=lambda: np.zeros(6))
+    pose_cmd: Array = field(default_factory=lambda: np.zeros(6))
+    theta: Array = field(default_factory=lambda: np.zeros(6))
+    e: Array = field(default_factory=lambda: np.zeros(6))
+    Jrel: Array = field(default_factory=lambda: np.zeros((6, NX)))
+    dr: Array = field(default_factory=lambda: np.zeros(6))
+    r: float = 1.0
+    Theta: Array = field(default_factory=lambda: np.zeros((6, 6)))
+    dq_ref: Array = field(default_factory=lambda: np.zeros(6))
+    s5: float = 1.0
+    dp_prev: Array = field(default_factory=lambda: np.zeros(6))
+    dp_prev2: Array = field(default_factory=lambda: np.zeros(6))
+    home: Array = field(default_factory=lambda: np.zeros(6))
+    k_next: int = 0
+
+
+# ---------------------------------------------------------------------------------------------- roles
+class Limit(Protocol):
+    """Rows ``l <= A x <= u``: a fixed pattern (``cols`` per row), values and bounds filled each cycle."""
+
+    name: str
+    n_rows: int
+    cols: list[list[int]]
+    constant: bool
+
+    def values(self, ctx: QpContext) -> Array: ...
+
+    def bounds(self, ctx: QpContext, l: Array, u: Array) -> None: ...
+
+
+class Task(Protocol):
+    """A quadratic cost ``sum_i w_i (x_i - t_i)^2`` with constant weights ``w (12,)`` and targets ``t``."""
+
+    name: str
+
+    def weights(self) -> Array: ...
+
+    def linear(self, ctx: QpContext, out: Array) -> None: ...
+
+
+class RelativePoseLimit:
+    """Eq. 6-6 linearised: ``Jrel x = e`` (6 rows, dense, state-dependent)."""
+
+    name = "relative_pose"
+    n_rows = 6
+    constant = False
+
+    def __init__(self) -> None:
+        self.cols = [list(range(NX)) for _ in range(6)]
+
+    def values(self, ctx: QpContext) -> Array:
+        return ctx.Jrel.reshape(-1)
+
+    def bounds(self, ctx: QpContext, l: Array, u: Array) -> None:
+        l[:] = ctx.e
+        u[:] = ctx.e
+
+
+class SerialBoxLimit:
+    """Controller box with margin, joint rates, and the wrist margin ``s5 J5 >= m`` (rows ``M dq``)."""
+
+    name = "serial_box"
+    n_rows = 6
+    constant = True
+
+    def __init__(self, robot, dt: float, margin: float, wrist_margin: float):
+        lim = robot.limits
+        self.M = lim.M
+        self.cols = [[j for j in range(6) if lim.M[i, j] != 0.0] for i in range(6)]
+        self._vals = np.concatenate([[lim.M[i, j] for j in c] for i, c in enumerate(self.cols)])
+        self.lo = lim.lower + margin
+        self.hi = lim.upper - margin
+        self.rate = lim.velocity * dt
+        self.wrist = wrist_margin
+
+    def values(self, ctx: QpContext) -> Array:
+        return self._vals
+
+    def bounds(self, ctx: QpContext, l: Array, u: Array) -> None:
+        lo = self.lo - ctx.J
+        hi = self.hi - ctx.J
+        if ctx.s5 > 0:
+            lo[4] = max(lo[4], self.wrist - ctx.J[4])
+        else:
+            hi[4] = min(hi[4], -self.wrist - ctx.J[4])
+        np.maximum(lo, -self.rate, out=l)
+        np.minimum(hi, self.rate, out=u)
+        np.minimum(l, u, out=l)          # already beyond a margin: allow moving back at the rate
+
+
+class ElbowLimit:
+    """The elbow index ``q3 + atan2(d4, a3)`` kept ``elbow_margin`` inside its branch's open interval."""
+
+    name = "elbow"
+    n_rows = 1
+    constant = True
+
+    def __init__(self, robot, branch_lo: float, branch_hi: float, margin: float):
+        p = robot.params
+        self.phi = math.atan2(p.d[3], p.a[3]) + p.theta_offset[2]
+        self.lo, self.hi = branch_lo + margin, branch_hi - margin
+        self.cols = [[2]]
+
+    def values(self, ctx: QpContext) -> Array:
+        return np.ones(1)
+
+    def bounds(self, ctx: QpContext, l: Array, u: Array) -> None:
+        a = ctx.q[2] + self.phi
+        l[0] = self.lo - a
+        u[0] = max(self.hi - a, l[0])
+
+
+class ShoulderLimit:
+    """The wrist centre at least ``margin`` from joint 1's axis: ``r + dr . dq >= margin``."""
+
+    name = "shoulder"
+    n_rows = 1
+    constant = False
+
+    def __init__(self, margin: float):
+        self.margin = margin
+        self.cols = [[1, 2]]
+
+    def values(self, ctx: QpContext) -> Array:
+        return ctx.dr[1:3]
+
+    def bounds(self, ctx: QpContext, l: Array, u: Array) -> None:
+        l[0] = min(self.margin - ctx.r, 1e-3)      # inside the margin: move out by at most 1 mm a cycle
+        u[0] = 1e30                                # OSQP's infinity
+
+
+class CrankLimit:
+    """Crank range with margin, crank rates and crank accelerations in one set of 6 rows ``Theta dp``:
+    ``theta + Theta dp`` in range, ``|Theta dp| <= theta_dot dt`` and ``|Theta (dp - dp_prev)| <=
+    theta_ddot dt^2`` (the intersection of the three intervals; the range wins if they are disjoint)."""
+
+    name = "cranks"
+    n_rows = 6
+    constant = False
+
+    def __init__(self, platform, dt: float, margin: float, safety: float = 0.85):
+        P = platform.params
+        self.lim = P.theta_limit - margin
+        self.rate = P.velocity * dt * safety
+        self.acc = P.acceleration * dt * dt * safety
+        self.cols = [list(range(6, 12)) for _ in range(6)]
+        self._t = np.zeros(6)
+        self._lo = np.zeros(6)
+        self._hi = np.zeros(6)
+
+    def values(self, ctx: QpContext) -> Array:
+        return ctx.Theta.reshape(-1)
+
+    def bounds(self, ctx: QpContext, l: Array, u: Array) -> None:
+        prev = np.dot(ctx.Theta, ctx.dp_prev, out=self._t)
+        lo = np.subtract(-self.lim, ctx.theta, out=self._lo)     # position: from the range
+        hi = np.subtract(self.lim, ctx.theta, out=self._hi)
+        np.maximum(np.maximum(prev - self.acc, -self.rate), lo, out=l)
+        np.minimum(np.minimum(prev + self.acc, self.rate), hi, out=u)
+        np.minimum(l, u, out=l)
+
+
+class PlatformBoxLimit:
+    """The mover's per-axis box on the platform pose (6 rows ``dp``): rate ``|dp| <= v dt`` and rate change
+    ``|dp - dp_prev| <= a dt^2``. Jerk is left to ruckig: jerk rows ``|dp - 2 dp_prev + dp_prev2| <= j dt^3``
+    pin ``dp`` to a band a few 1e-6 wide around its extrapolation and make most cycles near-infeasible for
+    ADMM (measured: hundreds of iterations), so ``jerk=False`` by default."""
+
+    name = "platform_box"
+    n_rows = 6
+    constant = True
+
+    def __init__(self, box: Array, dt: float, jerk: bool = False):
+        self.v = box[0] * dt
+        self.a = box[1] * dt * dt
+        self.j = box[2] * dt ** 3 if jerk else np.full(6, np.inf)
+        self.cols = [[6 + j] for j in range(6)]
+
+    def values(self, ctx: QpContext) -> Array:
+        return np.ones(6)
+
+    def bounds(self, ctx: QpContext, l: Array, u: Array) -> None:
+        jc = 2.0 * ctx.dp_prev - ctx.dp_prev2
+        lo = np.maximum(np.maximum(-self.v, ctx.dp_prev - self.a), jc - self.j)
+        hi = np.minimum(np.minimum(self.v, ctx.dp_prev + self.a), jc + self.j)
+        l[:] = lo
+        u[:] = np.maximum(hi, lo)
+
+
+class PlanTrackingTask:
+    """The serial joints follow the reference: ``w (dq - dq_ref)^2``."""
+
+    name = "plan_tracking"
+
+    def __init__(self, w: Array):
+        self.w = np.r_[w, np.zeros(6)]
+
+    def weights(self) -> Array:
+        return self.w
+
+    def linear(self, ctx: QpContext, out: Array) -> None:
+        out[:6] += -2.0 * self.w[:6] * ctx.dq_ref
+
+
+class PlatformHomeTask:
+    """Small platform excursion, pulled home: ``w (p + dp - home)^2``."""
+
+    name = "platform_home"
+
+    def __init__(self, w: float):
+        self.w = np.r_[np.zeros(6), w * _SCALE]
+
+    def weights(self) -> Array:
+        return self.w
+
+    def linear(self, ctx: QpContext, out: Array) -> None:
+        out[6:] += -2.0 * self.w[6:] * (ctx.home - ctx.pose_cmd)
+
+
+class PlatformRateTask:
+    """Small and smooth platform rates: ``w_rate dp^2 + w_smooth (dp - dp_prev)^2``."""
+
+    name = "platform_rate"
+
+    def __init__(self, w_rate: float, w_smooth: float):
+        self.w_smooth = w_smooth * _SCALE
+        self.w = np.r_[np.zeros(6), (w_rate + w_smooth) * _SCALE]
+
+    def weights(self) -> Array:
+        return self.w
+
+    def linear(self, ctx: QpContext, out: Array) -> None:
+        out[6:] += -2.0 * self.w_smooth * ctx.dp_prev
+
+
+# ---------------------------------------------------------------------------------------------- problem
+class QpProblem:
+    """The assembled QP (fixed sparsity), its OSQP solver and the per-cycle update (see :func:`build_qp`).
+
+    OSQP solves for the rates ``v = x / dt`` (rows and cost divided by ``dt``), so its absolute tolerances
+    are in [rad/s, m/s]; :attr:`x` holds the increments."""
+
+    def __init__(self, tasks: list, limits: list, settings: QpSettings, dt: float):
+        import osqp
+
+        self.dt = float(dt)
+        self.tasks, self.limits, self.settings = tasks, limits, settings
+        wsum = sum(t.weights() for t in tasks) + 1e-9
+        self.P = sp.diags(2.0 * wsum).tocsc()
+        rows, cols, self._slots = [], [], []
+        r0 = 0
+        for lim in limits:
+            for i, c in enumerate(lim.cols):
+                rows += [r0 + i] * len(c)
+                cols += c
+            r0 += lim.n_rows
+        self.m = r0
+        n_ent = len(rows)
+        A = sp.csc_matrix((np.arange(1, n_ent + 1, dtype=float), (rows, cols)), shape=(self.m, NX))
+        A.sort_indices()
+        # position in A.data of each entry, in the order the limits list them
+        order = np.empty(n_ent, dtype=np.int64)
+        order[A.data.astype(np.int64) - 1] = np.arange(n_ent)
+        self._pos = order
+        self._Ax = np.ones(n_ent)
+        self._vals = np.zeros(n_ent)
+        self._offsets = []
+        o = 0
+        self._row0 = []
+        r0 = 0
+        for lim in limits:
+            n = sum(len(c) for c in lim.cols)
+            self._offsets.append((o, o + n))
+            self._row0.append((r0, r0 + lim.n_rows))
+            if lim.constant:
+                self._vals[o:o + n] = lim.values(QpContext())
+            o += n
+            r0 += lim.n_rows
+        self.A = A
+        self.l = np.zeros(self.m)
+        self.u = np.zeros(self.m)
+        self.qv = np.zeros(NX)
+        self.x = np.zeros(NX)
+        # per limit: the positions of its values in Ax (state-dependent ones) and views of its l/u rows
+        self._plan = []
+        for lim, (a, b), (r0, r1) in zip(limits, self._offsets, self._row0):
+            idx = None if lim.constant else self._pos[a:b].copy()
+            self._plan.append((lim, idx, self.l[r0:r1], self.u[r0:r1]))
+        self._osqp = osqp
+        self.solver = None
+
+    def _fill(self, ctx: QpContext) -> None:
+        qv = self.qv
+        qv[:] = 0.0
+        for t in self.tasks:
+            t.linear(ctx, qv)
+        Ax = self._Ax
+        for lim, idx, lv, uv in self._plan:
+            if idx is not None:
+                Ax[idx] = lim.values(ctx)
+            lim.bounds(ctx, lv, uv)
+        # solve for rates v = x / dt (well-scaled for the tolerances): A v in [l, u] / dt, cost q / dt
+        inv = 1.0 / self.dt
+        qv *= inv
+        self.l *= inv
+        self.u *= inv
+
+    def setup(self, ctx: QpContext) -> None:
+        """Set OSQP up once, with the values of a representative linearisation ``ctx`` (for its scaling)."""
+        self._fill(ctx)
+        self.A.data[:] = self._Ax
+        self._Ax = self.A.data               # one array: A stays in sync with what OSQP has
+        s = self.settings
+        self.solver = self._osqp.OSQP()
+        self.solver.setup(self.P, self.qv, self.A, self.l, self.u, verbose=False,
+                          polishing=False, warm_starting=True, adaptive_rho=False, rho=s.rho, sigma=1e-6,
+                          max_iter=s.max_iter, eps_abs=s.eps, eps_rel=s.eps,
+                          check_termination=s.check_termination, time_limit=s.time_limit, scaling=10)
+        # the compiled solver object behind osqp's Python wrapper: its update/solve without the wrapper's
+        # per-call bookkeeping (derivative cache, info namespace), ~30 us a cycle; public API as fallback
+        self._ext = getattr(self.solver, "_solver", None)
+        if not all(hasattr(self._ext, a) for a in ("update_data_vec", "update_data_mat", "solve", "info", "solution")):
+            self._ext = None
+
+    def update(self, ctx: QpContext) -> None:
+        """Fill ``q``, ``l``, ``u`` and the state-dependent ``Ax`` values from ``ctx`` and hand them to OSQP."""
+        self._fill(ctx)
+        np.clip(self.l, -1e30, 1e30, out=self.l)
+        np.clip(self.u, -1e30, 1e30, out=self.u)
+        if self._ext is not None:
+            self._ext.update_data_vec(q=self.qv, l=self.l, u=self.u)
+            self._ext.update_data_mat(P_x=None, P_i=None, A_x=self._Ax, A_i=None)
+        else:
+            self.solver.update(q=self.qv, l=self.l, u=self.u, Ax=self._Ax)
+
+    def solve(self) -> tuple[bool, dict[str, Any]]:
+        """Solve; returns (solved, info) with info = status, iter, run_time [s]; :attr:`x` = increments."""
+        if self._ext is not None:
+            self._ext.solve()
+            info = self._ext.info
+            x = self._ext.solution.x
+        else:
+            res = self.solver.solve(raise_error=False)
+            info, x = res.info, res.x
+        sv = info.status_val
+        ok = (sv == 1 or sv == 2) and x is not None and bool(np.isfinite(x).all())
+        if ok and sv == 2:
+            # "solved inaccurate" (iteration or time budget): accept only if every row holds to 10 eps
+            Av = self.A @ x
+            tol = 10.0 * self.settings.eps
+            ok = bool((Av >= self.l - tol).all() and (Av <= self.u + tol).all())
+        if ok:
+            np.multiply(x, self.dt, out=self.x)
+        return ok, {"status": info.status, "iter": info.iter, "run_time": info.run_time}
+
+
+def build_qp(robot, platform, dt: float, settings: QpSettings, box: Array, elbow_interval: tuple[float, float],
+             w_track: Array) -> QpProblem:
+    """Assemble the tasks and limits of the module docstring into a :class:`QpProblem` (set up once)."""
+    S = settings
+    limits = [RelativePoseLimit(), SerialBoxLimit(robot, dt, S.joint_margin, S.wrist_margin),
+              ElbowLimit(robot, elbow_interval[0], elbow_interval[1], S.elbow_margin),
+              ShoulderLimit(S.shoulder_margin), CrankLimit(platform, dt, S.crank_margin),
+              PlatformBoxLimit(box, dt)]
+    tasks = [PlanTrackingTask(w_track), PlatformHomeTask(S.w_home), PlatformRateTask(S.w_rate, S.w_smooth)]
+    return QpProblem(tasks, limits, S, dt)
+
+
+# ---------------------------------------------------------------------------------------------- reference
+def _smin(x: Array, c: float, w: float) -> Array:
+    """Smooth min(x, c) with softness ``w``."""
+    return c - w * np.logaddexp(0.0, (c - x) / w)
+
+
+def _smax(x: Array, c: float, w: float) -> Array:
+    return c + w * np.logaddexp(0.0, (x - c) / w)
+
+
+def avoidance_reference(robot, q_plan: Array, settings: QpSettings) -> Array:
+    """``q_ref (N, 6)`` DH: the plan with the wrist taken around the J5 = 0 pole and the joints softly
+    clamped inside their box (see the module docstring)."""
+    S = settings
+    p = robot.params
+    lim = robot.limits
+    q = np.array(q_plan, float)
+    s4 = -math.sin(p.alpha[4])                  # tilt = s4 * (q5 + offset5) (wrist: Rz(q4) Ry(tilt) Rz(q6))
+    tilt = s4 * (q[:, 4] + p.theta_offset[4])
+    az = q[:, 3] + p.theta_offset[3]
+    rd = S.wrist_detour
+    soft = math.radians(1.0)
+    P = np.stack([tilt * np.cos(az), tilt * np.sin(az)], axis=1)
+    rad = np.linalg.norm(P, axis=1)
+    crosses = bool(np.any(np.sign(tilt[1:]) * np.sign(tilt[:-1]) < 0)) or bool(np.any(tilt == 0.0))
+    if crosses:
+        kc = int(np.argmin(rad))
+        a, b = max(kc - 5, 0), min(kc + 5, len(q) - 1)
+        t_hat = P[b] - P[a]
+        t_hat /= np.linalg.norm(t_hat)
+        width = 2.0 * rd
+        best = None
+        for side in (1.0, -1.0):
+            n_hat = side * np.array([-t_hat[1], t_hat[0]])
+            u = (P - P[kc]) @ t_hat
+            v = P @ n_hat
+            c = np.where(np.abs(u) < width, np.cos(np.pi * u / (2 * width)) ** 2, 0.0)
+            push = (_smax(v, rd, soft) - v) * c
+            A = P + push[:, None] * n_hat
+            s0 = 1.0 if tilt[0] > 0 else -1.0
+            tilt_r = s0 * np.linalg.norm(A, axis=1)
+            az_r = np.unwrap(np.arctan2(s0 * A[:, 1], s0 * A[:, 0]))
+            az_r += np.round((az[0] - az_r[0]) / (2 * np.pi)) * 2 * np.pi
+            cand = q.copy()
+            cand[:, 3] = az_r - p.theta_offset[3]
+            cand[:, 4] = tilt_r / s4 - p.theta_offset[4]
+            cand[:, 5] = q[:, 5] + (az - az_r)
+            J = robot.controller_from_dh(cand)
+            margin = float(np.min(np.minimum(J - lim.lower, lim.upper - J)))
+            if best is None or margin > best[0]:
+                best = (margin, cand)
+        q = best[1]
+    else:
+        s0 = 1.0 if np.median(tilt) >= 0 else -1.0
+        tilt_r = s0 * _smax(s0 * tilt, rd, soft)
+        q[:, 4] = tilt_r / s4 - p.theta_offset[4]
+    J = robot.controller_from_dh(q)
+    lo, hi = lim.lower + S.reference_margin, lim.upper - S.reference_margin
+    for i in range(6):
+        J[:, i] = _smin(_smax(J[:, i], lo[i], soft), hi[i], soft)
+    return robot.dh_from_controller(J)
+
+
+# ---------------------------------------------------------------------------------------------- policy
+class QpOffsets:
+    """The QP offset policy (see the module docstring). ``compensate`` is True."""
+
+    name = "qp"
+    compensate = True
+    tracking = True
+    uses_estimate = True
+
+    def __init__(self, settings: QpSettings | None = None):
+        self.settings = settings or QpSettings()
+
+    def bind(self, cell, data: PlanData, dt: float) -> None:
+        """Set up everything once: reference, kinematic constants, the QP and its solver."""
+        import pinocchio as pin
+
+        from .moves import PlatformMover
+
+        S = self.settings
+        self.cell, self.data, self.dt = cell, data, dt
+        robot = cell.robot
+        self.robot = robot
+        self.q_ref = avoidance_reference(robot, data.plan.q, S)
+        self.s5 = np.where(robot.controller_from_dh(self.q_ref)[:, 4] >= 0.0, 1.0, -1.0)
+        # elbow branch interval from the plan's start
+        phi_e = math.atan2(robot.params.d[3], robot.params.a[3]) + robot.params.theta_offset[2]
+        a0 = math.remainder(float(data.plan.q[0, 2]) + phi_e, 2 * math.pi)
+        k = math.floor(a0 / math.pi)
+        interval = (k * math.pi, (k + 1) * math.pi)
+        w = np.full(6, S.w_track)
+        w[3:] = S.w_track_wrist
+        self.mover_box = PlatformMover(cell.platform, dt).box
+        self.problem = build_qp(robot, cell.platform, dt, S, self.mover_box, interval, w)
+        # kinematics
+        self._pin = pin
+        self._model = robot.pinocchio_model()
+        self._fid = self._model.getFrameId("flange")
+        fl = self._model.frames[self._fid]
+        T_fr = np.asarray(cell.T_flange_roller, float)
+        M_roller = fl.placement * pin.SE3(T_fr[:3, :3], T_fr[:3, 3])
+        self._fid_roller = self._model.addFrame(pin.Frame("roller", fl.parentJoint, M_roller, pin.FrameType.OP_FRAME))
+        self._pdata = self._model.createData()
+        self._LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+        self.T_pr = inv_T(cell.T_world_platform) @ cell.T_world_robot
+        self.R_pr = self.T_pr[:3, :3].copy()
+        self._R6 = np.zeros((6, 6))
+        self._R6[:3, :3] = self.R_pr
+        self._R6[3:, 3:] = self.R_pr
+        self._T_pro = np.eye(4)
+        self.T_fr = np.asarray(cell.T_flange_roller, float)
+        self.T_tm = np.asarray(cell.T_top_mandrel, float)
+        self.T_mt = inv_T(self.T_tm)
+        self.psi = data.plan.T_mandrel_roller
+        self._T_tm_psi = np.ascontiguousarray(np.asarray(cell.T_top_mandrel, float) @ self.psi)
+        self._q_ref_step = np.vstack([np.diff(self.q_ref, axis=0), np.zeros((1, 6))])
+        self._s5_list = self.s5.tolist()
+        self.phi_plan = data.plan.phi
+        self.home = np.asarray(cell.pose_home, float)
+        self.ctx = QpContext(home=self.home.copy())
+        self._T_top = np.eye(4)
+        self._Rz = np.eye(4)
+        self._Theta_list = [math.inf] * 6
+        self.ctx.Jrel[:3, 6:9] = -np.eye(3)
+        self.ctx.Jrel[:, 9:] = 0.0
+        self.ctx.Jrel[5, 9] = -1.0
+        self._blk = self.ctx.Jrel[:, 9:]
+        self._dp, self._acc, self._tgt, self._vel = (np.zeros(6) for _ in range(4))
+        self._inv_dt, self._inv_dt2 = 1.0 / dt, 1.0 / (dt * dt)
+        self._zero6 = np.zeros(6)
+        from constraints.limits import crank_angles_and_gradient
+        self._crank = crank_angles_and_gradient
+        st = CellState(data, q=data.plan.q[0].copy(), J=data.J[0].copy(), pose=data.plan.pose[0].copy(),
+                       pose_cmd=data.plan.pose[0].copy(), theta=data.plan.theta[0].copy(), phi=float(data.plan.phi[0]))
+        self.problem.setup(self.linearise(st))
+        self.reset(None)
+
+    def reset(self, state: CellState | None) -> None:
+        """Zero warm start and rates."""
+        self.ctx.dp_prev[:] = 0.0
+        self.ctx.dp_prev2[:] = 0.0
+        self._Theta_list = [math.inf] * 6
+        self.problem.solver.warm_start(x=np.zeros(NX), y=np.zeros(self.problem.m))
+        self.last_info: dict[str, Any] = {}
+
+    # ------------------------------------------------------------------ linearisation
+    def linearise(self, state: CellState) -> QpContext:
+        """Fill :attr:`ctx` at the measured state (see the module docstring). The relative-pose rows are in
+        the platform base's axes (``e`` likewise), which needs no rotation of the Jacobian blocks."""
+        pin = self._pin
+        ctx = self.ctx
+        q = state.q
+        ctx.q = q
+        ctx.J = state.J
+        ctx.pose = state.pose
+        ctx.pose_cmd = state.pose_cmd
+        ctx.theta = state.theta
+        kn = state.k_next
+        ctx.k_next = kn
+        model, data = self._model, self._pdata
+        pin.computeJointJacobians(model, data, q)
+        pin.updateFramePlacements(model, data)
+        Jr = ctx.Jrel
+        # serial columns: the roller frame's Jacobian, rotated into the platform base
+        np.matmul(self._R6, pin.getFrameJacobian(model, data, self._fid_roller, self._LWA), out=Jr[:, :6])
+        T_pro = np.matmul(self.T_pr, data.oMf[self._fid_roller].homogeneous, out=self._T_pro)
+        # shoulder index: wrist centre distance from joint 1's axis and its gradient
+        wx, wy, _ = data.oMi[4].translation.tolist()
+        r = math.hypot(wx, wy)
+        ctx.r = r
+        Jwc = pin.getJointJacobian(model, data, 4, self._LWA)
+        np.multiply(Jwc[0], wx / max(r, 1e-9), out=ctx.dr)
+        ctx.dr += Jwc[1] * (wy / max(r, 1e-9))
+        # platform columns: -I for the position, [skew(r_top) E; -E] for the Euler angles
+        pose = state.pose
+        T_top = T_from_pose_into(pose, self._T_top)
+        x0, y0, z0, a, b = pose.tolist()[:5]
+        px, py, pz = T_pro[0, 3], T_pro[1, 3], T_pro[2, 3]
+        r0, r1, r2 = px - x0, py - y0, pz - z0
+        ca, sa, cb, sb = math.cos(a), math.sin(a), math.cos(b), math.sin(b)
+        # E columns: c0 = (0, 0, 1), c1 = (-sa, ca, 0), c2 = (ca cb, sa cb, -sb)
+        e20, e21, e22 = ca * cb, sa * cb, -sb
+        B = self._blk                          # view Jr[:, 9:]; its zero entries never change
+        B[0, 0] = r1
+        B[0, 1] = -r2 * ca
+        B[0, 2] = r1 * e22 - r2 * e21
+        B[1, 0] = -r0
+        B[1, 1] = -r2 * sa
+        B[1, 2] = r2 * e20 - r0 * e22
+        B[2, 1] = r0 * ca + r1 * sa
+        B[2, 2] = r0 * e21 - r1 * e20
+        B[3, 1] = sa
+        B[3, 2] = -e20
+        B[4, 1] = -ca
+        B[4, 2] = -e21
+        B[5, 2] = -e22
+        # relative pose error to psi(k+1) in platform-base axes, minus the spindle's planned step
+        c, s = math.cos(state.phi), math.sin(state.phi)
+        Rz = self._Rz
+        Rz[0, 0] = c
+        Rz[0, 1] = -s
+        Rz[1, 0] = s
+        Rz[1, 1] = c
+        T_tgt = T_top @ (Rz @ self._T_tm_psi[kn])
+        e = ctx.e
+        np.subtract(T_tgt[:3, 3], T_pro[:3, 3], out=e[:3])
+        e[3:] = rot_log(T_tgt[:3, :3] @ T_pro[:3, :3].T)
+        dphi = float(self.phi_plan[kn]) - state.phi
+        if dphi != 0.0:
+            zx, zy, zz = T_top[0, 2], T_top[1, 2], T_top[2, 2]
+            tx, ty, tz = px - T_top[0, 3], py - T_top[1, 3], pz - T_top[2, 3]
+            # the roller moves relative to the mandrel by -(z x r_top, z) per unit spindle angle
+            e[0] += (zy * tz - zz * ty) * dphi
+            e[1] += (zz * tx - zx * tz) * dphi
+            e[2] += (zx * ty - zy * tx) * dphi
+            e[3] += zx * dphi
+            e[4] += zy * dphi
+            e[5] += zz * dphi
+        # platform crank Jacobian: re-evaluated when the pose moved (> 0.2 mm / 0.01 deg)
+        pl = pose.tolist()
+        if max(abs(u - v) for u, v in zip(pl, self._Theta_list)) > 2e-4:
+            try:
+                _, G, _ = self._crank(self.cell.platform, pose)
+            except Exception:  # noqa: BLE001 - unreachable estimate (bad frame): keep the last Jacobian
+                G = None
+            if G is not None and np.isfinite(G).all():
+                ctx.Theta[:] = G
+                self._Theta_list = pl
+        k = state.k
+        dq = np.subtract(self.q_ref[k], q, out=ctx.dq_ref)
+        dq *= self.settings.track_gain
+        dq += self._q_ref_step[k]
+        ctx.s5 = self._s5_list[kn]
+        return ctx
+
+    # ------------------------------------------------------------------ the cycle
+    def decide(self, state: CellState) -> PolicyOutput:
+        """Linearise, update, solve; the target is the commanded pose plus ``dp``. Never raises: a failed
+        linearisation or solve is reported with ``ok=False`` (and the last rate, decaying)."""
+        ctx = self.ctx
+        prob = self.problem
+        try:
+            self.linearise(state)
+            prob.update(ctx)
+            ok, info = prob.solve()
+        except Exception as exc:          # noqa: BLE001 - the control loop must go on
+            ok, info = False, {"status": f"error: {type(exc).__name__}", "iter": 0, "run_time": 0.0}
+        self.last_info = info
+        dp, acc, tgt, vel = self._dp, self._acc, self._tgt, self._vel
+        if not ok:
+            # keep the last rate, decaying (the mover and the corrector's crank check keep it safe)
+            np.multiply(ctx.dp_prev, 0.9, out=dp)
+        else:
+            dp[:] = prob.x[6:]
+        np.subtract(dp, ctx.dp_prev, out=acc)
+        acc *= self._inv_dt2
+        ctx.dp_prev2[:] = ctx.dp_prev
+        ctx.dp_prev[:] = dp
+        np.add(state.pose_cmd, dp, out=tgt)
+        np.multiply(dp, self._inv_dt, out=vel)
+        return PolicyOutput(tgt, vel, "qp" if dp.any() else "", ok, info, acc)

@@ -1,0 +1,253 @@
+"""The thesis's offset generator (§6.5, Fig. 6.12, Eq. 6-13 … 6-39) as a :class:`Policy`.
+
+Triggers are tested on the encoders (controller convention, as the thesis's Fanuc reports them):
+
+- joint limits (Eq. 6-36): ``J_i >= upper_i - thr`` or ``J_i <= lower_i + thr`` -> rotate the platform about
+  the z axis of joint i by ``Delta_i`` (Eq. 6-37), away from the limit (Eq. 6-38);
+- wrist (Eq. 6-13): ``|J5| <= thr_5`` -> rotate the platform about the z axis of joint 5 (Eq. 6-22, the
+  orientation part only: the platform turns about its own origin) by ``Delta = -+Delta_5`` chosen by the
+  direction indicator ``d = J5(k) - J5(k-1)`` (Eq. 6-20/6-23): ``d > 0`` (coming from the negative side)
+  -> ``Delta = -Delta_5``;
+- elbow (Eq. 6-25): the elbow index within ``thr_3`` of its singular value -> translate the platform by
+  ``Delta_d3`` along the y axis of frame 3 (Eq. 6-30); the index is the one derived from the Jacobian
+  (DESIGN.md errata): ``q3 + atan2(d4, a3)`` in {0, pi};
+- shoulder (Eq. 6-32): the wrist centre within ``d_min`` of joint 1's axis in both x and y -> translate the
+  platform by ``Delta_d`` along the base x axis (Eq. 6-34).
+
+Angles ``Delta`` are changes of the *controller* joint (the thesis's convention); the platform rotation
+about the DH axis z_i is ``Delta / M_ii`` (``J = M q + c``). For translations the thesis does not say which
+way is "away"; the direction is the one whose predicted index (the IK of the compensated target) improves.
+
+One offset at a time: it is computed once when the trigger fires (from the encoders and the platform pose last
+commanded — the thesis reads the latter from the sensor; the command is where the platform is going), moved
+in with a jerk-limited move and held; when the trigger clears the platform returns to the pose it had
+when the offset started. **Release (Eq. 6-24, 6-31, 6-35, 6-39) is tested on the offline plan's value at
+the current sample** — what the joint would be without the offset. The thesis does not say on which value;
+on the measured joint the release would fire at once (the offset itself moved the joint out of the
+trigger band) and the platform would chatter in and out. The shoulder release is the complement of its
+trigger (the printed Eq. 6-35 "both > d_min" would never release on the x axis).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from kinematics.transforms import T_from_pose, euler_zyx_from_matrix, inv_T, so3_exp
+
+from .policy import CellState, PlanData, PolicyOutput
+
+Array = np.ndarray
+
+__all__ = ["RuleBasedOffsets", "RuleSettings", "elbow_index"]
+
+
+def elbow_index(robot, q: Array) -> Array:
+    """Angular distance ``(...)`` [rad] of ``q3 + atan2(d4, a3)`` (DH) from the elbow singularity {0, pi}."""
+    p = robot.params
+    a = np.asarray(q)[..., 2] + p.theta_offset[2] + math.atan2(p.d[3], p.a[3])
+    a = np.abs(np.remainder(a + np.pi, 2 * np.pi) - np.pi)
+    return np.minimum(a, np.pi - a)
+
+
+@dataclass(frozen=True)
+class RuleSettings:
+    """Thresholds and offsets of §6.5 (angles [rad], distances [m]).
+
+    Attributes:
+        joint_threshold: Delta_theta_imin of Eq. 6-36 (0.2 deg, §7.3.1).
+        joint_offset: Delta_theta_i of Eq. 6-37 (controller joint change).
+        wrist_threshold: Delta_theta_5min of Eq. 6-13 (4.0 deg, §7.3.2).
+        wrist_offset: Delta_theta_5 of Eq. 6-23.
+        elbow_threshold, elbow_offset: Eq. 6-25 / 6-30.
+        shoulder_threshold, shoulder_offset: Eq. 6-32 / 6-34.
+        crank_margin: the offset is scaled down until every crank is this far inside its range.
+    """
+
+    joint_threshold: float = math.radians(0.2)
+    joint_offset: float = math.radians(4.0)
+    wrist_threshold: float = math.radians(4.0)
+    wrist_offset: float = math.radians(4.0)
+    elbow_threshold: float = math.radians(3.0)
+    elbow_offset: float = 0.010
+    shoulder_threshold: float = 0.05
+    shoulder_offset: float = 0.010
+    crank_margin: float = 0.02
+
+
+class RuleBasedOffsets:
+    """§6.5 as written (see the module docstring). ``compensate`` is True."""
+
+    name = "rule"
+    compensate = True
+    tracking = False
+    uses_estimate = False
+
+    def __init__(self, settings: RuleSettings | None = None):
+        self.settings = settings or RuleSettings()
+
+    # ------------------------------------------------------------------ set-up
+    def bind(self, cell, data: PlanData, dt: float) -> None:
+        """Precompute the plan's trigger indices (release tests) and the limits."""
+        self.cell = cell
+        self.robot = cell.robot
+        self.data = data
+        lim = cell.robot.limits
+        self.lower, self.upper = lim.lower.copy(), lim.upper.copy()
+        self.Mdiag = np.diag(lim.M).copy()
+        S = self.settings
+        J = data.J
+        self._plan_near_upper = J >= self.upper - S.joint_threshold          # (N, 6)
+        self._plan_near_lower = J <= self.lower + S.joint_threshold
+        self._plan_wrist = np.abs(J[:, 4]) <= S.wrist_threshold
+        self._plan_elbow = elbow_index(self.robot, data.plan.q) <= S.elbow_threshold
+        wc = self.robot.wrist_center(data.plan.q)
+        self._plan_shoulder = (np.abs(wc[:, 0]) <= S.shoulder_threshold) & (np.abs(wc[:, 1]) <= S.shoulder_threshold)
+        self.T_world_platform = np.asarray(cell.T_world_platform, float)
+        self.T_platform_world = inv_T(self.T_world_platform)
+        self.T_world_robot = np.asarray(cell.T_world_robot, float)
+        self._zero6 = np.zeros(6)
+        p = self.robot.params
+        self._phi_e = float(p.theta_offset[2] + math.atan2(p.d[3], p.a[3]))
+        self._upper_thr = (self.upper - S.joint_threshold).tolist()
+        self._lower_thr = (self.lower + S.joint_threshold).tolist()
+        self.reset(None)
+
+    def reset(self, state: CellState | None) -> None:
+        """Idle, platform target = the current pose."""
+        self.mode = "idle"            # idle | hold | return
+        self.trigger = ""
+        self.joint = -1
+        self.target = np.array(state.pose if state is not None else self.cell.pose_home, float)
+        self.initial = self.target.copy()
+
+    # ------------------------------------------------------------------ helpers (trigger cycles only)
+    def _rotated(self, pose: Array, axis_world: Array, angle: float) -> Array:
+        """The platform pose turned by ``angle`` about ``axis_world`` through its own origin (Eq. 6-22)."""
+        T = T_from_pose(pose)
+        R_pw = self.T_platform_world[:3, :3]
+        axis_p = R_pw @ axis_world
+        R = so3_exp(axis_p * angle) @ T[:3, :3]
+        out = pose.copy()
+        out[3:] = euler_zyx_from_matrix(R)
+        return out
+
+    def _translated(self, pose: Array, dir_world: Array, dist: float) -> Array:
+        out = pose.copy()
+        out[:3] += (self.T_platform_world[:3, :3] @ dir_world) * dist
+        return out
+
+    def _predict_q(self, state: CellState, pose: Array) -> Array | None:
+        """Serial joints after the compensation for the platform at ``pose`` (plan sample k_next)."""
+        from kinematics.errors import UnreachableError
+        from planner.simulate.servo import nearest_ik
+
+        d = self.data
+        T_wt = self.T_world_platform @ T_from_pose(pose)
+        T_wt_plan = self.T_world_platform @ T_from_pose(d.plan.pose[state.k_next])
+        T_rf = inv_T(self.T_world_robot) @ T_wt @ inv_T(T_wt_plan) @ self.T_world_robot @ d.T_robot_flange[state.k_next]
+        try:
+            return nearest_ik(self.robot, T_rf, state.q)
+        except UnreachableError:
+            return None
+
+    def _fit_cranks(self, base: Array, target: Array) -> Array:
+        """Scale the offset ``target - base`` down until the cranks are inside the range with margin."""
+        P = self.cell.platform
+        lim = P.params.theta_limit - self.settings.crank_margin
+        for f in (1.0, 0.75, 0.5, 0.25, 0.0):
+            cand = base + f * (target - base)
+            res = P.ik_detail(cand)
+            if bool(np.all(res.reachable)) and float(np.abs(res.theta).max()) <= lim:
+                return cand
+        return base.copy()
+
+    def _offset_for(self, state: CellState, kind: str, joint: int) -> Array:
+        """Eq. 6-22 / 6-30 / 6-34 / 6-37 from the current measured state."""
+        S = self.settings
+        F = self.robot.frames(state.q)                      # DH frames 1..6 + flange, robot base
+        R_wr = self.T_world_robot[:3, :3]
+        pose = state.pose_cmd                               # the platform pose the offset starts from
+        if kind in ("joint", "wrist"):
+            i = joint
+            z_i = R_wr @ F[i, :3, 2]
+            if kind == "wrist":
+                d = state.J[4] - state.J_prev[4]             # Eq. 6-20
+                if d == 0.0:
+                    d = -state.J[4]                           # at rest: push away from zero
+                dJ = -S.wrist_offset if d > 0 else S.wrist_offset   # Eq. 6-23
+            else:
+                dJ = -S.joint_offset if state.J[i] >= self.upper[i] - S.joint_threshold else S.joint_offset
+            return self._rotated(pose, z_i, dJ / self.Mdiag[i])
+        if kind == "elbow":
+            y3 = R_wr @ F[2, :3, 1]
+            cands = [self._translated(pose, y3, -S.elbow_offset), self._translated(pose, y3, S.elbow_offset)]
+            score = lambda q: -1.0 if q is None else float(elbow_index(self.robot, q))
+        else:  # shoulder
+            x = np.array([1.0, 0.0, 0.0])
+            cands = [self._translated(pose, x, S.shoulder_offset), self._translated(pose, x, -S.shoulder_offset)]
+            score = lambda q: -1.0 if q is None else float(np.hypot(*self.robot.wrist_center(q)[:2]))
+        s = [score(self._predict_q(state, c)) for c in cands]
+        return cands[int(np.argmax(s))]
+
+    def _fired(self, state: CellState) -> tuple[str, int]:
+        S = self.settings
+        J = state.J.tolist()
+        up, lo = self._upper_thr, self._lower_thr
+        for i in range(6):
+            if J[i] >= up[i] or J[i] <= lo[i]:
+                return "joint", i
+        if abs(J[4]) <= S.wrist_threshold:
+            return "wrist", 4
+        a = abs(math.remainder(float(state.q[2]) + self._phi_e, 2.0 * math.pi))
+        if min(a, math.pi - a) <= S.elbow_threshold:
+            return "elbow", 2
+        return "", -1
+
+    def _released(self, k: int) -> bool:
+        kind, i = self.trigger, self.joint
+        if kind == "joint":
+            return not (self._plan_near_upper[k, i] or self._plan_near_lower[k, i])
+        if kind == "wrist":
+            return not self._plan_wrist[k]
+        if kind == "elbow":
+            return not self._plan_elbow[k]
+        if kind == "shoulder":
+            return not self._plan_shoulder[k]
+        return True
+
+    # ------------------------------------------------------------------ the cycle
+    def decide(self, state: CellState) -> PolicyOutput:
+        """One cycle of Fig. 6.12."""
+        if self.mode == "hold":
+            if self._released(state.k):
+                self.mode = "return"
+                self.target = self.initial.copy()
+        else:
+            kind, i = self._fired(state)
+            if kind == "" and self._shoulder_fired(state):
+                kind, i = "shoulder", 0
+            if kind:
+                if self.mode == "idle":
+                    self.initial = state.pose_cmd.copy()
+                self.mode = "hold"
+                self.trigger, self.joint = kind, i
+                self.target = self._fit_cranks(state.pose_cmd, self._offset_for(state, kind, i))
+            elif self.mode == "return" and float(np.abs(state.pose_cmd - self.initial).max()) < 1e-10:
+                self.mode = "idle"
+                self.trigger = ""
+        label = "" if self.mode == "idle" else (f"joint{self.joint + 1}" if self.trigger == "joint" else self.trigger)
+        if self.mode == "return":
+            label += ":return"
+        return PolicyOutput(self.target, self._zero6, label)
+
+    def _shoulder_fired(self, state: CellState) -> bool:
+        # the wrist centre in the base frame: origin of DH frame 4 (cheap closed form would do; only
+        # evaluated when the plan itself comes near the axis, which the precomputed plan index tells)
+        if not self._plan_shoulder[max(state.k - 1, 0): state.k + 2].any():
+            return False
+        wc = self.robot.wrist_center(state.q)
+        S = self.settings
+        return abs(wc[0]) <= S.shoulder_threshold and abs(wc[1]) <= S.shoulder_threshold

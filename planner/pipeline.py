@@ -1,0 +1,427 @@
+"""The planning pipeline of one job: job -> mandrel -> ply courses -> task trajectories -> decomposition ->
+time law -> plans, exports and report.
+
+One :class:`planner.plan.Plan` per course (no transit moves between courses: the robot's approach and
+retract are the controller's business), saved as ``<out>/plans/<stem>.npz`` + ``.json`` with the stem
+``ply<p>_c<kk>``; the exports of each plan go to ``<out>/exports/`` and the report (``report.html`` and
+the PNGs) to ``<out>/``. ``<out>/summary.json`` records the run and ``<out>/job.toml`` the job file.
+
+A course whose decomposition leaves the machines' safe set (``Decomposition.feasible`` false: out of reach,
+outside the limits, in the wrist zone, a crank beyond its range) is still saved, with its issues, but makes
+the job fail (exit code 1); a course whose planning raises is failed and has no plan.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import shutil
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Callable, Literal
+
+import numpy as np
+
+from kinematics.errors import CoafpError
+
+from .jobs import Job, JobFileError, JobProblem
+from .jobs.load import key_lines
+from .jobs.schema import MeshSpec
+
+if TYPE_CHECKING:  # pragma: no cover
+    from kinematics.cell import Cell
+
+    from .decompose import Decomposition, TaskTrajectory
+    from .mandrels import Mandrel
+    from .plan import Plan
+
+__all__ = ["CourseResult", "JobRun", "PlannedCourse", "build_mandrel", "ply_courses", "plan_course", "plan_job",
+           "run_job", "Progress"]
+
+Progress = Callable[[str, int, int], None]
+CourseStatus = Literal["ok", "infeasible", "failed"]
+#: the entries of an output folder that :func:`run_job` manages (replaced as a whole on every run)
+MANAGED = ("plans", "exports", "report.html", "summary.json", "job.toml", "courses.png", "joints.png",
+           "margins.png", "platform.png", "coverage.png")
+
+
+@dataclass(frozen=True)
+class CourseResult:
+    """The outcome of one course.
+
+    Attributes:
+        name: the course's stem (``ply0_c03``); ``ply``/``index``: where it sits in the job.
+        status: ``ok``, ``infeasible`` (planned, but with issues that leave the safe set) or ``failed``.
+        samples, duration [s], length [m]: of the plan (0 when failed).
+        issues: number of waypoint issues; ``message``: the error or a note.
+        plan: the saved plan's ``.npz`` path (relative to the job's folder) or ``None``.
+    """
+
+    name: str
+    ply: int
+    index: int
+    status: CourseStatus
+    samples: int = 0
+    duration: float = 0.0
+    length: float = 0.0
+    issues: int = 0
+    message: str = ""
+    plan: str | None = None
+
+
+@dataclass(frozen=True)
+class JobRun:
+    """What :func:`run_job` did: per-course results, the report, the exports, the wall time [s]."""
+
+    job: str
+    content_hash: str
+    out_dir: Path
+    courses: list[CourseResult]
+    report: Path | None
+    exports: dict[str, list[str]] = field(default_factory=dict)
+    seconds: float = 0.0
+
+    @property
+    def ok(self) -> bool:
+        """True when every course was planned inside the safe set."""
+        return bool(self.courses) and all(c.status == "ok" for c in self.courses)
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary (also written to ``summary.json``)."""
+        return {"job": self.job, "content_hash": self.content_hash, "out_dir": str(self.out_dir), "ok": self.ok,
+                "n_plans": sum(c.plan is not None for c in self.courses),
+                "n_courses": len(self.courses), "seconds": round(self.seconds, 3),
+                "duration_s": round(sum(c.duration for c in self.courses), 4),
+                "report": str(self.report) if self.report else None,
+                "courses": [dataclasses.asdict(c) for c in self.courses], "exports": self.exports}
+
+
+@dataclass(frozen=True, eq=False)
+class PlannedCourse:
+    """One course planned in memory: its place in the job, the course (mandrel geometry frame), the task
+    (mandrel frame), the decomposition and the timed plan."""
+
+    name: str
+    ply: int
+    index: int
+    course: Any
+    task: "TaskTrajectory"
+    decomposition: "Decomposition"
+    plan: "Plan"
+
+
+# --------------------------------------------------------------------------------------------- stages
+def _job_error(job: Job, field_: str, message: str) -> JobFileError:
+    line = None
+    if job.source is not None and job.source.is_file():
+        parts = tuple(int(p) if p.isdigit() else p for p in field_.replace("[", ".").replace("]", "").split("."))
+        line = key_lines(job.source.read_text()).get(parts) or key_lines(job.source.read_text()).get(parts[:1])
+    return JobFileError(job.source, [JobProblem(field_, message, line)])
+
+
+def build_mandrel(job: Job) -> "Mandrel":
+    """The job's mandrel (in its own frame; :func:`placement_T` places it in the mandrel frame).
+
+    Raises :class:`JobFileError` (field ``mandrel``) when the dimensions are inconsistent or the mesh cannot
+    be used (unreadable, empty, non-manifold).
+    """
+    from .errors import MandrelError
+    from .mandrels import MeshMandrel, mandrel_from_dict
+
+    spec = job.spec.mandrel
+    try:
+        if isinstance(spec, MeshSpec):
+            scale = 1e-3 if spec.mesh_unit == "mm" else 1.0
+            return MeshMandrel.from_file(spec.path, flip_normals=spec.flip_normals, scale=scale)
+        d = {k: v for k, v in spec.model_dump().items() if k != "placement" and v is not None}
+        return mandrel_from_dict(d)
+    except MandrelError as exc:
+        raise _job_error(job, "mandrel", str(exc)) from None
+
+
+def placement_T(job: Job) -> np.ndarray:
+    """``T_mandrel_geometry (4, 4)`` [m]: the pose of the mandrel geometry in the mandrel (chuck) frame."""
+    from kinematics.transforms import T_from_pose
+
+    return T_from_pose(np.asarray(job.spec.mandrel.placement, dtype=float))
+
+
+def _start_point(mandrel: "Mandrel", width: float, region: list[float] | None, seed: int) -> np.ndarray:
+    """Where a ply's reference course starts: on the surface, ``width / 2`` inside the start of the ply's
+    extent along the mandrel's reference direction (its axis), in the mandrel geometry frame [m]."""
+    ref = mandrel.default_reference()
+    S = mandrel.sample(4000, seed=seed).points
+    r = np.asarray(ref(S.mean(axis=0)[None]), dtype=float).reshape(-1, 3)[0]
+    key = S @ r
+    lo = key.min() if region is None else max(region[0], key.min())
+    target = lo + 0.5 * width
+    i = int(np.argmin(np.abs(key - target) + 1e-6 * np.linalg.norm(S - S.mean(axis=0), axis=1)))
+    return mandrel.project(S[i][None]).points[0]
+
+
+def _direction(mandrel: "Mandrel", p: np.ndarray, angle: float) -> np.ndarray:
+    """Unit tangent at ``p`` at ``angle`` [rad] from the reference direction (right-handed about the normal)."""
+    n = mandrel.normal(p[None])[0]
+    r = np.asarray(mandrel.default_reference()(p[None]), dtype=float).reshape(3)
+    rt = r - (r @ n) * n
+    rt /= np.linalg.norm(rt)
+    return math.cos(angle) * rt + math.sin(angle) * np.cross(n, rt)
+
+
+def _make_ply(mandrel: "Mandrel", ply: Any, seed: int) -> Any:
+    """The :class:`planner.paths.plies.Ply` of a ply spec (see :func:`ply_courses`)."""
+    from .mandrels import YShape
+    from .paths import plies
+    from .paths.curvature_limited import curvature_limited
+    from .paths.geodesic import geodesic
+    from .paths.plane_intersection import plane_intersection
+
+    W = ply.course_width
+    if isinstance(mandrel, YShape):
+        if ply.path not in ("constant_angle", "curvature_limited"):
+            raise ValueError(f"path {ply.path!r} is not available on the Y-shape; allowed: 'constant_angle', "
+                             f"'curvature_limited'")
+        br = ply.branches
+        if br is not None and (len(br) < 2 or any(a == b for a, b in zip(br[:-1], br[1:]))):
+            raise ValueError(f"branches: give a route of at least two different branches, e.g. ['A', 'B']; got {br}")
+        routes = plies.DEFAULT_ROUTES if br is None else tuple(zip(br[:-1], br[1:]))
+        return plies.y_shape_ply(mandrel, ply.angle, W, routes=routes, method=ply.path, step=ply.step,
+                                 min_radius=ply.r_min, start_phi=0.0)
+    if ply.branches is not None:
+        raise ValueError(f"branches: only the Y-shape has branches (this mandrel is a {mandrel.kind})")
+    start = _start_point(mandrel, W, ply.region, seed)
+    steer = 1.0 / ply.r_min
+    if ply.path == "constant_angle":
+        return plies.constant_angle_ply(mandrel, start, ply.angle, W, step=ply.step, name="ply")
+    if ply.path == "geodesic":
+        ref = geodesic(mandrel, start, _direction(mandrel, start, ply.angle), step=ply.step, name="ply.+0")
+    elif ply.path == "plane_intersection":
+        n0 = mandrel.normal(start[None])[0]
+        ref = plane_intersection(mandrel, start, None, normal=np.cross(n0, _direction(mandrel, start, ply.angle)),
+                                 step=ply.step, name="ply.+0")
+    else:
+        ref = curvature_limited(mandrel, start, ply.angle, None, min_radius=ply.r_min, step=ply.step,
+                                name="ply.+0")
+    return plies.offset_ply(mandrel, ref, W, angle=ply.angle, steering_limit=steer if ply.path != "geodesic"
+                            else None, name="ply")
+
+
+def ply_courses(mandrel: "Mandrel", job: Job, ply_index: int) -> list[Any]:
+    """The courses of ply ``ply_index`` to plan, in the mandrel geometry frame.
+
+    The ply comes from :mod:`planner.paths.plies`: on the Y-shape :func:`~planner.paths.plies.y_shape_ply`
+    over the routes given by ``branches`` (``["A", "B"]`` -> A->B; default: A->B, B->C, A->C); elsewhere a
+    reference course (``path``) started ``width / 2`` inside the start of the ply's extent along the
+    mandrel's reference direction and its geodesic offsets (:func:`~planner.paths.plies.offset_ply`).
+    ``region = [start, end]`` cuts the courses to that extent along the reference direction;
+    ``first_course`` and ``courses`` select a window of the ply's courses. Raises :class:`JobFileError`
+    naming the ply when it cannot be laid on this mandrel.
+    """
+    from .errors import PathError
+
+    ply = job.spec.plies[ply_index]
+    try:
+        made = _make_ply(mandrel, ply, job.spec.seed)
+        courses = list(made.courses)
+        if ply.region is not None:
+            r = np.asarray(mandrel.default_reference()(np.zeros((1, 3))), dtype=float).reshape(3)
+            cut = []
+            for c in courses:
+                key = c.points @ r
+                cut.extend(c.split((key >= ply.region[0]) & (key <= ply.region[1]), min_length=2 * ply.course_width))
+            courses = cut
+    except (PathError, ValueError) as exc:
+        raise _job_error(job, f"plies[{ply_index}]", str(exc)) from None
+    first = ply.first_course
+    n = ply.courses if ply.courses is not None else max(len(courses) - first, 0)
+    sel = courses[first:first + n]
+    if not sel:
+        raise _job_error(job, f"plies[{ply_index}].first_course",
+                         f"the ply has {len(courses)} course(s); first_course {first} selects none")
+    return sel
+
+
+def _placed_task(course: Any, T_pl: np.ndarray, direction: int, name: str) -> "TaskTrajectory":
+    from .decompose import task_from_frames, task_trajectory
+
+    task = task_trajectory(course, direction=direction)
+    T = task.T_mandrel_roller if np.allclose(T_pl, np.eye(4)) else T_pl @ task.T_mandrel_roller
+    return task_from_frames(task.s, T, name=name, branch=task.branch)
+
+
+def plan_course(task: "TaskTrajectory", cell: "Cell", job: Job) -> tuple["Decomposition", "Plan"]:
+    """Decompose ``task`` with the job's method and time it (lay-up speed, sample period)."""
+    from .decompose import optimal, rule_based
+    from .timing import time_parameterize
+
+    dec = job.spec.decomposition
+    rule = rule_based(task, cell)
+    if dec.method == "rule":
+        d = rule
+    else:
+        from .decompose import NlpOptions
+
+        base = NlpOptions()
+        w = dec.weights
+        opts = dataclasses.replace(
+            base, w_velocity=tuple(w.smooth * x for x in base.w_velocity),
+            w_accel=tuple(w.smooth * x for x in base.w_accel),
+            w_platform=tuple(w.excursion * x for x in base.w_platform), w_limits=w.limits * base.w_limits,
+            max_iter=dec.max_iter)
+        d = optimal(task, cell, options=opts, warm_start=rule)
+    plan = time_parameterize(d, cell, layup_speed=job.spec.timing.layup_speed, dt=job.spec.timing.dt)
+    return d, plan
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return x.tolist() if x.size <= 64 else f"<array {x.shape}>"
+    if isinstance(x, (np.floating, np.integer, np.bool_)):
+        return x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return str(x)
+    if isinstance(x, (str, int, float, bool)) or x is None:
+        return x
+    return str(x)
+
+
+def _plan_meta(job: Job, cell: "Cell", mandrel: "Mandrel", name: str, p: int, k: int,
+               d: "Decomposition") -> dict[str, Any]:
+    spec = job.spec
+    ply = spec.plies[p]
+    cell_meta: dict[str, Any] = {"name": cell.name}
+    if spec.cell.file:
+        cell_meta["file"] = str(Path(spec.cell.file).resolve())
+    mandrel_meta = mandrel.to_dict() if spec.mandrel.kind != "mesh" else {"kind": "mesh", "path": spec.mandrel.path}
+    return {
+        "job": job.name, "content_hash": job.content_hash, "course": name, "ply": p, "course_index": k,
+        "method": d.method, "cell": cell_meta, "mandrel": _jsonable(mandrel_meta),
+        "placement": list(spec.mandrel.placement), "course_width_m": ply.course_width,
+        "layup_speed_m_s": spec.timing.layup_speed, "ply_angle_rad": ply.angle, "path": ply.path,
+        "feasible": bool(d.feasible),
+        "issues": [{"index": int(i.index), "kind": i.kind, "joint": i.joint,
+                    "value": None if i.value is None else float(i.value)} for i in d.issues],
+        "decomposition_stats": _jsonable(d.stats),
+    }
+
+
+def plan_job(job: Job, progress: Progress | None = None) -> tuple[list[PlannedCourse], list[CourseResult]]:
+    """Plan every course of ``job`` in memory. Returns the planned courses and one result per course
+    (failed courses have a result but no :class:`PlannedCourse`). Raises :class:`JobFileError` when the
+    job cannot be set up (mandrel, plies)."""
+    cell = job.build_cell()
+    mandrel = build_mandrel(job)
+    T_pl = placement_T(job)
+    todo = []
+    for p in range(len(job.spec.plies)):
+        if progress:
+            progress(f"courses of ply {p}", 0, 0)
+        for k, c in enumerate(ply_courses(mandrel, job, p)):
+            todo.append((p, k, c))
+    planned: list[PlannedCourse] = []
+    results: list[CourseResult] = []
+    for n, (p, k, course) in enumerate(todo):
+        name = f"ply{p}_c{k:02d}"
+        if progress:
+            progress(f"planning {name}", n, len(todo))
+        try:
+            task = _placed_task(course, T_pl, job.spec.plies[p].direction, name)
+            d, plan = plan_course(task, cell, job)
+        except (CoafpError, ValueError) as exc:
+            results.append(CourseResult(name, p, k, "failed", message=f"{type(exc).__name__}: {exc}"))
+            continue
+        plan = dataclasses.replace(plan, meta={**plan.meta, **_plan_meta(job, cell, mandrel, name, p, k, d)})
+        planned.append(PlannedCourse(name, p, k, course, task, d, plan))
+        bad = [i for i in d.issues if i.kind in ("out_of_reach", "outside_limits", "wrist_zone", "crank_range")]
+        msg = "" if d.feasible else "; ".join(sorted({f"{i.kind} {i.joint or ''}".strip() for i in bad}))
+        results.append(CourseResult(name, p, k, "ok" if d.feasible else "infeasible", plan.n, plan.duration,
+                                    float(task.length), len(d.issues), msg, f"plans/{name}.npz"))
+    if progress:
+        progress("planned", len(todo), len(todo))
+    return planned, results
+
+
+# --------------------------------------------------------------------------------------------- writing
+def _write_outputs(job: Job, stage: Path, planned: list[PlannedCourse], quiet: bool,
+                   progress: Progress | None) -> tuple[Path | None, dict[str, list[str]]]:
+    from .export import export_plan
+    from .report import write_report
+
+    cell = job.build_cell()
+    out = job.spec.outputs
+    exports: dict[str, list[str]] = {}
+    mesh_name = None
+    T_mesh = None
+    if planned and "urdf" in out.formats:
+        mandrel = build_mandrel(job)
+        mesh_name = "mandrel.stl"
+        (stage / "exports").mkdir(parents=True, exist_ok=True)
+        mandrel.export_mesh(str(stage / "exports" / mesh_name))
+        T_mesh = placement_T(job)
+    for n, pc in enumerate(planned):
+        if progress:
+            progress(f"exporting {pc.name}", n, len(planned))
+        pc.plan.save(stage / "plans" / pc.name)
+        w = export_plan(pc.plan, cell, stage / "exports", out.formats, stem=pc.name, mandrel_mesh=mesh_name,
+                        T_mandrel_mesh=T_mesh)
+        for k, v in w.items():
+            exports.setdefault(k, []).extend(str(p.relative_to(stage)) for p in v)
+    exports = {k: sorted(set(v)) for k, v in exports.items()}
+    report = None
+    if planned and (out.report or out.figures):
+        if progress:
+            progress("report", 0, 1)
+        mandrel = build_mandrel(job)
+        summary = {"job": job.name, "description": job.spec.description, "cell": cell.name,
+                   "mandrel": job.spec.mandrel.kind, "method": job.spec.decomposition.method,
+                   "lay-up speed [mm/s]": round(job.spec.timing.layup_speed * 1e3, 3),
+                   "content hash": job.content_hash[:16]}
+        rep = write_report(stage, [pc.plan for pc in planned], cell, title=f"coafp — {job.name}", mandrel=mandrel,
+                           placement=job.spec.mandrel.placement, courses=[pc.course for pc in planned],
+                           summary=summary, html_page=out.report,
+                           figures=out.figures, seed=job.spec.seed)
+        report = Path("report.html") if rep.html else None
+    return report, exports
+
+
+def run_job(job: Job, out_dir: str | Path, *, progress: Progress | None = None, quiet: bool = False) -> JobRun:
+    """Plan ``job`` and write its plans, exports, report and ``summary.json`` into ``out_dir``.
+
+    The outputs are built in a staging folder next to ``out_dir`` and then moved into it, replacing the
+    entries of :data:`MANAGED` only (other files in ``out_dir`` are left alone). Raises
+    :class:`JobFileError` when the job cannot be set up; per-course failures are in the result.
+    """
+    t0 = time.perf_counter()
+    out = Path(out_dir)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    planned, results = plan_job(job, progress)
+    stage = out.parent / f".{out.name}.staging-{uuid.uuid4().hex[:8]}"
+    stage.mkdir()
+    try:
+        report, exports = _write_outputs(job, stage, planned, quiet, progress)
+        if job.source is not None and job.source.is_file():
+            shutil.copyfile(job.source, stage / "job.toml")
+        run = JobRun(job.name, job.content_hash, out, results, out / report if report else None, exports,
+                     time.perf_counter() - t0)
+        on_disk = {k: v for k, v in run.to_dict().items() if k != "out_dir"}
+        (stage / "summary.json").write_text(json.dumps(on_disk, indent=2, default=str))
+        out.mkdir(parents=True, exist_ok=True)
+        for name in MANAGED:
+            old = out / name
+            if old.is_dir():
+                shutil.rmtree(old)
+            elif old.exists():
+                old.unlink()
+        for entry in stage.iterdir():
+            os.replace(entry, out / entry.name)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+    return run

@@ -1,0 +1,283 @@
+"""The ``coafp`` command line: exit codes, error messages, JSON summaries, inspect/export, the experiment dispatcher."""
+
+import json
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from kinematics.cell import Cell
+from planner.cli import app, demo_job_path, experiment_names, main
+from planner.export.json import read_json
+from planner.plan import Plan
+
+ROOT = Path(__file__).resolve().parents[1]
+BROKEN = sorted((ROOT / "examples" / "jobs" / "broken").glob("*.toml"))
+runner = CliRunner()
+CELL = Cell.default()
+
+
+def invoke(*args: str):
+    return runner.invoke(app, [str(a) for a in args], catch_exceptions=False)
+
+
+def expected_field(path: Path) -> str:
+    return re.match(r"# expect: field=(.*?) ;", path.read_text().splitlines()[0]).group(1).strip()
+
+
+@pytest.mark.parametrize("path", BROKEN, ids=[p.stem for p in BROKEN])
+def test_malformed_job_exits_2_naming_the_problem(path, tmp_path):
+    r = invoke("plan", path, "-o", tmp_path / "out", "--json")
+    assert r.exit_code == 2
+    assert str(path) in r.stderr
+    field = expected_field(path)
+    if field:
+        assert field in r.stderr
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["ok"] is False and summary["exit_code"] == 2
+    assert not (tmp_path / "out").exists(), "nothing written for a bad job"
+
+
+def test_module_entry_point_runs_and_exits_2_on_bad_input(tmp_path):
+    r = subprocess.run([sys.executable, "-m", "planner.cli", "plan", str(BROKEN[0]), "-o", str(tmp_path)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "TOML syntax error" in r.stderr
+    r = subprocess.run([sys.executable, "-m", "planner.cli", "--help"], cwd=ROOT, capture_output=True, text=True,
+                       timeout=120)
+    assert r.returncode == 0
+    for cmd in ("plan", "batch", "simulate", "experiment", "export", "inspect", "demo"):
+        assert cmd in r.stdout
+
+
+def test_usage_errors_exit_2(tmp_path):
+    assert invoke("plan").exit_code == 2                       # missing argument
+    assert invoke("nosuchcommand").exit_code == 2
+    assert invoke("simulate", tmp_path, "--policy", "magic").exit_code == 2
+    assert main(["plan", str(BROKEN[0]), "-o", str(tmp_path)]) == 2
+    assert main(["--help"]) == 0
+
+
+def synthetic_plan(n=200) -> Plan:
+    t = np.arange(n) * 0.008
+    q = CELL.robot.dh_from_controller(np.deg2rad([5.0, 20.0, 10.0, 10.0, -60.0, 30.0])) + \
+        np.outer(np.sin(t), np.deg2rad([5, 4, 3, 10, 8, 20]))
+    pose = CELL.pose_home + np.outer(np.sin(t), [0.004, 0, 0.002, 0, 0.01, 0])
+    phi = t.copy()
+    T = CELL.roller_in_mandrel(q, pose, phi)
+    s = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1))]
+    return Plan(t=t, s=s, q=q, pose=pose, phi=phi, theta=CELL.platform.ik(pose), T_mandrel_roller=T,
+                meta={"course": "ply0_c00", "method": "rule", "cell": {"name": "default"},
+                      "issues": [{"index": 1, "kind": "near_limit", "joint": "J2", "value": 1.0}]})
+
+
+def test_inspect_plan_file_and_folder(tmp_path):
+    plan = synthetic_plan()
+    plan.save(tmp_path / "job" / "plans" / "ply0_c00")
+    for target in (tmp_path / "job", tmp_path / "job" / "plans" / "ply0_c00.npz"):
+        r = invoke("inspect", target, "--json")
+        assert r.exit_code == 0, r.stderr
+        rows = json.loads(r.stdout.strip().splitlines()[-1])["plans"]
+        assert len(rows) == 1
+        row = rows[0]
+        assert row["samples"] == plan.n and row["duration_s"] == pytest.approx(plan.duration)
+        assert row["issues"] == 1
+        J = np.rad2deg(CELL.robot.controller_from_dh(plan.q))
+        m = np.minimum(J - np.rad2deg(CELL.robot.limits.lower), np.rad2deg(CELL.robot.limits.upper) - J)
+        assert row["min_joint_limit_margin_deg"] == pytest.approx(m.min(), abs=1e-3)
+        assert row["max_platform_offset_mm"] == pytest.approx(4.0, abs=0.01)
+
+
+def test_inspect_and_export_bad_input_exit_2(tmp_path):
+    assert invoke("inspect", tmp_path / "nothing").exit_code == 2
+    bad = tmp_path / "x.npz"
+    bad.write_text("not a plan")
+    (tmp_path / "x.json").write_text("{}")
+    r = invoke("inspect", bad)
+    assert r.exit_code == 2 and "cannot read" in r.stderr
+    assert invoke("export", tmp_path / "nothing", "--format", "csv").exit_code == 2
+    assert invoke("export", tmp_path, "--format", "pdf").exit_code == 2
+
+
+def test_export_command_writes_the_formats(tmp_path):
+    plan = synthetic_plan()
+    plan.save(tmp_path / "job" / "plans" / "ply0_c00")
+    r = invoke("export", tmp_path / "job", "--format", "json", "--format", "fanuc-ls", "-f", "urdf", "-f", "csv",
+               "-o", tmp_path / "ex", "--json")
+    assert r.exit_code == 0, r.stderr
+    written = json.loads(r.stdout.strip().splitlines()[-1])["written"]
+    assert set(written) == {"json", "fanuc-ls", "urdf", "csv"}
+    back = read_json(tmp_path / "ex" / "ply0_c00.plan.json")
+    np.testing.assert_array_equal(back.q, plan.q)
+    assert (tmp_path / "ex" / "ply0_c00.ls").read_text().startswith("/PROG  PLY0_C00")
+    assert (tmp_path / "ex" / "cell.urdf").exists() and (tmp_path / "ex" / "ply0_c00_robot.csv").exists()
+
+
+def test_experiment_dispatcher(tmp_path, monkeypatch):
+    names = experiment_names()
+    assert "calibration" in names
+    r = invoke("experiment", "no_such_experiment")
+    assert r.exit_code == 2 and "allowed:" in r.stderr and "calibration" in r.stderr
+
+    # a stand-in experiment module: the dispatcher passes --json and the extra options through
+    import experiments
+
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "fake_exp.py").write_text(
+        "import json, sys\n"
+        "def main(argv=None):\n"
+        "    print(json.dumps({'argv': argv}))\n"
+        "    if '--fail' in argv: raise SystemExit(1)\n")
+    monkeypatch.setattr(experiments, "__path__", list(experiments.__path__) + [str(pkg)])
+    assert "fake_exp" in experiment_names()
+    r = invoke("experiment", "fake_exp", "--json", "--seed", "3")
+    assert r.exit_code == 0, r.stderr
+    assert json.loads(r.stdout.strip().splitlines()[-1]) == {"argv": ["--json", "--seed", "3"]}
+    assert invoke("experiment", "fake_exp", "--fail").exit_code == 1
+    # a main() without parameters reads sys.argv
+    (pkg / "fake_argv.py").write_text(
+        "import json, sys\n"
+        "def main():\n"
+        "    print(json.dumps({'argv': sys.argv[1:]}))\n")
+    r = invoke("experiment", "fake_argv", "--json", "--out", "x")
+    assert r.exit_code == 0 and json.loads(r.stdout.strip().splitlines()[-1]) == {"argv": ["--json", "--out", "x"]}
+
+
+def test_demo_job_is_found_and_the_packaged_copy_matches():
+    p = demo_job_path()
+    assert p == ROOT / "examples" / "jobs" / "demo.toml"
+    packaged = ROOT / "planner" / "jobs" / "data" / "demo.toml"
+    assert packaged.read_text() == p.read_text()
+
+
+# ------------------------------------------------------------------------------------------------ end to end
+TINY = """name = "{name}"
+[mandrel]
+kind = "yshape"
+radius = 50
+placement = [0, 0, 15, 0, 0, 30]
+[[plies]]
+angle = 0
+branches = ["A", "B"]
+first_course = {first}
+courses = 1
+step = 5
+[decomposition]
+method = "rule"
+[timing]
+layup_speed = 80
+[outputs]
+report = {report}
+figures = {report}
+"""
+
+
+def test_plan_a_real_job_end_to_end(tmp_path):
+    from planner.mandrels import YShape
+    from planner.pipeline import MANAGED
+
+    job = tmp_path / "tiny.toml"
+    job.write_text(TINY.format(name="tiny", first=1, report="true"))
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("mine")          # a user's file in the output folder is left alone
+    (out / "plans").mkdir()
+    (out / "plans" / "stale.npz").write_text("old")  # ... but managed entries are replaced
+    r = invoke("plan", job, "-o", out, "--json")
+    assert r.exit_code == 0, r.stderr
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["ok"] and summary["n_plans"] == 1
+    assert (out / "notes.txt").read_text() == "mine" and not (out / "plans" / "stale.npz").exists()
+    for name in ("report.html", "courses.png", "joints.png", "margins.png", "platform.png", "coverage.png",
+                 "summary.json", "job.toml"):
+        assert (out / name).exists(), name
+    assert {p.name for p in (out / "exports").iterdir()} >= {"ply0_c00.ls", "ply0_c00.plan.json", "cell.urdf",
+                                                            "ply0_c00_robot.csv", "mandrel.stl"}
+    assert not [p for p in tmp_path.iterdir() if "staging" in p.name]
+    plan = Plan.load(out / "plans" / "ply0_c00")
+    # the plan's joints put the roller where the plan says, relative to the (placed) mandrel; between the
+    # 5 mm waypoints the time law interpolates joints and task separately, hence the tolerance
+    from kinematics.transforms import pose_error
+
+    e = pose_error(CELL.roller_in_mandrel(plan.q, plan.pose, plan.phi), plan.T_mandrel_roller)
+    assert np.abs(e[:, :3]).max() < 1e-3 and np.abs(e[:, 3:]).max() < 0.05
+    # ... on the placed Y-shape's surface, pressing into it
+    from kinematics.transforms import T_from_pose, inv_T
+
+    T_pl = T_from_pose([0, 0, 0.015, 0, 0, np.deg2rad(30)])
+    p_geom = (inv_T(T_pl) @ plan.T_mandrel_roller)[:, :3, 3]
+    y = YShape(radius=0.05)
+    assert np.abs(y.distance(p_geom)).max() < 3e-4  # chords between 5 mm waypoints
+    np.testing.assert_allclose(np.einsum("ij,ij->i", (inv_T(T_pl) @ plan.T_mandrel_roller)[:, :3, 2],
+                                         y.normal(p_geom)), -1.0, atol=1e-3)
+    # never faster than the lay-up speed along the course
+    assert np.max(np.diff(plan.s) / plan.dt) <= 0.08 * (1 + 1e-6)
+    assert plan.meta["course_width_m"] == pytest.approx(8 * 3.175e-3) and plan.meta["method"] == "rule"
+    assert set(MANAGED) >= {"plans", "exports", "report.html"}
+
+
+def test_infeasible_course_fails_the_job_but_keeps_its_plan(tmp_path):
+    job = tmp_path / "wrist.toml"
+    job.write_text(TINY.format(name="wrist", first=0, report="false").replace("placement = [0, 0, 15, 0, 0, 30]\n", ""))
+    r = invoke("plan", job, "-o", tmp_path / "out", "--json")
+    assert r.exit_code == 1
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    c = summary["courses"][0]
+    assert c["status"] == "infeasible" and "wrist_zone" in c["message"]
+    plan = Plan.load(tmp_path / "out" / "plans" / "ply0_c00")
+    assert any(i["kind"] == "wrist_zone" for i in plan.meta["issues"])
+    assert not (tmp_path / "out" / "report.html").exists()
+
+
+def test_geometry_the_planner_cannot_use_is_bad_input(tmp_path):
+    job = tmp_path / "short.toml"
+    job.write_text('[mandrel]\nkind = "yshape"\nradius = 50\nlength_b = 30\n[[plies]]\nbranches = ["A", "B"]\n')
+    r = invoke("plan", job, "-o", tmp_path / "out")
+    assert r.exit_code == 2 and "mandrel" in r.stderr and "length_b" in r.stderr
+    job.write_text('[mandrel]\nkind = "cylinder"\nradius = 50\nlength = 200\n[[plies]]\nbranches = ["A", "B"]\n')
+    r = invoke("plan", job, "-o", tmp_path / "out")
+    assert r.exit_code == 2 and "plies[0]" in r.stderr and "only the Y-shape" in r.stderr
+    job.write_text('[mandrel]\nkind = "yshape"\n[[plies]]\nfirst_course = 500\n')
+    r = invoke("plan", job, "-o", tmp_path / "out")
+    assert r.exit_code == 2 and "plies[0].first_course" in r.stderr
+
+
+def test_demo_command(tmp_path):
+    r = invoke("demo", "-o", tmp_path / "demo", "--quiet", "--json")
+    assert r.exit_code == 0, r.stderr
+    summary = json.loads(r.stdout.strip().splitlines()[-1])
+    assert summary["ok"] and summary["n_plans"] >= 2
+    assert (tmp_path / "demo" / "report.html").stat().st_size > 10_000
+    assert len(list((tmp_path / "demo" / "plans").glob("*.npz"))) == summary["n_plans"]
+
+
+def test_simulate_command_reports_the_wrist_stop_without_correction(tmp_path):
+    job = tmp_path / "wrist.toml"
+    job.write_text(TINY.format(name="wrist", first=0, report="false").replace("placement = [0, 0, 15, 0, 0, 30]\n", ""))
+    assert invoke("plan", job, "-o", tmp_path / "out", "-q").exit_code == 1   # planned, through the wrist zone
+    r = invoke("simulate", tmp_path / "out", "--policy", "none", "--json", "-q")
+    res = json.loads(r.stdout.strip().splitlines()[-1])
+    assert res["policy"] == "none" and len(res["results"]) == 1
+    run = res["results"][0]
+    assert run["plan"] == "ply0_c00"
+    assert run["completed"] is False and run["fault"] == "wrist_singularity"
+    assert r.exit_code == 1
+
+
+def test_batch_command_summary_and_exit_code(tmp_path):
+    good = tmp_path / "good.toml"
+    good.write_text(TINY.format(name="good", first=1, report="false"))
+    bad = tmp_path / "bad.toml"
+    bad.write_text(TINY.format(name="bad", first=1, report="false").replace("angle = 0", "angle = 400"))
+    r = invoke("batch", good, bad, "-o", tmp_path / "out", "--workers", "0", "--json")
+    assert r.exit_code == 1
+    s = json.loads(r.stdout.strip().splitlines()[-1])
+    assert s["counts"] == {"done": 1, "skipped": 0, "failed": 0, "invalid": 1}
+    assert {j["job"]: j["status"] for j in s["jobs"]} == {"good": "done", "bad.toml": "invalid"}
+    assert "plies[0].angle" in r.stderr + json.dumps(s)
+    r = invoke("batch", good, "-o", tmp_path / "out", "--workers", "0")
+    assert r.exit_code == 0 and "skipped" in r.stderr

@@ -1,0 +1,105 @@
+"""planner.online.compensation: Eq. 6-45/6-46, 6-47/6-48 (erratum) and the platform pose estimator."""
+
+
+import numpy as np
+import pytest
+
+from experiments._courses import WRIST_DIP, default_course_plan
+from kinematics.cell import Cell
+from kinematics.errors import InvalidInputError
+from kinematics.transforms import T_from_pose, inv_T, make_T, pose_error, so3_exp
+from planner.online import (
+    CompensationPose,
+    PlanData,
+    PlatformPoseEstimator,
+    compensation_constant,
+    compensation_planned,
+)
+from planner.simulate import nearest_ik
+
+rng = np.random.default_rng(11)
+
+
+def _rand_T(scale=0.1):
+    return make_T(so3_exp(rng.normal(size=3) * 0.3), rng.normal(size=3) * scale)
+
+
+def test_eq_6_46_keeps_the_relation():
+    T_p, T_s, T_po = _rand_T(), _rand_T(), _rand_T()
+    T_cs = compensation_constant(T_po, T_p, T_s)
+    # the serial tool frame seen from the moved platform equals the old relation
+    assert np.allclose(inv_T(T_po) @ T_cs, inv_T(T_p) @ T_s, atol=1e-12)
+
+
+def test_eq_6_48_with_a_planned_change():
+    T_p, T_po = _rand_T(), _rand_T()
+    psi_prev, psi = _rand_T(), _rand_T()
+    T_s = T_p @ psi_prev
+    dT = inv_T(psi_prev) @ psi
+    T_cs = compensation_planned(T_po, T_p, T_s, dT)
+    assert np.allclose(inv_T(T_po) @ T_cs, psi, atol=1e-12)
+    # the printed form (dT also between T_po and T_p^-1) does not keep it
+    printed = T_po @ dT @ inv_T(T_p) @ T_s @ dT
+    assert not np.allclose(inv_T(T_po) @ printed, psi, atol=1e-6)
+
+
+@pytest.fixture(scope="module")
+def setup():
+    cell = Cell.default()
+    plan = default_course_plan(WRIST_DIP)
+    return cell, plan, PlanData.build(cell, plan)
+
+
+def test_compensated_flange_target_keeps_the_roller_on_the_plan(setup):
+    cell, plan, data = setup
+    comp = CompensationPose(cell, data)
+    for k in (0, 400, 900, plan.n - 1):
+        for _ in range(3):
+            offset = np.r_[rng.uniform(-0.01, 0.01, 3), rng.uniform(-0.05, 0.05, 3)]
+            pose = cell.pose_home + offset
+            phi = rng.uniform(-0.5, 0.5)
+            T_rf = comp.flange_target(k, cell.T_world_platform @ T_from_pose(pose), phi)
+            q = nearest_ik(cell.robot, T_rf, plan.q[k])
+            err = pose_error(cell.roller_in_mandrel(q, pose, phi), plan.T_mandrel_roller[k])
+            assert np.abs(err).max() < 1e-10
+
+
+def test_estimator_is_the_delayed_command_without_frames(setup):
+    cell, _, _ = setup
+    est = PlatformPoseEstimator(cell.T_world_platform, 0.008, delay=1)
+    est.reset(cell.pose_home, 0)
+    Ts = [cell.T_world_platform @ T_from_pose(cell.pose_home + np.r_[0, 0, 0, 0, 0.001 * k, 0]) for k in range(10)]
+    out = np.eye(4)
+    for k, T in enumerate(Ts):
+        est.push_command(k, T)
+        assert np.allclose(est.estimate(k + 1, out), T)
+
+
+def test_estimator_bias_converges_and_gates_outliers(setup):
+    cell, _, _ = setup
+    est = PlatformPoseEstimator(cell.T_world_platform, 0.008, delay=1, gain=0.3)
+    est.reset(cell.pose_home, 0)
+    T_cmd = cell.T_world_platform @ T_from_pose(cell.pose_home)
+    bias = make_T(so3_exp([0.0, 0.001, 0.0]), [2e-4, -1e-4, 3e-4])
+    out = np.eye(4)
+    for k in range(1, 200):
+        est.push_command(k, T_cmd)
+        T_true = make_T(bias[:3, :3] @ T_cmd[:3, :3], T_cmd[:3, 3] + bias[:3, 3])   # world-frame bias
+        assert est.feed(T_true, (k - 1) * 0.008, k)
+    assert np.abs(pose_error(est.estimate(200, out), T_true)).max() < 1e-9
+    # an outlier frame (5 mm off) is rejected and does not move the estimate
+    before = est.estimate(200, np.eye(4)).copy()
+    bad = T_true.copy()
+    bad[:3, 3] += 5e-3
+    assert not est.feed(bad, 198 * 0.008, 199)
+    assert not est.feed(T_true, 1e3, 199)                   # a frame from the future
+    assert not est.feed(np.full((4, 4), np.nan), 198 * 0.008, 199)
+    assert np.array_equal(est.estimate(200, np.eye(4)), before)
+
+
+def test_estimator_rejects_bad_settings(setup):
+    cell, _, _ = setup
+    with pytest.raises(InvalidInputError, match="gain"):
+        PlatformPoseEstimator(cell.T_world_platform, 0.008, gain=0.0)
+    with pytest.raises(InvalidInputError, match="history"):
+        PlatformPoseEstimator(cell.T_world_platform, 0.008, delay=1, history=4)

@@ -1,0 +1,35 @@
+"""planner.online._fast: the scalar twins equal the batched kinematics.transforms functions."""
+
+import math
+
+import numpy as np
+
+from kinematics.transforms import T_from_pose, euler_zyx_from_matrix, pose_error, so3_exp, so3_log
+from planner.online._fast import T_from_pose_into, all_finite, euler_zyx, pose_error_into, rot_exp_into, rot_log
+
+rng = np.random.default_rng(2)
+
+
+def test_twins_equal_the_batched_functions():
+    out4, out3, out6 = np.empty((4, 4)), np.empty((3, 3)), np.empty(6)
+    for _ in range(200):
+        pose = np.r_[rng.normal(size=3), rng.uniform(-3, 3), rng.uniform(-1.5, 1.5), rng.uniform(-3, 3)]
+        T = T_from_pose(pose)
+        assert np.allclose(T_from_pose_into(pose, out4), T, atol=1e-15)
+        assert np.allclose(euler_zyx(T[:3, :3]), euler_zyx_from_matrix(T[:3, :3]), atol=1e-12)
+        w = rng.normal(size=3) * rng.choice([1e-10, 1e-3, 1.0])
+        assert np.allclose(rot_exp_into(*w, out3), so3_exp(w), atol=1e-14)
+        R = so3_exp(w)
+        assert np.allclose(rot_log(R), so3_log(R), atol=1e-12)
+        T2 = T_from_pose(pose + rng.normal(size=6) * 0.1)
+        assert np.allclose(pose_error_into(T, T2, out6), pose_error(T, T2), atol=1e-12)
+
+
+def test_all_finite():
+    assert all_finite(np.zeros(6))
+    for bad in (math.nan, math.inf, -math.inf):
+        a = np.zeros(6)
+        a[3] = bad
+        assert not all_finite(a)
+    assert not all_finite(np.array([1e308, 1e308, math.nan]))
+    assert all_finite(np.array([1e308, 1e308]))           # the sum overflows, the elements do not

@@ -1,0 +1,68 @@
+"""planner.online.moves: ruckig platform moves under the crank limits."""
+
+import numpy as np
+import pytest
+
+from constraints.limits import crank_angles_and_gradient
+from kinematics.cell import Cell
+from kinematics.errors import InvalidInputError
+from planner.online import PlatformMover, crank_sensitivity
+
+DT = 0.008
+
+
+@pytest.fixture(scope="module")
+def cell():
+    return Cell.default()
+
+
+def test_crank_sensitivity_bounds_the_jacobian(cell):
+    W = crank_sensitivity(cell.platform)
+    _, G, _ = crank_angles_and_gradient(cell.platform, cell.pose_home)
+    assert np.all(W >= np.abs(G) - 1e-12)
+
+
+@pytest.mark.parametrize("offset", [
+    np.r_[0, 0, 0, 0, np.radians(4.0), 0],
+    np.r_[0.004, -0.003, 0.002, np.radians(1.0), np.radians(-2.0), np.radians(3.0)],
+])
+def test_move_to_is_a_straight_line_within_crank_limits(cell, offset):
+    P = cell.platform
+    m = PlatformMover(P, DT, safety=0.85)
+    home = cell.pose_home
+    m.reset(home)
+    target = home + offset
+    th_prev = P.ik(home)
+    for k in range(2000):
+        p = m.move_to(target).copy()
+        th = P.ik(p)
+        v = (th - th_prev) / DT
+        assert np.abs(v).max() <= P.params.velocity * 0.85 * 1.02
+        # on the line home -> target
+        d = p - home
+        lam = d @ offset / (offset @ offset)
+        assert np.allclose(d, lam * offset, atol=1e-9)
+        th_prev = th
+        if m.at_rest and np.allclose(p, target, atol=1e-12):
+            break
+    assert np.allclose(m.position, target, atol=1e-12)
+    assert k < 1999
+
+
+def test_track_reaches_the_requested_rate(cell):
+    m = PlatformMover(cell.platform, DT)
+    m.reset(cell.pose_home)
+    v = 0.5 * m.box[0] * np.r_[1, 0, 0, 0, 1, 0]
+    for _ in range(200):
+        m.track(m.position + v * DT, v)
+    assert np.allclose(m.velocity, v, atol=1e-9)
+    # and requests beyond the box are clipped
+    m.track(m.position, 10 * m.box[0])
+    for _ in range(300):
+        m.track(m.position, 10 * m.box[0])
+    assert np.all(np.abs(m.velocity) <= m.box[0] + 1e-12)
+
+
+def test_bad_safety(cell):
+    with pytest.raises(InvalidInputError, match="safety"):
+        PlatformMover(cell.platform, DT, safety=1.5)

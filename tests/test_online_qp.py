@@ -1,0 +1,154 @@
+"""planner.online.qp_offsets: linearisation (oracle: Cell.roller_jacobian), the QP's rows, the reference."""
+
+import math
+
+import numpy as np
+import pytest
+
+from experiments._courses import WRIST_CROSSING, WRIST_DIP, default_course_plan
+from kinematics.cell import Cell
+from kinematics.transforms import pose_error
+from planner.online import OnlineCorrector, QpOffsets, QpSettings, avoidance_reference
+from planner.online.policy import CellState
+
+
+@pytest.fixture(scope="module")
+def cell():
+    return Cell.default()
+
+
+@pytest.fixture(scope="module")
+def dip(cell):
+    plan = default_course_plan(WRIST_DIP)
+    pol = QpOffsets()
+    corr = OnlineCorrector(cell, plan, pol)
+    return plan, pol, corr
+
+
+def _state(cell, corr, q, pose, phi, k):
+    return CellState(corr.data, t=k * 0.008, k=k, k_next=k + 1, q=q, J=cell.robot.controller_from_dh(q),
+                     J_prev=cell.robot.controller_from_dh(q), phi=phi, pose=pose, pose_cmd=pose.copy(),
+                     theta=cell.platform.ik(pose))
+
+
+def test_linearisation_matches_the_cell_jacobian(cell, dip):
+    plan, pol, corr = dip
+    rng = np.random.default_rng(5)
+    for k in (50, 700, 1500):
+        q = plan.q[k] + rng.normal(scale=0.02, size=6)
+        pose = cell.pose_home + np.r_[rng.uniform(-0.005, 0.005, 3), rng.uniform(-0.03, 0.03, 3)]
+        phi = float(rng.uniform(-0.3, 0.3))
+        ctx = pol.linearise(_state(cell, corr, q, pose, phi, k))
+        R = cell.T_platform_mandrel(pose, phi)[:3, :3]
+        R6 = np.block([[R, np.zeros((3, 3))], [np.zeros((3, 3)), R]])
+        Jm = cell.roller_jacobian(q, pose, phi)
+        assert np.abs(ctx.Jrel - R6 @ Jm[:, :12]).max() < 1e-12
+        e_m = pose_error(cell.roller_in_mandrel(q, pose, phi), plan.T_mandrel_roller[k + 1]) \
+            - Jm[:, 12] * (plan.phi[k + 1] - phi)
+        assert np.abs(ctx.e - R6 @ e_m).max() < 1e-12
+        # shoulder row: finite differences of the wrist centre's distance from joint 1's axis
+        h = 1e-7
+        for j in range(6):
+            dq = np.zeros(6)
+            dq[j] = h
+            r = lambda qq: math.hypot(*cell.robot.wrist_center(qq)[:2])
+            assert ctx.dr[j] == pytest.approx((r(q + dq) - r(q - dq)) / (2 * h), abs=1e-6)
+
+
+def test_solution_keeps_the_equality_and_every_row(cell, dip):
+    plan, pol, corr = dip
+    k = 300
+    st = _state(cell, corr, plan.q[k].copy(), np.array(cell.pose_home, float), 0.0, k)
+    pol.reset(st)
+    out = pol.decide(st)
+    assert out.ok
+    prob = pol.problem
+    A = prob.A.copy()
+    A.data[:] = prob._Ax
+    v = prob.x / pol.dt
+    Av = A @ v
+    assert np.all(Av >= prob.l - 1e-3) and np.all(Av <= prob.u + 1e-3)        # rates: eps 1e-4
+    # the relative-pose step is met to the tolerance (per cycle: < 1e-5 of a metre/radian)
+    assert np.abs(pol.ctx.Jrel @ prob.x - pol.ctx.e).max() < 2e-6
+    # on the plan, with the platform home and the reference = the plan, the serial joints take the plan's
+    # step and the platform stays
+    assert np.allclose(prob.x[:6], plan.q[k + 1] - plan.q[k], atol=2e-5)
+    assert np.abs(prob.x[6:]).max() < 5e-6          # the reference's soft lift of J5 (<< 0.001 deg)
+
+
+def test_every_accepted_step_keeps_the_wrist_margin(cell):
+    """Test Two, cropped, closed loop: whenever the QP reports a solution its J5 step keeps
+    ``|J5 + dJ5| >= wrist_margin``; the realised J5 never enters the 3.5 deg zone."""
+    from experiments._courses import critical_window, crop_plan
+    from planner.simulate import simulate
+
+    plan = default_course_plan(WRIST_DIP)
+    r = cell.robot
+    J = r.controller_from_dh(plan.q)
+    plan = crop_plan(plan, *critical_window(plan, cell, np.abs(J[:, 4]) < math.radians(8.0)))
+    pol = QpOffsets()
+    seen = []
+    decide = pol.decide
+
+    def spy(state):
+        out = decide(state)
+        if out.ok:
+            seen.append(float(state.J[4] + (r.limits.M @ pol.problem.x[:6])[4]))
+        return out
+
+    pol.decide = spy
+    res = simulate(cell, plan, pol, seed=1)
+    assert res.metrics.completed
+    assert len(seen) > 0.9 * plan.n
+    assert min(seen) >= pol.settings.wrist_margin - 1e-5
+    assert res.metrics.min_abs_j5 > math.radians(3.5)
+
+
+def test_failed_solve_is_reported_not_raised(cell, dip):
+    plan, pol, corr = dip
+    k = 200
+    q = plan.q[k].copy()
+    q[0] += 0.5                                                # far from the plan: the step cannot be met
+    st = _state(cell, corr, q, np.array(cell.pose_home, float), 0.0, k)
+    pol.reset(st)
+    out = pol.decide(st)
+    assert not out.ok
+    assert np.all(np.isfinite(out.target)) and np.all(np.isfinite(out.target_velocity))
+
+
+def test_sparsity_is_fixed_and_solver_set_up_once(cell, dip):
+    plan, pol, corr = dip
+    prob = pol.problem
+    solver, indptr, indices = prob.solver, prob.A.indptr.copy(), prob.A.indices.copy()
+    for k in range(100, 130):
+        pol.decide(_state(cell, corr, plan.q[k].copy(), np.array(cell.pose_home, float), 0.0, k))
+    assert prob.solver is solver
+    assert np.array_equal(prob.A.indptr, indptr) and np.array_equal(prob.A.indices, indices)
+
+
+def test_reference_goes_around_the_pole_for_a_crossing(cell):
+    plan = default_course_plan(WRIST_CROSSING)
+    r = cell.robot
+    S = QpSettings()
+    q_ref = avoidance_reference(r, plan.q, S)
+    J_ref, J_plan = r.controller_from_dh(q_ref), r.controller_from_dh(plan.q)
+    assert np.any(np.sign(J_plan[:, 4]) < 0) and np.any(np.sign(J_plan[:, 4]) > 0)
+    assert np.abs(J_ref[:, 4]).min() >= S.wrist_detour * 0.9
+    assert np.all(np.sign(J_ref[:, 4]) == np.sign(J_ref[0, 4]))          # stays on one side
+    assert abs(abs(J_ref[-1, 3] - J_plan[-1, 3]) - math.pi) < 1e-6        # J4 swung by 180 deg
+    # the same flange pose at the end (the wrist flip identity), and at the start
+    assert np.allclose(r.fk(q_ref[-1]), r.fk(plan.q[-1]), atol=1e-9)
+    assert np.allclose(r.fk(q_ref[0]), r.fk(plan.q[0]), atol=1e-9)
+    assert np.all(r.within_limits(q_ref))
+
+
+def test_reference_of_a_dip_only_lifts_j5(cell):
+    plan = default_course_plan(WRIST_DIP)
+    r = cell.robot
+    S = QpSettings()
+    q_ref = avoidance_reference(r, plan.q, S)
+    J_ref, J_plan = r.controller_from_dh(q_ref), r.controller_from_dh(plan.q)
+    assert np.abs(J_ref[:, 4]).min() >= S.wrist_detour
+    assert np.allclose(J_ref[:, [0, 1, 2, 3, 5]], J_plan[:, [0, 1, 2, 3, 5]], atol=1e-9)
+    far = np.abs(J_plan[:, 4]) > S.wrist_detour + math.radians(8.0)
+    assert np.allclose(J_ref[far, 4], J_plan[far, 4], atol=1e-4)

@@ -1,0 +1,89 @@
+"""planner.simulate: the closed loop — exact compensation without noise, determinism, the sensor's rate,
+the logged signals."""
+
+import math
+
+import numpy as np
+import pytest
+
+from experiments._courses import WRIST_DIP, crop_plan, default_course_plan
+from kinematics.cell import Cell
+from kinematics.transforms import pose_error
+from planner.online import NoCorrection, PolicyOutput, RuleBasedOffsets
+from planner.simulate import SimOptions, simulate
+
+EXACT = SimOptions(noise_std=0.0, dropout_prob=0.0, target_visibility=1.0, platform_feedforward=True)
+
+
+class KnownOffset:
+    """Moves the platform to a fixed offset (a straight, jerk-limited move) and holds it."""
+
+    name = "known_offset"
+    compensate = True
+    tracking = False
+    uses_estimate = False
+
+    def __init__(self, offset):
+        self.offset = np.asarray(offset, float)
+
+    def bind(self, cell, data, dt):
+        self.target = np.asarray(cell.pose_home, float) + self.offset
+
+    def reset(self, state):
+        pass
+
+    def decide(self, state):
+        return PolicyOutput(self.target, np.zeros(6), "offset")
+
+
+@pytest.fixture(scope="module")
+def cell():
+    return Cell.default()
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return crop_plan(default_course_plan(WRIST_DIP), 0, 500)
+
+
+def test_compensation_keeps_the_roller_on_the_plan_exactly_without_noise(cell, plan):
+    off = np.r_[0.003, -0.002, 0.001, math.radians(1.0), math.radians(-1.5), math.radians(0.5)]
+    r = simulate(cell, plan, KnownOffset(off), options=EXACT)
+    assert r.metrics.completed
+    assert np.allclose(r.log.trimmed("pose")[-1], np.asarray(cell.pose_home) + off, atol=1e-9)
+    assert r.metrics.max_platform_offset_rot > math.radians(1.5)
+    # while the platform moves by the known offset the roller stays on the planned path
+    assert r.metrics.max_rel_pos_err < 1e-7 and r.metrics.max_rel_rot_err < 1e-7
+
+
+def test_with_noise_the_error_is_the_sensor_s(cell, plan):
+    off = np.r_[0.0, 0.0, 0.0, 0.0, math.radians(1.0), 0.0]
+    r = simulate(cell, plan, KnownOffset(off), seed=3, options=SimOptions(platform_feedforward=True))
+    # C-Track noise (0.085 mm volumetric) through the low-pass bias: tens of micrometres, not more
+    assert 1e-6 < r.metrics.rms_sync_err < 1e-4
+
+
+def test_deterministic_for_a_seed(cell, plan):
+    a = simulate(cell, plan, RuleBasedOffsets(), seed=7)
+    b = simulate(cell, plan, RuleBasedOffsets(), seed=7)
+    c = simulate(cell, plan, RuleBasedOffsets(), seed=8)
+    assert np.array_equal(a.log.trimmed("rel_err"), b.log.trimmed("rel_err"))
+    assert np.array_equal(a.log.trimmed("J"), b.log.trimmed("J"))
+    assert not np.array_equal(a.log.trimmed("rel_err"), c.log.trimmed("rel_err"))
+
+
+def test_sensor_rate_latency_and_dropouts(cell, plan):
+    opt = SimOptions(dropout_prob=0.2, target_visibility=1.0)
+    r = simulate(cell, plan, NoCorrection(), seed=0, options=opt)
+    n_frames = int(r.log.sensor_ok.sum())
+    expected = (plan.duration - 1 / 29.0) * 29.0 * 0.8        # one frame of latency
+    assert abs(n_frames - expected) < 4 * math.sqrt(expected * 0.2) + 2
+
+
+def test_logged_relative_error_is_the_pose_error(cell, plan):
+    r = simulate(cell, plan, RuleBasedOffsets(), seed=0)
+    L = r.log
+    for k in (0, 100, L.length - 1):
+        q = cell.robot.dh_from_controller(L.J[k])
+        e = pose_error(cell.roller_in_mandrel(q, L.pose[k], L.phi[k]), plan.T_mandrel_roller[k])
+        assert np.allclose(e, L.rel_err[k], atol=1e-12)

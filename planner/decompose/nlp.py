@@ -79,7 +79,7 @@ class NlpOptions:
     shoulder_margin: float = 0.05
     min_tangency: float = 0.05
     max_iter: int = 300
-    tol: float = 1e-6
+    tol: float = 1e-5
     print_level: int = 0
 
 

@@ -45,7 +45,7 @@ from numpy.typing import ArrayLike, NDArray
 from .errors import ConvergenceError, InvalidInputError, UnreachableError
 from .transforms import (
     T_from_pose, as_array, check_finite, euler_zyx_from_matrix, euler_zyx_rate_matrix, matrix_from_euler_zyx,
-    so3_exp,
+    so3_exp, so3_exp_one,
 )
 
 Array = NDArray[np.float64]
@@ -260,21 +260,6 @@ def load_thesis_params(path: str | Path = THESIS_TOML) -> PlatformParams:
 # ----------------------------------------------------------------------------------------------------------
 # the platform
 # ----------------------------------------------------------------------------------------------------------
-
-
-def _so3_exp_one(wx: float, wy: float, wz: float) -> Array:
-    """Rodrigues ``(3, 3)`` of one rotation vector [rad] (scalar math; same as transforms.so3_exp)."""
-    th2 = wx * wx + wy * wy + wz * wz
-    if th2 < 1e-16:
-        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
-    else:
-        th = math.sqrt(th2)
-        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
-    return np.array([
-        [1.0 - b * (wy * wy + wz * wz), -a * wz + b * wx * wy, a * wy + b * wx * wz],
-        [a * wz + b * wx * wy, 1.0 - b * (wx * wx + wz * wz), -a * wx + b * wy * wz],
-        [-a * wy + b * wx * wz, a * wx + b * wy * wz, 1.0 - b * (wx * wx + wy * wy)],
-    ])
 
 
 def _pose_input(pose: ArrayLike) -> Array:
@@ -712,7 +697,7 @@ class Rss6Platform:
                 H[np.diag_indices(6)] += lam * 1e-12
                 xi = np.linalg.solve(H, -(J.T @ f))
             c_new = c + xi[:3]
-            R_new = _so3_exp_one(*xi[3:].tolist()) @ R
+            R_new = so3_exp_one(*xi[3:].tolist()) @ R
             f_new, J_new, res_new = evaluate(c_new, R_new)
             if f_new @ f_new < f @ f:
                 c, R, f, J, res = c_new, R_new, f_new, J_new, res_new

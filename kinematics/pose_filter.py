@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import InvalidInputError
 from .tracking import Measurement
-from .transforms import check_transform, so3_log
+from .transforms import check_transform, so3_exp_one, so3_log
 
 Array = NDArray[np.float64]
 
@@ -58,23 +58,6 @@ class PoseSource(Protocol):
     def feed(self, m: Measurement) -> bool: ...
 
     def estimate(self, t: float) -> PoseEstimate: ...
-
-
-def _exp(w0: float, w1: float, w2: float) -> Array:
-    """Rodrigues for one rotation vector (scalar math, no batching overhead)."""
-    th2 = w0 * w0 + w1 * w1 + w2 * w2
-    if th2 < 1e-16:
-        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
-    else:
-        th = math.sqrt(th2)
-        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
-    return np.array(
-        [
-            [1.0 - b * (w1 * w1 + w2 * w2), -a * w2 + b * w0 * w1, a * w1 + b * w0 * w2],
-            [a * w2 + b * w0 * w1, 1.0 - b * (w0 * w0 + w2 * w2), -a * w0 + b * w1 * w2],
-            [-a * w1 + b * w0 * w2, a * w0 + b * w1 * w2, 1.0 - b * (w0 * w0 + w1 * w1)],
-        ]
-    )
 
 
 def _log(R: Array) -> Array:
@@ -229,7 +212,7 @@ class PoseFilter:
             h = 0.5 * dt * dt
             p = self.p + self.v * dt + self.a * h
             phi = self.w * dt + self.alpha * h
-        R = _exp(phi[0], phi[1], phi[2]) @ self.R
+        R = so3_exp_one(phi[0], phi[1], phi[2]) @ self.R
         F, Q = self._fq(dt)
         P = F @ self.P @ F.T + Q
         return p, R, P
@@ -281,7 +264,7 @@ class PoseFilter:
         self._advance_rates(float(stamp) - self.t)
         self.p = p + dx[0:3]
         self.v = self.v + dx[3:6]
-        self.R = _exp(dx[r], dx[r + 1], dx[r + 2]) @ R
+        self.R = so3_exp_one(dx[r], dx[r + 1], dx[r + 2]) @ R
         self.w = self.w + dx[r + 3 : r + 6]
         if self._m == 3:
             self.a = self.a + dx[6:9]

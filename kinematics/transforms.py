@@ -25,7 +25,7 @@ __all__ = [
     "as_array", "check_finite", "check_transform", "check_rotation",
     "rot_x", "rot_y", "rot_z", "trans", "make_T", "inv_T",
     "matrix_from_euler_zyx", "euler_zyx_from_matrix", "T_from_pose", "pose_from_T",
-    "skew", "so3_exp", "so3_log", "T_from_twist", "pose_error", "interpolate_T", "euler_zyx_rate_matrix",
+    "skew", "so3_exp", "so3_exp_one", "so3_log", "T_from_twist", "pose_error", "interpolate_T", "euler_zyx_rate_matrix",
 ]
 
 
@@ -212,6 +212,28 @@ def so3_exp(w: ArrayLike) -> Array:
     a = np.where(small, 1.0 - th**2 / 6.0, np.sin(ths) / ths)
     b = np.where(small, 0.5 - th**2 / 24.0, (1.0 - np.cos(ths)) / ths**2)
     return np.eye(3) + a * K + b * (K @ K)
+
+
+def so3_exp_one(wx: float, wy: float, wz: float, out: Array | None = None) -> Array:
+    """Rodrigues ``(3, 3)`` of one rotation vector [rad] in scalar math (no batching overhead; the same
+    rotation as :func:`so3_exp`). Writes into ``out`` when given (no allocation)."""
+    th2 = wx * wx + wy * wy + wz * wz
+    if th2 < 1e-16:
+        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        th = math.sqrt(th2)
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    R = np.empty((3, 3)) if out is None else out
+    R[0, 0] = 1.0 - b * (wy * wy + wz * wz)
+    R[0, 1] = -a * wz + b * wx * wy
+    R[0, 2] = a * wy + b * wx * wz
+    R[1, 0] = a * wz + b * wx * wy
+    R[1, 1] = 1.0 - b * (wx * wx + wz * wz)
+    R[1, 2] = -a * wx + b * wy * wz
+    R[2, 0] = -a * wy + b * wx * wz
+    R[2, 1] = a * wx + b * wy * wz
+    R[2, 2] = 1.0 - b * (wx * wx + wy * wy)
+    return R
 
 
 def so3_log(R: ArrayLike) -> Array:

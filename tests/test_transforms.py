@@ -87,3 +87,12 @@ def test_check_transform_names_batch_index():
     T[2, 0, 0] = 3.0
     with pytest.raises(InvalidInputError, match=r"index \(2,\)"):
         check_transform(T, "T_batch")
+
+
+def test_scalar_rodrigues_equals_the_batched_one():
+    from kinematics.transforms import so3_exp_one
+    w = np.vstack([rng.normal(size=(200, 3)), np.zeros((1, 3)), np.full((1, 3), 1e-9), [[np.pi, 0, 0]]])
+    out = np.empty((3, 3))
+    for v in w:
+        np.testing.assert_allclose(so3_exp_one(*v), so3_exp(v), atol=1e-14)
+        assert so3_exp_one(*v, out=out) is out

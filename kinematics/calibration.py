@@ -409,6 +409,12 @@ class JointCentrePrior(NamedTuple):
     """Standard deviation of each coordinate [m]."""
 
 
+
+def _least_squares(fun, x0: Array, jac, scale: Array):  # type: ignore[no-untyped-def]
+    """The one least-squares setting of the calibration (trust-region reflective, tight tolerances)."""
+    return least_squares(fun, x0, jac=jac, x_scale=scale, method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12,
+                         max_nfev=200)
+
 def identify(
     nominal: PlatformParams,
     theta: ArrayLike,
@@ -462,17 +468,7 @@ def identify(
         def jac(xl: Array, sub: ParameterLayout = sub, i: int = i) -> Array:
             return _jacobian(sub, sub.unpack(xl, nominal), T, th)[1].reshape(-1, 6, sub.size)[:, i]
 
-        sol = least_squares(
-            fun,
-            x0[cols],
-            jac=jac,
-            x_scale=sc[cols],
-            method="trf",
-            xtol=1e-12,
-            ftol=1e-12,
-            gtol=1e-12,
-            max_nfev=200,
-        )
+        sol = _least_squares(fun, x0[cols], jac, sc[cols])
         if not sol.success:
             raise ConvergenceError(f"identify: least squares failed for leg {leg} ({sol.message})", sol)
         nfev += int(sol.nfev)
@@ -491,17 +487,7 @@ def identify(
             def jac_p(xl: Array, jac=jac, sigma=sigma, P=P) -> Array:  # type: ignore[no-untyped-def]
                 return np.vstack([jac(xl) / sigma, P])
 
-            solp = least_squares(
-                fun_p,
-                xl,
-                jac=jac_p,
-                x_scale=sc[cols],
-                method="trf",
-                xtol=1e-12,
-                ftol=1e-12,
-                gtol=1e-12,
-                max_nfev=200,
-            )
+            solp = _least_squares(fun_p, xl, jac_p, sc[cols])
             if not solp.success:
                 raise ConvergenceError(
                     f"identify: fused least squares failed for leg {leg} ({solp.message})", solp

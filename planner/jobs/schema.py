@@ -197,7 +197,7 @@ class ConeSpec(_MandrelBase):
 
 
 class SphereSpec(_MandrelBase):
-    """A sphere centred at the origin of its frame."""
+    """A sphere of ``radius`` resting on the frame origin (centre at (0, 0, radius), axis z)."""
 
     kind: Literal["sphere"]
     radius: Length(0.0, 2000.0)

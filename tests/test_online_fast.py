@@ -3,6 +3,7 @@
 import math
 
 import numpy as np
+import pytest
 
 from kinematics.transforms import T_from_pose, euler_zyx_from_matrix, pose_error, so3_exp, so3_log
 from planner.online._fast import T_from_pose_into, all_finite, euler_zyx, pose_error_into, rot_exp_into, rot_log
@@ -33,3 +34,30 @@ def test_all_finite():
         assert not all_finite(a)
     assert not all_finite(np.array([1e308, 1e308, math.nan]))
     assert all_finite(np.array([1e308, 1e308]))           # the sum overflows, the elements do not
+
+
+def test_arm_factors_equal_the_constraints_definitions():
+    """ArmFactors (the 8 ms loop's elbow angle and shoulder distance) = constraints.singularity on random q."""
+    from constraints.singularity import elbow_trigger, factor_gradients, singularity_factors
+    from kinematics.cell import Cell
+    from planner.online._fast import ArmFactors
+
+    robot = Cell.default().robot
+    arm = ArmFactors.from_robot(robot)
+    grad = np.full(6, np.nan)
+    qs = robot.random_q(300, np.random.default_rng(7))
+    qs[:20, 2] = -arm.phase + rng.choice([0.0, math.pi], 20) + rng.normal(scale=1e-3, size=20)   # near the elbow
+    for q in qs:
+        f = singularity_factors(robot, q)
+        G = factor_gradients(robot, q)
+        assert arm.elbow_distance(float(q[2])) == pytest.approx(
+            abs(float(elbow_trigger(robot, q, 0.0, mode="exact").value)), abs=1e-12)
+        # the angle and the factor [m]: |elbow| = hypot(a3, w) sin(distance)
+        assert math.hypot(arm.a3, arm.w) * math.sin(arm.elbow_distance(float(q[2]))) == pytest.approx(
+            abs(float(f.elbow)), abs=1e-12)
+        r = arm.shoulder_into(float(q[1]), float(q[2]), grad)
+        s = 1.0 if float(f.shoulder) >= 0.0 else -1.0
+        assert r == pytest.approx(abs(float(f.shoulder)), abs=1e-12)
+        assert np.abs(grad - s * G[1]).max() < 1e-12
+        # independent cross-check: the wrist centre's distance from joint 1's axis (base z axis here)
+        assert r == pytest.approx(math.hypot(*robot.wrist_center(q)[:2]), abs=1e-12)

@@ -136,3 +136,28 @@ def test_release_on_the_plan_gives_one_episode(cell, dip_plan):
     assert r.metrics.min_abs_j5 > math.radians(3.5)
     # the platform is back home at the end
     assert np.abs(r.log.trimmed("pose")[-1] - cell.pose_home).max() < 1e-6
+
+
+def test_plan_indices_are_the_constraints_triggers(cell):
+    """The bound policy's plan trigger indices equal the constraints' triggers (wrist, elbow exact, shoulder
+    thesis) and elbow_index is |elbow_trigger(mode="exact").value| — checked against the old closed forms."""
+    from constraints.singularity import elbow_trigger
+
+    robot = cell.robot
+    p = robot.params
+    q = robot.random_q(200, np.random.default_rng(3))
+    # the pre-constraints definition: angular distance of q3 + atan2(d4, a3) from {0, pi}
+    a = np.abs(np.remainder(q[:, 2] + p.theta_offset[2] + math.atan2(p.d[3], p.a[3]) + np.pi, 2 * np.pi) - np.pi)
+    assert np.allclose(elbow_index(robot, q), np.minimum(a, np.pi - a), atol=1e-12)
+    assert np.allclose(elbow_index(robot, q), np.abs(elbow_trigger(robot, q, mode="exact").value), atol=0)
+    plan = default_course_plan(WRIST_DIP)
+    pol = RuleBasedOffsets()
+    pol.bind(cell, PlanData.build(cell, plan), 0.008)
+    S = pol.settings
+    J = robot.controller_from_dh(plan.q)
+    wc = robot.wrist_center(plan.q)
+    assert np.array_equal(pol._plan_wrist, np.abs(J[:, 4]) <= S.wrist_threshold)
+    assert pol._plan_wrist.any()
+    assert np.array_equal(pol._plan_elbow, elbow_index(robot, plan.q) <= S.elbow_threshold)
+    assert np.array_equal(pol._plan_shoulder, (np.abs(wc[:, 0]) <= S.shoulder_threshold)
+                          & (np.abs(wc[:, 1]) <= S.shoulder_threshold))

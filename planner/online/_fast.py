@@ -2,17 +2,22 @@
 
 Same formulas and conventions (tested equal to the batched versions); they exist only because numpy's
 per-call overhead dominates for single 3x3/4x4 objects.
+
+:class:`ArmFactors` is the scalar twin of :mod:`constraints.singularity`'s elbow angle
+(``elbow_trigger(mode="exact")``) and shoulder factor with its gradient (``singularity_factors``,
+``factor_gradients``), for the online step (tested equal on random ``q`` in ``tests/test_online_fast.py``).
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
 Array = np.ndarray
 
-__all__ = ["T_from_pose_into", "all_finite", "euler_zyx", "pose_error_into", "rot_exp_into", "rot_log"]
+__all__ = ["ArmFactors", "T_from_pose_into", "all_finite", "euler_zyx", "pose_error_into", "rot_exp_into", "rot_log"]
 
 
 def all_finite(a) -> bool:
@@ -89,3 +94,56 @@ def pose_error_into(T: Array, T_target: Array, out: Array) -> Array:
     out[:3] = T_target[:3, 3] - T[:3, 3]
     out[3:] = rot_log(T_target[:3, :3] @ T[:3, :3].T)
     return out
+
+
+@dataclass(frozen=True)
+class ArmFactors:
+    """Scalar twins of :mod:`constraints.singularity` (same geometry, same formulas) at one DH ``q (6,)``.
+
+    With ``θi' = qi + θ_offset_i`` and ``w = -sin(α3) d4`` (the constraints' notation):
+    elbow factor ``a3 sin θ3' + w cos θ3' = hypot(a3, w) sin(θ3' + atan2(w, a3))`` [m]; the elbow *angle*
+    is ``θ3' + phase``, ``phase = θ_offset_3 + atan2(w, a3)`` [rad] (its folded value is
+    ``elbow_trigger(robot, q, mode="exact").value``). Shoulder factor ``a1 + cos θ2' u - sin θ2' v`` [m]
+    (signed distance of the wrist centre from axis 1), ``u = a2 + a3 cos θ3' - w sin θ3'``, ``v`` = elbow.
+
+    Attributes:
+        a1, a2, a3, w: [m]; off2, off3: θ_offset_2, θ_offset_3 [rad]; phase: elbow phase [rad].
+    """
+
+    a1: float
+    a2: float
+    a3: float
+    w: float
+    off2: float
+    off3: float
+    phase: float
+
+    @classmethod
+    def from_robot(cls, robot) -> ArmFactors:
+        """The constants of ``robot`` (a :class:`kinematics.serial.SerialRobot`)."""
+        p = robot.params
+        a3, w = float(p.a[3]), float(-math.sin(p.alpha[3]) * p.d[3])
+        off3 = float(p.theta_offset[2])
+        return cls(float(p.a[1]), float(p.a[2]), a3, w, float(p.theta_offset[1]), off3, off3 + math.atan2(w, a3))
+
+    def elbow_distance(self, q3: float) -> float:
+        """Angular distance [rad] of the elbow angle ``q3 + phase`` from {0, π} (= ``|elbow_trigger(mode=
+        "exact").value|``; ``|elbow| = hypot(a3, w) · sin(distance)`` [m])."""
+        a = abs(math.remainder(q3 + self.phase, 2.0 * math.pi))
+        return min(a, math.pi - a)
+
+    def shoulder_into(self, q2: float, q3: float, grad: Array) -> float:
+        """``|shoulder|`` [m] (distance of the wrist centre from axis 1); writes its gradient ``d|shoulder|/dq``
+        into ``grad (6,)`` (``sign(shoulder) · factor_gradients(robot, q)[1]``, + at 0)."""
+        t2, t3 = q2 + self.off2, q3 + self.off3
+        c2, s2, c3, s3 = math.cos(t2), math.sin(t2), math.cos(t3), math.sin(t3)
+        a3, w = self.a3, self.w
+        dv3 = a3 * c3 - w * s3
+        u = self.a2 + dv3
+        v = a3 * s3 + w * c3
+        sh = self.a1 + c2 * u - s2 * v
+        sg = 1.0 if sh >= 0.0 else -1.0
+        grad[0] = grad[3] = grad[4] = grad[5] = 0.0
+        grad[1] = sg * (-s2 * u - c2 * v)
+        grad[2] = sg * (-c2 * v - s2 * dv3)
+        return sg * sh

@@ -50,7 +50,7 @@ import scipy.sparse as sp
 
 from kinematics.transforms import inv_T
 
-from ._fast import T_from_pose_into, rot_log
+from ._fast import ArmFactors, T_from_pose_into, rot_log
 from .policy import CellState, PlanData, PolicyOutput
 
 Array = np.ndarray
@@ -223,15 +223,20 @@ class SerialBoxLimit:
 
 
 class ElbowLimit:
-    """The elbow index ``q3 + atan2(d4, a3)`` kept ``elbow_margin`` inside its branch's open interval."""
+    """The elbow angle ``q3 + atan2(d4, a3)`` kept ``elbow_margin`` [rad] inside its branch's open interval.
+
+    The angle is the unfolded value of :func:`constraints.singularity.elbow_trigger` (``mode="exact"``), its
+    phase from :class:`planner.online._fast.ArmFactors`. It is kept in [rad] (linear in q3, one row
+    ``dq3``) rather than as the constraints' ``elbow_margin`` [m] on the factor ``hypot(a3, d4) · sin(angle)``,
+    whose linearisation differs; the margin ``m`` [rad] is the factor margin ``hypot(a3, d4) · sin(m)`` [m].
+    """
 
     name = "elbow"
     n_rows = 1
     constant = True
 
     def __init__(self, robot, branch_lo: float, branch_hi: float, margin: float):
-        p = robot.params
-        self.phi = math.atan2(p.d[3], p.a[3]) + p.theta_offset[2]
+        self.phi = ArmFactors.from_robot(robot).phase
         self.lo, self.hi = branch_lo + margin, branch_hi - margin
         self.cols = [[2]]
 
@@ -245,7 +250,8 @@ class ElbowLimit:
 
 
 class ShoulderLimit:
-    """The wrist centre at least ``margin`` from joint 1's axis: ``r + dr . dq >= margin``."""
+    """The wrist centre at least ``margin`` [m] from joint 1's axis: ``r + dr . dq >= margin`` with ``r`` the
+    constraints' ``|shoulder|`` factor and ``dr`` its gradient (:meth:`QpOffsets.linearise`)."""
 
     name = "shoulder"
     n_rows = 1
@@ -586,10 +592,12 @@ class QpOffsets:
         robot = cell.robot
         self.robot = robot
         self.q_ref = avoidance_reference(robot, data.plan.q, S)
-        self.s5 = np.where(robot.controller_from_dh(self.q_ref)[:, 4] >= 0.0, 1.0, -1.0)
+        from constraints.singularity import wrist_trigger  # lazy: constraints imports casadi
+
+        self.s5 = np.where(wrist_trigger(robot, self.q_ref).value >= 0.0, 1.0, -1.0)     # side of J5
         # elbow branch interval from the plan's start
-        phi_e = math.atan2(robot.params.d[3], robot.params.a[3]) + robot.params.theta_offset[2]
-        a0 = math.remainder(float(data.plan.q[0, 2]) + phi_e, 2 * math.pi)
+        self._arm = ArmFactors.from_robot(robot)
+        a0 = math.remainder(float(data.plan.q[0, 2]) + self._arm.phase, 2 * math.pi)
         k = math.floor(a0 / math.pi)
         interval = (k * math.pi, (k + 1) * math.pi)
         w = np.full(6, S.w_track)
@@ -668,13 +676,10 @@ class QpOffsets:
         # serial columns: the roller frame's Jacobian, rotated into the platform base
         np.matmul(self._R6, pin.getFrameJacobian(model, data, self._fid_roller, self._LWA), out=Jr[:, :6])
         T_pro = np.matmul(self.T_pr, data.oMf[self._fid_roller].homogeneous, out=self._T_pro)
-        # shoulder index: wrist centre distance from joint 1's axis and its gradient
-        wx, wy, _ = data.oMi[4].translation.tolist()
-        r = math.hypot(wx, wy)
-        ctx.r = r
-        Jwc = pin.getJointJacobian(model, data, 4, self._LWA)
-        np.multiply(Jwc[0], wx / max(r, 1e-9), out=ctx.dr)
-        ctx.dr += Jwc[1] * (wy / max(r, 1e-9))
+        # shoulder index: |shoulder factor| (wrist centre distance from joint 1's axis) and its gradient,
+        # the scalar twin of constraints.singularity.singularity_factors / factor_gradients
+        q2, q3 = q.tolist()[1:3]
+        ctx.r = self._arm.shoulder_into(q2, q3, ctx.dr)
         # platform columns: -I for the position, [skew(r_top) E; -E] for the Euler angles
         pose = state.pose
         T_top = T_from_pose_into(pose, self._T_top)

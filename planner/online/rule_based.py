@@ -10,9 +10,16 @@ Triggers are tested on the encoders (controller convention, as the thesis's Fanu
   -> ``Delta = -Delta_5``;
 - elbow (Eq. 6-25): the elbow index within ``thr_3`` of its singular value -> translate the platform by
   ``Delta_d3`` along the y axis of frame 3 (Eq. 6-30); the index is the one derived from the Jacobian
-  (DESIGN.md errata): ``q3 + atan2(d4, a3)`` in {0, pi};
+  (DESIGN.md errata): the exact elbow angle of :func:`constraints.singularity.elbow_trigger`
+  (``mode="exact"``), ``q3 + atan2(d4, a3)`` folded, kept in [rad] — the elbow factor [m] is
+  ``hypot(a3, d4) · sin(index)`` (so ``thr_3 = 3 deg`` is ``|elbow| <= 45.6 mm`` on the M-20iA);
 - shoulder (Eq. 6-32): the wrist centre within ``d_min`` of joint 1's axis in both x and y -> translate the
-  platform by ``Delta_d`` along the base x axis (Eq. 6-34).
+  platform by ``Delta_d`` along the base x axis (Eq. 6-34): :func:`constraints.singularity.shoulder_trigger`
+  (``mode="thesis"``) [m].
+
+The measures are the :mod:`constraints.singularity` ones; the per-cycle elbow test uses their scalar twin
+:class:`planner.online._fast.ArmFactors` (tested equal), the J5 test reads the encoders (the value of
+:func:`constraints.singularity.wrist_trigger`).
 
 Angles ``Delta`` are changes of the *controller* joint (the thesis's convention); the platform rotation
 about the DH axis z_i is ``Delta / M_ii`` (``J = M q + c``). For translations the thesis does not say which
@@ -37,6 +44,7 @@ import numpy as np
 
 from kinematics.transforms import T_from_pose, euler_zyx_from_matrix, inv_T, so3_exp
 
+from ._fast import ArmFactors
 from .policy import CellState, PlanData, PolicyOutput
 
 Array = np.ndarray
@@ -45,11 +53,12 @@ __all__ = ["RuleBasedOffsets", "RuleSettings", "elbow_index"]
 
 
 def elbow_index(robot, q: Array) -> Array:
-    """Angular distance ``(...)`` [rad] of ``q3 + atan2(d4, a3)`` (DH) from the elbow singularity {0, pi}."""
-    p = robot.params
-    a = np.asarray(q)[..., 2] + p.theta_offset[2] + math.atan2(p.d[3], p.a[3])
-    a = np.abs(np.remainder(a + np.pi, 2 * np.pi) - np.pi)
-    return np.minimum(a, np.pi - a)
+    """Angular distance ``(...)`` [rad] of the elbow angle ``q3 + atan2(d4, a3)`` (DH ``q (..., 6)``) from the
+    elbow singularity {0, pi}: ``|elbow_trigger(robot, q, mode="exact").value|`` of
+    :mod:`constraints.singularity`. In the factor's unit: ``|elbow| = hypot(a3, d4) · sin(index)`` [m]."""
+    from constraints.singularity import elbow_trigger  # lazy: constraints imports casadi
+
+    return np.abs(elbow_trigger(robot, q, 0.0, mode="exact").value)
 
 
 @dataclass(frozen=True)
@@ -61,7 +70,8 @@ class RuleSettings:
         joint_offset: Delta_theta_i of Eq. 6-37 (controller joint change).
         wrist_threshold: Delta_theta_5min of Eq. 6-13 (4.0 deg, §7.3.2).
         wrist_offset: Delta_theta_5 of Eq. 6-23.
-        elbow_threshold, elbow_offset: Eq. 6-25 / 6-30.
+        elbow_threshold, elbow_offset: Eq. 6-25 / 6-30 (threshold [rad] on the exact elbow angle, see
+            :func:`elbow_index`; offset [m]).
         shoulder_threshold, shoulder_offset: Eq. 6-32 / 6-34.
         crank_margin: the offset is scaled down until every crank is this far inside its range.
     """
@@ -101,16 +111,17 @@ class RuleBasedOffsets:
         J = data.J
         self._plan_near_upper = J >= self.upper - S.joint_threshold          # (N, 6)
         self._plan_near_lower = J <= self.lower + S.joint_threshold
-        self._plan_wrist = np.abs(J[:, 4]) <= S.wrist_threshold
-        self._plan_elbow = elbow_index(self.robot, data.plan.q) <= S.elbow_threshold
-        wc = self.robot.wrist_center(data.plan.q)
-        self._plan_shoulder = (np.abs(wc[:, 0]) <= S.shoulder_threshold) & (np.abs(wc[:, 1]) <= S.shoulder_threshold)
+        from constraints.singularity import elbow_trigger, shoulder_trigger, wrist_trigger
+
+        q_plan = data.plan.q
+        self._plan_wrist = wrist_trigger(self.robot, q_plan, S.wrist_threshold).active
+        self._plan_elbow = elbow_trigger(self.robot, q_plan, S.elbow_threshold, mode="exact").active
+        self._plan_shoulder = shoulder_trigger(self.robot, q_plan, S.shoulder_threshold, mode="thesis").active
         self.T_world_platform = np.asarray(cell.T_world_platform, float)
         self.T_platform_world = inv_T(self.T_world_platform)
         self.T_world_robot = np.asarray(cell.T_world_robot, float)
         self._zero6 = np.zeros(6)
-        p = self.robot.params
-        self._phi_e = float(p.theta_offset[2] + math.atan2(p.d[3], p.a[3]))
+        self._arm = ArmFactors.from_robot(self.robot)      # scalar twin of the constraints' elbow angle
         self._upper_thr = (self.upper - S.joint_threshold).tolist()
         self._lower_thr = (self.lower + S.joint_threshold).tolist()
         self.reset(None)
@@ -188,7 +199,9 @@ class RuleBasedOffsets:
         else:  # shoulder
             x = np.array([1.0, 0.0, 0.0])
             cands = [self._translated(pose, x, S.shoulder_offset), self._translated(pose, x, -S.shoulder_offset)]
-            score = lambda q: -1.0 if q is None else float(np.hypot(*self.robot.wrist_center(q)[:2]))
+            from constraints.singularity import singularity_factors
+
+            score = lambda q: -1.0 if q is None else abs(float(singularity_factors(self.robot, q).shoulder))
         s = [score(self._predict_q(state, c)) for c in cands]
         return cands[int(np.argmax(s))]
 
@@ -199,10 +212,9 @@ class RuleBasedOffsets:
         for i in range(6):
             if J[i] >= up[i] or J[i] <= lo[i]:
                 return "joint", i
-        if abs(J[4]) <= S.wrist_threshold:
+        if abs(J[4]) <= S.wrist_threshold:                  # wrist_trigger on the encoders
             return "wrist", 4
-        a = abs(math.remainder(float(state.q[2]) + self._phi_e, 2.0 * math.pi))
-        if min(a, math.pi - a) <= S.elbow_threshold:
+        if self._arm.elbow_distance(float(state.q[2])) <= S.elbow_threshold:   # elbow_trigger(mode="exact")
             return "elbow", 2
         return "", -1
 
@@ -244,10 +256,10 @@ class RuleBasedOffsets:
         return PolicyOutput(self.target, self._zero6, label)
 
     def _shoulder_fired(self, state: CellState) -> bool:
-        # the wrist centre in the base frame: origin of DH frame 4 (cheap closed form would do; only
-        # evaluated when the plan itself comes near the axis, which the precomputed plan index tells)
+        # shoulder_trigger(mode="thesis") on the measured joints; only evaluated when the plan itself comes
+        # near the axis, which the precomputed plan index tells
         if not self._plan_shoulder[max(state.k - 1, 0): state.k + 2].any():
             return False
-        wc = self.robot.wrist_center(state.q)
-        S = self.settings
-        return abs(wc[0]) <= S.shoulder_threshold and abs(wc[1]) <= S.shoulder_threshold
+        from constraints.singularity import shoulder_trigger
+
+        return bool(shoulder_trigger(self.robot, state.q, self.settings.shoulder_threshold, mode="thesis").active)

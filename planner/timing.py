@@ -20,6 +20,7 @@ from kinematics.errors import InvalidInputError, UnreachableError
 from kinematics.transforms import interpolate_T
 
 from .decompose.result import Decomposition, InfeasiblePlanError
+from .decompose.rule_based import joint_issues
 from .plan import CONTROL_PERIOD, Plan
 
 __all__ = ["TimingOptions", "time_parameterize", "actuator_limits", "check_limits"]
@@ -133,4 +134,11 @@ def time_parameterize(decomp: Decomposition, cell, layup_speed: float = 0.05, dt
             "issues": [list(i) for i in decomp.issues[:50]], "n_issues": len(decomp.issues)}
     plan = Plan(t=t, s=s_t, q=q, pose=pose, phi=phi, theta=theta, T_mandrel_roller=T_task, meta=meta)
     meta["timing"].update(check_limits(cell, plan))
+    # the waypoints were checked by the decomposition; the samples between them are checked here
+    sample_issues = [i for i in joint_issues(cell, q, theta) if i.kind != "near_limit"]
+    meta["sample_issues"] = [list(i) for i in sample_issues[:50]]
+    meta["feasible"] = decomp.feasible and not sample_issues
+    if sample_issues:
+        log.warning("%s: %d samples of the timed plan leave the safe set (first: %s)", decomp.task.name,
+                    len(sample_issues), sample_issues[0])
     return plan

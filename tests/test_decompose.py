@@ -109,11 +109,13 @@ def test_nlp_on_a_feasible_course_is_exact_and_stays_near_home():
 
 
 def test_nlp_jacobian_nonzeros_grow_linearly():
+    from planner.decompose import build_nlp
     nnz = []
-    for n in (40, 80):
-        d = optimal(helix_task(n=n), CELL)
-        nnz.append(d.stats["jacobian_nnz"])
-    assert nnz[1] == 2 * nnz[0]
+    for n in (40, 80, 120):
+        pr = build_nlp(helix_task(n=n), CELL, NlpOptions(), (1.0, 1.0, 1.0))
+        nnz.append(pr.meta["derivatives"]["jac_g"].sparsity_out(1).nnz())
+    assert nnz[2] - nnz[1] == nnz[1] - nnz[0] > 0      # affine in n: a banded problem
+    assert nnz[0] < 40 * 13 * 40                         # far from dense (13 x 40 variables, 40 rows each)
 
 
 def test_infeasible_waypoint_is_named():

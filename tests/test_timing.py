@@ -26,6 +26,10 @@ def test_limits_hold_when_rechecked_by_finite_differences(plan):
     assert np.all(np.diff(plan.s) / dt <= 0.05 * (1 + 1e-6))
 
 
+def test_samples_between_waypoints_are_checked(plan):
+    assert plan.meta["feasible"] is True and plan.meta["sample_issues"] == []
+
+
 def test_the_course_is_laid_mostly_at_nominal_speed_and_covers_all_of_it(plan):
     assert plan.s[0] == 0.0 and plan.s[-1] == pytest.approx(0.25, abs=1e-9)
     tm = plan.meta["timing"]

@@ -64,6 +64,8 @@ class NlpOptions:
             centre's distance from the stretched/folded arm) at least this [m].
         shoulder_margin: the wrist centre at least this far from axis 1 [m].
         min_tangency: every platform leg at least this far from tangency (sqrt(D)/L, dimensionless).
+        layup_speed, step_speed_ratio: between consecutive waypoints every controller joint and the
+            spindle move at most ``step_speed_ratio`` × their speed limit × (Δs / ``layup_speed``) [m/s].
         max_iter, tol: IPOPT settings; ``print_level`` 0..12.
     """
 
@@ -78,6 +80,8 @@ class NlpOptions:
     elbow_margin: float = 0.02
     shoulder_margin: float = 0.05
     min_tangency: float = 0.05
+    layup_speed: float = 0.05
+    step_speed_ratio: float = 1.0
     max_iter: int = 300
     tol: float = 1e-5
     print_level: int = 0
@@ -172,6 +176,7 @@ def build_nlp(task: TaskTrajectory, cell, opts: NlpOptions, sides: tuple[float, 
     g = ca.vec(G)
     lbg, ubg = _bounds(cell, opts, n)
     x = ca.vec(X)
+    D, d_hi = _step_rows(cell, opts, task.s)
     if elastic:
         Sp = ca.MX.sym("Sp", m * n)
         Sm = ca.MX.sym("Sm", m * n)
@@ -181,11 +186,13 @@ def build_nlp(task: TaskTrajectory, cell, opts: NlpOptions, sides: tuple[float, 
     Pt = np.concatenate([task.T_mandrel_roller[:, :3, :3].transpose(0, 2, 1).reshape(n, 9),
                          task.T_mandrel_roller[:, :3, 3]], axis=1).T
     # column-major R: reshape of R^T rows == columns of R
+    g = ca.vertcat(g, ca.mtimes(ca.DM(D), x[: 13 * n]))
+    lbg, ubg = np.r_[lbg, -d_hi], np.r_[ubg, d_hi]
     nlp = {"x": x, "f": f, "g": g, "p": ca.vec(P)}
     params = Pt.reshape(-1, order="F")
     derivatives = {"hess_lag": _lagrangian_hessian(F, nlp, X, P, n, m, sides, params)}
     if not elastic:
-        derivatives["jac_g"] = _constraint_jacobian(F, nlp, X, P, n, m, sides)
+        derivatives["jac_g"] = _constraint_jacobian(F, nlp, X, P, n, m, sides, D)
     return NlpProblem(n=n, nlp=nlp, lbg=lbg, ubg=ubg, params=params,
                       meta={"m_per_waypoint": m, "elastic": elastic, "derivatives": derivatives})
 
@@ -226,14 +233,35 @@ def _lagrangian_hessian(F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m
                        ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
 
 
+def _step_rows(cell, opts: "NlpOptions", s: np.ndarray):
+    """Linear rows bounding the joint change between consecutive waypoints: ``|M (q_{i+1} − q_i)|`` and
+    ``|φ_{i+1} − φ_i|`` at most the actuator speed times the time the step takes at the lay-up speed
+    (times ``opts.step_speed_ratio``). Without them the wrist may swing around the singularity *between*
+    waypoints, where no waypoint constraint sees it. Returns ``(D (7(n-1), 13n) sparse, bound (7(n-1),))``."""
+    from scipy.sparse import csc_matrix, kron, eye, hstack, vstack
+
+    n = len(s)
+    dt = np.diff(s) / opts.layup_speed * opts.step_speed_ratio
+    lim = cell.robot.limits
+    sel = np.zeros((7, 13))
+    sel[:6, :6] = lim.M
+    sel[6, 12] = 1.0
+    diff = hstack([csc_matrix((n - 1, 1)), eye(n - 1)]) - hstack([eye(n - 1), csc_matrix((n - 1, 1))])
+    D = kron(diff, csc_matrix(sel)).tocsc()          # rows: step i, joint k; columns: waypoint-major x
+    rate = np.r_[lim.velocity, cell.spindle.velocity]
+    return D, (dt[:, None] * rate[None, :]).ravel()
+
+
 def _constraint_jacobian(F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m: int,
-                         sides: tuple) -> ca.Function:
-    """Constraints and their block-diagonal Jacobian from the mapped per-waypoint SX Jacobian."""
+                         sides: tuple, D) -> ca.Function:
+    """Constraints and their Jacobian: the mapped per-waypoint SX Jacobian (block diagonal) over the
+    constant rows of :func:`_step_rows`."""
     x = ca.SX.sym("x", 13)
     pt = ca.SX.sym("pt", 12)
     Ji = ca.jacobian(F(x, pt, ca.DM(list(sides))), x)
     Jw = ca.Function("Jw", [x, pt], [_nonzeros(Ji)]).expand()
     Jb = ca.MX(_block_diagonal(Ji.sparsity(), n), ca.vec(Jw.map(n, "serial")(X, P)))
+    Jb = ca.vertcat(Jb, ca.DM(D))
     return ca.Function("nlp_jac_g", [nlp["x"], nlp["p"]], [nlp["g"], Jb], ["x", "p"], ["g", "jac_g_x"])
 
 
@@ -299,9 +327,10 @@ def optimal(task: TaskTrajectory, cell, options: NlpOptions | None = None,
                                   f"(IPOPT: {st['return_status']}); worst: {where}", violations, stats)
     theta = cell.platform.ik(pose)
     issues = joint_issues(cell, q, theta, Thresholds())
-    G = g.reshape(task.n, -1)
-    lo = problem.lbg.reshape(task.n, -1)
-    hi = problem.ubg.reshape(task.n, -1)
+    m = problem.meta["m_per_waypoint"]
+    G = g[: m * task.n].reshape(task.n, -1)
+    lo = problem.lbg[: m * task.n].reshape(task.n, -1)
+    hi = problem.ubg[: m * task.n].reshape(task.n, -1)
     slack = np.minimum(G - lo, hi - G)
     margins = {"joint_limit": slack[:, 6:12].min(axis=1) + opts.joint_margin,
                "crank": slack[:, 12:18].min(axis=1) + opts.crank_margin,

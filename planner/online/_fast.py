@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from kinematics.transforms import so3_exp_one
+
 Array = np.ndarray
 
 __all__ = ["ArmFactors", "T_from_pose_into", "all_finite", "euler_zyx", "pose_error_into", "rot_exp_into", "rot_log"]
@@ -31,22 +33,7 @@ def all_finite(a) -> bool:
 
 def rot_exp_into(w0: float, w1: float, w2: float, out: Array) -> Array:
     """Rodrigues: the rotation of the rotation vector (w0, w1, w2) [rad] into ``out (3, 3)``."""
-    th2 = w0 * w0 + w1 * w1 + w2 * w2
-    if th2 < 1e-16:
-        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
-    else:
-        th = math.sqrt(th2)
-        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
-    out[0, 0] = 1.0 - b * (w1 * w1 + w2 * w2)
-    out[0, 1] = -a * w2 + b * w0 * w1
-    out[0, 2] = a * w1 + b * w0 * w2
-    out[1, 0] = a * w2 + b * w0 * w1
-    out[1, 1] = 1.0 - b * (w0 * w0 + w2 * w2)
-    out[1, 2] = -a * w0 + b * w1 * w2
-    out[2, 0] = -a * w1 + b * w0 * w2
-    out[2, 1] = a * w0 + b * w1 * w2
-    out[2, 2] = 1.0 - b * (w0 * w0 + w1 * w1)
-    return out
+    return so3_exp_one(w0, w1, w2, out)
 
 
 def T_from_pose_into(pose: Array, out: Array) -> Array:

@@ -118,6 +118,29 @@ def test_nlp_jacobian_nonzeros_grow_linearly():
     assert nnz[0] < 40 * 13 * 40                         # far from dense (13 x 40 variables, 40 rows each)
 
 
+def test_nlp_keeps_a_forearm_clearance_it_did_not_have():
+    from constraints.collision import CollisionModel
+    task = helix_task(n=60)
+    model = CollisionModel.default(CELL, pairs=[("forearm", "top"), ("forearm", "spindle"), ("forearm", "chuck")])
+    free = optimal(task, CELL)
+    before = model.check(free.joints).min_distance.min()
+    need = before + 0.03
+    d = optimal(task, CELL, NlpOptions(clearance_min=need), clearance=model)
+    report = model.check(d.joints, need - 1e-4)       # the collision model itself, not the NLP's rows
+    assert not report.colliding.any() and d.stats["clearance_rounds"] >= 1
+    check_nlp_plan(task, d)
+
+
+def test_a_clearance_the_decomposition_cannot_change_is_reported():
+    from constraints.collision import CollisionModel
+    task = helix_task(n=40)
+    # the bracket is rigid with the roller and the top with the mandrel: the task fixes their distance
+    model = CollisionModel.default(CELL, pairs=[("bracket", "top")])
+    d0 = model.check(optimal(task, CELL).joints).min_distance.min()
+    with pytest.raises(InfeasiblePlanError, match="bracket"):
+        optimal(task, CELL, NlpOptions(clearance_min=d0 + 0.01, clearance_rounds=2), clearance=model)
+
+
 def test_infeasible_waypoint_is_named():
     task = helix_task(n=40)
     T = task.T_mandrel_roller.copy()

@@ -66,6 +66,9 @@ class NlpOptions:
         min_tangency: every platform leg at least this far from tangency (sqrt(D)/L, dimensionless).
         layup_speed, step_speed_ratio: between consecutive waypoints every controller joint and the
             spindle move at most ``step_speed_ratio`` × their speed limit × (Δs / ``layup_speed``) [m/s].
+        clearance_min, clearance_rounds: with a collision model, every checked pair keeps at least
+            ``clearance_min`` [m]; its linearisation is added as rows at the waypoints that need it, for up
+            to ``clearance_rounds`` re-solves.
         max_iter, tol: IPOPT settings; ``print_level`` 0..12.
     """
 
@@ -82,6 +85,8 @@ class NlpOptions:
     min_tangency: float = 0.05
     layup_speed: float = 0.05
     step_speed_ratio: float = 1.0
+    clearance_min: float = 0.01
+    clearance_rounds: int = 4
     max_iter: int = 300
     tol: float = 1e-5
     print_level: int = 0
@@ -147,7 +152,7 @@ def _bounds(cell, opts: NlpOptions, n: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def build_nlp(task: TaskTrajectory, cell, opts: NlpOptions, sides: tuple[float, float, float],
-              elastic: bool = False) -> NlpProblem:
+              elastic: bool = False, extra_rows: tuple | None = None) -> NlpProblem:
     """Assemble the NLP for ``task`` (see the module docstring). ``elastic`` adds slacks to every constraint."""
     n = task.n
     F = _cached_waypoint_function(id(cell), cell)
@@ -177,6 +182,11 @@ def build_nlp(task: TaskTrajectory, cell, opts: NlpOptions, sides: tuple[float, 
     lbg, ubg = _bounds(cell, opts, n)
     x = ca.vec(X)
     D, d_hi = _step_rows(cell, opts, task.s)
+    d_lo = -d_hi
+    if extra_rows is not None:  # constant linear rows A x >= lo (the linearised clearances)
+        from scipy.sparse import vstack
+        A, a_lo = extra_rows
+        D, d_lo, d_hi = vstack([D, A]).tocsc(), np.r_[d_lo, a_lo], np.r_[d_hi, np.full(len(a_lo), np.inf)]
     if elastic:
         Sp = ca.MX.sym("Sp", m * n)
         Sm = ca.MX.sym("Sm", m * n)
@@ -187,7 +197,7 @@ def build_nlp(task: TaskTrajectory, cell, opts: NlpOptions, sides: tuple[float, 
                          task.T_mandrel_roller[:, :3, 3]], axis=1).T
     # column-major R: reshape of R^T rows == columns of R
     g = ca.vertcat(g, ca.mtimes(ca.DM(D), x[: 13 * n]))
-    lbg, ubg = np.r_[lbg, -d_hi], np.r_[ubg, d_hi]
+    lbg, ubg = np.r_[lbg, d_lo], np.r_[ubg, d_hi]
     nlp = {"x": x, "f": f, "g": g, "p": ca.vec(P)}
     params = Pt.reshape(-1, order="F")
     derivatives = {"hess_lag": _lagrangian_hessian(F, nlp, X, P, n, m, sides, params)}
@@ -238,7 +248,7 @@ def _step_rows(cell, opts: "NlpOptions", s: np.ndarray):
     ``|φ_{i+1} − φ_i|`` at most the actuator speed times the time the step takes at the lay-up speed
     (times ``opts.step_speed_ratio``). Without them the wrist may swing around the singularity *between*
     waypoints, where no waypoint constraint sees it. Returns ``(D (7(n-1), 13n) sparse, bound (7(n-1),))``."""
-    from scipy.sparse import csc_matrix, kron, eye, hstack, vstack
+    from scipy.sparse import csc_matrix, eye, hstack, kron
 
     n = len(s)
     dt = np.diff(s) / opts.layup_speed * opts.step_speed_ratio
@@ -288,9 +298,16 @@ def _recheck(cell, task: TaskTrajectory, q, pose, phi) -> tuple[float, float]:
 
 
 def optimal(task: TaskTrajectory, cell, options: NlpOptions | None = None,
-            warm_start: Decomposition | None = None) -> Decomposition:
+            warm_start: Decomposition | None = None, clearance: Any = None) -> Decomposition:
     """Optimal 13-joint decomposition of ``task`` (see module docstring); raises :class:`InfeasiblePlanError`
-    naming the worst waypoints and constraints when no plan satisfies every constraint."""
+    naming the worst waypoints and constraints when no plan satisfies every constraint.
+
+    ``clearance``: a :class:`constraints.collision.CollisionModel`; its pairs then keep
+    ``options.clearance_min`` at every waypoint (rows linearised where needed, re-solved in rounds). The roller
+    pose relative to the mandrel is fixed by the task and every platform-side body turns rigidly with the
+    mandrel, so the bodies rigid with the roller (head, bracket, flange housing) keep the clearance the
+    course gives them; the decomposition moves only the arm's links (the forearm) relative to the platform.
+    """
     opts = options or NlpOptions()
     t0 = time.perf_counter()
     ws = warm_start if warm_start is not None else rule_based(task, cell)
@@ -298,33 +315,54 @@ def optimal(task: TaskTrajectory, cell, options: NlpOptions | None = None,
     # each singularity margin keeps the side of its factor that most of the warm start is on
     f = singularity_factors(cell.robot, ws.q)
     sides = tuple(1.0 if np.sum(np.sign(v)) >= 0 else -1.0 for v in (f.wrist, f.elbow, f.shoulder))
-    problem = build_nlp(task, cell, opts, sides)
-    solver, _ = _solver(problem, opts, elastic=False)
-    t_build = time.perf_counter() - t0
-    sol = solver(x0=x0.reshape(-1, order="F"), lbg=problem.lbg, ubg=problem.ubg, p=problem.params)
-    st = solver.stats()
-    X = np.array(sol["x"]).reshape(13, task.n, order="F")
-    q, pose, phi = X[:6].T, X[6:12].T, X[12]
-    pos_err, rot_err = _recheck(cell, task, q, pose, phi)
-    g = np.array(sol["g"]).ravel()
-    viol = np.maximum(problem.lbg - g, g - problem.ubg).max()
-    stats = {"status": st["return_status"], "success": bool(st["success"]), "iterations": int(st["iter_count"]),
-             "solve_time_s": time.perf_counter() - t0 - t_build, "build_time_s": t_build,
-             "n_waypoints": task.n, "n_variables": int(problem.nlp["x"].size1()),
-             "n_constraints": int(problem.nlp["g"].size1()), "max_constraint_violation": float(viol),
-             "max_pos_err_m": pos_err, "max_rot_err_rad": rot_err, "sides": list(sides),
-             "objective": float(sol["f"])}
-    stats["jacobian_nnz"] = int(problem.meta["derivatives"]["jac_g"].sparsity_out(1).nnz())
-    # IPOPT sometimes ends a converged run with a failed final step (dual residual at round-off):
-    # the point is kept when it is feasible and re-checks on the numeric model, and the status says so.
-    stalled = st["return_status"] in ("Error_In_Step_Computation", "Restoration_Failed")
-    ok = (st["success"] or stalled) and viol < 1e-7 and pos_err < 1e-6 and rot_err < 1e-6
-    stats["accepted_stalled"] = bool(ok and not st["success"])
-    if not ok:
-        violations = _elastic_report(task, cell, opts, sides, x0)
-        where = ", ".join(f"waypoint {i}: {c} by {v:.3g}" for i, c, v in violations[:5])
-        raise InfeasiblePlanError(f"{task.name}: no decomposition satisfies every constraint "
-                                  f"(IPOPT: {st['return_status']}); worst: {where}", violations, stats)
+    rows: list[tuple[int, np.ndarray, float]] = []   # (waypoint, gradient (13,), lower bound) A x >= lo
+    rounds = 0
+    worst = (np.inf, -1, ("", ""))
+    while True:
+        extra = _clearance_rows(rows, task.n) if rows else None
+        problem, sol, st, t_build = _solve_once(task, cell, opts, sides, x0, extra, t0)
+        X = np.array(sol["x"]).reshape(13, task.n, order="F")
+        q, pose, phi = X[:6].T, X[6:12].T, X[12]
+        pos_err, rot_err = _recheck(cell, task, q, pose, phi)
+        g = np.array(sol["g"]).ravel()
+        viol = np.maximum(problem.lbg - g, g - problem.ubg).max()
+        stats = {"status": st["return_status"], "success": bool(st["success"]), "iterations": int(st["iter_count"]),
+                 "solve_time_s": time.perf_counter() - t0 - t_build, "build_time_s": t_build,
+                 "n_waypoints": task.n, "n_variables": int(problem.nlp["x"].size1()),
+                 "n_constraints": int(problem.nlp["g"].size1()), "max_constraint_violation": float(viol),
+                 "max_pos_err_m": pos_err, "max_rot_err_rad": rot_err, "sides": list(sides),
+                 "objective": float(sol["f"]), "clearance_rounds": rounds, "clearance_rows": len(rows)}
+        stats["jacobian_nnz"] = int(problem.meta["derivatives"]["jac_g"].sparsity_out(1).nnz())
+        # IPOPT sometimes ends a converged run with a failed final step (dual residual at round-off):
+        # the point is kept when it is feasible and re-checks on the numeric model, and the status says so.
+        stalled = st["return_status"] in ("Error_In_Step_Computation", "Restoration_Failed")
+        ok = (st["success"] or stalled) and viol < 1e-7 and pos_err < 1e-6 and rot_err < 1e-6
+        stats["accepted_stalled"] = bool(ok and not st["success"])
+        if not ok and rows:  # the clearance rows made it infeasible: name the pair that asked for them
+            d, i, pair = worst
+            raise InfeasiblePlanError(f"{task.name}: no decomposition keeps clearance {pair[0]}–{pair[1]} "
+                                      f">= {opts.clearance_min * 1e3:.1f} mm (waypoint {i}: {d * 1e3:.1f} mm; "
+                                      f"IPOPT: {st['return_status']})",
+                                      [(i, f"clearance_{pair[0]}_{pair[1]}", opts.clearance_min - d)], stats)
+        if not ok:
+            violations = _elastic_report(task, cell, opts, sides, x0)
+            where = ", ".join(f"waypoint {i}: {c} by {v:.3g}" for i, c, v in violations[:5])
+            raise InfeasiblePlanError(f"{task.name}: no decomposition satisfies every constraint "
+                                      f"(IPOPT: {st['return_status']}); worst: {where}", violations, stats)
+        if clearance is None:
+            break
+        new_rows, worst = _clearance_cuts(clearance, X.T, opts.clearance_min)
+        stats["min_clearance_m"] = worst[0]
+        if not new_rows:
+            break
+        if rounds >= opts.clearance_rounds:
+            i, pair, d = worst[1], worst[2], worst[0]
+            raise InfeasiblePlanError(f"{task.name}: clearance {pair[0]}–{pair[1]} at waypoint {i} is {d * 1e3:.1f} mm "
+                                      f"< {opts.clearance_min * 1e3:.1f} mm after {rounds} rounds",
+                                      [(i, f"clearance_{pair[0]}_{pair[1]}", opts.clearance_min - d)], stats)
+        rows += new_rows
+        rounds += 1
+        x0 = X
     theta = cell.platform.ik(pose)
     issues = joint_issues(cell, q, theta, Thresholds())
     m = problem.meta["m_per_waypoint"]
@@ -339,6 +377,48 @@ def optimal(task: TaskTrajectory, cell, options: NlpOptions | None = None,
                "elbow": G[:, 25], "shoulder": G[:, 26]}
     return Decomposition(task=task, q=q, pose=pose, phi=phi, theta=theta, method="nlp", issues=issues,
                          margins=margins, stats=stats)
+
+
+def _solve_once(task, cell, opts, sides, x0, extra, t0):  # type: ignore[no-untyped-def]
+    problem = build_nlp(task, cell, opts, sides, extra_rows=extra)
+    solver, _ = _solver(problem, opts, elastic=False)
+    t_build = time.perf_counter() - t0
+    sol = solver(x0=x0.reshape(-1, order="F"), lbg=problem.lbg, ubg=problem.ubg, p=problem.params)
+    return problem, sol, solver.stats(), t_build
+
+
+CLEARANCE_BAND = 2e-3  # [m] pairs closer than minimum + band get a row (keeps the next solve from crossing)
+CLEARANCE_TOL = 1e-4   # [m] accepted violation of the minimum (the rows are linearisations)
+
+
+def _clearance_cuts(model: Any, X: np.ndarray, minimum: float):  # type: ignore[no-untyped-def]
+    """Linearised rows ``∇d·x >= ∇d·x_i − (d − minimum)`` at waypoints where a pair is within the band, and
+    the worst (distance, waypoint, pair); no rows when every pair keeps ``minimum − CLEARANCE_TOL``."""
+    rows, worst = [], (np.inf, -1, ("", ""))
+    violated = False
+    for i, x in enumerate(X):
+        mg = model.clearance_margins(x, minimum)
+        k = int(np.argmin(mg.value))
+        if mg.value[k] + minimum < worst[0]:
+            worst = (float(mg.value[k] + minimum), i, model.pairs[k])
+        violated |= bool(mg.value.min() < -CLEARANCE_TOL)
+        for v, grad in zip(mg.value, mg.gradient):
+            if v < CLEARANCE_BAND:
+                rows.append((i, grad.copy(), float(grad @ x - v)))
+    return (rows if violated else []), worst
+
+
+def _clearance_rows(rows: list, n: int) -> tuple:
+    from scipy.sparse import csc_matrix
+
+    data, ri, ci, lo = [], [], [], []
+    for r, (i, grad, b) in enumerate(rows):
+        nz = np.nonzero(grad)[0]
+        data += grad[nz].tolist()
+        ri += [r] * len(nz)
+        ci += (13 * i + nz).tolist()
+        lo.append(b)
+    return csc_matrix((data, (ri, ci)), shape=(len(rows), 13 * n)), np.array(lo)
 
 
 def _elastic_report(task, cell, opts, sides, x0) -> list[tuple[int, str, float]]:

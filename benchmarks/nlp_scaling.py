@@ -1,10 +1,14 @@
 """NLP decomposition scaling: solve time vs. waypoints, planning time vs. lay-up time, toppra time.
 
 Course: a 45° helix on a 50 mm cylinder on the default Fanuc cell, 0.5 m long, resampled at N waypoints
-(the NLP warm-started from the rule-based plan). Prints one line per N and, last, a JSON object:
-``{"seconds": {"250", "500", "1000", "2000"}, "exponent", "layup_ratio_1000", "toppra_ms_1000"}``.
+(the NLP warm-started from the rule-based plan). Two methods per N: ``optimal`` as shipped (the NLP on
+nodes every ``grid_step``, filled in and re-checked at every waypoint; its numbers are the headline) and the
+NLP with a node at every waypoint (``grid_step=None``). Both objectives are evaluated on every waypoint.
+Prints one line per N and method and, last, a JSON object:
+``{"seconds": {"250", "500", "1000", "2000"}, "exponent", "layup_ratio_1000", "toppra_ms_1000",
+"every_waypoint": {"seconds", "exponent", "layup_ratio_1000"}, "objective_ratio_1000"}``.
 
-Usage: ``python benchmarks/nlp_scaling.py [--json] [--sizes 250 500 1000 2000] [--repeat 1]``
+Usage: ``python benchmarks/nlp_scaling.py [--json] [--sizes 250 500 1000 2000] [--repeat 1] [--nodes-only]``
 """
 
 from __future__ import annotations
@@ -13,10 +17,11 @@ import argparse
 import json
 import time
 
+import casadi as ca
 import numpy as np
 
 from kinematics import Cell
-from planner.decompose import optimal, rule_based, task_trajectory
+from planner.decompose import NlpOptions, build_nlp, optimal, rule_based, task_trajectory
 from planner.mandrels import Cylinder
 from planner.paths import constant_angle
 from planner.timing import time_parameterize
@@ -29,41 +34,71 @@ def helix_task(n: int, length: float = 0.5):
     return task_trajectory(course)
 
 
+def objective_on_waypoints(task, cell, d) -> float:
+    """The NLP objective with a node at every waypoint, evaluated at decomposition ``d``."""
+    pr = build_nlp(task, cell, NlpOptions(), (1.0, 1.0, 1.0))
+    f = ca.Function("f", [pr.nlp["x"], pr.nlp["p"]], [pr.nlp["f"]])
+    return float(f(d.joints.reshape(-1), pr.params))
+
+
+def fitted_exponent(seconds: dict[str, float]) -> float:
+    ns = np.array([int(k) for k in seconds], float)
+    ts = np.array(list(seconds.values()))
+    return float(np.polyfit(np.log(ns), np.log(ts), 1)[0]) if len(ns) > 1 else float("nan")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print a JSON summary as the last line")
     ap.add_argument("--sizes", type=int, nargs="+", default=[250, 500, 1000, 2000])
     ap.add_argument("--repeat", type=int, default=1, help="solves per size (the median is reported)")
+    ap.add_argument("--nodes-only", action="store_true", help="skip the every-waypoint NLP")
     args = ap.parse_args()
     cell = Cell.default()
-    seconds: dict[str, float] = {}
+    methods = {"nodes": NlpOptions()} if args.nodes_only else {"nodes": NlpOptions(),
+                                                               "every_waypoint": NlpOptions(grid_step=None)}
+    seconds: dict[str, dict[str, float]] = {m: {} for m in methods}
+    ratio: dict[str, float] = {}
     out: dict[str, float] = {}
+    warm = helix_task(60)  # first-call costs (imports, CasADi/numba set-up) stay out of the timings
+    for opts in methods.values():
+        time_parameterize(optimal(warm, cell, opts), cell)
     for n in args.sizes:
         task = helix_task(n)
         ws = rule_based(task, cell)
-        times, cpu = [], []
-        for _ in range(args.repeat):
-            t0, c0 = time.perf_counter(), time.process_time()
-            d = optimal(task, cell, warm_start=ws)
-            times.append(time.perf_counter() - t0)
-            cpu.append(time.process_time() - c0)
-        seconds[str(n)] = float(np.median(times))
-        t0 = time.perf_counter()
-        plan = time_parameterize(d, cell, layup_speed=0.05)
-        t_plan = time.perf_counter() - t0
-        layup = plan.meta["timing"]["duration_s"]
-        print(f"N={n:5d}  NLP {seconds[str(n)]:7.3f} s (cpu {np.median(cpu):.3f} s, {d.stats['iterations']} it, "
-              f"jac nnz {d.stats.get('jacobian_nnz')})  toppra {1e3 * plan.meta['timing']['toppra_s']:6.1f} ms  "
-              f"time law {t_plan:.3f} s  lay-up {layup:.2f} s", flush=True)
-        if n == 1000:
-            out["layup_ratio_1000"] = (seconds["1000"] + t_plan) / layup
-            out["toppra_ms_1000"] = 1e3 * plan.meta["timing"]["toppra_s"]
-    ns = np.array([int(k) for k in seconds], float)
-    ts = np.array(list(seconds.values()))
-    exponent = float(np.polyfit(np.log(ns), np.log(ts), 1)[0]) if len(ns) > 1 else float("nan")
-    print(f"fitted growth exponent: {exponent:.2f}")
+        cost = {}
+        for m, opts in methods.items():
+            times = []
+            for _ in range(args.repeat):
+                t0 = time.perf_counter()
+                d = optimal(task, cell, opts, warm_start=ws)
+                times.append(time.perf_counter() - t0)
+            seconds[m][str(n)] = float(np.median(times))
+            cost[m] = objective_on_waypoints(task, cell, d)
+            t0 = time.perf_counter()
+            plan = time_parameterize(d, cell, layup_speed=0.05)
+            t_plan = time.perf_counter() - t0
+            layup = plan.meta["timing"]["duration_s"]
+            print(f"N={n:5d} {m:14s} NLP {seconds[m][str(n)]:7.3f} s ({d.stats['iterations']} it, "
+                  f"{d.stats['grid']['nodes']} nodes, {d.stats['grid']['rounds']} rounds)  objective {cost[m]:.5f}  "
+                  f"toppra {1e3 * plan.meta['timing']['toppra_s']:6.1f} ms  time law {t_plan:.3f} s  "
+                  f"lay-up {layup:.2f} s", flush=True)
+            if n == 1000:
+                ratio[m] = (seconds[m]["1000"] + t_plan) / layup
+                if m == "nodes":
+                    out["toppra_ms_1000"] = 1e3 * plan.meta["timing"]["toppra_s"]
+        if n == 1000 and len(cost) == 2:
+            out["objective_ratio_1000"] = cost["nodes"] / cost["every_waypoint"]
+    for m in methods:
+        print(f"{m}: fitted growth exponent {fitted_exponent(seconds[m]):.2f}")
+    summary = {"seconds": seconds["nodes"], "exponent": fitted_exponent(seconds["nodes"]),
+               "layup_ratio_1000": ratio.get("nodes"), **out}
+    if "every_waypoint" in methods:
+        summary["every_waypoint"] = {"seconds": seconds["every_waypoint"],
+                                     "exponent": fitted_exponent(seconds["every_waypoint"]),
+                                     "layup_ratio_1000": ratio.get("every_waypoint")}
     if args.json:
-        print(json.dumps({"seconds": seconds, "exponent": exponent, **out}))
+        print(json.dumps(summary))
 
 
 if __name__ == "__main__":

@@ -103,9 +103,9 @@ def test_nlp_keeps_every_margin_where_the_rule_based_plan_fails(profile):
 
 def test_nlp_on_a_feasible_course_is_exact_and_stays_near_home():
     task = helix_task(n=100)
-    d = optimal(task, CELL)
+    d = optimal(task, CELL, NlpOptions(grid_step=None))
     check_nlp_plan(task, d)
-    assert d.stats["n_variables"] == 13 * task.n
+    assert d.stats["n_variables"] == 13 * task.n and d.stats["grid"]["every_waypoint"]
 
 
 def test_nlp_jacobian_nonzeros_grow_linearly():
@@ -160,3 +160,50 @@ def test_bad_task_input():
         rule_based(task, CELL, spindle="spin")
     with pytest.raises(InvalidInputError, match="direction"):
         task_trajectory(object(), CELL, direction=2)
+
+
+def test_grid_nodes_are_an_even_spacing_with_both_ends():
+    from planner.decompose.multires import grid_nodes
+    s = np.linspace(0, 0.5, 1001)
+    nodes = grid_nodes(s, 0.005)
+    assert nodes[0] == 0 and nodes[-1] == 1000 and len(nodes) == 101
+    np.testing.assert_allclose(np.diff(s[nodes]), 0.005, atol=1e-12)
+    assert grid_nodes(s, 0.0004) is None and grid_nodes(s, None) is None   # no sparser than the waypoints
+
+
+def test_node_nlp_matches_the_every_waypoint_nlp_and_holds_between_nodes():
+    task = helix_task(n=400)                      # 0.63 mm spacing, nodes every 5 mm
+    full = optimal(task, CELL, NlpOptions(grid_step=None))
+    d = optimal(task, CELL)
+    assert not d.stats["grid"]["every_waypoint"] and d.stats["grid"]["nodes"] < task.n / 5
+    check_nlp_plan(task, d)                       # every waypoint, not only the nodes
+    from planner.decompose import build_nlp
+    import casadi as ca
+    pr = build_nlp(task, CELL, NlpOptions(), (1.0, 1.0, 1.0))
+    f = ca.Function("f", [pr.nlp["x"], pr.nlp["p"]], [pr.nlp["f"]])
+    cost = [float(f(x.joints.reshape(-1), pr.params)) for x in (full, d)]
+    assert cost[1] <= cost[0] * 1.005             # the full objective, on every waypoint
+    assert np.abs(d.pose - full.pose).max() < 1e-3 and np.abs(d.phi - full.phi).max() < 1e-2
+
+
+def test_a_violation_between_nodes_becomes_a_node():
+    u = np.linspace(0, np.pi, 80)
+    task = joint_space_task(15 - 13 * np.sin(u))
+    ws = rule_based(task, CELL, spindle="fixed")
+    d = optimal(task, CELL, NlpOptions(grid_step=0.02, grid_tighten=0.0, grid_refine=np.inf), warm_start=ws)
+    from planner.decompose.multires import grid_nodes
+    g = d.stats["grid"]
+    assert g["rounds"] >= 1 and not g["every_waypoint"] and g["nodes"] > len(grid_nodes(task.s, 0.02))
+    check_nlp_plan(task, d)
+
+
+def test_an_unreachable_waypoint_between_nodes_is_named():
+    task = helix_task(n=201)
+    from planner.decompose.multires import grid_nodes
+    k = 101
+    assert k not in grid_nodes(task.s, NlpOptions().grid_step)
+    T = task.T_mandrel_roller.copy()
+    T[k, :3, 3] += [0.0, 0.0, 3.0]
+    with pytest.raises(InfeasiblePlanError) as e:
+        optimal(task_from_frames(task.s, T, "bad"), CELL, NlpOptions(max_iter=60))
+    assert e.value.violations[0][0] == k and f"waypoint {k}" in str(e.value)

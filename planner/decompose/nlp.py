@@ -13,11 +13,13 @@ Decision variables, per waypoint i (columns of ``X``, 13 x N): 6 serial DH joint
     \quad |\theta(p_i)| \le \theta_{max} - m_\theta,\; \sqrt{D(p_i)}/L \ge t_{min},
     \quad s_w \theta_{5,i} \ge \Delta_5,\quad s_e f_{elbow}(q_i) \ge \Delta_e,\quad s_s f_{shoulder}(q_i) \ge \Delta_s
 
-Structure: one SX function of a single waypoint (expanded), ``map``-ped over the N waypoints inside an MX
+Structure: one SX function of a single waypoint (expanded), ``map``-ped over the waypoints inside an MX
 graph, so IPOPT sees a block-banded problem whose nonzeros grow linearly with N; the constraint Jacobian
 and the Lagrangian Hessian are assembled from mapped per-waypoint SX derivatives (block diagonal, plus
-the objective's constant banded Hessian). Warm start: the
-rule-based plan. Infeasibility: an elastic re-solve (slacks on every constraint) reports the worst
+the objective's constant banded Hessian). The differences are taken on the waypoints' own (possibly
+uneven) arclengths. This module puts a node at every waypoint it is given; :mod:`.multires` chooses the
+nodes of a course and fills in the waypoints between. Infeasibility: an elastic re-solve (slacks on every
+constraint) reports the worst
 (waypoint, constraint) pairs in :class:`InfeasiblePlanError`.
 """
 
@@ -39,9 +41,10 @@ from kinematics.serial_casadi import roller_in_mandrel_sx, rot_log_sx
 from kinematics.transforms import pose_error
 
 from .result import Decomposition, InfeasiblePlanError, TaskTrajectory
-from .rule_based import Thresholds, joint_issues, rule_based
+from .rule_based import Thresholds, joint_issues
 
-__all__ = ["NlpOptions", "optimal", "build_nlp", "NlpProblem"]
+__all__ = ["NlpOptions", "build_nlp", "NlpProblem", "optimal_at_waypoints", "singularity_sides",
+           "margins_from_rows", "waypoint_rows", "pose_residuals", "row_bounds", "step_rows", "CONSTRAINT_NAMES"]
 
 
 @dataclass(frozen=True)
@@ -69,6 +72,16 @@ class NlpOptions:
         clearance_min, clearance_rounds: with a collision model, every checked pair keeps at least
             ``clearance_min`` [m]; its linearisation is added as rows at the waypoints that need it, for up
             to ``clearance_rounds`` re-solves.
+        grid_step: the NLP's node spacing along the course [m]; the waypoints between nodes get the platform
+            and spindle by cubic spline and the serial joints by closed-form IK, every constraint is
+            re-checked at every waypoint and violators become nodes (see :mod:`.multires`). ``None`` (or a
+            spacing no coarser than the waypoints') puts a node at every waypoint.
+        grid_tighten: the node constraints' extra margin [rad, m or tangency units, in each row's own unit]
+            that absorbs the dip of an active constraint between nodes.
+        grid_refine: a node interval whose serial joints leave the cubic spline through the nodes' joints
+            by more than this [rad] gets a node at its middle waypoint.
+        grid_rounds: refinement rounds; when the constraints still fail between nodes after them, a solve
+            with a node at every waypoint takes over.
         max_iter, tol: IPOPT settings; ``print_level`` 0..12.
     """
 
@@ -87,6 +100,10 @@ class NlpOptions:
     step_speed_ratio: float = 1.0
     clearance_min: float = 0.01
     clearance_rounds: int = 4
+    grid_step: float | None = 0.005
+    grid_tighten: float = 1e-3
+    grid_refine: float = 2e-3
+    grid_rounds: int = 4
     max_iter: int = 300
     tol: float = 1e-5
     print_level: int = 0
@@ -128,6 +145,19 @@ def _cached_waypoint_function(cell_key: int, cell) -> ca.Function:
     return _waypoint_function(cell)
 
 
+def task_parameters(task: TaskTrajectory) -> np.ndarray:
+    """``(12, M)`` the task frames as the waypoint function takes them: R column-major (9), p (3)."""
+    T = task.T_mandrel_roller
+    return np.concatenate([T[:, :3, :3].transpose(0, 2, 1).reshape(task.n, 9), T[:, :3, 3]], axis=1).T
+
+
+def waypoint_rows(task: TaskTrajectory, cell, X: np.ndarray, sides: tuple[float, float, float]) -> np.ndarray:
+    """The NLP's 27 waypoint rows (see :data:`CONSTRAINT_NAMES`) evaluated at ``X (M, 13)``: ``(M, 27)``."""
+    F = _cached_waypoint_function(id(cell), cell)
+    G = F.map(task.n, "serial")(np.asarray(X, float).T, task_parameters(task), ca.DM(list(sides)))
+    return np.array(G).T
+
+
 @dataclass
 class NlpProblem:
     """The assembled NLP (inspectable): the CasADi ``nlp`` dict, bounds, parameters, the solver."""
@@ -141,7 +171,7 @@ class NlpProblem:
     meta: dict[str, Any] = field(default_factory=dict)
 
 
-def _bounds(cell, opts: NlpOptions, n: int) -> tuple[np.ndarray, np.ndarray]:
+def row_bounds(cell, opts: NlpOptions, n: int) -> tuple[np.ndarray, np.ndarray]:
     lim = cell.robot.limits
     th = cell.platform.params.theta_limit - opts.crank_margin
     lo = np.r_[np.zeros(6), lim.lower + opts.joint_margin, -th * np.ones(6), opts.min_tangency * np.ones(6),
@@ -160,28 +190,32 @@ def build_nlp(task: TaskTrajectory, cell, opts: NlpOptions, sides: tuple[float, 
     X = ca.MX.sym("X", 13, n)
     P = ca.MX.sym("P", 12, n)
     G = F.map(n, "serial")(X, P, ca.DM(list(sides)))          # (m, n)
-    ds = np.diff(task.s)
-    h = float(np.median(ds)) if n > 1 else 1.0
+    ds = np.diff(task.s) if n > 1 else np.ones(1)
     S = np.asarray(opts.scale)
     W1 = ca.DM(np.asarray(opts.w_velocity) / S**2)
     W2 = ca.DM(np.asarray(opts.w_accel) / S**2)
-    D1 = (X[:, 1:] - X[:, :-1]) / h
-    f = ca.sum2(ca.mtimes(W1.T, D1 ** 2)) * h
+    # differences on the (possibly non-uniform) arclength grid: velocity per interval, acceleration per
+    # interior waypoint, each weighted by the arclength it stands for
+    V = (X[:, 1:] - X[:, :-1]) * ca.repmat(ca.DM(1.0 / ds).T, 13, 1)
+    f = ca.mtimes(ca.mtimes(W1.T, V ** 2), ca.DM(ds))
     if n > 2:
-        D2 = (X[:, 2:] - 2 * X[:, 1:-1] + X[:, :-2]) / h**2
-        f = f + ca.sum2(ca.mtimes(W2.T, D2 ** 2)) * h
+        hm = (ds[1:] + ds[:-1]) / 2
+        A = (V[:, 1:] - V[:, :-1]) * ca.repmat(ca.DM(1.0 / hm).T, 13, 1)
+        f = f + ca.mtimes(ca.mtimes(W2.T, A ** 2), ca.DM(hm))
+    w = np.r_[ds, 0.0] / 2 + np.r_[0.0, ds] / 2          # trapezoid weights, normalised to sum 1
+    w = ca.DM(w / w.sum())
     home = ca.DM(cell.pose_home)
     dP = X[6:12, :] - ca.repmat(home, 1, n)
-    f = f + ca.sum2(ca.mtimes(ca.DM(np.asarray(opts.w_platform) / S[6:12] ** 2).T, dP ** 2)) / n
+    f = f + ca.mtimes(ca.mtimes(ca.DM(np.asarray(opts.w_platform) / S[6:12] ** 2).T, dP ** 2), w)
     lim = cell.robot.limits
     mid = (lim.upper + lim.lower) / 2
     half = (lim.upper - lim.lower) / 2
     Jc = ca.mtimes(ca.DM(lim.M), X[:6, :]) + ca.repmat(ca.DM(lim.c - mid), 1, n)
-    f = f + opts.w_limits * ca.sumsqr(Jc / ca.repmat(ca.DM(half), 1, n)) / n
+    f = f + opts.w_limits * ca.mtimes(ca.sum1((Jc / ca.repmat(ca.DM(half), 1, n)) ** 2), w)
     g = ca.vec(G)
-    lbg, ubg = _bounds(cell, opts, n)
+    lbg, ubg = row_bounds(cell, opts, n)
     x = ca.vec(X)
-    D, d_hi = _step_rows(cell, opts, task.s)
+    D, d_hi = step_rows(cell, opts, task.s)
     d_lo = -d_hi
     if extra_rows is not None:  # constant linear rows A x >= lo (the linearised clearances)
         from scipy.sparse import vstack
@@ -193,9 +227,7 @@ def build_nlp(task: TaskTrajectory, cell, opts: NlpOptions, sides: tuple[float, 
         g = g + Sp - Sm
         x = ca.vertcat(x, Sp, Sm)
         f = 1e-3 * f + 1e3 * (ca.sum1(Sp) + ca.sum1(Sm))
-    Pt = np.concatenate([task.T_mandrel_roller[:, :3, :3].transpose(0, 2, 1).reshape(n, 9),
-                         task.T_mandrel_roller[:, :3, 3]], axis=1).T
-    # column-major R: reshape of R^T rows == columns of R
+    Pt = task_parameters(task)
     g = ca.vertcat(g, ca.mtimes(ca.DM(D), x[: 13 * n]))
     lbg, ubg = np.r_[lbg, d_lo], np.r_[ubg, d_hi]
     nlp = {"x": x, "f": f, "g": g, "p": ca.vec(P)}
@@ -243,7 +275,7 @@ def _lagrangian_hessian(F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m
                        ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
 
 
-def _step_rows(cell, opts: "NlpOptions", s: np.ndarray):
+def step_rows(cell, opts: "NlpOptions", s: np.ndarray):
     """Linear rows bounding the joint change between consecutive waypoints: ``|M (q_{i+1} − q_i)|`` and
     ``|φ_{i+1} − φ_i|`` at most the actuator speed times the time the step takes at the lay-up speed
     (times ``opts.step_speed_ratio``). Without them the wrist may swing around the singularity *between*
@@ -265,7 +297,7 @@ def _step_rows(cell, opts: "NlpOptions", s: np.ndarray):
 def _constraint_jacobian(F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m: int,
                          sides: tuple, D) -> ca.Function:
     """Constraints and their Jacobian: the mapped per-waypoint SX Jacobian (block diagonal) over the
-    constant rows of :func:`_step_rows`."""
+    constant rows of :func:`step_rows`."""
     x = ca.SX.sym("x", 13)
     pt = ca.SX.sym("pt", 12)
     Ji = ca.jacobian(F(x, pt, ca.DM(list(sides))), x)
@@ -291,30 +323,35 @@ def _solver(problem: NlpProblem, opts: NlpOptions, elastic: bool) -> Any:
     return ca.nlpsol("decompose", "ipopt", problem.nlp, solver_opts), nx
 
 
-def _recheck(cell, task: TaskTrajectory, q, pose, phi) -> tuple[float, float]:
+def pose_residuals(cell, task: TaskTrajectory, q, pose, phi) -> tuple[float, float]:
+    """Largest position [m] and rotation [rad] error of the roller against the task (numeric model)."""
     T = cell.roller_in_mandrel(q, pose, phi)
     e = pose_error(T, task.T_mandrel_roller)
     return float(np.linalg.norm(e[:, :3], axis=1).max()), float(np.linalg.norm(e[:, 3:], axis=1).max())
 
 
-def optimal(task: TaskTrajectory, cell, options: NlpOptions | None = None,
-            warm_start: Decomposition | None = None, clearance: Any = None) -> Decomposition:
-    """Optimal 13-joint decomposition of ``task`` (see module docstring); raises :class:`InfeasiblePlanError`
-    naming the worst waypoints and constraints when no plan satisfies every constraint.
+def singularity_sides(cell, q: np.ndarray) -> tuple[float, float, float]:
+    """The side (+1/−1) of the wrist, elbow and shoulder factors that most of ``q (M, 6)`` is on: each
+    singularity margin keeps that side."""
+    f = singularity_factors(cell.robot, q)
+    return tuple(1.0 if np.sum(np.sign(v)) >= 0 else -1.0 for v in (f.wrist, f.elbow, f.shoulder))
 
-    ``clearance``: a :class:`constraints.collision.CollisionModel`; its pairs then keep
-    ``options.clearance_min`` at every waypoint (rows linearised where needed, re-solved in rounds). The roller
-    pose relative to the mandrel is fixed by the task and every platform-side body turns rigidly with the
-    mandrel, so the bodies rigid with the roller (head, bracket, flange housing) keep the clearance the
-    course gives them; the decomposition moves only the arm's links (the forearm) relative to the platform.
-    """
-    opts = options or NlpOptions()
+
+def margins_from_rows(G: np.ndarray, lo: np.ndarray, hi: np.ndarray, opts: NlpOptions) -> dict[str, np.ndarray]:
+    """Named per-waypoint margins [rad or m] from the waypoint rows ``G (M, 27)`` and their bounds."""
+    slack = np.minimum(G - lo, hi - G)
+    return {"joint_limit": slack[:, 6:12].min(axis=1) + opts.joint_margin,
+            "crank": slack[:, 12:18].min(axis=1) + opts.crank_margin,
+            "tangency": G[:, 18:24].min(axis=1),
+            "wrist": G[:, 24] - Thresholds().wrist_stop,
+            "elbow": G[:, 25], "shoulder": G[:, 26]}
+
+
+def optimal_at_waypoints(task: TaskTrajectory, cell, opts: NlpOptions, x0: np.ndarray,
+                         sides: tuple[float, float, float], clearance: Any = None) -> Decomposition:
+    """The NLP with a node at every waypoint of ``task``, started at ``x0 (13, M)``; see :func:`optimal`
+    (:mod:`.multires`) for the arguments and errors."""
     t0 = time.perf_counter()
-    ws = warm_start if warm_start is not None else rule_based(task, cell)
-    x0 = ws.joints.T.copy()
-    # each singularity margin keeps the side of its factor that most of the warm start is on
-    f = singularity_factors(cell.robot, ws.q)
-    sides = tuple(1.0 if np.sum(np.sign(v)) >= 0 else -1.0 for v in (f.wrist, f.elbow, f.shoulder))
     rows: list[tuple[int, np.ndarray, float]] = []   # (waypoint, gradient (13,), lower bound) A x >= lo
     rounds = 0
     worst = (np.inf, -1, ("", ""))
@@ -323,7 +360,7 @@ def optimal(task: TaskTrajectory, cell, options: NlpOptions | None = None,
         problem, sol, st, t_build = _solve_once(task, cell, opts, sides, x0, extra, t0)
         X = np.array(sol["x"]).reshape(13, task.n, order="F")
         q, pose, phi = X[:6].T, X[6:12].T, X[12]
-        pos_err, rot_err = _recheck(cell, task, q, pose, phi)
+        pos_err, rot_err = pose_residuals(cell, task, q, pose, phi)
         g = np.array(sol["g"]).ravel()
         viol = np.maximum(problem.lbg - g, g - problem.ubg).max()
         stats = {"status": st["return_status"], "success": bool(st["success"]), "iterations": int(st["iter_count"]),
@@ -369,14 +406,8 @@ def optimal(task: TaskTrajectory, cell, options: NlpOptions | None = None,
     G = g[: m * task.n].reshape(task.n, -1)
     lo = problem.lbg[: m * task.n].reshape(task.n, -1)
     hi = problem.ubg[: m * task.n].reshape(task.n, -1)
-    slack = np.minimum(G - lo, hi - G)
-    margins = {"joint_limit": slack[:, 6:12].min(axis=1) + opts.joint_margin,
-               "crank": slack[:, 12:18].min(axis=1) + opts.crank_margin,
-               "tangency": G[:, 18:24].min(axis=1),
-               "wrist": G[:, 24] - Thresholds().wrist_stop,
-               "elbow": G[:, 25], "shoulder": G[:, 26]}
     return Decomposition(task=task, q=q, pose=pose, phi=phi, theta=theta, method="nlp", issues=issues,
-                         margins=margins, stats=stats)
+                         margins=margins_from_rows(G, lo, hi, opts), stats=stats)
 
 
 def _solve_once(task, cell, opts, sides, x0, extra, t0):  # type: ignore[no-untyped-def]

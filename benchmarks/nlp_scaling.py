@@ -6,7 +6,9 @@ nodes every ``grid_step``, filled in and re-checked at every waypoint; its numbe
 NLP with a node at every waypoint (``grid_step=None``). Both objectives are evaluated on every waypoint.
 Prints one line per N and method and, last, a JSON object:
 ``{"seconds": {"250", "500", "1000", "2000"}, "exponent", "layup_ratio_1000", "toppra_ms_1000",
-"every_waypoint": {"seconds", "exponent", "layup_ratio_1000"}, "objective_ratio_1000"}``.
+"every_waypoint": {"seconds", "exponent", "layup_ratio_1000"}, "objective_ratio_1000",
+"length_sweep": {"seconds", "exponent"}}``. The length sweep times ``optimal`` on 75° helices 0.25–2 m long
+at 0.5 mm spacing (the node count grows with the length).
 
 Usage: ``python benchmarks/nlp_scaling.py [--json] [--sizes 250 500 1000 2000] [--repeat 1] [--nodes-only]``
 """
@@ -27,11 +29,27 @@ from planner.paths import constant_angle
 from planner.timing import time_parameterize
 
 
-def helix_task(n: int, length: float = 0.5):
-    """A 45° constant-angle course (a helix) on a 50 mm cylinder, ``n`` waypoints over ``length`` [m]."""
+def helix_task(n: int, length: float = 0.5, angle_deg: float = 45.0):
+    """A constant-angle course (a helix, 45° by default) on a 50 mm cylinder, ``n`` waypoints over
+    ``length`` [m]."""
     cyl = Cylinder(radius=0.05, length=0.6)
-    course = constant_angle(cyl, [0.05, 0.0, 0.05], np.deg2rad(45.0), length=length, step=length / (n - 1))
+    course = constant_angle(cyl, [0.05, 0.0, 0.05], np.deg2rad(angle_deg), length=length, step=length / (n - 1))
     return task_trajectory(course)
+
+
+def length_sweep(cell, lengths=(0.25, 0.5, 1.0, 2.0), spacing: float = 5e-4) -> dict[str, float]:
+    """``optimal`` on 75° helices of growing length at a fixed waypoint spacing: the node count grows with
+    the length, so this is the growth that the node NLP itself shows. Returns seconds per length [m]."""
+    out = {}
+    for length in lengths:
+        task = helix_task(int(round(length / spacing)) + 1, length, 75.0)
+        ws = rule_based(task, cell)
+        t0 = time.perf_counter()
+        d = optimal(task, cell, warm_start=ws)
+        out[f"{length:g}"] = time.perf_counter() - t0
+        print(f"L={length:4.2f} m  N={task.n:5d}  {d.stats['grid']['nodes']:4d} nodes  NLP {out[f'{length:g}']:.3f} s "
+              f"(lay-up {length / 0.05:.0f} s)", flush=True)
+    return out
 
 
 def objective_on_waypoints(task, cell, d) -> float:
@@ -42,7 +60,8 @@ def objective_on_waypoints(task, cell, d) -> float:
 
 
 def fitted_exponent(seconds: dict[str, float]) -> float:
-    ns = np.array([int(k) for k in seconds], float)
+    """Slope of log(seconds) against log(size), the sizes being the keys."""
+    ns = np.array([float(k) for k in seconds])
     ts = np.array(list(seconds.values()))
     return float(np.polyfit(np.log(ns), np.log(ts), 1)[0]) if len(ns) > 1 else float("nan")
 
@@ -91,12 +110,17 @@ def main() -> None:
             out["objective_ratio_1000"] = cost["nodes"] / cost["every_waypoint"]
     for m in methods:
         print(f"{m}: fitted growth exponent {fitted_exponent(seconds[m]):.2f}")
+    sweep = {} if args.nodes_only else length_sweep(cell)
+    if sweep:
+        print(f"length sweep: fitted growth exponent {fitted_exponent(sweep):.2f}")
     summary = {"seconds": seconds["nodes"], "exponent": fitted_exponent(seconds["nodes"]),
                "layup_ratio_1000": ratio.get("nodes"), **out}
     if "every_waypoint" in methods:
         summary["every_waypoint"] = {"seconds": seconds["every_waypoint"],
                                      "exponent": fitted_exponent(seconds["every_waypoint"]),
                                      "layup_ratio_1000": ratio.get("every_waypoint")}
+    if sweep:
+        summary["length_sweep"] = {"seconds": sweep, "exponent": fitted_exponent(sweep)}
     if args.json:
         print(json.dumps(summary))
 

@@ -271,7 +271,8 @@ def plan_course(task: "TaskTrajectory", cell: "Cell", job: Job) -> tuple["Decomp
             base, w_velocity=tuple(w.smooth * x for x in base.w_velocity),
             w_accel=tuple(w.smooth * x for x in base.w_accel),
             w_platform=tuple(w.excursion * x for x in base.w_platform), w_limits=w.limits * base.w_limits,
-            max_iter=dec.max_iter, layup_speed=job.spec.timing.layup_speed)  # step bounds at the job's speed
+            max_iter=dec.max_iter, layup_speed=job.spec.timing.layup_speed,  # step bounds at the job's speed
+            grid_step=base.grid_step if dec.grid_step is None else (dec.grid_step or None))
         d = optimal(task, cell, options=opts, warm_start=rule)
     plan = time_parameterize(d, cell, layup_speed=job.spec.timing.layup_speed, dt=job.spec.timing.dt)
     return d, plan

@@ -207,3 +207,14 @@ def test_an_unreachable_waypoint_between_nodes_is_named():
     with pytest.raises(InfeasiblePlanError) as e:
         optimal(task_from_frames(task.s, T, "bad"), CELL, NlpOptions(max_iter=60))
     assert e.value.violations[0][0] == k and f"waypoint {k}" in str(e.value)
+
+
+def test_the_job_files_grid_step_reaches_the_nlp():
+    from planner.jobs import parse_job
+    from planner.pipeline import plan_course
+    text = ('[mandrel]\nkind = "cylinder"\nradius = 50\nlength = 300\n[[plies]]\nangle = 45\n'
+            '[decomposition]\nmethod = "nlp"\ngrid_step = {}\n')
+    task = helix_task(n=120)                         # 2.1 mm between waypoints
+    for step, every in ((0, True), (10, False)):
+        d, plan = plan_course(task, CELL, parse_job(text.format(step)))
+        assert d.stats["grid"]["every_waypoint"] is every and plan.meta["feasible"]

@@ -80,6 +80,8 @@ tow_width = 6.35
 tows = 4
 r_min = 635
 region = [50, 350]
+[decomposition]
+grid_step = 4
 [timing]
 layup_speed = 100
 """
@@ -95,13 +97,15 @@ def test_si_conversion_of_lengths_angles_speeds():
     assert ply.r_min == pytest.approx(0.635)
     assert ply.region == pytest.approx([0.05, 0.35])
     assert spec.timing.layup_speed == pytest.approx(0.1)
+    assert spec.decomposition.grid_step == pytest.approx(0.004)
 
 
 def test_metre_files_give_the_same_job_as_millimetre_files():
     text_m = (JOB_MM.replace('unit = "mm"', 'unit = "m"').replace("radius = 80", "radius = 0.08")
               .replace("length = 400", "length = 0.4").replace("[10, -20, 30,", "[0.01, -0.02, 0.03,")
               .replace("tow_width = 6.35", "tow_width = 0.00635").replace("r_min = 635", "r_min = 0.635")
-              .replace("[50, 350]", "[0.05, 0.35]").replace("layup_speed = 100", "layup_speed = 0.1"))
+              .replace("[50, 350]", "[0.05, 0.35]").replace("layup_speed = 100", "layup_speed = 0.1")
+              .replace("grid_step = 4", "grid_step = 0.004"))
     a, b = parse_job(JOB_MM).spec.model_dump(), parse_job(text_m).spec.model_dump()
     a.pop("unit"), b.pop("unit")
     flat_a, flat_b = _flatten(a), _flatten(b)

@@ -10,7 +10,8 @@ Layout (every table but ``[mandrel]`` and ``[[plies]]`` may be left out)::
     [mandrel]    kind = "yshape" | "cylinder" | ... | "mesh", its dimensions, placement = [x, y, z, a, b, c]
     [[plies]]    name, angle, path, tows, tow_width, r_min, courses, first_course, branches, region,
                  direction, step (courses are offset by the course width, tows x tow_width)
-    [decomposition]  method = "rule" | "nlp", [decomposition.weights] smooth, excursion, limits
+    [decomposition]  method = "rule" | "nlp", max_iter, grid_step, [decomposition.weights] smooth, excursion,
+                 limits
     [timing]     layup_speed, dt
     [outputs]    formats = ["csv", "json", "fanuc-ls", "urdf"], report = true, figures = true
 
@@ -320,6 +321,10 @@ class DecompositionSpec(_Spec):
     method: Literal["rule", "nlp"] = "rule"
     weights: WeightsSpec = WeightsSpec()
     max_iter: IntRange(1, 100000) = 300
+    grid_step: Length(0.0, 1000.0, lo_open=False) | None = None
+    """[m] (file: length unit) spacing of the NLP's nodes along a course (the waypoints between are filled in
+    and re-checked); 0 puts a node at every waypoint; unset: the NLP's default
+    (:attr:`planner.decompose.NlpOptions.grid_step`)."""
 
 
 class TimingSpec(_Spec):

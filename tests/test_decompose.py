@@ -118,9 +118,10 @@ def test_nlp_jacobian_nonzeros_grow_linearly():
     assert nnz[0] < 40 * 13 * 40                         # far from dense (13 x 40 variables, 40 rows each)
 
 
-def test_nlp_keeps_a_forearm_clearance_it_did_not_have():
+@pytest.mark.parametrize("n", [60, 200])               # 4.2 mm apart: a node at every waypoint; 1.3 mm: nodes
+def test_nlp_keeps_a_forearm_clearance_it_did_not_have(n):
     from constraints.collision import CollisionModel
-    task = helix_task(n=60)
+    task = helix_task(n=n)
     model = CollisionModel.default(CELL, pairs=[("forearm", "top"), ("forearm", "spindle"), ("forearm", "chuck")])
     free = optimal(task, CELL)
     before = model.check(free.joints).min_distance.min()
@@ -128,6 +129,7 @@ def test_nlp_keeps_a_forearm_clearance_it_did_not_have():
     d = optimal(task, CELL, NlpOptions(clearance_min=need), clearance=model)
     report = model.check(d.joints, need - 1e-4)       # the collision model itself, not the NLP's rows
     assert not report.colliding.any() and d.stats["clearance_rounds"] >= 1
+    assert d.stats["grid"]["every_waypoint"] is (n == 60)
     check_nlp_plan(task, d)
 
 
@@ -194,6 +196,16 @@ def test_a_violation_between_nodes_becomes_a_node():
     from planner.decompose.multires import grid_nodes
     g = d.stats["grid"]
     assert g["rounds"] >= 1 and not g["every_waypoint"] and g["nodes"] > len(grid_nodes(task.s, 0.02))
+    check_nlp_plan(task, d)
+
+
+def test_refinement_that_does_not_settle_hands_over_to_every_waypoint():
+    u = np.linspace(0, np.pi, 80)
+    task = joint_space_task(15 - 13 * np.sin(u))
+    ws = rule_based(task, CELL, spindle="fixed")
+    d = optimal(task, CELL, NlpOptions(grid_step=0.02, grid_tighten=0.0, grid_refine=np.inf, grid_rounds=0),
+                warm_start=ws)
+    assert d.stats["grid"]["fallback"] and d.stats["grid"]["nodes"] == task.n
     check_nlp_plan(task, d)
 
 

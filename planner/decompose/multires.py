@@ -20,6 +20,7 @@ been checked at every waypoint in any case.
 from __future__ import annotations
 
 import math
+import re
 import time
 from dataclasses import replace
 from typing import Any
@@ -114,7 +115,8 @@ def _violations(task, cell, X, unreachable, opts, sides, clearance):  # type: ig
     v = np.maximum(lo - G, G - hi).max(axis=1)
     D, bound = step_rows(cell, opts, task.s)
     step = (np.abs(D @ X.reshape(-1)) - bound).reshape(n - 1, -1).max(axis=1)
-    v[1:] = np.maximum(v[1:], step)
+    v[1:] = np.maximum(v[1:], step)     # both ends: with both as nodes the step is a row of the node NLP
+    v[:-1] = np.maximum(v[:-1], step)
     v[unreachable] = np.inf
     if clearance is not None:
         rep = clearance.check(X, opts.clearance_min - CLEARANCE_TOL)
@@ -165,8 +167,8 @@ def optimal(task: TaskTrajectory, cell, options: NlpOptions | None = None,
         nodes = np.union1d(nodes, np.r_[bad, coarse]).astype(int)
     else:  # refinement did not settle: a node at every waypoint, from the filled-in plan
         d = optimal_at_waypoints(task, cell, opts, X.T.copy(), sides, clearance)
-        d.stats["grid"] = {"nodes": task.n, "rounds": rounds + 1, "every_waypoint": True,
-                           "fallback": True, "solve_time_s": time.perf_counter() - t0}
+        d.stats["grid"] = {"nodes": task.n, "rounds": rounds + 1, "every_waypoint": True, "fallback": True}
+        d.stats["solve_time_s"] = time.perf_counter() - t0
         return d
     q, pose, phi = X[:, :6], X[:, 6:12], X[:, 12]
     theta = cell.platform.ik(pose)
@@ -185,8 +187,6 @@ def optimal(task: TaskTrajectory, cell, options: NlpOptions | None = None,
 
 def _on_waypoints(e: InfeasiblePlanError, nodes: np.ndarray) -> InfeasiblePlanError:
     """The node NLP's error with node numbers turned into the task's waypoint numbers."""
-    import re
-
     msg = re.sub(r"waypoint (\d+)", lambda m: f"waypoint {int(nodes[int(m.group(1))])}", str(e))
     viol = [(int(nodes[i]), c, v) for i, c, v in e.violations]
     return InfeasiblePlanError(msg, viol, e.result)

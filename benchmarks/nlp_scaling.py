@@ -19,11 +19,11 @@ import argparse
 import json
 import time
 
-import casadi as ca
 import numpy as np
 
 from kinematics import Cell
-from planner.decompose import NlpOptions, build_nlp, optimal, rule_based, task_trajectory
+from planner.decompose import NlpOptions, optimal, rule_based, task_trajectory
+from planner.decompose.nlp import objective_value
 from planner.mandrels import Cylinder
 from planner.paths import constant_angle
 from planner.timing import time_parameterize
@@ -50,13 +50,6 @@ def length_sweep(cell, lengths=(0.25, 0.5, 1.0, 2.0), spacing: float = 5e-4) -> 
         print(f"L={length:4.2f} m  N={task.n:5d}  {d.stats['grid']['nodes']:4d} nodes  NLP {out[f'{length:g}']:.3f} s "
               f"(lay-up {length / 0.05:.0f} s)", flush=True)
     return out
-
-
-def objective_on_waypoints(task, cell, d) -> float:
-    """The NLP objective with a node at every waypoint, evaluated at decomposition ``d``."""
-    pr = build_nlp(task, cell, NlpOptions(), (1.0, 1.0, 1.0))
-    f = ca.Function("f", [pr.nlp["x"], pr.nlp["p"]], [pr.nlp["f"]])
-    return float(f(d.joints.reshape(-1), pr.params))
 
 
 def fitted_exponent(seconds: dict[str, float]) -> float:
@@ -93,7 +86,7 @@ def main() -> None:
                 d = optimal(task, cell, opts, warm_start=ws)
                 times.append(time.perf_counter() - t0)
             seconds[m][str(n)] = float(np.median(times))
-            cost[m] = objective_on_waypoints(task, cell, d)
+            cost[m] = objective_value(task, cell, d.joints)
             t0 = time.perf_counter()
             plan = time_parameterize(d, cell, layup_speed=0.05)
             t_plan = time.perf_counter() - t0

@@ -179,11 +179,8 @@ def test_node_nlp_matches_the_every_waypoint_nlp_and_holds_between_nodes():
     d = optimal(task, CELL)
     assert not d.stats["grid"]["every_waypoint"] and d.stats["grid"]["nodes"] < task.n / 5
     check_nlp_plan(task, d)                       # every waypoint, not only the nodes
-    from planner.decompose import build_nlp
-    import casadi as ca
-    pr = build_nlp(task, CELL, NlpOptions(), (1.0, 1.0, 1.0))
-    f = ca.Function("f", [pr.nlp["x"], pr.nlp["p"]], [pr.nlp["f"]])
-    cost = [float(f(x.joints.reshape(-1), pr.params)) for x in (full, d)]
+    from planner.decompose.nlp import objective_value
+    cost = [objective_value(task, CELL, x.joints) for x in (full, d)]
     assert cost[1] <= cost[0] * 1.005             # the full objective, on every waypoint
     assert np.abs(d.pose - full.pose).max() < 1e-3 and np.abs(d.phi - full.phi).max() < 1e-2
 

@@ -44,7 +44,7 @@ from .result import Decomposition, InfeasiblePlanError, TaskTrajectory
 from .rule_based import Thresholds, joint_issues
 
 __all__ = ["NlpOptions", "build_nlp", "NlpProblem", "optimal_at_waypoints", "singularity_sides",
-           "margins_from_rows", "waypoint_rows", "pose_residuals", "row_bounds", "step_rows", "CONSTRAINT_NAMES"]
+           "margins_from_rows", "waypoint_rows", "pose_residuals", "objective_value", "row_bounds", "step_rows", "CONSTRAINT_NAMES"]
 
 
 @dataclass(frozen=True)
@@ -237,6 +237,13 @@ def build_nlp(task: TaskTrajectory, cell, opts: NlpOptions, sides: tuple[float, 
         derivatives["jac_g"] = _constraint_jacobian(F, nlp, X, P, n, m, sides, D)
     return NlpProblem(n=n, nlp=nlp, lbg=lbg, ubg=ubg, params=params,
                       meta={"m_per_waypoint": m, "elastic": elastic, "derivatives": derivatives})
+
+
+def objective_value(task: TaskTrajectory, cell, X: np.ndarray, opts: NlpOptions | None = None) -> float:
+    """The NLP's objective with a node at every waypoint of ``task``, at the joints ``X (M, 13)``."""
+    pr = build_nlp(task, cell, opts or NlpOptions(), (1.0, 1.0, 1.0))
+    f = ca.Function("f", [pr.nlp["x"], pr.nlp["p"]], [pr.nlp["f"]])
+    return float(f(np.asarray(X, float).reshape(-1), pr.params))
 
 
 def _nonzeros(M: ca.SX) -> ca.SX:

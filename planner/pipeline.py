@@ -9,6 +9,13 @@ the PNGs) to ``<out>/``. ``<out>/summary.json`` records the run and ``<out>/job.
 A course whose decomposition leaves the machines' safe set (``Decomposition.feasible`` false: out of reach,
 outside the limits, in the wrist zone, a crank beyond its range) is still saved, with its issues, but makes
 the job fail (exit code 1); a course whose planning raises is failed and has no plan.
+
+**Clearance.** With ``[decomposition] clearance`` set, one :class:`constraints.collision.CollisionModel` is
+built per job (:func:`clearance_model`: the default bodies, the job's mandrel as a closed solid when it is
+one, the job's pairs). The NLP keeps the clearance at every waypoint; every plan, whichever the method, is
+re-checked with :meth:`CollisionModel.check` (:class:`ClearanceCheck`, in ``plan.meta["clearance"]``), and a
+plan with waypoints below the clearance is saved but ``infeasible``, its message naming the pair, the
+waypoint and the distance.
 """
 
 from __future__ import annotations
@@ -33,17 +40,23 @@ from .jobs.load import key_lines
 from .jobs.schema import MeshSpec
 
 if TYPE_CHECKING:  # pragma: no cover
+    import trimesh
+
+    from constraints.collision import CollisionModel
     from kinematics.cell import Cell
 
     from .decompose import Decomposition, TaskTrajectory
     from .mandrels import Mandrel
     from .plan import Plan
 
-__all__ = ["CourseResult", "JobRun", "PlannedCourse", "build_mandrel", "ply_courses", "plan_course", "plan_job",
-           "run_job", "Progress"]
+__all__ = ["CourseResult", "JobRun", "PlannedCourse", "ClearanceCheck", "build_mandrel", "ply_courses",
+           "plan_course", "plan_job", "run_job", "clearance_model", "mandrel_solid", "check_clearance", "Progress"]
 
 Progress = Callable[[str, int, int], None]
 CourseStatus = Literal["ok", "infeasible", "failed"]
+#: [m] edge length of the mandrel's collision mesh (inscribed: distances to it exceed those to the surface by
+#: at most the chord sagitta, edge^2 / (8 r): 0.25 mm on a 50 mm radius)
+CLEARANCE_MESH_STEP = 0.01
 #: the entries of an output folder that :func:`run_job` manages (replaced as a whole on every run)
 MANAGED = ("plans", "exports", "report.html", "summary.json", "job.toml", "courses.png", "joints.png",
            "margins.png", "platform.png", "coverage.png")
@@ -253,12 +266,141 @@ def _placed_task(course: Any, T_pl: np.ndarray, direction: int, name: str) -> "T
     return task_from_frames(task.s, T, name=name, branch=task.branch)
 
 
-def plan_course(task: "TaskTrajectory", cell: "Cell", job: Job) -> tuple["Decomposition", "Plan"]:
-    """Decompose ``task`` with the job's method and time it (lay-up speed, sample period)."""
+# --------------------------------------------------------------------------------------------- clearance
+@dataclass(frozen=True)
+class ClearanceCheck:
+    """A decomposition checked against the job's clearance by the collision model (not the NLP's rows).
+
+    Attributes:
+        minimum: the job's clearance [m].
+        pairs: the checked pairs ``(robot-side body, platform-side body)``.
+        pair_min: ``(P,)`` [m] the least signed distance of each pair over the course.
+        min_distance: [m] the least of all; ``pair``/``waypoint``: where it is.
+        colliding: the waypoints where some pair is closer than ``minimum`` (less the NLP's tolerance
+            :data:`planner.decompose.nlp.CLEARANCE_TOL`).
+    """
+
+    minimum: float
+    pairs: tuple[tuple[str, str], ...]
+    pair_min: tuple[float, ...]
+    min_distance: float
+    pair: tuple[str, str]
+    waypoint: int
+    colliding: tuple[int, ...]
+
+    @property
+    def ok(self) -> bool:
+        """True when no waypoint is below the clearance."""
+        return not self.colliding
+
+    def message(self) -> str:
+        """``""`` when :attr:`ok`, else the worst pair, its waypoint and distance [mm], and the colliding count."""
+        if self.ok:
+            return ""
+        n = len(self.colliding)
+        return (f"clearance {self.pair[0]}–{self.pair[1]} at waypoint {self.waypoint} is "
+                f"{self.min_distance * 1e3:.1f} mm < {self.minimum * 1e3:.1f} mm ({n} waypoint{'s' * (n != 1)} "
+                f"below, first {self.colliding[0]})")
+
+    def to_meta(self) -> dict[str, Any]:
+        """JSON-ready: the plan metadata's ``clearance`` entry (SI)."""
+        return {"minimum_m": self.minimum, "min_distance_m": self.min_distance, "pair": list(self.pair),
+                "waypoint": self.waypoint, "ok": self.ok, "message": self.message(),
+                "colliding_waypoints": list(self.colliding[:200]),
+                "n_colliding": len(self.colliding),
+                "pairs": {f"{a}-{b}": v for (a, b), v in zip(self.pairs, self.pair_min)}}
+
+
+def check_clearance(model: "CollisionModel", d: "Decomposition", minimum: float) -> ClearanceCheck:
+    """Check every waypoint of ``d`` against ``minimum`` [m] with ``model`` (:meth:`CollisionModel.check`)."""
+    from .decompose.nlp import CLEARANCE_TOL
+
+    rep = model.check(d.joints, minimum - CLEARANCE_TOL)
+    i = int(np.argmin(rep.min_distance))
+    return ClearanceCheck(float(minimum), tuple(rep.pairs), tuple(float(v) for v in rep.distance.min(axis=0)),
+                          float(rep.min_distance[i]), tuple(rep.pairs[int(rep.worst_pair[i])]), i,
+                          tuple(int(k) for k in np.nonzero(rep.colliding)[0]))
+
+
+def mandrel_solid(mandrel: "Mandrel", T_mandrel_geometry: np.ndarray | None = None,
+                  step: float = CLEARANCE_MESH_STEP) -> "trimesh.Trimesh | None":
+    """The mandrel as a closed solid for the collision model, in the mandrel (chuck) frame [m].
+
+    Its mesh (edges about ``step`` [m]) placed by ``T_mandrel_geometry (4, 4)``, with open boundary loops
+    (the ends of a cylinder, cone or Y-shape branch) capped by fans. ``None`` when that gives no closed
+    volume whose outside is the roller side (:meth:`Mandrel.normal`): a plane, a cap folded onto the
+    surface (the bowl's flat rim), an open or inside-out mesh file.
+    """
+    import trimesh
+
+    mesh = mandrel.to_mesh(step)
+    mesh = trimesh.Trimesh(np.asarray(mesh.vertices, float), np.asarray(mesh.faces), process=True)
+    n_surface = len(mesh.faces)
+    centres, normals = mesh.triangles_center.copy(), mesh.face_normals.copy()
+    if not mesh.is_watertight and not trimesh.repair.fill_holes(mesh, use_fan=True):
+        return None
+    if mesh.is_winding_consistent and mesh.volume < 0:     # wound inwards: outward is the other way
+        mesh.invert()
+        normals = -normals
+    if not mesh.is_volume:
+        return None
+    if len(mesh.faces) > n_surface:   # caps: none may fold back onto the surface next to it
+        adj, ang = mesh.face_adjacency, mesh.face_adjacency_angles
+        across = (adj[:, 0] < n_surface) != (adj[:, 1] < n_surface)
+        if np.any(ang[across] > np.deg2rad(170.0)):
+            return None
+    # the solid's outside must be the roller side of the surface
+    if np.mean(np.einsum("ij,ij->i", normals, mandrel.normal(centres)) > 0.0) < 0.99:
+        return None
+    if T_mandrel_geometry is not None and not np.allclose(T_mandrel_geometry, np.eye(4)):
+        mesh.apply_transform(T_mandrel_geometry)
+    return mesh
+
+
+def clearance_model(job: Job, cell: "Cell", mandrel: "Mandrel | None" = None) -> "CollisionModel | None":
+    """The job's collision model, or ``None`` when ``[decomposition] clearance`` is unset.
+
+    :meth:`CollisionModel.default` bodies, the job's mandrel (``mandrel``, default :func:`build_mandrel`) as
+    a closed solid (:func:`mandrel_solid`) when it is one, and the job's ``clearance_pairs`` (default: the
+    forearm against every platform-side body of the model: the pairs the decomposition can change). Raises
+    :class:`JobFileError` (``decomposition.clearance_pairs``) when a pair names the mandrel and it is no
+    closed solid.
+    """
+    dec = job.spec.decomposition
+    if dec.clearance is None:
+        return None
+    from constraints.collision import CollisionModel
+
+    mandrel = build_mandrel(job) if mandrel is None else mandrel
+    solid = mandrel_solid(mandrel, placement_T(job))
+    if dec.clearance_pairs is None:
+        pairs = [("forearm", b) for b in ("top", "spindle", "chuck") + (("mandrel",) if solid is not None else ())]
+    else:
+        pairs = [(str(a), str(b)) for a, b in dec.clearance_pairs]
+        if solid is None and any(b == "mandrel" for _, b in pairs):
+            raise _job_error(job, "decomposition.clearance_pairs",
+                             f"the {mandrel.kind} mandrel is not a closed solid (its mesh cannot be closed by "
+                             f"capping its open ends), so no distance to it can be checked; drop the pairs with "
+                             f"'mandrel'")
+    return CollisionModel.default(cell, mandrel=solid, pairs=pairs)
+
+
+def plan_course(task: "TaskTrajectory", cell: "Cell", job: Job,
+                clearance: "CollisionModel | None" = None) -> tuple["Decomposition", "Plan"]:
+    """Decompose ``task`` with the job's method and time it (lay-up speed, sample period).
+
+    With ``[decomposition] clearance`` set, ``clearance`` is the job's collision model
+    (:func:`clearance_model`; built here when not given): the NLP keeps the clearance, and the plan of
+    either method is re-checked (``plan.meta["clearance"]``, :meth:`ClearanceCheck.to_meta`;
+    ``plan.meta["feasible"]`` is false where it collides). Raises :class:`InfeasiblePlanError` when the NLP
+    finds no plan (a clearance it cannot keep names the pair).
+    """
     from .decompose import optimal, rule_based
     from .timing import time_parameterize
 
     dec = job.spec.decomposition
+    if dec.clearance is not None and clearance is None:
+        clearance = clearance_model(job, cell)
     rule = rule_based(task, cell)
     if dec.method == "rule":
         d = rule
@@ -272,9 +414,15 @@ def plan_course(task: "TaskTrajectory", cell: "Cell", job: Job) -> tuple["Decomp
             w_accel=tuple(w.smooth * x for x in base.w_accel),
             w_platform=tuple(w.excursion * x for x in base.w_platform), w_limits=w.limits * base.w_limits,
             max_iter=dec.max_iter, layup_speed=job.spec.timing.layup_speed,  # step bounds at the job's speed
-            grid_step=base.grid_step if dec.grid_step is None else (dec.grid_step or None))
-        d = optimal(task, cell, options=opts, warm_start=rule)
+            grid_step=base.grid_step if dec.grid_step is None else (dec.grid_step or None),
+            clearance_min=base.clearance_min if dec.clearance is None else dec.clearance)
+        d = optimal(task, cell, options=opts, warm_start=rule,
+                    clearance=clearance if dec.clearance is not None else None)
     plan = time_parameterize(d, cell, layup_speed=job.spec.timing.layup_speed, dt=job.spec.timing.dt)
+    if dec.clearance is not None and clearance is not None:
+        chk = check_clearance(clearance, d, dec.clearance)
+        plan = dataclasses.replace(plan, meta={**plan.meta, "clearance": chk.to_meta(),
+                                               "feasible": bool(plan.meta.get("feasible", True) and chk.ok)})
     return d, plan
 
 
@@ -295,19 +443,20 @@ def _jsonable(x: Any) -> Any:
 
 
 def _plan_meta(job: Job, cell: "Cell", mandrel: "Mandrel", name: str, p: int, k: int,
-               d: "Decomposition") -> dict[str, Any]:
+               d: "Decomposition", plan_meta: dict[str, Any]) -> dict[str, Any]:
     spec = job.spec
     ply = spec.plies[p]
     cell_meta: dict[str, Any] = {"name": cell.name}
     if spec.cell.file:
         cell_meta["file"] = str(Path(spec.cell.file).resolve())
     mandrel_meta = mandrel.to_dict() if spec.mandrel.kind != "mesh" else {"kind": "mesh", "path": spec.mandrel.path}
+    clear = plan_meta.get("clearance")
     return {
         "job": job.name, "content_hash": job.content_hash, "course": name, "ply": p, "course_index": k,
         "method": d.method, "cell": cell_meta, "mandrel": _jsonable(mandrel_meta),
         "placement": list(spec.mandrel.placement), "course_width_m": ply.course_width,
         "layup_speed_m_s": spec.timing.layup_speed, "ply_angle_rad": ply.angle, "path": ply.path,
-        "feasible": bool(d.feasible),
+        "feasible": bool(d.feasible and (clear is None or clear["ok"])),
         "issues": [{"index": int(i.index), "kind": i.kind, "joint": i.joint,
                     "value": None if i.value is None else float(i.value)} for i in d.issues],
         "decomposition_stats": _jsonable(d.stats),
@@ -327,6 +476,9 @@ def plan_job(job: Job, progress: Progress | None = None) -> tuple[list[PlannedCo
             progress(f"courses of ply {p}", 0, 0)
         for k, c in enumerate(ply_courses(mandrel, job, p)):
             todo.append((p, k, c))
+    if progress and job.spec.decomposition.clearance is not None:
+        progress("collision model", 0, 0)
+    model = clearance_model(job, cell, mandrel)          # once per job
     planned: list[PlannedCourse] = []
     results: list[CourseResult] = []
     for n, (p, k, course) in enumerate(todo):
@@ -335,16 +487,21 @@ def plan_job(job: Job, progress: Progress | None = None) -> tuple[list[PlannedCo
             progress(f"planning {name}", n, len(todo))
         try:
             task = _placed_task(course, T_pl, job.spec.plies[p].direction, name)
-            d, plan = plan_course(task, cell, job)
+            d, plan = plan_course(task, cell, job, clearance=model)
         except (CoafpError, ValueError) as exc:
             results.append(CourseResult(name, p, k, "failed", message=f"{type(exc).__name__}: {exc}"))
             continue
-        plan = dataclasses.replace(plan, meta={**plan.meta, **_plan_meta(job, cell, mandrel, name, p, k, d)})
+        meta = _plan_meta(job, cell, mandrel, name, p, k, d, plan.meta)
+        plan = dataclasses.replace(plan, meta={**plan.meta, **meta})
         planned.append(PlannedCourse(name, p, k, course, task, d, plan))
         bad = [i for i in d.issues if i.kind in ("out_of_reach", "outside_limits", "wrist_zone", "crank_range")]
-        msg = "" if d.feasible else "; ".join(sorted({f"{i.kind} {i.joint or ''}".strip() for i in bad}))
-        results.append(CourseResult(name, p, k, "ok" if d.feasible else "infeasible", plan.n, plan.duration,
-                                    float(task.length), len(d.issues), msg, f"plans/{name}.npz"))
+        msgs = [] if d.feasible else sorted({f"{i.kind} {i.joint or ''}".strip() for i in bad})
+        clear = plan.meta.get("clearance")
+        if clear is not None and not clear["ok"]:
+            msgs.append(clear["message"])
+        ok = d.feasible and (clear is None or clear["ok"])
+        results.append(CourseResult(name, p, k, "ok" if ok else "infeasible", plan.n, plan.duration,
+                                    float(task.length), len(d.issues), "; ".join(msgs), f"plans/{name}.npz"))
     if progress:
         progress("planned", len(todo), len(todo))
     return planned, results

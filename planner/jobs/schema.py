@@ -10,8 +10,8 @@ Layout (every table but ``[mandrel]`` and ``[[plies]]`` may be left out)::
     [mandrel]    kind = "yshape" | "cylinder" | ... | "mesh", its dimensions, placement = [x, y, z, a, b, c]
     [[plies]]    name, angle, path, tows, tow_width, r_min, courses, first_course, branches, region,
                  direction, step (courses are offset by the course width, tows x tow_width)
-    [decomposition]  method = "rule" | "nlp", max_iter, grid_step, [decomposition.weights] smooth, excursion,
-                 limits
+    [decomposition]  method = "rule" | "nlp", max_iter, grid_step, clearance, clearance_pairs,
+                 [decomposition.weights] smooth, excursion, limits
     [timing]     layup_speed, dt
     [outputs]    formats = ["csv", "json", "fanuc-ls", "urdf"], report = true, figures = true
 
@@ -32,11 +32,17 @@ __all__ = [
     "JobSpec", "CellSpec", "PlySpec", "DecompositionSpec", "WeightsSpec", "TimingSpec", "OutputsSpec",
     "MandrelSpec", "MANDREL_KINDS", "PATH_KINDS", "EXPORT_FORMATS", "MESH_SUFFIXES", "MODELS_BY_TABLE",
     "PlaneSpec", "CylinderSpec", "ConeSpec", "SphereSpec", "BowlSpec", "TorusSpec", "YShapeSpec", "MeshSpec",
+    "ROBOT_BODIES", "PLATFORM_BODIES", "CLEARANCE_BODIES",
 ]
 
 PATH_KINDS = ("constant_angle", "geodesic", "plane_intersection", "curvature_limited")
 EXPORT_FORMATS = ("csv", "json", "fanuc-ls", "urdf")
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb")
+#: collision bodies of :meth:`constraints.collision.CollisionModel.default` a clearance pair may name: one of
+#: the robot side against one of the platform side (``mandrel``: the job's mandrel as a closed solid)
+ROBOT_BODIES = ("head", "bracket", "flange", "forearm")
+PLATFORM_BODIES = ("top", "spindle", "chuck", "mandrel")
+CLEARANCE_BODIES = ROBOT_BODIES + PLATFORM_BODIES
 
 
 # ------------------------------------------------------------------------------------------------ units
@@ -315,6 +321,23 @@ class WeightsSpec(_Spec):
     limits: Number(0.0, 1e6) = 1.0
 
 
+def _clearance_pair(v: list[str]) -> list[str]:
+    """``[a, b]`` -> ``[robot-side, platform-side]``; both names are already known body names."""
+    a, b = v
+    if a in PLATFORM_BODIES and b in ROBOT_BODIES:
+        a, b = b, a
+    if a not in ROBOT_BODIES or b not in PLATFORM_BODIES:
+        raise PydanticCustomError("bad_pair", "[{a}, {b}] is not a robot-side body against a platform-side body; "
+                                  "robot side: {robot}; platform side: {platform}",
+                                  {"a": v[0], "b": v[1], "robot": ", ".join(ROBOT_BODIES),
+                                   "platform": ", ".join(PLATFORM_BODIES)})
+    return [a, b]
+
+
+_ClearancePair = Annotated[list[Literal[CLEARANCE_BODIES]], Field(min_length=2, max_length=2),
+                           AfterValidator(_clearance_pair)]
+
+
 class DecompositionSpec(_Spec):
     """How the 13 joints are found: the thesis's rule-based offsets or the CasADi/IPOPT NLP."""
 
@@ -325,6 +348,30 @@ class DecompositionSpec(_Spec):
     """[m] (file: length unit) spacing of the NLP's nodes along a course (the waypoints between are filled in
     and re-checked); 0 puts a node at every waypoint; unset: the NLP's default
     (:attr:`planner.decompose.NlpOptions.grid_step`)."""
+    clearance: Length(0.0, 1000.0, lo_open=False) | None = None
+    """[m] (file: length unit) the least distance every checked body pair keeps at every waypoint (the NLP
+    keeps it, the rule-based plan is checked against it); unset: no collision model."""
+    clearance_pairs: Annotated[list[_ClearancePair], Field(min_length=1)] | None = None
+    """The checked pairs ``[robot-side body, platform-side body]`` (:data:`ROBOT_BODIES`,
+    :data:`PLATFORM_BODIES`); unset: the forearm against the top, spindle, chuck and (when it is a closed
+    solid: :func:`planner.pipeline.mandrel_solid`) the mandrel: the pairs the decomposition can change (the
+    head, bracket and flange housing move rigidly with the roller, whose pose relative to the mandrel the
+    course fixes)."""
+
+    @field_validator("clearance_pairs")
+    @classmethod
+    def _pairs(cls, v: list[list[str]] | None, info: ValidationInfo) -> list[list[str]] | None:
+        if v is None:
+            return v
+        if "clearance" in info.data and info.data["clearance"] is None:
+            raise PydanticCustomError("needs_clearance", "clearance_pairs needs clearance = <length> in "
+                                      "[decomposition] (the least distance the pairs keep)")
+        seen = set()
+        for a, b in v:
+            if (a, b) in seen:
+                raise PydanticCustomError("duplicate_pair", "pair [{a}, {b}] is listed twice", {"a": a, "b": b})
+            seen.add((a, b))
+        return v
 
 
 class TimingSpec(_Spec):

@@ -26,7 +26,6 @@ if TYPE_CHECKING:  # pragma: no cover
 
 Array = np.ndarray
 TWO_PI = 2.0 * np.pi
-_SHIFTS = np.concatenate([np.zeros((1, 6)), np.kron(np.eye(6), [[1.0], [-1.0]]) * TWO_PI])  # (13, 6)
 _TIE = 1e-9  # [rad] branches whose Σ|q - near| differ by less than this tie; the lowest index wins
 _BLOCK = 1024  # ik_all works through a batch in blocks of this many poses (the temporaries stay in cache)
 
@@ -84,9 +83,28 @@ class SerialRobot:
                           math.hypot(a3, d4), math.atan2(d4, a3), self._s1, s4, math.cos(p.alpha[1]),
                           math.cos(p.alpha[3]), math.sin(p.alpha[3]), tuple(p.theta_offset.tolist()))
         M = p.limits.M
-        self._ctrl_rows = tuple(  # per controller joint: (c_i, ((k, M_ik) for the nonzero M_ik))
-            (float(p.limits.c[i]), tuple((k, float(M[i, k])) for k in range(6) if M[i, k] != 0.0)) for i in range(6))
+        self._ctrl_all = tuple(  # per controller joint: (i, c_i, ((k, M_ik) for the nonzero M_ik))
+            (i, float(p.limits.c[i]), tuple((k, float(M[i, k])) for k in range(6) if M[i, k] != 0.0))
+            for i in range(6))
         self._lower, self._upper = p.limits.lower.tolist(), p.limits.upper.tolist()
+        # a joint is "free" when one controller row holds it alone (J_i = ±q_k + c_i) and no other row holds
+        # it: its 2π-equivalent is chosen on its own, in closed form. The others are "coupled" (their rows mix
+        # joints, e.g. the Fanuc's J3 = -(q2 + q3) - 90°): only their single ±2π shifts are tried.
+        nnz = M != 0.0
+        free = [(k, i, float(M[i, k]), float(p.limits.c[i])) for i in range(6) for k in range(6)
+                if abs(M[i, k]) == 1.0 and nnz[i].sum() == 1 and nnz[:, k].sum() == 1]
+        self._free = tuple(free)  # (joint k, row i, M_ik = ±1, c_i)
+        self._free_k = np.array([f[0] for f in free], dtype=int)
+        self._free_row = np.array([f[1] for f in free], dtype=int)
+        self._free_pos = np.array([f[2] > 0 for f in free], dtype=bool)
+        self._free_c = np.array([f[3] for f in free])
+        coupled = [k for k in range(6) if k not in self._free_k]
+        self._coupled_k = tuple(coupled)
+        self._coupled_rows = tuple(i for i in range(6) if i not in self._free_row)
+        self._coupled_ctrl = tuple(self._ctrl_all[i] for i in self._coupled_rows)
+        # (1 + 2 n_coupled, 6): no shift, then +2π, -2π on each coupled joint
+        pm = np.kron(np.eye(6)[coupled], [[1.0], [-1.0]])
+        self._coupled_shifts = np.concatenate([np.zeros((1, 6)), pm]) * TWO_PI
         # both machines place frame 0 and the flange by pure translations: then T06 is a shift of the rows
         pure = all(np.array_equal(T[:3, :3], np.eye(3)) for T in (self._T_0_base, self._T_flange_6))
         self._shifts_06 = (self._T_0_base[:3, 3].tolist(), self._T_flange_6[:3, 3].tolist()) if pure else None
@@ -294,12 +312,14 @@ class SerialRobot:
         """The valid branch inside the joint limits closest to ``near`` (Eq. 3-21: least Σ|Δq|; branches within
         1e-9 rad of the least count as tied and the lowest branch index wins).
 
-        Joints whose range exceeds 2π are unwrapped to the equivalent angle nearest ``near``. On the wrist
-        singularity, θ4 is kept at ``near``'s value. ``T_base_flange (..., 4, 4)``, ``near (..., 6)`` (default:
-        the controller's zero). Returns ``q (..., 6)`` [rad]; raises :class:`UnreachableError` naming why
-        (``out_of_reach`` or ``outside_limits``) and the first failing pose index. With
-        ``apply_limits=False`` the nearest existing branch is returned whatever the limits say (to report
-        which joint a plan would push past its limit).
+        Every joint is unwrapped to the 2π-equivalent nearest ``near``; where that leaves the limits, each joint
+        with a controller row of its own (J_i = ±q_k + c_i; all but the Fanuc's J2/J3 pair) independently takes
+        its equivalent inside the limits nearest ``near`` (so J4 and J6 may both move by turns), the coupled
+        joints a single ±2π shift (see :meth:`_select_branch`). On the wrist singularity, θ4 is kept at
+        ``near``'s value. ``T_base_flange (..., 4, 4)``, ``near (..., 6)`` (default: the controller's zero).
+        Returns ``q (..., 6)`` [rad]; raises :class:`UnreachableError` naming why (``out_of_reach`` or
+        ``outside_limits``) and the first failing pose index. With ``apply_limits=False`` the nearest existing
+        branch is returned whatever the limits say (to report which joint a plan would push past its limit).
         """
         T = check_transform(T_base_flange, "T_base_flange")
         batch = T.shape[:-2]
@@ -332,10 +352,14 @@ class SerialRobot:
                        apply_limits: bool = True) -> Array:
         """The branch rule of :meth:`ik` on ``Q (..., 8, 6)``, ``ok (..., 8)``; :meth:`_select_one` is its
         one-pose twin (tested equal). Per branch: (1) on the wrist singularity move θ4 to ``near`` and θ6 by
-        the compensating amount; (2) unwrap every joint to the 2π-equivalent nearest ``near``; (3) take the
-        first of the 13 candidates (that vector, then +2π / −2π on joint 1, ..., joint 6) inside the limits
-        (the first when ``apply_limits`` is False); (4) return the existing branch with a candidate of least
-        Σ|q − near|, the lowest index among those within ``_TIE`` of the least (so rounding never decides).
+        the compensating amount; (2) unwrap every joint to the 2π-equivalent nearest ``near``; (3) if that
+        vector leaves the limits (skipped when ``apply_limits`` is False): move every free joint (a controller
+        row of its own, J_i = ±q_k + c_i) to its 2π-equivalent inside its range nearest ``near`` (closed form;
+        each free joint independently, so the vector is the closest inside the box among all equivalents of
+        the free joints), and keep the coupled joints (rows that mix joints) unwrapped, else take the first of
+        their single +2π / −2π shifts (in joint order) that puts the coupled rows inside; (4) return the
+        existing branch of least Σ|q − near|, the lowest index among those within ``_TIE`` of the least (so
+        rounding never decides).
         """
         nq = np.broadcast_to(near, batch + (6,))[..., None, :]
         # wrist singularity: keep θ4 at near; θ5 = 0 fixes only θ4 + θ6, θ5 = π only θ4 − θ6
@@ -346,28 +370,22 @@ class SerialRobot:
             Q = Q.copy()
             Q[..., 5] = np.where(sing, Q[..., 5] + sgn * (Q[..., 3] - nq[..., 3]), Q[..., 5])
             Q[..., 3] = np.where(sing, nq[..., 3], Q[..., 3])
-        # unwrap every joint to the 2π-equivalent nearest `near`; where that leaves the limits, try the
-        # other equivalent of one joint (candidates: the unwrapped vector and its 12 single-joint shifts)
+        # unwrap every joint to the 2π-equivalent nearest `near`; where that leaves the limits, move each free
+        # joint to its equivalent inside nearest `near` and try the single ±2π shifts of the coupled joints
         Q = nq + wrap_angle(Q - nq)
         if apply_limits:
             lo, hi = self.limits.lower + margin, self.limits.upper - margin
-
-            def ins(q: Array) -> Array:
-                J = self.controller_from_dh(q)
-                return np.all((J >= lo) & (J <= hi), axis=-1)
-
-            inside = ins(Q)
-            # only branches outside the box that could still win need the 12 shifted candidates (a shift adds
-            # to Σ|q - near|, so a branch whose unwrapped vector already costs more than the best inside loses)
+            J = Q @ self.limits.M.T + self.limits.c
+            inside = np.all((J >= lo) & (J <= hi), axis=-1)
+            # only branches outside the box that could still win need the fit (moving a joint off its
+            # unwrapped value adds to Σ|q - near|, so a branch whose unwrapped vector already costs more than
+            # the best inside loses)
             cost0 = np.abs(Q - nq).sum(axis=-1)
             best_in = np.where(ok & inside, cost0, np.inf).min(axis=-1, keepdims=True)
             redo = np.nonzero(ok & ~inside & (cost0 <= best_in + _TIE))
             if len(redo[0]):
-                cand = Q[redo][:, None, :] + _SHIFTS[1:]  # (m, 12, 6)
-                ic = ins(cand)
-                first = np.argmax(ic, axis=-1)
-                found = ic[np.arange(len(first)), first]
-                Q[redo] = np.where(found[:, None], cand[np.arange(len(first)), first], Q[redo])
+                fitted, found = self._fit_batch(Q[redo], np.broadcast_to(nq, Q.shape)[redo], lo, hi)
+                Q[redo] = np.where(found[:, None], fitted, Q[redo])
                 inside[redo] = found
         else:
             inside = np.ones(ok.shape, dtype=bool)
@@ -423,7 +441,7 @@ class SerialRobot:
         for cost, b, q in sorted(base):
             if cost > least + _TIE:
                 break  # this branch and every later one cost more than the least found plus the tie band
-            cand = self._first_inside(q, lo, hi)  # (3)
+            cand = q if self._inside(q, lo, hi) else self._fit(q, near, lo, hi)  # (3)
             if cand is None:
                 continue
             if cand is not q:
@@ -440,26 +458,81 @@ class SerialRobot:
         least = min(f[0] for f in found)
         return min((b, q) for cost, b, q in found if cost <= least + _TIE)[1]
 
-    def _first_inside(self, q: list[float], lo: list[float], hi: list[float]) -> list[float] | None:
-        """The first of the 13 candidates of ``q`` whose controller joints lie in ``[lo, hi]``, else ``None``."""
-        if self._inside(q, lo, hi):
-            return q
-        for k in range(6):
+    def _fit(self, q: list[float], near: list[float], lo: list[float], hi: list[float]) -> list[float] | None:
+        """Step (3) for one unwrapped branch ``q`` [rad] outside the controller box ``[lo, hi]``: every free
+        joint moved to its 2π-equivalent inside nearest ``near``, the coupled ones shifted as
+        :meth:`_select_branch` says. The moved vector, or ``None`` when none is inside. :meth:`_fit_batch` is
+        its numpy twin.
+        """
+        c = list(q)
+        floor = math.floor
+        for k, i, m, ci in self._free:
+            a, b = (lo[i] - ci, hi[i] - ci) if m > 0 else (ci - hi[i], ci - lo[i])  # the range of q_k
+            x = c[k]
+            if a <= x <= b:
+                continue
+            n = near[k]
+            p = min(max(n, a), b)  # the point of [a, b] nearest near_k
+            j = floor((p - x) / TWO_PI)
+            x0, x1 = x + TWO_PI * j, x + TWO_PI * (j + 1)  # the equivalents just below and above p
+            in0, in1 = a <= x0 <= b, a <= x1 <= b
+            if in1 and (not in0 or abs(x1 - n) < abs(x0 - n)):
+                c[k] = x1
+            elif in0:
+                c[k] = x0
+            else:
+                return None  # a range shorter than 2π between two equivalents
+        if not self._coupled_k or self._inside(c, lo, hi, self._coupled_ctrl):
+            return c
+        for k in self._coupled_k:
             for shift in (TWO_PI, -TWO_PI):
-                c = list(q)
-                c[k] = q[k] + shift
-                if self._inside(c, lo, hi):
-                    return c
+                s = list(c)
+                s[k] = c[k] + shift
+                if self._inside(s, lo, hi, self._coupled_ctrl):
+                    return s
         return None
 
-    def _inside(self, q: list[float], lo: list[float], hi: list[float]) -> bool:
-        """Controller joints ``J = M q + c`` of ``q`` inside ``[lo, hi]`` (``M``'s nonzeros only)."""
-        for (c, terms), low, high in zip(self._ctrl_rows, lo, hi):
+    def _fit_batch(self, Q: Array, N: Array, lo: Array, hi: Array) -> tuple[Array, Array]:
+        """:meth:`_fit` for ``Q (m, 6)`` [rad], ``near`` rows ``N (m, 6)``, controller box ``lo, hi (6,)``.
+
+        Returns the moved ``(m, 6)`` and ``found (m,)`` (rows where ``found`` is False are meaningless).
+        """
+        Q = Q.copy()
+        found = np.ones(len(Q), dtype=bool)
+        if len(self._free_k):
+            K, rows, pos, cc = self._free_k, self._free_row, self._free_pos, self._free_c
+            a = np.where(pos, lo[rows] - cc, cc - hi[rows])
+            b = np.where(pos, hi[rows] - cc, cc - lo[rows])
+            x, n = Q[:, K], N[:, K]
+            keep = (x >= a) & (x <= b)
+            p = np.minimum(np.maximum(n, a), b)
+            j = np.floor((p - x) / TWO_PI)
+            x0, x1 = x + TWO_PI * j, x + TWO_PI * (j + 1.0)
+            in0, in1 = (x0 >= a) & (x0 <= b), (x1 >= a) & (x1 <= b)
+            take1 = in1 & (~in0 | (np.abs(x1 - n) < np.abs(x0 - n)))
+            Q[:, K] = np.where(keep, x, np.where(take1, x1, x0))
+            found &= np.all(keep | in0 | in1, axis=-1)
+        if self._coupled_k:
+            R = list(self._coupled_rows)
+            cand = Q[:, None, :] + self._coupled_shifts  # (m, 1 + 2 * n_coupled, 6)
+            J = cand @ self.limits.M[R].T + self.limits.c[R]
+            ic = np.all((J >= lo[R]) & (J <= hi[R]), axis=-1)
+            first = np.argmax(ic, axis=-1)
+            ar = np.arange(len(Q))
+            Q = cand[ar, first]
+            found &= ic[ar, first]
+        return Q, found
+
+    def _inside(self, q: list[float], lo: list[float], hi: list[float],
+                rows: tuple[tuple[int, float, tuple[tuple[int, float], ...]], ...] | None = None) -> bool:
+        """Controller joints ``J = M q + c`` of ``q`` inside ``[lo, hi]`` (``M``'s nonzeros only): all of
+        them, or the ``rows`` given as ``(i, c_i, terms)``."""
+        for i, c, terms in self._ctrl_all if rows is None else rows:
             s = 0.0
             for k, m in terms:
                 s += m * q[k]
             s += c
-            if not low <= s <= high:
+            if not lo[i] <= s <= hi[i]:
                 return False
         return True
 

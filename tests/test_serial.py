@@ -280,3 +280,102 @@ def test_scalar_ik_twin_equals_ik_all_branch_by_branch(robot):
         for b in np.flatnonzero(ok[i]):
             assert np.abs(wrap_angle(np.array(rows[b]) - Q[i, b])).max() < 1e-9
     assert 0 < ok.any(axis=1).mean() < 1
+
+
+def test_ik_moves_j4_and_j6_both_by_a_turn_when_near_needs_it():
+    # J4 = 199°, J6 = 269° (inside J4 ±200°, J6 ±270°; thesis Table 4-1) and `near` 185° beyond both: the
+    # equivalents nearest `near` are J4 = 559°, J6 = 629°, both outside. A single 2π shift fixes one joint,
+    # never both; the wrist flip and the other branches are no help either (checked below), so this pose used
+    # to be rejected as "outside_limits"
+    robot = fanuc_m20ia()
+    J = np.deg2rad([0.0, 10.0, 20.0, 199.0, 60.0, 269.0])
+    q = robot.dh_from_controller(J)
+    J_near = J + np.deg2rad([0.0, 0, 0, 185.0, 0, 185.0])
+    near = robot.dh_from_controller(J_near)
+    T = robot.fk(q)
+    Q, ok = robot.ik_all(T)
+    unwrapped = near + wrap_angle(Q - near)  # (8, 6) the equivalents nearest near
+    J_unwrapped = robot.controller_from_dh(unwrapped)
+    b = np.argmin(np.abs(wrap_angle(Q - q)).max(axis=1))
+    np.testing.assert_allclose(np.rad2deg(J_unwrapped[b, [3, 5]]), [559.0, 629.0], atol=1e-9)
+    single_shifts = unwrapped[:, None, :] + np.concatenate([np.zeros((1, 6)), 2 * np.pi * np.eye(6),
+                                                            -2 * np.pi * np.eye(6)])
+    assert not robot.within_limits(single_shifts[ok]).any()  # no branch is fixed by a single joint's turn
+    for qi in (robot.ik(T, near=near), robot.ik(T[None], near=near[None])[0]):
+        np.testing.assert_allclose(robot.fk(qi), T, atol=1e-12)
+        assert robot.within_limits(qi)
+        np.testing.assert_allclose(qi, q, atol=1e-12)
+
+
+def _best_equivalent(robot, T, near, margin):
+    """Brute force: the least Σ|q - near| over every branch of ``ik_all(T)`` and every 2π-equivalent of each
+    joint (k·2π, |k| <= 3) inside the limits; ``inf`` if none is inside."""
+    Q, ok = robot.ik_all(T)
+    M, c = robot.limits.M, robot.limits.c
+    lo, hi = robot.limits.lower + margin, robot.limits.upper - margin
+    turns = 2 * np.pi * np.arange(-3, 4)
+    best = np.inf
+    for b in np.flatnonzero(ok):
+        values = []
+        for k in range(6):
+            v = Q[b, k] + turns
+            rows = np.flatnonzero(M[:, k])
+            if len(rows) == 1 and np.count_nonzero(M[rows[0]]) == 1:  # a row of its own: filter it here
+                Jk = M[rows[0], k] * v + c[rows[0]]
+                v = v[(Jk >= lo[rows[0]]) & (Jk <= hi[rows[0]])]
+            values.append(v)
+        grid = np.stack(np.meshgrid(*values, indexing="ij"), axis=-1).reshape(-1, 6)
+        grid = grid[robot.within_limits(grid, margin)]
+        if len(grid):
+            best = min(best, np.abs(grid - near).sum(axis=1).min())
+    return best
+
+
+@pytest.mark.parametrize("robot", ROBOTS, ids=IDS)
+def test_ik_returns_the_closest_equivalent_inside_the_limits(robot):
+    # random poses, `near` up to two turns away on the free joints (a controller row of their own), margins
+    # that shrink J4 / J6 below or keep them above 2π. Oracles: brute-force enumeration of k·2π shifts of
+    # every joint with a range over 2π on the returned branch, and of every joint on every branch
+    rng = np.random.default_rng(12)
+    n = 240
+    q = robot.random_q(n, rng)
+    T = robot.fk(q)
+    near = q + rng.uniform(-1, 1, (n, 6)) * 2 * np.pi * rng.integers(0, 3, (n, 6))
+    # the coupled Fanuc joints q2, q3 (J3 = -(q2 + q3) - 90°) keep the single-shift rule: near close to them
+    nz = robot.limits.M != 0
+    coupled = [k for k in range(6) if nz[:, k].sum() > 1 or nz[nz[:, k]].sum() > 1]
+    near[:, coupled] = q[:, coupled] + 0.3 * rng.normal(size=(n, len(coupled)))
+    margins = [0.0, np.deg2rad([1.0, 2, 3, 25, 5, 10])]
+    lo0, hi0 = robot.limits.lower, robot.limits.upper
+    turns = 2 * np.pi * np.arange(-3, 4)
+    moved2 = rejected = 0
+    for g, margin in enumerate(margins):
+        idx = np.arange(g, n, len(margins))
+        wide = np.flatnonzero(hi0 - lo0 - 2 * np.asarray(margin) * np.ones(6) >= 2 * np.pi)  # J4, J6 / J6
+        solved = []
+        for i in idx:
+            best = _best_equivalent(robot, T[i], near[i], margin)
+            one = _outcome(robot.ik, T[i], near=near[i], margin=margin)
+            if isinstance(one, str):
+                assert one == "outside_limits" and best == np.inf, i
+                assert _outcome(robot.ik, T[i:i + 1], near=near[i:i + 1], margin=margin) == one
+                rejected += 1
+                continue
+            solved.append((i, one))
+            np.testing.assert_allclose(robot.fk(one), T[i], atol=1e-9)
+            assert robot.within_limits(one, margin)
+            cost = np.abs(one - near[i]).sum()
+            assert cost <= best + 1e-9, i  # no branch has a closer equivalent inside
+            # the same branch: no k·2π shift of the joints with a range over 2π is inside and closer
+            shifts = np.zeros((len(turns) ** len(wide), 6))
+            grid = np.meshgrid(*[turns] * len(wide), indexing="ij")
+            shifts[:, wide] = np.stack(grid, axis=-1).reshape(-1, len(wide))
+            cand = one + shifts
+            cand = cand[robot.within_limits(cand, margin)]
+            assert np.all(np.abs(cand - near[i]).sum(axis=1) >= cost - 1e-9), i
+            nearest = near[i] + wrap_angle(one - near[i])
+            moved2 += np.count_nonzero(np.abs(one - nearest) > 1e-9) >= 2
+        rows = np.array([i for i, _ in solved])
+        batched = robot.ik(T[rows], near=near[rows], margin=margin)
+        np.testing.assert_allclose(batched, np.array([s for _, s in solved]), atol=1e-10)
+    assert moved2 > 0 and 0 < rejected < n // 4  # the rule was exercised: two joints off their nearest turn

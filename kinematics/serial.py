@@ -11,7 +11,8 @@ IK branches (``ik_all``): index ``b = 4*shoulder + 2*elbow + wrist`` with each b
 from __future__ import annotations
 
 import math
-from functools import cached_property
+from functools import cached_property, lru_cache
+from itertools import product
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -27,9 +28,10 @@ if TYPE_CHECKING:  # pragma: no cover
 Array = np.ndarray
 TWO_PI = 2.0 * np.pi
 _TIE = 1e-9  # [rad] branches whose Σ|q - near| differ by less than this tie; the lowest index wins
+_EPS_TURN = 1e-9  # [turns] slack of the controller-turn ranges of a coupled block (exact check after)
 _BLOCK = 1024  # ik_all works through a batch in blocks of this many poses (the temporaries stay in cache)
 
-__all__ = ["SerialRobot", "fanuc_m20ia", "denso_vp6242g", "wrap_angle"]
+__all__ = ["SerialRobot", "denso_vp6242g", "fanuc_m20ia", "wrap_angle"]
 
 
 def wrap_angle(x: ArrayLike) -> Array:
@@ -56,6 +58,50 @@ def _dh_links(p: SerialParams, q: Array, ca: Array, sa: Array) -> Array:
     T[..., 2, 3] = ca * p.d
     T[..., 3, 3] = 1.0
     return T
+
+
+def _coupled_blocks(M: Array, free: list[int],
+                    name: str) -> list[tuple[tuple[int, ...], tuple[int, ...], Array]]:
+    """The coupled blocks of the controller map ``J = M q + c``: connected sets of rows and joints of ``M``'s
+    nonzeros, other than the ``free`` joints (a ±1 row of their own), as ``(rows R, joints K, W)`` with
+    ``W = M_RK^-1`` (integer, ``(|K|, |R|)``).
+
+    A 2π turn of a controller row must be a whole number of turns of the block's joints: raises
+    :class:`InvalidInputError` unless ``M_RK`` is integer and unimodular (det ±1, so ``W`` is integer too).
+    """
+    nz = M != 0.0
+    seen = set(free)
+    out = []
+    for k0 in range(M.shape[1]):
+        if k0 in seen:
+            continue
+        joints, rows, todo = {k0}, set(), [k0]
+        while todo:
+            for i in np.flatnonzero(nz[:, todo.pop()]).tolist():
+                if i not in rows:
+                    rows.add(i)
+                    new = set(np.flatnonzero(nz[i]).tolist()) - joints
+                    joints |= new
+                    todo.extend(new)
+        seen |= joints
+        R, K = tuple(sorted(rows)), tuple(sorted(joints))
+        Mb = M[np.ix_(R, K)]
+        W = np.rint(np.linalg.inv(Mb)) if len(R) == len(K) else None
+        if W is None or not np.array_equal(Mb, np.rint(Mb)) or not np.array_equal(W @ Mb, np.eye(len(K))):
+            named = f"rows {', '.join(f'J{i + 1}' for i in R)} map joints {', '.join(f'q{k + 1}' for k in K)}"
+            raise InvalidInputError(f"{name}: controller.M: {named} by a matrix that is not integer and "
+                                    "unimodular; 2π turns of those rows are not whole turns of the joints")
+        out.append((R, K, W))
+    return out
+
+
+@lru_cache(maxsize=64)
+def _turn_grid(counts: tuple[int, ...]) -> Array:
+    """Every ``t`` with ``0 <= t_r < counts[r]``, in ``itertools.product`` order (the last varies fastest);
+    ``(Π counts, len(counts))`` float."""
+    grid = np.indices(counts).reshape(len(counts), -1).T.astype(float)
+    grid.setflags(write=False)  # shared by the cache
+    return grid
 
 
 class SerialRobot:
@@ -88,8 +134,9 @@ class SerialRobot:
             for i in range(6))
         self._lower, self._upper = p.limits.lower.tolist(), p.limits.upper.tolist()
         # a joint is "free" when one controller row holds it alone (J_i = ±q_k + c_i) and no other row holds
-        # it: its 2π-equivalent is chosen on its own, in closed form. The others are "coupled" (their rows mix
-        # joints, e.g. the Fanuc's J3 = -(q2 + q3) - 90°): only their single ±2π shifts are tried.
+        # it: its 2π-equivalent is chosen on its own, in closed form. The others form coupled blocks (rows
+        # that mix joints, e.g. the Fanuc's J3 = -(q2 + q3) - 90° with J2 = q2 + 90°): their equivalents are
+        # enumerated in controller space, a handful per row (see _coupled_blocks)
         nnz = M != 0.0
         free = [(k, i, float(M[i, k]), float(p.limits.c[i])) for i in range(6) for k in range(6)
                 if abs(M[i, k]) == 1.0 and nnz[i].sum() == 1 and nnz[:, k].sum() == 1]
@@ -98,13 +145,16 @@ class SerialRobot:
         self._free_row = np.array([f[1] for f in free], dtype=int)
         self._free_pos = np.array([f[2] > 0 for f in free], dtype=bool)
         self._free_c = np.array([f[3] for f in free])
-        coupled = [k for k in range(6) if k not in self._free_k]
-        self._coupled_k = tuple(coupled)
-        self._coupled_rows = tuple(i for i in range(6) if i not in self._free_row)
-        self._coupled_ctrl = tuple(self._ctrl_all[i] for i in self._coupled_rows)
-        # (1 + 2 n_coupled, 6): no shift, then +2π, -2π on each coupled joint
-        pm = np.kron(np.eye(6)[coupled], [[1.0], [-1.0]])
-        self._coupled_shifts = np.concatenate([np.zeros((1, 6)), pm]) * TWO_PI
+        blocks, blocks_np = [], []
+        for R, K, W in _coupled_blocks(M, [f[0] for f in free], p.name):
+            # for _fit: rows as (i, c_i, terms (a, M_ik) over the block's joints a = 0..|K|-1), the joints K,
+            # W = M_RK^-1 as its integer nonzeros (r, W_ar) per joint a
+            rows = tuple((i, float(p.limits.c[i]),
+                          tuple((a, float(M[i, k])) for a, k in enumerate(K) if M[i, k])) for i in R)
+            blocks.append((rows, K, tuple(tuple((r, int(v)) for r, v in enumerate(w) if v) for w in W)))
+            # for _fit_batch: rows R, joints K, M_RK, c_R, W as arrays
+            blocks_np.append((np.array(R), np.array(K), M[np.ix_(R, K)], p.limits.c[list(R)], 1.0 * W))
+        self._blocks, self._blocks_np = tuple(blocks), tuple(blocks_np)
         # both machines place frame 0 and the flange by pure translations: then T06 is a shift of the rows
         pure = all(np.array_equal(T[:3, :3], np.eye(3)) for T in (self._T_0_base, self._T_flange_6))
         self._shifts_06 = (self._T_0_base[:3, 3].tolist(), self._T_flange_6[:3, 3].tolist()) if pure else None
@@ -312,11 +362,12 @@ class SerialRobot:
         """The valid branch inside the joint limits closest to ``near`` (Eq. 3-21: least Σ|Δq|; branches within
         1e-9 rad of the least count as tied and the lowest branch index wins).
 
-        Every joint is unwrapped to the 2π-equivalent nearest ``near``; where that leaves the limits, each joint
-        with a controller row of its own (J_i = ±q_k + c_i; all but the Fanuc's J2/J3 pair) independently takes
-        its equivalent inside the limits nearest ``near`` (so J4 and J6 may both move by turns), the coupled
-        joints a single ±2π shift (see :meth:`_select_branch`). On the wrist singularity, θ4 is kept at
-        ``near``'s value. ``T_base_flange (..., 4, 4)``, ``near (..., 6)`` (default: the controller's zero).
+        Every joint is unwrapped to the 2π-equivalent nearest ``near``; where that leaves the limits, each
+        branch takes its 2π-equivalent inside the limits of least Σ|q − near| (exact, closed form): each joint
+        with a controller row of its own (J_i = ±q_k + c_i) independently, and each coupled block (the Fanuc's
+        q2, q3 in J2 = q2 + 90°, J3 = −(q2 + q3) − 90°) by enumerating the turns of its controller rows that
+        fit their ranges (see :meth:`_select_branch`). On the wrist singularity, θ4 is kept at ``near``'s
+        value. ``T_base_flange (..., 4, 4)``, ``near (..., 6)`` (default: the controller's zero).
         Returns ``q (..., 6)`` [rad]; raises :class:`UnreachableError` naming why (``out_of_reach`` or
         ``outside_limits``) and the first failing pose index. With ``apply_limits=False`` the nearest existing
         branch is returned whatever the limits say (to report which joint a plan would push past its limit).
@@ -355,9 +406,12 @@ class SerialRobot:
         the compensating amount; (2) unwrap every joint to the 2π-equivalent nearest ``near``; (3) if that
         vector leaves the limits (skipped when ``apply_limits`` is False): move every free joint (a controller
         row of its own, J_i = ±q_k + c_i) to its 2π-equivalent inside its range nearest ``near`` (closed form;
-        each free joint independently, so the vector is the closest inside the box among all equivalents of
-        the free joints), and keep the coupled joints (rows that mix joints) unwrapped, else take the first of
-        their single +2π / −2π shifts (in joint order) that puts the coupled rows inside; (4) return the
+        each free joint independently); for every coupled block (rows R mixing joints K, ``M_RK`` integer and
+        unimodular) whose rows are outside, enumerate the whole turns m_r of each row that put it inside its
+        range (one or two per row when the range is under 4π), map each combination to joint turns
+        ``M_RK^-1 m`` (integer) and keep the one of least Σ_K|q − near| (the first in ``itertools.product``
+        order, increasing m, within ``_TIE`` of the least). The blocks and free joints are disjoint and the
+        cost is a sum over joints, so the result is the closest equivalent inside the box; (4) return the
         existing branch of least Σ|q − near|, the lowest index among those within ``_TIE`` of the least (so
         rounding never decides).
         """
@@ -371,7 +425,7 @@ class SerialRobot:
             Q[..., 5] = np.where(sing, Q[..., 5] + sgn * (Q[..., 3] - nq[..., 3]), Q[..., 5])
             Q[..., 3] = np.where(sing, nq[..., 3], Q[..., 3])
         # unwrap every joint to the 2π-equivalent nearest `near`; where that leaves the limits, move each free
-        # joint to its equivalent inside nearest `near` and try the single ±2π shifts of the coupled joints
+        # joint and each coupled block to its equivalent inside nearest `near`
         Q = nq + wrap_angle(Q - nq)
         if apply_limits:
             lo, hi = self.limits.lower + margin, self.limits.upper - margin
@@ -460,9 +514,9 @@ class SerialRobot:
 
     def _fit(self, q: list[float], near: list[float], lo: list[float], hi: list[float]) -> list[float] | None:
         """Step (3) for one unwrapped branch ``q`` [rad] outside the controller box ``[lo, hi]``: every free
-        joint moved to its 2π-equivalent inside nearest ``near``, the coupled ones shifted as
-        :meth:`_select_branch` says. The moved vector, or ``None`` when none is inside. :meth:`_fit_batch` is
-        its numpy twin.
+        joint moved to its 2π-equivalent inside nearest ``near``, each coupled block to its combination of
+        controller-row turns inside nearest ``near`` (:meth:`_select_branch`, step 3). The moved vector, or
+        ``None`` when none is inside. :meth:`_fit_batch` is its numpy twin.
         """
         c = list(q)
         floor = math.floor
@@ -482,15 +536,55 @@ class SerialRobot:
                 c[k] = x0
             else:
                 return None  # a range shorter than 2π between two equivalents
-        if not self._coupled_k or self._inside(c, lo, hi, self._coupled_ctrl):
-            return c
-        for k in self._coupled_k:
-            for shift in (TWO_PI, -TWO_PI):
-                s = list(c)
-                s[k] = c[k] + shift
-                if self._inside(s, lo, hi, self._coupled_ctrl):
-                    return s
-        return None
+        for rows, K, W in self._blocks:  # rows as (i, c_i, terms over the block's joints 0..|K|-1)
+            x = [c[k] for k in K]
+            m0s, m1s = [], []  # per row, the controller turns m0..m1 that may bring it inside (a little wide)
+            inside, empty = True, False
+            for i, ci, terms in rows:
+                s = 0.0
+                for a, m in terms:
+                    s += m * x[a]
+                s += ci
+                if inside and not lo[i] <= s <= hi[i]:
+                    inside = False
+                m0, m1 = math.ceil((lo[i] - s) / TWO_PI - _EPS_TURN), floor((hi[i] - s) / TWO_PI + _EPS_TURN)
+                empty = empty or m1 < m0
+                m0s.append(m0)
+                m1s.append(m1)
+            if inside:
+                continue  # the unwrapped joints are each nearest near: nothing inside is closer
+            if empty:
+                return None  # a row with no turn inside its range
+            cands = []
+            turns = (m0s,) if m0s == m1s else product(*[range(u, v + 1) for u, v in zip(m0s, m1s)])
+            for m in turns:  # the joints turn by W m (integer: W = M_RK^-1 is unimodular)
+                y = []
+                for xa, w in zip(x, W):
+                    t = 0
+                    for r, wr in w:
+                        t += wr * m[r]
+                    y.append(xa + TWO_PI * t)
+                for i, ci, terms in rows:  # the exact check (rounding at a limit), as _fit_batch does it
+                    s = 0.0
+                    for a, mk in terms:
+                        s += mk * y[a]
+                    s += ci
+                    if not lo[i] <= s <= hi[i]:
+                        break
+                else:
+                    cost = 0.0
+                    for ya, k in zip(y, K):
+                        cost += abs(ya - near[k])
+                    cands.append((cost, y))
+            if not cands:
+                return None
+            y = cands[0][1]
+            if len(cands) > 1:  # ties: the first in enumeration order within _TIE of the least
+                least = min(cost for cost, _ in cands)
+                y = next(y for cost, y in cands if cost <= least + _TIE)
+            for k, ya in zip(K, y):
+                c[k] = ya
+        return c
 
     def _fit_batch(self, Q: Array, N: Array, lo: Array, hi: Array) -> tuple[Array, Array]:
         """:meth:`_fit` for ``Q (m, 6)`` [rad], ``near`` rows ``N (m, 6)``, controller box ``lo, hi (6,)``.
@@ -512,22 +606,30 @@ class SerialRobot:
             take1 = in1 & (~in0 | (np.abs(x1 - n) < np.abs(x0 - n)))
             Q[:, K] = np.where(keep, x, np.where(take1, x1, x0))
             found &= np.all(keep | in0 | in1, axis=-1)
-        if self._coupled_k:
-            R = list(self._coupled_rows)
-            cand = Q[:, None, :] + self._coupled_shifts  # (m, 1 + 2 * n_coupled, 6)
-            J = cand @ self.limits.M[R].T + self.limits.c[R]
-            ic = np.all((J >= lo[R]) & (J <= hi[R]), axis=-1)
-            first = np.argmax(ic, axis=-1)
+        for R, K, MRK, cR, W in self._blocks_np:  # each coupled block as _fit does it
+            lo_b, hi_b = lo[R], hi[R]
+            x, n = Q[:, K], N[:, K]
+            J = x @ MRK.T + cR
+            keep = np.all((J >= lo_b) & (J <= hi_b), axis=-1)
+            counts = np.floor((hi_b - lo_b) / TWO_PI + 2.0 * _EPS_TURN).astype(int) + 1  # turns per row, most
+            if np.any(counts <= 0):
+                found &= keep
+                continue
+            m0 = np.ceil((lo_b - J) / TWO_PI - _EPS_TURN)
+            turns = (m0[:, None, :] + _turn_grid(tuple(counts.tolist()))) @ W.T  # (m, G, |K|) joint turns
+            cand = x[:, None, :] + TWO_PI * turns
+            Jc = cand @ MRK.T + cR
+            valid = np.all((Jc >= lo_b) & (Jc <= hi_b), axis=-1)
+            cost = np.where(valid, np.abs(cand - n[:, None, :]).sum(axis=-1), np.inf)
+            pick = np.argmax(cost <= cost.min(axis=-1, keepdims=True) + _TIE, axis=-1)
             ar = np.arange(len(Q))
-            Q = cand[ar, first]
-            found &= ic[ar, first]
+            Q[:, K] = np.where(keep[:, None], x, cand[ar, pick])
+            found &= keep | valid[ar, pick]
         return Q, found
 
-    def _inside(self, q: list[float], lo: list[float], hi: list[float],
-                rows: tuple[tuple[int, float, tuple[tuple[int, float], ...]], ...] | None = None) -> bool:
-        """Controller joints ``J = M q + c`` of ``q`` inside ``[lo, hi]`` (``M``'s nonzeros only): all of
-        them, or the ``rows`` given as ``(i, c_i, terms)``."""
-        for i, c, terms in self._ctrl_all if rows is None else rows:
+    def _inside(self, q: list[float], lo: list[float], hi: list[float]) -> bool:
+        """Every controller joint ``J = M q + c`` of ``q`` inside ``[lo, hi]`` (``M``'s nonzeros only)."""
+        for i, c, terms in self._ctrl_all:
             s = 0.0
             for k, m in terms:
                 s += m * q[k]
@@ -537,7 +639,7 @@ class SerialRobot:
         return True
 
     # ------------------------------------------------------------------ other models of the same robot
-    def pinocchio_model(self) -> "pinocchio.Model":
+    def pinocchio_model(self) -> pinocchio.Model:
         """The same chain as a pinocchio ``Model`` with revolute-z joints ``joint1..joint6`` and a ``flange`` frame.
 
         pinocchio's configuration equals ``q`` (DH joint variables); the constant DH offsets sit in the joint

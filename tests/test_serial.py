@@ -1,13 +1,33 @@
+from dataclasses import replace
+
 import numpy as np
 import pinocchio as pin
 import pytest
 
 from kinematics import InvalidInputError, UnreachableError
-from kinematics.serial import denso_vp6242g, fanuc_m20ia, wrap_angle
+from kinematics.params import serial_params
+from kinematics.serial import SerialRobot, denso_vp6242g, fanuc_m20ia, wrap_angle
 from kinematics.serial_casadi import serial_fk_function
 
 ROBOTS = [fanuc_m20ia(), denso_vp6242g()]
 IDS = [r.name for r in ROBOTS]
+
+
+def _fanuc_with_limits(lower_deg: dict[int, float], upper_deg: dict[int, float]) -> SerialRobot:
+    """The Fanuc with some controller limits replaced ({row: deg}): not the machine, a case for the rule."""
+    p = serial_params("fanuc_m20ia")
+    lo, hi = p.limits.lower.copy(), p.limits.upper.copy()
+    for i, v in lower_deg.items():
+        lo[i] = np.deg2rad(v)
+    for i, v in upper_deg.items():
+        hi[i] = np.deg2rad(v)
+    return SerialRobot(replace(p, limits=replace(p.limits, lower=lo, upper=hi)))
+
+
+# J2 over 450°, J3 over 720°: two and three turns of the coupled rows fit (up to 6 combinations of the block)
+FANUC_WIDE = _fanuc_with_limits({1: -200.0, 2: -300.0}, {1: 250.0, 2: 420.0})
+CHOICE = ROBOTS + [FANUC_WIDE]
+CHOICE_IDS = IDS + ["fanuc_wide_j2_j3"]
 
 
 @pytest.mark.parametrize("robot", ROBOTS, ids=IDS)
@@ -153,7 +173,7 @@ def _outcome(fn, *args, **kwargs):
         return e.reason
 
 
-@pytest.mark.parametrize("robot", ROBOTS, ids=IDS)
+@pytest.mark.parametrize("robot", CHOICE, ids=CHOICE_IDS)
 def test_single_pose_ik_chooses_exactly_as_the_batched_rule_on_hard_cases(robot):
     # the one-pose path (_ik_one + _select_one, pure math) against the numpy path (batch of one pose):
     # wrist-singular poses, theta4 = 0 (branch joints at ±π), unreachable poses, far-away `near` (unwrapping
@@ -309,11 +329,11 @@ def test_ik_moves_j4_and_j6_both_by_a_turn_when_near_needs_it():
 
 def _best_equivalent(robot, T, near, margin):
     """Brute force: the least Σ|q - near| over every branch of ``ik_all(T)`` and every 2π-equivalent of each
-    joint (k·2π, |k| <= 3) inside the limits; ``inf`` if none is inside."""
+    joint (k·2π, |k| <= 4: all of them inside these limits) inside the limits; ``inf`` if none is inside."""
     Q, ok = robot.ik_all(T)
     M, c = robot.limits.M, robot.limits.c
     lo, hi = robot.limits.lower + margin, robot.limits.upper - margin
-    turns = 2 * np.pi * np.arange(-3, 4)
+    turns = 2 * np.pi * np.arange(-4, 5)
     best = np.inf
     for b in np.flatnonzero(ok):
         values = []
@@ -331,27 +351,23 @@ def _best_equivalent(robot, T, near, margin):
     return best
 
 
-@pytest.mark.parametrize("robot", ROBOTS, ids=IDS)
+@pytest.mark.parametrize("robot", CHOICE, ids=CHOICE_IDS)
 def test_ik_returns_the_closest_equivalent_inside_the_limits(robot):
-    # random poses, `near` up to two turns away on the free joints (a controller row of their own), margins
-    # that shrink J4 / J6 below or keep them above 2π. Oracles: brute-force enumeration of k·2π shifts of
-    # every joint with a range over 2π on the returned branch, and of every joint on every branch
+    # random poses, `near` up to three turns away on every joint (the Fanuc's coupled q2, q3 too), margins
+    # that shrink J4 / J6 below or keep them above 2π. Oracle: brute-force enumeration of the k·2π shifts of
+    # every joint on every branch. The wide variant has J2, J3 ranges over 2π (several turns of a coupled row
+    # fit: the enumeration and its choice are exercised)
     rng = np.random.default_rng(12)
     n = 240
     q = robot.random_q(n, rng)
     T = robot.fk(q)
-    near = q + rng.uniform(-1, 1, (n, 6)) * 2 * np.pi * rng.integers(0, 3, (n, 6))
-    # the coupled Fanuc joints q2, q3 (J3 = -(q2 + q3) - 90°) keep the single-shift rule: near close to them
-    nz = robot.limits.M != 0
-    coupled = [k for k in range(6) if nz[:, k].sum() > 1 or nz[nz[:, k]].sum() > 1]
-    near[:, coupled] = q[:, coupled] + 0.3 * rng.normal(size=(n, len(coupled)))
+    near = q + rng.uniform(-1, 1, (n, 6)) * 2 * np.pi * rng.integers(0, 4, (n, 6))
     margins = [0.0, np.deg2rad([1.0, 2, 3, 25, 5, 10])]
-    lo0, hi0 = robot.limits.lower, robot.limits.upper
-    turns = 2 * np.pi * np.arange(-3, 4)
-    moved2 = rejected = 0
+    coupled = np.flatnonzero(np.count_nonzero(robot.limits.M, axis=0) > 1)  # joints in a row with others
+    moved2 = rejected = moved_coupled = several = 0
     for g, margin in enumerate(margins):
         idx = np.arange(g, n, len(margins))
-        wide = np.flatnonzero(hi0 - lo0 - 2 * np.asarray(margin) * np.ones(6) >= 2 * np.pi)  # J4, J6 / J6
+        lo, hi = robot.limits.lower + margin, robot.limits.upper - margin
         solved = []
         for i in idx:
             best = _best_equivalent(robot, T[i], near[i], margin)
@@ -364,18 +380,55 @@ def test_ik_returns_the_closest_equivalent_inside_the_limits(robot):
             solved.append((i, one))
             np.testing.assert_allclose(robot.fk(one), T[i], atol=1e-9)
             assert robot.within_limits(one, margin)
-            cost = np.abs(one - near[i]).sum()
-            assert cost <= best + 1e-9, i  # no branch has a closer equivalent inside
-            # the same branch: no k·2π shift of the joints with a range over 2π is inside and closer
-            shifts = np.zeros((len(turns) ** len(wide), 6))
-            grid = np.meshgrid(*[turns] * len(wide), indexing="ij")
-            shifts[:, wide] = np.stack(grid, axis=-1).reshape(-1, len(wide))
-            cand = one + shifts
-            cand = cand[robot.within_limits(cand, margin)]
-            assert np.all(np.abs(cand - near[i]).sum(axis=1) >= cost - 1e-9), i
+            assert np.abs(one - near[i]).sum() <= best + 1e-9, i  # no equivalent inside is closer
             nearest = near[i] + wrap_angle(one - near[i])
-            moved2 += np.count_nonzero(np.abs(one - nearest) > 1e-9) >= 2
+            off = np.abs(one - nearest) > 1e-9
+            moved2 += np.count_nonzero(off) >= 2
+            moved_coupled += bool(off[coupled].any())
+            J = robot.controller_from_dh(one)
+            several += bool(np.any((J + 2 * np.pi <= hi) | (J - 2 * np.pi >= lo)))
         rows = np.array([i for i, _ in solved])
         batched = robot.ik(T[rows], near=near[rows], margin=margin)
         np.testing.assert_allclose(batched, np.array([s for _, s in solved]), atol=1e-10)
-    assert moved2 > 0 and 0 < rejected < n // 4  # the rule was exercised: two joints off their nearest turn
+    # the rule was exercised: two joints off their nearest turn, the coupled ones moved (Fanuc), a row with
+    # another turn inside its range (so the choice among equivalents mattered), poses rejected by the margins
+    assert moved2 > 0 and several > 0 and 0 < rejected < n // 4
+    assert (moved_coupled > 0) == (len(coupled) > 0)
+
+
+def test_ik_turns_the_coupled_j2_j3_pair_where_no_single_joint_turn_fits():
+    # J2 = 100°, J3 = 20° (inside J2 -100..125°, J3 -60..250°) and `near` a turn up on q2 and a turn down on
+    # q3: the equivalent nearest `near` has J2 = 460° (outside), J3 = -(q2 + q3) - 90° = 20° (inside).
+    # Turning q2 back alone also turns J3 (to 380°), turning q3 alone leaves J2 outside; the other branches
+    # are no help either (checked below), so the single ±2π rule rejected this pose as "outside_limits". Both
+    # coupled joints must turn: q2 by -2π, q3 by +2π
+    robot = fanuc_m20ia()
+    J = np.deg2rad([0.0, 100.0, 20.0, 30.0, 40.0, 50.0])
+    q = robot.dh_from_controller(J)
+    near = q + 2 * np.pi * np.array([0.0, 1, -1, 0, 0, 0]) + np.deg2rad([1.0, -2, 3, -1, 2, -3])
+    T = robot.fk(q)
+    Q, ok = robot.ik_all(T)
+    unwrapped = near + wrap_angle(Q - near)  # (8, 6) the equivalents nearest near
+    b = np.argmin(np.abs(wrap_angle(Q - q)).max(axis=1))
+    np.testing.assert_allclose(np.rad2deg(robot.controller_from_dh(unwrapped[b])[[1, 2]]), [460.0, 20.0],
+                               atol=1e-9)
+    single_shifts = unwrapped[:, None, :] + np.concatenate([np.zeros((1, 6)), 2 * np.pi * np.eye(6),
+                                                            -2 * np.pi * np.eye(6)])
+    assert not robot.within_limits(single_shifts[ok]).any()  # no branch is fixed by one joint's turn
+    for qi in (robot.ik(T, near=near), robot.ik(T[None], near=near[None])[0]):
+        np.testing.assert_allclose(qi, q, atol=1e-12)
+        np.testing.assert_allclose(robot.fk(qi), T, atol=1e-12)
+    assert np.abs(q - near).sum() <= _best_equivalent(robot, T, near, 0.0) + 1e-9
+
+
+@pytest.mark.parametrize("M_block, named", [([[1.0, 0.0], [-1.0, -2.0]], "rows J2, J3 map joints q2, q3"),
+                                             ([[2.0, 0.0], [0.0, 1.0]], "rows J2 map joints q2"),
+                                             ([[1.0, 0.0], [-0.5, -1.0]], "rows J2, J3 map joints q2, q3")],
+                         ids=["det_-2", "geared", "fractional"])
+def test_coupling_that_is_not_unimodular_is_rejected_by_name(M_block, named):
+    # a 2π turn of such a controller row is not a whole number of turns of the joints
+    p = serial_params("fanuc_m20ia")
+    M = p.limits.M.copy()
+    M[1:3, 1:3] = M_block
+    with pytest.raises(InvalidInputError, match=f"controller.M: {named} .*not integer and unimodular"):
+        SerialRobot(replace(p, limits=replace(p.limits, M=M)))

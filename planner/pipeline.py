@@ -443,20 +443,18 @@ def _jsonable(x: Any) -> Any:
 
 
 def _plan_meta(job: Job, cell: "Cell", mandrel: "Mandrel", name: str, p: int, k: int,
-               d: "Decomposition", plan_meta: dict[str, Any]) -> dict[str, Any]:
+               d: "Decomposition") -> dict[str, Any]:
     spec = job.spec
     ply = spec.plies[p]
     cell_meta: dict[str, Any] = {"name": cell.name}
     if spec.cell.file:
         cell_meta["file"] = str(Path(spec.cell.file).resolve())
     mandrel_meta = mandrel.to_dict() if spec.mandrel.kind != "mesh" else {"kind": "mesh", "path": spec.mandrel.path}
-    clear = plan_meta.get("clearance")
     return {
         "job": job.name, "content_hash": job.content_hash, "course": name, "ply": p, "course_index": k,
         "method": d.method, "cell": cell_meta, "mandrel": _jsonable(mandrel_meta),
         "placement": list(spec.mandrel.placement), "course_width_m": ply.course_width,
         "layup_speed_m_s": spec.timing.layup_speed, "ply_angle_rad": ply.angle, "path": ply.path,
-        "feasible": bool(d.feasible and (clear is None or clear["ok"])),
         "issues": [{"index": int(i.index), "kind": i.kind, "joint": i.joint,
                     "value": None if i.value is None else float(i.value)} for i in d.issues],
         "decomposition_stats": _jsonable(d.stats),
@@ -491,15 +489,20 @@ def plan_job(job: Job, progress: Progress | None = None) -> tuple[list[PlannedCo
         except (CoafpError, ValueError) as exc:
             results.append(CourseResult(name, p, k, "failed", message=f"{type(exc).__name__}: {exc}"))
             continue
-        meta = _plan_meta(job, cell, mandrel, name, p, k, d, plan.meta)
-        plan = dataclasses.replace(plan, meta={**plan.meta, **meta})
+        # plan.meta["feasible"] is the time law's verdict (waypoints and samples) and the clearance check's
+        plan = dataclasses.replace(plan, meta={**plan.meta, **_plan_meta(job, cell, mandrel, name, p, k, d)})
         planned.append(PlannedCourse(name, p, k, course, task, d, plan))
         bad = [i for i in d.issues if i.kind in ("out_of_reach", "outside_limits", "wrist_zone", "crank_range")]
         msgs = [] if d.feasible else sorted({f"{i.kind} {i.joint or ''}".strip() for i in bad})
+        samples = plan.meta.get("sample_issues", [])
+        if samples:  # (index, kind, joint, value) of timed samples between the waypoints
+            i, kind, joint = samples[0][:3]
+            msgs.append(f"{len(samples)} timed samples leave the safe set (first: {kind} "
+                        f"{joint + ' ' if joint else ''}at sample {i})")
         clear = plan.meta.get("clearance")
         if clear is not None and not clear["ok"]:
             msgs.append(clear["message"])
-        ok = d.feasible and (clear is None or clear["ok"])
+        ok = bool(plan.meta["feasible"])
         results.append(CourseResult(name, p, k, "ok" if ok else "infeasible", plan.n, plan.duration,
                                     float(task.length), len(d.issues), "; ".join(msgs), f"plans/{name}.npz"))
     if progress:

@@ -44,7 +44,8 @@ from .result import Decomposition, InfeasiblePlanError, TaskTrajectory
 from .rule_based import Thresholds, joint_issues
 
 __all__ = ["NlpOptions", "build_nlp", "NlpProblem", "optimal_at_waypoints", "singularity_sides",
-           "margins_from_rows", "waypoint_rows", "pose_residuals", "objective_value", "row_bounds", "step_rows", "CONSTRAINT_NAMES"]
+           "margins_from_rows", "waypoint_rows", "pose_residuals", "objective_value", "row_bounds", "step_rows",
+           "CONSTRAINT_NAMES"]
 
 
 @dataclass(frozen=True)
@@ -190,7 +191,7 @@ def build_nlp(task: TaskTrajectory, cell, opts: NlpOptions, sides: tuple[float, 
     X = ca.MX.sym("X", 13, n)
     P = ca.MX.sym("P", 12, n)
     G = F.map(n, "serial")(X, P, ca.DM(list(sides)))          # (m, n)
-    ds = np.diff(task.s) if n > 1 else np.ones(1)
+    ds = np.diff(task.s)          # a task has >= 2 waypoints
     S = np.asarray(opts.scale)
     W1 = ca.DM(np.asarray(opts.w_velocity) / S**2)
     W2 = ca.DM(np.asarray(opts.w_accel) / S**2)

@@ -33,8 +33,9 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["CellMargins", "numba_available"]
 
 
-def _kernel(x, value, grad, sM, sc, slo, shi, T, A, U, r, rl, br, co, so, lim, Lv, tmin, arm, smin, sside,
-            spin):
+def _kernel(
+    x, value, grad, sM, sc, slo, shi, T, A, U, r, rl, br, co, so, lim, Lv, tmin, arm, smin, sside, spin
+):
     """Scalar kernel (numba-compilable). Writes ``value (m,)`` and the non-constant entries of ``grad
     (m, 13)``; returns 0, or ``1 + i`` if leg i is out of reach."""
     # ---- serial box: J = M q + c
@@ -51,7 +52,7 @@ def _kernel(x, value, grad, sM, sc, slo, shi, T, A, U, r, rl, br, co, so, lim, L
     r00, r01, r02 = ca_ * cb, ca_ * sb * sg - sa * cg, ca_ * sb * cg + sa * sg
     r10, r11, r12 = sa * cb, sa * sb * sg + ca_ * cg, sa * sb * cg - ca_ * sg
     r20, r21, r22 = -sb, cb * sg, cb * cg
-    tb = 26 if spin[2] > 0.0 else 24            # first tangency row
+    tb = 26 if spin[2] > 0.0 else 24  # first tangency row
     for i in range(6):
         tx, ty, tz = T[i, 0], T[i, 1], T[i, 2]
         px = r00 * tx + r01 * ty + r02 * tz
@@ -173,10 +174,15 @@ class CellMargins:
             :mod:`constraints.singularity`) or ``"auto"`` (numba if installed).
     """
 
-    def __init__(self, cell: Cell, limits: JointLimits | None = None,
-                 minimums: tuple[float, float, float] = (DEFAULT_WRIST_THRESHOLD, 0.05, 0.10),
-                 sides: tuple[float | None, float | None, float | None] = (None, None, None),
-                 min_tangency: float = DEFAULT_MIN_TANGENCY, backend: Literal["auto", "numba", "reference"] = "auto"):
+    def __init__(
+        self,
+        cell: Cell,
+        limits: JointLimits | None = None,
+        minimums: tuple[float, float, float] = (DEFAULT_WRIST_THRESHOLD, 0.05, 0.10),
+        sides: tuple[float | None, float | None, float | None] = (None, None, None),
+        min_tangency: float = DEFAULT_MIN_TANGENCY,
+        backend: Literal["auto", "numba", "reference"] = "auto",
+    ):
         self.cell = cell
         self.robot = cell.robot
         self.limits = JointLimits.from_cell(cell) if limits is None else limits
@@ -191,12 +197,17 @@ class CellMargins:
         if backend == "auto":
             backend = "numba" if numba_available() else "reference"
         if backend not in ("numba", "reference"):
-            raise InvalidInputError(f"CellMargins: backend must be 'auto', 'numba' or 'reference', got {backend!r}")
+            raise InvalidInputError(
+                f"CellMargins: backend must be 'auto', 'numba' or 'reference', got {backend!r}"
+            )
         if backend == "numba" and not numba_available():
             raise InvalidInputError("CellMargins: backend 'numba' needs the numba package")
         self.backend = backend
-        self.names: tuple[str, ...] = (self.limits.position_names + tuple(f"leg{i + 1}_tangency" for i in range(6))
-                                       + ("wrist", "elbow", "shoulder"))
+        self.names: tuple[str, ...] = (
+            self.limits.position_names
+            + tuple(f"leg{i + 1}_tangency" for i in range(6))
+            + ("wrist", "elbow", "shoulder")
+        )
         m = len(self.names)
         P = self.limits.params
         require_vertical_cranks(P, "CellMargins")
@@ -204,17 +215,42 @@ class CellMargins:
         box = self.limits.serial
         lo, hi = self.limits.spindle_position
         self._args = (
-            np.ascontiguousarray(box.M, float), np.ascontiguousarray(box.c, float),
-            np.ascontiguousarray(box.lower, float), np.ascontiguousarray(box.upper, float),
-            np.ascontiguousarray(P.T), np.ascontiguousarray(P.A), np.ascontiguousarray(P.crank_dir),
-            np.ascontiguousarray(P.r), np.ascontiguousarray(P.r ** 2 - P.L ** 2), np.ascontiguousarray(P.branch),
-            np.cos(P.theta_offset), np.sin(P.theta_offset), float(P.theta_limit), np.ascontiguousarray(P.L),
+            np.ascontiguousarray(box.M, float),
+            np.ascontiguousarray(box.c, float),
+            np.ascontiguousarray(box.lower, float),
+            np.ascontiguousarray(box.upper, float),
+            np.ascontiguousarray(P.T),
+            np.ascontiguousarray(P.A),
+            np.ascontiguousarray(P.crank_dir),
+            np.ascontiguousarray(P.r),
+            np.ascontiguousarray(P.r**2 - P.L**2),
+            np.ascontiguousarray(P.branch),
+            np.cos(P.theta_offset),
+            np.sin(P.theta_offset),
+            float(P.theta_limit),
+            np.ascontiguousarray(P.L),
             self.min_tangency,
-            np.array([p.a[1], p.a[2], p.a[3], -math.sin(p.alpha[3]) * p.d[3], p.theta_offset[1],
-                      p.theta_offset[2], p.theta_offset[4]], float),
-            np.array(self.minimums, float), np.array([0.0 if s is None else float(s) for s in self.sides]),
-            np.array([lo if math.isfinite(lo) else 0.0, hi if math.isfinite(hi) else 0.0,
-                      1.0 if self.limits.has_spindle_position else 0.0]),
+            np.array(
+                [
+                    p.a[1],
+                    p.a[2],
+                    p.a[3],
+                    -math.sin(p.alpha[3]) * p.d[3],
+                    p.theta_offset[1],
+                    p.theta_offset[2],
+                    p.theta_offset[4],
+                ],
+                float,
+            ),
+            np.array(self.minimums, float),
+            np.array([0.0 if s is None else float(s) for s in self.sides]),
+            np.array(
+                [
+                    lo if math.isfinite(lo) else 0.0,
+                    hi if math.isfinite(hi) else 0.0,
+                    1.0 if self.limits.has_spindle_position else 0.0,
+                ]
+            ),
         )
         G = np.zeros((m, N_JOINTS))
         G[0:12:2, :6] = box.M
@@ -236,22 +272,32 @@ class CellMargins:
         :class:`kinematics.platform.PlatformUnreachableError` if a leg is out of reach."""
         if self.backend == "reference":
             return self.reference(x)
-        if type(x) is not np.ndarray or x.dtype != np.float64 or x.shape != (N_JOINTS,) or not math.isfinite(x.sum()):
+        if (
+            type(x) is not np.ndarray
+            or x.dtype != np.float64
+            or x.shape != (N_JOINTS,)
+            or not math.isfinite(x.sum())
+        ):
             x = _check_x(x, "x")
         value = np.empty(len(self.names))
         grad = self._template.copy()
         status = self._fn(x, value, grad, *self._args)
         if status:
-            raise PlatformUnreachableError(f"x: platform leg {status} out of reach at pose {x[6:12].tolist()}",
-                                           legs=(int(status),))
+            raise PlatformUnreachableError(
+                f"x: platform leg {status} out of reach at pose {x[6:12].tolist()}", legs=(int(status),)
+            )
         return Margin(value, grad, self.names)
 
     def reference(self, x: ArrayLike) -> Margin:
         """The same rows computed by the reference producers (slow; the test oracle of the kernel)."""
         x = _check_x(x, "x")
-        return stack_margins([self.limits.position_margins(x),
-                              tangency_margins(self.limits.platform, x[6:12], self.min_tangency),
-                              singularity_margins(self.robot, x[:6], self.minimums, self.sides)])
+        return stack_margins(
+            [
+                self.limits.position_margins(x),
+                tangency_margins(self.limits.platform, x[6:12], self.min_tangency),
+                singularity_margins(self.robot, x[:6], self.minimums, self.sides),
+            ]
+        )
 
     def sx(self, x: ca.SX, sides: tuple[float, float, float] | None = None) -> ca.SX:
         """SX ``(m, 1)`` twin for a 13x1 SX ``x``; ``sides`` (default: the fixed sides of the constructor)
@@ -259,6 +305,8 @@ class CellMargins:
         sides = self.sides if sides is None else sides
         if any(s is None for s in sides):
             raise InvalidInputError("CellMargins.sx: give fixed sides (+-1) for (wrist, elbow, shoulder)")
-        return ca.vertcat(self.limits.position_margins_sx(x),
-                          tangency_margins_sx(self.limits.platform, x[6:12], self.min_tangency),
-                          singularity_margins_sx(self.robot, x[0:6], self.minimums, tuple(sides)))  # type: ignore[arg-type]
+        return ca.vertcat(
+            self.limits.position_margins_sx(x),
+            tangency_margins_sx(self.limits.platform, x[6:12], self.min_tangency),
+            singularity_margins_sx(self.robot, x[0:6], self.minimums, tuple(sides)),
+        )  # type: ignore[arg-type]

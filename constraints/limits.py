@@ -64,7 +64,9 @@ def crank_angles_and_gradient(platform: Rss6Platform, pose: Array) -> tuple[Arra
     D = x * x + z * z - p * p
     if D.min() < 0.0:
         legs = tuple(int(i) + 1 for i in np.flatnonzero(D < 0.0))
-        raise PlatformUnreachableError(f"pose: leg(s) {list(legs)} out of reach (x^2 + z^2 - p^2 < 0)", legs=legs)
+        raise PlatformUnreachableError(
+            f"pose: leg(s) {list(legs)} out of reach (x^2 + z^2 - p^2 < 0)", legs=legs
+        )
     sq = np.sqrt(D)
     s = P.branch
     S = p * z + s * x * sq
@@ -80,7 +82,7 @@ def crank_angles_and_gradient(platform: Rss6Platform, pose: Array) -> tuple[Arra
     W += (sphi / (s * sq))[:, None] * Wp
     G = np.empty((6, 6))
     G[:, :3] = W
-    M = np.empty((6, 3))                             # (R t_i) x w_i
+    M = np.empty((6, 3))  # (R t_i) x w_i
     M[:, 0] = Rt[:, 1] * W[:, 2] - Rt[:, 2] * W[:, 1]
     M[:, 1] = Rt[:, 2] * W[:, 0] - Rt[:, 0] * W[:, 2]
     M[:, 2] = Rt[:, 0] * W[:, 1] - Rt[:, 1] * W[:, 0]
@@ -120,7 +122,9 @@ class JointLimits:
     def __post_init__(self) -> None:
         lo, hi = (float(v) for v in self.spindle_position)
         if not lo < hi:
-            raise InvalidInputError(f"JointLimits.spindle_position: need lower < upper, got {self.spindle_position}")
+            raise InvalidInputError(
+                f"JointLimits.spindle_position: need lower < upper, got {self.spindle_position}"
+            )
         object.__setattr__(self, "spindle_position", (lo, hi))
         G = np.zeros((12, N_JOINTS))
         G[0::2, :6] = self.serial.M
@@ -131,8 +135,12 @@ class JointLimits:
     @classmethod
     def from_cell(cls, cell: Cell, spindle_position: tuple[float, float] | None = None) -> JointLimits:
         """The limits of ``cell`` (robot box, platform actuator range, spindle)."""
-        return cls(cell.robot.limits, cell.platform, cell.spindle,
-                   (-math.inf, math.inf) if spindle_position is None else spindle_position)
+        return cls(
+            cell.robot.limits,
+            cell.platform,
+            cell.spindle,
+            (-math.inf, math.inf) if spindle_position is None else spindle_position,
+        )
 
     @property
     def params(self) -> PlatformParams:
@@ -157,8 +165,11 @@ class JointLimits:
         if q.shape != (6,):
             raise InvalidInputError(f"q: expected shape (6,), got {q.shape}")
         J = self.serial.M @ q + self.serial.c
-        return Margin(_interleave(J - self.serial.lower, self.serial.upper - J), self._serial_grad.copy(),
-                      _names("J", 6))
+        return Margin(
+            _interleave(J - self.serial.lower, self.serial.upper - J),
+            self._serial_grad.copy(),
+            _names("J", 6),
+        )
 
     def crank_margins(self, pose: ArrayLike) -> Margin:
         """12 margins [rad] ``theta_i + limit, limit - theta_i`` of a platform pose ``(6,)``; raises
@@ -189,8 +200,11 @@ class JointLimits:
         s = self.serial_margins(x[:6])
         c = self.crank_margins(x[6:12])
         sp = self.spindle_margins(x[12])
-        return Margin(np.concatenate([s.value, c.value, sp.value]),
-                      np.concatenate([s.gradient, c.gradient, sp.gradient]), s.names + c.names + sp.names)
+        return Margin(
+            np.concatenate([s.value, c.value, sp.value]),
+            np.concatenate([s.gradient, c.gradient, sp.gradient]),
+            s.names + c.names + sp.names,
+        )
 
     def position_values(self, X: ArrayLike) -> Array:
         """Position margin values ``(M, m)`` [rad] of many configurations ``X (M, 13)`` (no gradients), for
@@ -199,8 +213,10 @@ class JointLimits:
         J = X[:, :6] @ self.serial.M.T + self.serial.c
         th = self.platform.ik(X[:, 6:12])
         lim = self.params.theta_limit
-        cols = [np.stack([J - self.serial.lower, self.serial.upper - J], axis=-1).reshape(len(X), 12),
-                np.stack([th + lim, lim - th], axis=-1).reshape(len(X), 12)]
+        cols = [
+            np.stack([J - self.serial.lower, self.serial.upper - J], axis=-1).reshape(len(X), 12),
+            np.stack([th + lim, lim - th], axis=-1).reshape(len(X), 12),
+        ]
         if self.has_spindle_position:
             lo, hi = self.spindle_position
             cols.append(np.stack([X[:, 12] - lo, hi - X[:, 12]], axis=-1))
@@ -217,8 +233,16 @@ class JointLimits:
         x = _check_x(x, "x")
         xdot = _check_x(xdot, "xdot")
         _, G, _ = crank_angles_and_gradient(self.platform, x[6:12])
-        return self._rate_margins(self.serial.M @ xdot[:6], G @ xdot[6:12], float(xdot[12]), G,
-                                  self.serial.velocity, self.params.velocity, self.spindle.velocity, "v")
+        return self._rate_margins(
+            self.serial.M @ xdot[:6],
+            G @ xdot[6:12],
+            float(xdot[12]),
+            G,
+            self.serial.velocity,
+            self.params.velocity,
+            self.spindle.velocity,
+            "v",
+        )
 
     def acceleration_margins(self, x: ArrayLike, xddot: ArrayLike, xdot: ArrayLike | None = None) -> Margin:
         """Acceleration margins [rad/s^2] like :meth:`velocity_margins` (rows ``Ja*``, ``cranka*``,
@@ -240,22 +264,44 @@ class JointLimits:
                 _, Gp, _ = crank_angles_and_gradient(self.platform, x[6:12] + h * pd)
                 _, Gm, _ = crank_angles_and_gradient(self.platform, x[6:12] - h * pd)
                 th_dd = th_dd + (Gp - Gm) @ pd / (2.0 * h)
-        return self._rate_margins(self.serial.M @ xddot[:6], th_dd, float(xddot[12]), G,
-                                  self.serial.acceleration, self.params.acceleration, self.spindle.acceleration,
-                                  "a")
+        return self._rate_margins(
+            self.serial.M @ xddot[:6],
+            th_dd,
+            float(xddot[12]),
+            G,
+            self.serial.acceleration,
+            self.params.acceleration,
+            self.spindle.acceleration,
+            "a",
+        )
 
-    def _rate_margins(self, Jr: Array, thr: Array, phir: float, G: Array, serial_lim: Array,
-                      crank_lim: float, spindle_lim: float, tag: str) -> Margin:
-        value = np.concatenate([_interleave(Jr + serial_lim, serial_lim - Jr),
-                                _interleave(thr + crank_lim, crank_lim - thr),
-                                [phir + spindle_lim, spindle_lim - phir]])
+    def _rate_margins(
+        self,
+        Jr: Array,
+        thr: Array,
+        phir: float,
+        G: Array,
+        serial_lim: Array,
+        crank_lim: float,
+        spindle_lim: float,
+        tag: str,
+    ) -> Margin:
+        value = np.concatenate(
+            [
+                _interleave(Jr + serial_lim, serial_lim - Jr),
+                _interleave(thr + crank_lim, crank_lim - thr),
+                [phir + spindle_lim, spindle_lim - phir],
+            ]
+        )
         grad = np.zeros((26, N_JOINTS))
         grad[0:12:2, :6] = self.serial.M
         grad[1:12:2, :6] = -self.serial.M
         grad[12:24:2, 6:12] = G
         grad[13:24:2, 6:12] = -G
         grad[24, 12], grad[25, 12] = 1.0, -1.0
-        names = _names(f"J{tag}", 6) + _names(f"crank{tag}", 6) + (f"spindle{tag}_lower", f"spindle{tag}_upper")
+        names = (
+            _names(f"J{tag}", 6) + _names(f"crank{tag}", 6) + (f"spindle{tag}_lower", f"spindle{tag}_upper")
+        )
         return Margin(value, grad, names)
 
     # ------------------------------------------------------------------ CasADi twins (offline NLP)

@@ -69,4 +69,6 @@ def stack_margins(margins: Iterable[Margin]) -> Margin:
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
         raise InvalidInputError(f"stack_margins: duplicate row names {dup}")
-    return Margin(np.concatenate([m.value for m in ms]), np.concatenate([m.gradient for m in ms], axis=0), names)
+    return Margin(
+        np.concatenate([m.value for m in ms]), np.concatenate([m.gradient for m in ms], axis=0), names
+    )

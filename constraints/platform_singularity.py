@@ -46,7 +46,7 @@ __all__ = [
     "tangency_margins_sx",
 ]
 
-DEFAULT_MIN_TANGENCY = 0.05   # |cos| of the rod/crank-velocity angle; crank speed gain <= 20 (assumption)
+DEFAULT_MIN_TANGENCY = 0.05  # |cos| of the rod/crank-velocity angle; crank speed gain <= 20 (assumption)
 
 
 class PlatformSingularity(NamedTuple):
@@ -88,12 +88,14 @@ def platform_singularity(platform: Rss6Platform, pose: ArrayLike) -> PlatformSin
     with np.errstate(divide="ignore"):
         cond_A = sv[..., 0] / sv[..., -1]
         cond_B = np.max(np.abs(b), axis=-1) / np.min(np.abs(b), axis=-1)
-    return PlatformSingularity(np.linalg.det(A), np.linalg.det(An), cond_A, np.prod(b, axis=-1), cond_B,
-                               b / (P.r * P.L), theta)
+    return PlatformSingularity(
+        np.linalg.det(A), np.linalg.det(An), cond_A, np.prod(b, axis=-1), cond_B, b / (P.r * P.L), theta
+    )
 
 
-def in_singularity_free_box(platform: Rss6Platform, pose: ArrayLike, margin: float = 0.0,
-                            min_tangency: float = 0.0) -> NDArray[np.bool_]:
+def in_singularity_free_box(
+    platform: Rss6Platform, pose: ArrayLike, margin: float = 0.0, min_tangency: float = 0.0
+) -> NDArray[np.bool_]:
     """``(...)`` bool at poses ``(..., 6)``: every leg reachable, ``|theta_i| <= theta_limit - margin`` [rad]
     and ``|leg_tangency_i| = sqrt(D_i) / L_i >= min_tangency`` (see the module docstring for why the box
     alone is not enough)."""
@@ -106,7 +108,9 @@ def in_singularity_free_box(platform: Rss6Platform, pose: ArrayLike, margin: flo
     return np.all(inside & tang & det.reachable, axis=-1)
 
 
-def tangency_margins(platform: Rss6Platform, pose: ArrayLike, minimum: float = DEFAULT_MIN_TANGENCY) -> Margin:
+def tangency_margins(
+    platform: Rss6Platform, pose: ArrayLike, minimum: float = DEFAULT_MIN_TANGENCY
+) -> Margin:
     """Six rows ``leg{i}_tangency`` = ``sqrt(D_i) / L_i - minimum`` (dimensionless) at one pose ``(6,)``;
     gradient over the 13 cell joints (pose columns 6..11). Raises
     :class:`kinematics.platform.PlatformUnreachableError` if a leg is out of reach.
@@ -131,7 +135,7 @@ def tangency_margins(platform: Rss6Platform, pose: ArrayLike, minimum: float = D
     sq = np.sqrt(D)
     W = x[:, None] * P.crank_dir - (p / P.r)[:, None] * d
     W += z[:, None] * P.crank_perp
-    W /= (sq * P.L)[:, None]                        # d (sqrt(D_i)/L_i) / d d_i
+    W /= (sq * P.L)[:, None]  # d (sqrt(D_i)/L_i) / d d_i
     grad = np.zeros((6, N_JOINTS))
     grad[:, 6:9] = W
     grad[:, 9:12] = np.cross(Rt, W) @ euler_zyx_rate_matrix(pose)

@@ -53,7 +53,15 @@ __all__ = [
 
 THESIS_TOW_WIDTH = 3.175e-3            # [m] 1/8 in tows (thesis §6.4.1 B)
 THESIS_MIN_STEERING_RADIUS = 0.635     # [m] minimum turning radius for those tows (thesis §6.4.1 B)
-ALIGNMENT_NAMES = ("normal", "axis_lower", "axis_upper", "lead_lower", "lead_upper", "tilt_lower", "tilt_upper")
+ALIGNMENT_NAMES = (
+    "normal",
+    "axis_lower",
+    "axis_upper",
+    "lead_lower",
+    "lead_upper",
+    "tilt_lower",
+    "tilt_upper",
+)
 
 
 def steering_radius_for_tow(tow_width: float) -> float:
@@ -100,7 +108,11 @@ class ProcessLimits:
                 raise InvalidInputError(f"ProcessLimits.{nm}: must be in (0, pi/2) [rad], got {v!r}")
         for nm in ("lead_range", "tilt_range", "speed_range"):
             object.__setattr__(self, nm, _range(getattr(self, nm), nm))
-        r = steering_radius_for_tow(self.tow_width) if self.min_steering_radius is None else self.min_steering_radius
+        r = (
+            steering_radius_for_tow(self.tow_width)
+            if self.min_steering_radius is None
+            else self.min_steering_radius
+        )
         if not (math.isfinite(r) and r > 0):
             raise InvalidInputError(f"ProcessLimits.min_steering_radius: must be > 0 [m], got {r!r}")
         object.__setattr__(self, "min_steering_radius", float(r))
@@ -130,13 +142,24 @@ def roller_alignment(T_mandrel_roller: ArrayLike, T_mandrel_course: ArrayLike) -
     return Alignment(normal, e[..., 0], e[..., 1], e[..., 2])
 
 
-def alignment_values(T_mandrel_roller: ArrayLike, T_mandrel_course: ArrayLike,
-                     limits: ProcessLimits = ProcessLimits()) -> Array:
+def alignment_values(
+    T_mandrel_roller: ArrayLike, T_mandrel_course: ArrayLike, limits: ProcessLimits = ProcessLimits()
+) -> Array:
     """``(..., 7)`` alignment margins [rad], rows :data:`ALIGNMENT_NAMES`, without gradients (plan checks)."""
     a = roller_alignment(T_mandrel_roller, T_mandrel_course)
     t, (llo, lhi), (tlo, thi) = limits.axis_tolerance, limits.lead_range, limits.tilt_range
-    return np.stack([limits.normal_tolerance - a.normal, a.axis + t, t - a.axis, a.lead - llo, lhi - a.lead,
-                     a.tilt - tlo, thi - a.tilt], axis=-1)
+    return np.stack(
+        [
+            limits.normal_tolerance - a.normal,
+            a.axis + t,
+            t - a.axis,
+            a.lead - llo,
+            lhi - a.lead,
+            a.tilt - tlo,
+            thi - a.tilt,
+        ],
+        axis=-1,
+    )
 
 
 def _x(x: ArrayLike, name: str) -> Array:
@@ -146,8 +169,9 @@ def _x(x: ArrayLike, name: str) -> Array:
     return x
 
 
-def alignment_margins(cell: Cell, x: ArrayLike, T_mandrel_course: ArrayLike,
-                      limits: ProcessLimits = ProcessLimits()) -> Margin:
+def alignment_margins(
+    cell: Cell, x: ArrayLike, T_mandrel_course: ArrayLike, limits: ProcessLimits = ProcessLimits()
+) -> Margin:
     """The 7 alignment margins [rad] (rows :data:`ALIGNMENT_NAMES`) of the cell at ``x (13,)`` against one
     course frame ``(4, 4)``. Gradients: ``d(axis, lead, tilt) = E^-1 R_course^T J_ω`` with the roller's
     angular-velocity Jacobian ``J_ω`` (mandrel frame) and the ZYX rate matrix ``E``; the normal angle's
@@ -160,12 +184,12 @@ def alignment_margins(cell: Cell, x: ArrayLike, T_mandrel_course: ArrayLike,
     Tr = cell.roller_in_mandrel(q, pose, phi)
     value = alignment_values(Tr, Tc, limits)
     R = Tc[:3, :3].T @ Tr[:3, :3]
-    Jw = Tc[:3, :3].T @ cell.roller_jacobian(q, pose, phi)[3:]          # (3, 13), course axes
+    Jw = Tc[:3, :3].T @ cell.roller_jacobian(q, pose, phi)[3:]  # (3, 13), course axes
     e = euler_zyx_from_matrix(R)
     dE = np.linalg.solve(euler_zyx_rate_matrix(np.r_[0, 0, 0, e]), Jw)  # d(axis, lead, tilt)/dx
     z = R[:, 2]
     s = math.hypot(z[0], z[1])
-    dz_z = z[1] * Jw[0] - z[0] * Jw[1]                                     # (w x z)_z
+    dz_z = z[1] * Jw[0] - z[0] * Jw[1]  # (w x z)_z
     d_normal = -dz_z / s if s > 1e-12 else np.zeros(N_JOINTS)
     grad = np.stack([-d_normal, dE[0], -dE[0], dE[1], -dE[1], dE[2], -dE[2]])
     return Margin(value, grad, ALIGNMENT_NAMES)
@@ -177,15 +201,20 @@ def steering_margins(geodesic_curvature_: ArrayLike, limits: ProcessLimits = Pro
     return limits.max_geodesic_curvature - np.abs(k)
 
 
-def layup_speed_margins(cell: Cell, x: ArrayLike, xdot: ArrayLike, T_mandrel_course: ArrayLike,
-                        limits: ProcessLimits = ProcessLimits()) -> Margin:
+def layup_speed_margins(
+    cell: Cell,
+    x: ArrayLike,
+    xdot: ArrayLike,
+    T_mandrel_course: ArrayLike,
+    limits: ProcessLimits = ProcessLimits(),
+) -> Margin:
     """``speed - v_min, v_max - speed`` [m/s] of the roller's speed along the course tangent relative to the
     mandrel, at ``x (13,)`` with joint rates ``xdot (13,)``; gradient w.r.t. the 13 joint *rates*."""
     x, xdot = _x(x, "x"), _x(xdot, "xdot")
     Tc = check_transform(T_mandrel_course, "T_mandrel_course")
     if Tc.shape != (4, 4):
         raise InvalidInputError(f"T_mandrel_course: expected one frame (4, 4), got {Tc.shape}")
-    g = Tc[:3, 0] @ cell.roller_jacobian(x[:6], x[6:12], float(x[12]))[:3]      # (13,)
+    g = Tc[:3, 0] @ cell.roller_jacobian(x[:6], x[6:12], float(x[12]))[:3]  # (13,)
     v = float(g @ xdot)
     lo, hi = limits.speed_range
     return Margin(np.array([v - lo, hi - v]), np.stack([g, -g]), ("speed_lower", "speed_upper"))
@@ -199,10 +228,12 @@ def geodesic_curvature(points: ArrayLike, normals: ArrayLike) -> Array:
     P = as_array(points, "points", (3,))
     n = as_array(normals, "normals", (3,))
     if P.ndim != 2 or n.shape != P.shape or len(P) < 4:
-        raise InvalidInputError(f"points, normals: need matching (N >= 4, 3) arrays, got {P.shape}, {n.shape}")
+        raise InvalidInputError(
+            f"points, normals: need matching (N >= 4, 3) arrays, got {P.shape}, {n.shape}"
+        )
     d1 = np.gradient(P, axis=0, edge_order=2)
     d2 = np.empty_like(P)
     d2[1:-1] = P[2:] - 2.0 * P[1:-1] + P[:-2]
-    d2[0] = 2.0 * P[0] - 5.0 * P[1] + 4.0 * P[2] - P[3]          # one-sided, second order
+    d2[0] = 2.0 * P[0] - 5.0 * P[1] + 4.0 * P[2] - P[3]  # one-sided, second order
     d2[-1] = 2.0 * P[-1] - 5.0 * P[-2] + 4.0 * P[-3] - P[-4]
     return np.einsum("ij,ij->i", np.cross(d1, d2), n) / np.linalg.norm(d1, axis=1) ** 3

@@ -81,7 +81,9 @@ class PolarWorkspace:
         r_max = float(p.a[1] + p.a[2] + math.hypot(p.a[3], p.d[3]))
         box = robot.limits
         lo, hi = box.lower[1:3], box.upper[1:3]
-        g = np.stack(np.meshgrid(np.linspace(lo[0], hi[0], grid), np.linspace(lo[1], hi[1], grid), indexing="ij"), -1)
+        g = np.stack(
+            np.meshgrid(np.linspace(lo[0], hi[0], grid), np.linspace(lo[1], hi[1], grid), indexing="ij"), -1
+        )
         J = np.concatenate([np.zeros(g.shape[:-1] + (1,)), g, np.zeros(g.shape[:-1] + (3,))], -1)
         Q = robot.dh_from_controller(J)
         # wrist centre in DH frame 1 (closed form, see constraints.singularity): (rho, 0, h)
@@ -94,8 +96,8 @@ class PolarWorkspace:
         el = np.arctan2(h, np.abs(rho))
         el_lo, el_hi = float(el.min()), float(el.max())
         behind = bool(np.any(rho < 0.0))
-        if behind:                                   # crossing axis 1: straight above / below the pole
-            cross = (np.sign(rho[1:]) != np.sign(rho[:-1]))
+        if behind:  # crossing axis 1: straight above / below the pole
+            cross = np.sign(rho[1:]) != np.sign(rho[:-1])
             h = 0.5 * (h[1:] + h[:-1])[cross]
             el_hi = 0.5 * math.pi if np.any(h > 0) else el_hi
             el_lo = -0.5 * math.pi if np.any(h < 0) else el_lo
@@ -110,7 +112,9 @@ class PolarWorkspace:
         """Eq. 4-10: ``(..., 3)`` points [m] of ``(R_w, θ_w, α_w)`` ``(..., 3)`` [m, rad, rad]."""
         P = as_array(polar, "polar", (3,))
         R, th, al = P[..., 0], P[..., 1], P[..., 2]
-        return self.centre + np.stack([R * np.cos(th) * np.cos(al), R * np.cos(th) * np.sin(al), R * np.sin(th)], -1)
+        return self.centre + np.stack(
+            [R * np.cos(th) * np.cos(al), R * np.cos(th) * np.sin(al), R * np.sin(th)], -1
+        )
 
     def polar(self, points: ArrayLike) -> Array:
         """``(R_w, θ_w, α_w)`` ``(..., 3)`` of points ``(..., 3)`` [m] in the robot base (inverse of Eq. 4-10)."""
@@ -120,8 +124,17 @@ class PolarWorkspace:
         """``(..., 6)`` signed margins ``R - R_min, R_max - R`` [m], ``θ - θ_min, θ_max - θ``,
         ``α - α_min, α_max - α`` [rad] of points ``(..., 3)`` (azimuth margins are +inf for the full circle)."""
         P = self.polar(points)
-        out = np.stack([P[..., 0] - self.radius[0], self.radius[1] - P[..., 0], P[..., 1] - self.elevation[0],
-                        self.elevation[1] - P[..., 1], P[..., 2] - self.azimuth[0], self.azimuth[1] - P[..., 2]], -1)
+        out = np.stack(
+            [
+                P[..., 0] - self.radius[0],
+                self.radius[1] - P[..., 0],
+                P[..., 1] - self.elevation[0],
+                self.elevation[1] - P[..., 1],
+                P[..., 2] - self.azimuth[0],
+                self.azimuth[1] - P[..., 2],
+            ],
+            -1,
+        )
         if self.azimuth[1] - self.azimuth[0] >= 2 * math.pi - 1e-12:
             out[..., 4:] = np.inf
         return out
@@ -169,13 +182,18 @@ def tool_orientations(k: int = 26, max_tilt: float = math.pi) -> Array:
     return np.stack([x, np.cross(z, x), z], axis=-1)
 
 
-def reachability_map(robot: SerialRobot, points: ArrayLike, orientations: ArrayLike | None = None,
-                     margin: float = 0.0) -> ReachabilityMap:
+def reachability_map(
+    robot: SerialRobot, points: ArrayLike, orientations: ArrayLike | None = None, margin: float = 0.0
+) -> ReachabilityMap:
     """Reachability of flange positions ``points (N, 3)`` [m] (robot base) at ``orientations (K, 3, 3)``
     (default :func:`tool_orientations`) with every joint inside its controller limits shrunk by ``margin``
     [rad]. A joint whose controller range is narrower than 2π is tested modulo 2π (the same pose)."""
     P = as_array(points, "points", (3,)).reshape(-1, 3)
-    O = tool_orientations() if orientations is None else as_array(orientations, "orientations", (3, 3)).reshape(-1, 3, 3)
+    O = (
+        tool_orientations()
+        if orientations is None
+        else as_array(orientations, "orientations", (3, 3)).reshape(-1, 3, 3)
+    )
     if not (np.isfinite(margin) and margin >= 0.0):
         raise InvalidInputError(f"margin: must be a finite number >= 0 [rad], got {margin!r}")
     N, K = len(P), len(O)
@@ -183,7 +201,7 @@ def reachability_map(robot: SerialRobot, points: ArrayLike, orientations: ArrayL
     T[..., :3, :3] = O[None]
     T[..., :3, 3] = P[:, None]
     T[..., 3, 3] = 1.0
-    Q, ok = robot.ik_all(T, check=False)                       # (N, K, 8, 6), (N, K, 8)
+    Q, ok = robot.ik_all(T, check=False)  # (N, K, 8, 6), (N, K, 8)
     J = robot.controller_from_dh(Q)
     lo, hi = robot.limits.lower + margin, robot.limits.upper - margin
     width = hi - lo
@@ -193,15 +211,16 @@ def reachability_map(robot: SerialRobot, points: ArrayLike, orientations: ArrayL
 
 
 # ---------------------------------------------------------------------------------------------- platform
-def leg_discriminants(platform: Rss6Platform, centres: ArrayLike, R: ArrayLike,
-                      legs: Sequence[int] = range(6)) -> Array:
+def leg_discriminants(
+    platform: Rss6Platform, centres: ArrayLike, R: ArrayLike, legs: Sequence[int] = range(6)
+) -> Array:
     """``D (..., k)`` [m²] of the closed-form IK (Eq. 3-8) of ``legs`` (0-based, default all six) for top
     origins ``centres (..., 3)`` [m] at one orientation ``R (3, 3)``; leg i closes for some crank angle iff
     ``D_i >= 0``."""
     P = platform.params
     idx = list(legs)
     c = np.asarray(centres, float)
-    off = (P.T @ np.asarray(R, float).T - P.A)[idx]         # (k, 3): R t_i - A_i
+    off = (P.T @ np.asarray(R, float).T - P.A)[idx]  # (k, 3): R t_i - A_i
     U, Wp, r2l2, tr = P.crank_dir[idx], P.crank_perp[idx], (P.r**2 - P.L**2)[idx], 2.0 * P.r[idx]
     out = np.empty(c.shape[:-1] + (len(idx),))
     for j in range(len(idx)):
@@ -249,8 +268,9 @@ def vertex_space_volume(platform: Rss6Platform, leg: int = 0) -> float:
     return 2.0 * math.pi**2 * r * L * L
 
 
-def _membership(platform: Rss6Platform, centres: Array, R: Array, legs: Sequence[int], box: bool,
-                orientation: Array) -> Array:
+def _membership(
+    platform: Rss6Platform, centres: Array, R: Array, legs: Sequence[int], box: bool, orientation: Array
+) -> Array:
     """Signed membership ``(...)``: >= 0 inside (min over legs of D_i, and of the box slack if ``box``)."""
     D = leg_discriminants(platform, centres, R, legs)
     f = D.min(axis=-1)
@@ -259,14 +279,20 @@ def _membership(platform: Rss6Platform, centres: Array, R: Array, legs: Sequence
         poses = np.concatenate([flat, np.broadcast_to(orientation, flat.shape)], axis=1)
         th = platform.ik_detail(poses).theta.reshape(centres.shape[:-1] + (6,))[..., list(legs)]
         slack = platform.params.theta_limit - np.abs(np.nan_to_num(th, nan=np.inf)).max(axis=-1)
-        f = np.where(f >= 0.0, np.minimum(f, slack), f)   # slack in rad: only its sign matters
+        f = np.where(f >= 0.0, np.minimum(f, slack), f)  # slack in rad: only its sign matters
     return f
 
 
-def constant_orientation_workspace(platform: Rss6Platform, orientation: ArrayLike = (0.0, 0.0, 0.0), *,
-                                   spacing: float = 2e-3, bounds: ArrayLike | None = None,
-                                   legs: Sequence[int] = range(6), actuator_box: bool = False,
-                                   refine: int = 30) -> PlatformWorkspace:
+def constant_orientation_workspace(
+    platform: Rss6Platform,
+    orientation: ArrayLike = (0.0, 0.0, 0.0),
+    *,
+    spacing: float = 2e-3,
+    bounds: ArrayLike | None = None,
+    legs: Sequence[int] = range(6),
+    actuator_box: bool = False,
+    refine: int = 30,
+) -> PlatformWorkspace:
     """Sample the constant-orientation workspace (intersection of the vertex spaces of ``legs``) on a grid.
 
     Args:
@@ -300,7 +326,9 @@ def constant_orientation_workspace(platform: Rss6Platform, orientation: ArrayLik
     else:
         B = as_array(bounds, "bounds", (2,))
         if B.shape != (3, 2) or np.any(B[:, 0] >= B[:, 1]):
-            raise InvalidInputError(f"bounds: expected (3, 2) [[lo, hi] per axis] with lo < hi, got {B.tolist()}")
+            raise InvalidInputError(
+                f"bounds: expected (3, 2) [[lo, hi] per axis] with lo < hi, got {B.tolist()}"
+            )
     axes = tuple(np.arange(B[k, 0] + 0.5 * spacing, B[k, 1], spacing) for k in range(3))
     if any(len(a) < 2 for a in axes):
         raise InvalidInputError("spacing: larger than the bounds (fewer than 2 grid points on an axis)")
@@ -317,7 +345,7 @@ def constant_orientation_workspace(platform: Rss6Platform, orientation: ArrayLik
         a = G[tuple(sl0)][cross]
         b = G[tuple(sl1)][cross]
         fa = f[tuple(sl0)][cross]
-        for _ in range(refine):                     # bisection on each crossing edge
+        for _ in range(refine):  # bisection on each crossing edge
             m = 0.5 * (a + b)
             fm = _membership(platform, m, R, legs, actuator_box, o)
             same = (fm >= 0.0) == (fa >= 0.0)
@@ -325,7 +353,9 @@ def constant_orientation_workspace(platform: Rss6Platform, orientation: ArrayLik
             fa = np.where(same, fm, fa)
             b = np.where(same[:, None], b, m)
         boundary.append(0.5 * (a + b))
-    return PlatformWorkspace(axes, inside, o, volume, np.concatenate(boundary, axis=0), legs, bool(actuator_box))
+    return PlatformWorkspace(
+        axes, inside, o, volume, np.concatenate(boundary, axis=0), legs, bool(actuator_box)
+    )
 
 
 class RadialBoundary(NamedTuple):
@@ -344,8 +374,14 @@ class RadialBoundary(NamedTuple):
     star_shaped: bool
 
 
-def radial_boundary(platform: Rss6Platform, ws: PlatformWorkspace, n_polar: int = 36, n_azimuth: int = 72,
-                    scan: int = 200, refine: int = 40) -> RadialBoundary:
+def radial_boundary(
+    platform: Rss6Platform,
+    ws: PlatformWorkspace,
+    n_polar: int = 36,
+    n_azimuth: int = 72,
+    scan: int = 200,
+    refine: int = 40,
+) -> RadialBoundary:
     """The boundary of ``ws`` along rays from its centroid: a scan of ``scan`` steps out to the grid's corner
     distance (leaving the grid's bounds counts as leaving the set), then bisection to ``refine`` steps on
     the first exit."""
@@ -356,7 +392,9 @@ def radial_boundary(platform: Rss6Platform, ws: PlatformWorkspace, n_polar: int 
     R = matrix_from_euler_zyx(*ws.orientation)
     args = (R, ws.legs, ws.actuator_box, ws.orientation)
     if _membership(platform, centre, *args) < 0:
-        raise InvalidInputError("radial_boundary: the centroid is outside the workspace (not star-shaped about it)")
+        raise InvalidInputError(
+            "radial_boundary: the centroid is outside the workspace (not star-shaped about it)"
+        )
     th = np.linspace(0.0, math.pi, n_polar)
     al = np.linspace(-math.pi, math.pi, n_azimuth)
     T, A = np.meshgrid(th, al, indexing="ij")
@@ -369,7 +407,7 @@ def radial_boundary(platform: Rss6Platform, ws: PlatformWorkspace, n_polar: int 
     def is_in(X: Array) -> NDArray[np.bool_]:
         return (_membership(platform, X, *args) >= 0.0) & np.all((X >= lo) & (X <= hi), axis=-1)
 
-    out = ~is_in(centre + s[:, None, None, None] * u)        # (scan, n_p, n_a)
+    out = ~is_in(centre + s[:, None, None, None] * u)  # (scan, n_p, n_a)
     first = np.argmax(out, axis=0)
     exits = np.sum(out[1:] & ~out[:-1], axis=0) + out[0]
     star = bool(np.all(exits == 1) and np.all(np.any(out, axis=0)))
@@ -383,8 +421,12 @@ def radial_boundary(platform: Rss6Platform, ws: PlatformWorkspace, n_polar: int 
     return RadialBoundary(centre, centre + rad[..., None] * u, rad, star)
 
 
-def workspace_figure(ws: PlatformWorkspace, path: str | Path = "results/workspace/platform_workspace.png",
-                     title: str | None = None, platform: Rss6Platform | None = None) -> Path:
+def workspace_figure(
+    ws: PlatformWorkspace,
+    path: str | Path = "results/workspace/platform_workspace.png",
+    title: str | None = None,
+    platform: Rss6Platform | None = None,
+) -> Path:
     """Draw a constant-orientation workspace like Fig. 4.2 B (3D view of the boundary, horizontal and
     vertical sections through its centroid) and write it as PNG to ``path``; returns the path. With
     ``platform`` the 3D view is the :func:`radial_boundary` surface, else the boundary points."""
@@ -400,7 +442,9 @@ def workspace_figure(ws: PlatformWorkspace, path: str | Path = "results/workspac
     rb = radial_boundary(platform, ws) if platform is not None else None
     if rb is not None and rb.star_shaped:
         S = rb.points * mm
-        ax.plot_surface(S[..., 0], S[..., 1], S[..., 2], cmap="viridis", linewidth=0.2, edgecolor="k", alpha=0.9)
+        ax.plot_surface(
+            S[..., 0], S[..., 1], S[..., 2], cmap="viridis", linewidth=0.2, edgecolor="k", alpha=0.9
+        )
     else:
         bp = ws.boundary * mm
         ax.scatter(bp[:, 0], bp[:, 1], bp[:, 2], s=0.3, c=bp[:, 2], cmap="viridis", alpha=0.5, linewidths=0)
@@ -417,7 +461,9 @@ def workspace_figure(ws: PlatformWorkspace, path: str | Path = "results/workspac
         ext = np.array([[x[0], x[-1]], [y[0], y[-1]], [z[0], z[-1]]]) * mm
     ci = np.round(idx.mean(axis=0)).astype(int) if len(idx) else np.array([len(x), len(y), len(z)]) // 2
     ax2 = fig.add_subplot(1, 3, 2)
-    ax2.contourf(x * mm, y * mm, ws.inside[:, :, ci[2]].T.astype(float), levels=[0.5, 1.5], colors=["tab:blue"])
+    ax2.contourf(
+        x * mm, y * mm, ws.inside[:, :, ci[2]].T.astype(float), levels=[0.5, 1.5], colors=["tab:blue"]
+    )
     ax2.set_aspect("equal")
     ax2.set_xlabel("x [mm]")
     ax2.set_ylabel("y [mm]")
@@ -425,7 +471,9 @@ def workspace_figure(ws: PlatformWorkspace, path: str | Path = "results/workspac
     ax2.set_ylim(*ext[1])
     ax2.set_title(f"section z = {z[ci[2]] * mm:.1f} mm")
     ax3 = fig.add_subplot(1, 3, 3)
-    ax3.contourf(x * mm, z * mm, ws.inside[:, ci[1], :].T.astype(float), levels=[0.5, 1.5], colors=["tab:green"])
+    ax3.contourf(
+        x * mm, z * mm, ws.inside[:, ci[1], :].T.astype(float), levels=[0.5, 1.5], colors=["tab:green"]
+    )
     ax3.set_aspect("equal")
     ax3.set_xlabel("x [mm]")
     ax3.set_ylabel("z [mm]")
@@ -433,9 +481,14 @@ def workspace_figure(ws: PlatformWorkspace, path: str | Path = "results/workspac
     ax3.set_ylim(*ext[2])
     ax3.set_title(f"section y = {y[ci[1]] * mm:.1f} mm")
     deg = np.degrees(ws.orientation)
-    fig.suptitle(title or (f"Constant-orientation workspace (α, β, γ) = ({deg[0]:.1f}, {deg[1]:.1f}, {deg[2]:.1f})°, "
-                           f"legs {', '.join(str(i + 1) for i in ws.legs)}"
-                           f"{', actuator box' if ws.actuator_box else ''}: volume {ws.volume * 1e6:.0f} cm³"))
+    fig.suptitle(
+        title
+        or (
+            f"Constant-orientation workspace (α, β, γ) = ({deg[0]:.1f}, {deg[1]:.1f}, {deg[2]:.1f})°, "
+            f"legs {', '.join(str(i + 1) for i in ws.legs)}"
+            f"{', actuator box' if ws.actuator_box else ''}: volume {ws.volume * 1e6:.0f} cm³"
+        )
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     return path

@@ -97,9 +97,17 @@ WRIST_DIP = CourseSpec("wrist_singularity", math.radians(12.0), math.radians(-10
                        tangent_dir=(-1.0, 0.0, 0.0), offset=(0.2, 0.0, 0.2), j6_start=math.radians(-180.0),
                        planar=True)
 """Test Two: J5 from 12 deg down to about 2 deg (inside |J5| <= 3.5 deg) and back up, same side."""
-WRIST_CROSSING = CourseSpec("wrist_crossing", math.radians(12.0), math.radians(-28.0), "step", 0.45,
-                            tangent_dir=(-1.0, 0.0, 0.0), offset=(0.2, 0.0, 0.2), j6_start=math.radians(-180.0),
-                            planar=True)
+WRIST_CROSSING = CourseSpec(
+    "wrist_crossing",
+    math.radians(12.0),
+    math.radians(-28.0),
+    "step",
+    0.45,
+    tangent_dir=(-1.0, 0.0, 0.0),
+    offset=(0.2, 0.0, 0.2),
+    j6_start=math.radians(-180.0),
+    planar=True,
+)
 """Beyond the thesis: J5 from +12.4 deg through 0 to about -15.6 deg (the wrist flips sides)."""
 
 
@@ -123,7 +131,14 @@ def start_configuration(cell: Cell, spec: CourseSpec) -> Array:
         T = T_wr @ cell.T_robot_roller(joints(x))
         j6 = 0.0 if spec.j6_start is None else 3.0 * (x[5] - spec.j6_start)
         pl = 3.0 * np.r_[x[0], x[3]] if spec.planar else np.zeros(2)
-        return np.r_[(T[:3, 3] - p0) * 10.0, T[:3, 2] - zdir, 0.5 * (T[:3, 0] - xdir), 3.0 * (x[4] - spec.j5_start), j6, pl]
+        return np.r_[
+            (T[:3, 3] - p0) * 10.0,
+            T[:3, 2] - zdir,
+            0.5 * (T[:3, 0] - xdir),
+            3.0 * (x[4] - spec.j5_start),
+            j6,
+            pl,
+        ]
 
     best = None
     for j4 in (-150.0, -90.0, -30.0, 0.0, 30.0, 90.0, 150.0):
@@ -153,7 +168,7 @@ def _profile(u: Array, kind: str) -> Array:
 def _arclength_law(spec: CourseSpec, dt: float) -> Array:
     """``s (N,)`` [m] on the time grid: speed ramps up/down with a cosine over ``ramp`` seconds."""
     v, tr = spec.speed, spec.ramp
-    T = spec.length / v + tr      # the two half-speed ramps cost tr in total
+    T = spec.length / v + tr  # the two half-speed ramps cost tr in total
     t = np.arange(0.0, T + dt / 2, dt)
     vel = np.full_like(t, v)
     up = t < tr
@@ -187,10 +202,12 @@ def course_plan(cell: Cell, spec: CourseSpec, dt: float = CONTROL_PERIOD) -> Pla
     T_fr_inv = inv_T(cell.T_flange_roller)
 
     def decompose(beta: Array) -> tuple[Array, Array]:
-        R_loc = so3_exp(b[None, :] * beta[:, None])               # (N, 3, 3) in the start roller frame
+        R_loc = so3_exp(b[None, :] * beta[:, None])  # (N, 3, 3) in the start roller frame
         tang = R_loc[:, :, 0]
         ds = np.diff(s)
-        p_loc = np.concatenate([np.zeros((1, 3)), np.cumsum(0.5 * (tang[1:] + tang[:-1]) * ds[:, None], axis=0)])
+        p_loc = np.concatenate(
+            [np.zeros((1, 3)), np.cumsum(0.5 * (tang[1:] + tang[:-1]) * ds[:, None], axis=0)]
+        )
         T_world_roller = T_w_r0 @ make_T(R_loc, p_loc)
         T_rf = T_rb_w @ T_world_roller @ T_fr_inv
         q = np.empty((len(s), 6))
@@ -205,10 +222,13 @@ def course_plan(cell: Cell, spec: CourseSpec, dt: float = CONTROL_PERIOD) -> Pla
     def j5_at(beta: float) -> float:
         T = T_w_r0 @ make_T(so3_exp(b * beta))
         return float(robot.controller_from_dh(nearest_ik(robot, T_rb_w @ T @ T_fr_inv, q0))[4])
+
     probe = math.radians(1.0)
     gain = (j5_at(probe) - j5_at(-probe)) / (2 * probe)
     span = spec.length - 2 * spec.lead
-    j5_wanted = robot.controller_from_dh(q0)[4] + spec.j5_change * _profile((s - spec.lead) / span, spec.profile)
+    j5_wanted = robot.controller_from_dh(q0)[4] + spec.j5_change * _profile(
+        (s - spec.lead) / span, spec.profile
+    )
     beta = (j5_wanted - j5_wanted[0]) / gain
     for _ in range(4):
         q, T_world_roller = decompose(beta)
@@ -221,21 +241,43 @@ def course_plan(cell: Cell, spec: CourseSpec, dt: float = CONTROL_PERIOD) -> Pla
     bend = float(beta[np.argmax(np.abs(beta))])
     n = len(s)
     theta0 = cell.platform.ik(pose)
-    meta = {"course": spec.name, "method": "stationary (experiments._courses)", "bend_rad": float(bend),
-            "bend_axis_roller": b.tolist(), "speed_m_s": spec.speed, "length_m": spec.length}
-    return Plan(t=np.arange(n) * dt, s=s, q=q, pose=np.tile(pose, (n, 1)), phi=np.zeros(n),
-                theta=np.tile(theta0, (n, 1)), T_mandrel_roller=T_mandrel_roller, meta=meta)
+    meta = {
+        "course": spec.name,
+        "method": "stationary (experiments._courses)",
+        "bend_rad": float(bend),
+        "bend_axis_roller": b.tolist(),
+        "speed_m_s": spec.speed,
+        "length_m": spec.length,
+    }
+    return Plan(
+        t=np.arange(n) * dt,
+        s=s,
+        q=q,
+        pose=np.tile(pose, (n, 1)),
+        phi=np.zeros(n),
+        theta=np.tile(theta0, (n, 1)),
+        T_mandrel_roller=T_mandrel_roller,
+        meta=meta,
+    )
 
 
 # ---------------------------------------------------------------------------------------------- runner
 # (shared by experiments.joint_limit, .wrist_singularity and .wrist_crossing)
 
+
 def crop_plan(plan: Plan, k0: int, k1: int) -> Plan:
     """Samples ``k0 .. k1-1`` of ``plan`` as a plan of its own (time from 0)."""
     k0, k1 = max(int(k0), 0), min(int(k1), plan.n)
-    return Plan(t=plan.t[k0:k1] - plan.t[k0], s=plan.s[k0:k1], q=plan.q[k0:k1], pose=plan.pose[k0:k1],
-                phi=plan.phi[k0:k1], theta=plan.theta[k0:k1], T_mandrel_roller=plan.T_mandrel_roller[k0:k1],
-                meta={**plan.meta, "cropped": [k0, k1]})
+    return Plan(
+        t=plan.t[k0:k1] - plan.t[k0],
+        s=plan.s[k0:k1],
+        q=plan.q[k0:k1],
+        pose=plan.pose[k0:k1],
+        phi=plan.phi[k0:k1],
+        theta=plan.theta[k0:k1],
+        T_mandrel_roller=plan.T_mandrel_roller[k0:k1],
+        meta={**plan.meta, "cropped": [k0, k1]},
+    )
 
 
 def critical_window(plan: Plan, cell: Cell, critical: np.ndarray, pad: float = 1.5) -> tuple[int, int]:
@@ -247,9 +289,20 @@ def critical_window(plan: Plan, cell: Cell, critical: np.ndarray, pad: float = 1
     return max(int(idx[0]) - p, 0), min(int(idx[-1]) + p + 1, plan.n)
 
 
-def run_course_experiment(name: str, spec: CourseSpec, *, out_dir, seed: int, quick: bool,
-                          critical, limit_deg: float | None = None, zone_deg: float | None = None,
-                          rule_settings=None, title: str = "", notes: list[str] | None = None) -> dict:
+def run_course_experiment(
+    name: str,
+    spec: CourseSpec,
+    *,
+    out_dir,
+    seed: int,
+    quick: bool,
+    critical,
+    limit_deg: float | None = None,
+    zone_deg: float | None = None,
+    rule_settings=None,
+    title: str = "",
+    notes: list[str] | None = None,
+) -> dict:
     """Run the three policies on the course ``spec``; write figures, ``table.md`` and ``results.json``
     to ``out_dir``; return ``{"none": {...}, "rule": {...}, "qp": {...}}`` (+ ``"_notes"``).
 
@@ -286,21 +339,38 @@ def run_course_experiment(name: str, spec: CourseSpec, *, out_dir, seed: int, qu
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     plan_j5 = np.degrees(J_plan[:, 4])
-    info = {"course": spec.name, "samples": plan.n, "duration_s": round(plan.duration, 3), "seed": seed,
-            "quick": quick, "plan_j5_min_deg": round(float(plan_j5.min()), 3),
-            "plan_j5_max_deg": round(float(plan_j5.max()), 3),
-            "plan_min_abs_j5_deg": round(float(np.abs(plan_j5).min()), 3)}
-    lines = [f"# {title or name}", "", (f"Course `{spec.name}`: {plan.n} cycles of 8 ms ({plan.duration:.1f} s), "
-             f"seed {seed}{', cropped (quick)' if quick else ''}. Plan J5 from {plan_j5.min():.2f} to "
-             f"{plan_j5.max():.2f} deg (min |J5| {np.abs(plan_j5).min():.2f} deg)."), "",
-             ("| policy | completed | stop [s] | fault | max abs J5 [deg] | min abs J5 [deg] | max rel. pos. err [mm] "
-              "| max rel. rot. err [deg] | RMS sync err [mm] | max platform offset [mm] | [deg] | fallback cycles |"),
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    info = {
+        "course": spec.name,
+        "samples": plan.n,
+        "duration_s": round(plan.duration, 3),
+        "seed": seed,
+        "quick": quick,
+        "plan_j5_min_deg": round(float(plan_j5.min()), 3),
+        "plan_j5_max_deg": round(float(plan_j5.max()), 3),
+        "plan_min_abs_j5_deg": round(float(np.abs(plan_j5).min()), 3),
+    }
+    lines = [
+        f"# {title or name}",
+        "",
+        (
+            f"Course `{spec.name}`: {plan.n} cycles of 8 ms ({plan.duration:.1f} s), "
+            f"seed {seed}{', cropped (quick)' if quick else ''}. Plan J5 from {plan_j5.min():.2f} to "
+            f"{plan_j5.max():.2f} deg (min |J5| {np.abs(plan_j5).min():.2f} deg)."
+        ),
+        "",
+        (
+            "| policy | completed | stop [s] | fault | max abs J5 [deg] | min abs J5 [deg] | max rel. pos. err [mm] "
+            "| max rel. rot. err [deg] | RMS sync err [mm] | max platform offset [mm] | [deg] | fallback cycles |"
+        ),
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for key, rec in summary.items():
-        lines.append(f"| {key} | {rec['completed']} | {rec['stop_time_s']} | {rec['fault']} | {rec['max_abs_j5_deg']:.3f} "
-                     f"| {rec['min_abs_j5_deg']:.3f} | {rec['max_rel_pos_err_mm']:.4f} | {rec['max_rel_rot_err_deg']:.4f} "
-                     f"| {rec['rms_sync_err_mm']:.4f} | {rec['max_platform_offset_mm']:.3f} "
-                     f"| {rec['max_platform_offset_deg']:.3f} | {rec['fallback_cycles']} |")
+        lines.append(
+            f"| {key} | {rec['completed']} | {rec['stop_time_s']} | {rec['fault']} | {rec['max_abs_j5_deg']:.3f} "
+            f"| {rec['min_abs_j5_deg']:.3f} | {rec['max_rel_pos_err_mm']:.4f} | {rec['max_rel_rot_err_deg']:.4f} "
+            f"| {rec['rms_sync_err_mm']:.4f} | {rec['max_platform_offset_mm']:.3f} "
+            f"| {rec['max_platform_offset_deg']:.3f} | {rec['fallback_cycles']} |"
+        )
     for n_ in notes or []:
         lines += ["", n_]
     (out / "table.md").write_text("\n".join(lines) + "\n")
@@ -308,7 +378,9 @@ def run_course_experiment(name: str, spec: CourseSpec, *, out_dir, seed: int, qu
     if not quick:
         from planner.figures.online import fig_joint5, fig_relative_error, fig_trajectory
 
-        fig_joint5(results, limit_deg=limit_deg, zone_deg=zone_deg, title=title).savefig(out / "joint5_platform.png", dpi=110)
+        fig_joint5(results, limit_deg=limit_deg, zone_deg=zone_deg, title=title).savefig(
+            out / "joint5_platform.png", dpi=110
+        )
         fig_trajectory(results, cell, title=title).savefig(out / "trajectory.png", dpi=110)
         fig_relative_error(results, title=title).savefig(out / "relative_error.png", dpi=110)
         for key, r in results.items():
@@ -335,10 +407,12 @@ def experiment_main(run, doc: str, argv: list[str] | None = None) -> None:
     res = run(**kw)
     for key in ("none", "rule", "qp"):
         r = res[key]
-        print(f"{key:5s} completed={r['completed']} stop={r['stop_time_s']} |J5| in [{r['min_abs_j5_deg']:.2f}, "
-              f"{r['max_abs_j5_deg']:.2f}] deg, max rel err {r['max_rel_pos_err_mm']:.3f} mm / "
-              f"{r['max_rel_rot_err_deg']:.4f} deg, platform {r['max_platform_offset_mm']:.2f} mm / "
-              f"{r['max_platform_offset_deg']:.2f} deg")
+        print(
+            f"{key:5s} completed={r['completed']} stop={r['stop_time_s']} |J5| in [{r['min_abs_j5_deg']:.2f}, "
+            f"{r['max_abs_j5_deg']:.2f}] deg, max rel err {r['max_rel_pos_err_mm']:.3f} mm / "
+            f"{r['max_rel_rot_err_deg']:.4f} deg, platform {r['max_platform_offset_mm']:.2f} mm / "
+            f"{r['max_platform_offset_deg']:.2f} deg"
+        )
     for n_ in res.get("_notes", []):
         print(n_)
     if a.json:

@@ -36,14 +36,23 @@ GRID = {"x": (311.3, 321.3, 331.3), "z": (119.4, 129.4, 139.4), "tool": (0.0, 20
 TARGET = {"stationary": (62.0, 2.0), "thesis_offset": (75.0, 3.0)}
 
 
-def placed_cell(x: float, z: float, tool: float, lift: float, yaw: float = -90.0, chuck: float = 60.0) -> Cell:
+def placed_cell(
+    x: float, z: float, tool: float, lift: float, yaw: float = -90.0, chuck: float = 60.0
+) -> Cell:
     """The Denso cell with the platform base at (x, 0, z) mm, turned ``yaw`` deg, the roller ``tool`` mm
     beyond the flange and the stationary pose ``lift`` mm above home."""
     c = Cell.denso_bowl()
-    return Cell("denso_bowl_search", c.robot, c.platform, c.spindle, np.eye(4),
-                T_from_pose([x * 1e-3, 0.0, z * 1e-3, np.deg2rad(yaw), 0.0, 0.0]),
-                T_from_pose([0.0, 0.0, chuck * 1e-3, 0.0, 0.0, 0.0]), T_from_pose([0.0, 0.0, tool * 1e-3, 0, 0, 0]),
-                [0.0, 0.0, lift * 1e-3, 0.0, 0.0, 0.0])
+    return Cell(
+        "denso_bowl_search",
+        c.robot,
+        c.platform,
+        c.spindle,
+        np.eye(4),
+        T_from_pose([x * 1e-3, 0.0, z * 1e-3, np.deg2rad(yaw), 0.0, 0.0]),
+        T_from_pose([0.0, 0.0, chuck * 1e-3, 0.0, 0.0, 0.0]),
+        T_from_pose([0.0, 0.0, tool * 1e-3, 0, 0, 0]),
+        [0.0, 0.0, lift * 1e-3, 0.0, 0.0, 0.0],
+    )
 
 
 def evaluate(cell: Cell, start: float = 0.05, stop: float = 0.085) -> dict[str, Any]:
@@ -51,10 +60,15 @@ def evaluate(cell: Cell, start: float = 0.05, stop: float = 0.085) -> dict[str, 
     out: dict[str, Any] = {}
     for m in TARGET:
         sc = radius_scan(cell, m, start, stop, 1e-3, give_up=3, setup=Setup(criterion="thesis"))
-        out[m] = {"best_mm": round(1e3 * sc["best"], 1), "no_hole_mm": round(1e3 * sc["no_hole"], 1),
-                  "binding": sc["binding"]}
-    out["fits"] = all(abs(out[m]["no_hole_mm"] - t) <= tol and out[m]["best_mm"] == out[m]["no_hole_mm"]
-                      for m, (t, tol) in TARGET.items())
+        out[m] = {
+            "best_mm": round(1e3 * sc["best"], 1),
+            "no_hole_mm": round(1e3 * sc["no_hole"], 1),
+            "binding": sc["binding"],
+        }
+    out["fits"] = all(
+        abs(out[m]["no_hole_mm"] - t) <= tol and out[m]["best_mm"] == out[m]["no_hole_mm"]
+        for m, (t, tol) in TARGET.items()
+    )
     return out
 
 
@@ -65,11 +79,21 @@ def search(grid: dict[str, tuple[float, ...]] = GRID) -> dict[str, Any]:
     for x, z, tool, lift in itertools.product(grid["x"], grid["z"], grid["tool"], grid["lift"]):
         r = {"x": x, "z": z, "tool": tool, "lift": lift, **evaluate(placed_cell(x, z, tool, lift))}
         rows.append(r)
-        print(json.dumps({k: r[k] for k in ("x", "z", "tool", "lift", "fits")}
-                         | {m: r[m]["best_mm"] for m in TARGET}), flush=True)
+        print(
+            json.dumps(
+                {k: r[k] for k in ("x", "z", "tool", "lift", "fits")} | {m: r[m]["best_mm"] for m in TARGET}
+            ),
+            flush=True,
+        )
     fits = [r for r in rows if r["fits"]]
-    return {"grid": grid, "tried": len(rows), "fitting": len(fits), "fits": fits, "rows": rows,
-            "time_s": round(time.perf_counter() - t0, 1)}
+    return {
+        "grid": grid,
+        "tried": len(rows),
+        "fitting": len(fits),
+        "fits": fits,
+        "rows": rows,
+        "time_s": round(time.perf_counter() - t0, 1),
+    }
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -80,8 +104,10 @@ def main(argv: list[str] | None = None) -> None:
     if a.json:
         print(json.dumps(res))
     else:
-        print(f"{res['fitting']} of {res['tried']} placements fit: "
-              + "; ".join(f"x={r['x']} z={r['z']} tool={r['tool']} lift={r['lift']}" for r in res["fits"]))
+        print(
+            f"{res['fitting']} of {res['tried']} placements fit: "
+            + "; ".join(f"x={r['x']} z={r['z']} tool={r['tool']} lift={r['lift']}" for r in res["fits"])
+        )
 
 
 if __name__ == "__main__":

@@ -26,12 +26,22 @@ TRIGGER = math.radians(0.2)
 def run(out_dir: str | Path = OUT_DEFAULT, seed: int = 0, quick: bool = False) -> dict:
     """Run Test One; returns ``{"none", "rule", "qp"}`` summaries (see :func:`run_course_experiment`)."""
     res = run_course_experiment(
-        "joint_limit", JOINT_LIMIT, out_dir=out_dir, seed=seed, quick=quick,
-        critical=lambda J: J[:, 4] > math.radians(J5_LIMIT - 3.0), limit_deg=J5_LIMIT,
+        "joint_limit",
+        JOINT_LIMIT,
+        out_dir=out_dir,
+        seed=seed,
+        quick=quick,
+        critical=lambda J: J[:, 4] > math.radians(J5_LIMIT - 3.0),
+        limit_deg=J5_LIMIT,
         rule_settings=RuleSettings(joint_threshold=TRIGGER),
         title="Test One: J5 limit (thesis Fig. 7.13)",
-        notes=[("Rule-based: trigger 0.2 deg before the limit (J5 >= 119.8 deg, encoders), offset 4 deg about "
-                "joint 5's axis; release tested on the plan's J5 (< 119.8 deg), then back to the initial pose.")])
+        notes=[
+            (
+                "Rule-based: trigger 0.2 deg before the limit (J5 >= 119.8 deg, encoders), offset 4 deg about "
+                "joint 5's axis; release tested on the plan's J5 (< 119.8 deg), then back to the initial pose."
+            )
+        ],
+    )
     res["_notes"] = []
     return res
 

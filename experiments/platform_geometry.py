@@ -36,14 +36,18 @@ import numpy as np
 from kinematics.platform import HORIZONTAL_TOML, THESIS_TOML, Rss6Platform
 
 # (label, data file, crank zero rotation [deg] or None = the file's 30 deg)
-GEOMETRIES = (("vertical, zero 0 deg (former layout)", THESIS_TOML, 0.0),
-              ("horizontal, zero 0 deg", HORIZONTAL_TOML, 0.0),
-              ("vertical, zero 30 deg (default, rss6_thesis)", THESIS_TOML, None),
-              ("horizontal, zero 30 deg (rss6_horizontal)", HORIZONTAL_TOML, None))
+GEOMETRIES = (
+    ("vertical, zero 0 deg (former layout)", THESIS_TOML, 0.0),
+    ("horizontal, zero 0 deg", HORIZONTAL_TOML, 0.0),
+    ("vertical, zero 30 deg (default, rss6_thesis)", THESIS_TOML, None),
+    ("horizontal, zero 30 deg (rss6_horizontal)", HORIZONTAL_TOML, None),
+)
 BOX = 0.9948
 # §3.4.3 accuracy, mapped to z up (chapter 3's y is the vertical): x, y horizontal 1 mm, z vertical 0.7 mm;
 # roll/pitch (tilts) 0.0044/0.0046 rad, yaw (about the vertical) 0.0036 rad.
-THESIS_ACCURACY = np.array([1.0e-3, 1.0e-3, 0.7e-3, 0.0036, 0.0046, 0.0044])  # x, y, z, alpha(yaw), beta, gamma
+THESIS_ACCURACY = np.array(
+    [1.0e-3, 1.0e-3, 0.7e-3, 0.0036, 0.0046, 0.0044]
+)  # x, y, z, alpha(yaw), beta, gamma
 
 
 def corner_paths(plat: Rss6Platform, box: float, step: float = 0.01) -> dict[str, Any]:
@@ -65,7 +69,9 @@ def corner_paths(plat: Rss6Platform, box: float, step: float = 0.01) -> dict[str
         pose = np.where(res.converged[:, None], res.pose, pose)
         det = plat.ik_detail(pose)
         min_sqrtD = np.minimum(min_sqrtD, np.sqrt(np.maximum(det.discriminant, 0.0)).min(-1))
-        tangency |= ~np.all(np.abs(np.where(det.reachable, det.theta, np.inf) - th) < 1e-6, axis=-1) & res.converged
+        tangency |= (
+            ~np.all(np.abs(np.where(det.reachable, det.theta, np.inf) - th) < 1e-6, axis=-1) & res.converged
+        )
         ok = det.reachable.all(-1)
         if ok.any():
             A = plat.jacobians(np.where(ok[:, None], pose, home)).A
@@ -73,9 +79,15 @@ def corner_paths(plat: Rss6Platform, box: float, step: float = 0.01) -> dict[str
     direct = plat.fk_detail(corners, guess=np.broadcast_to(home, corners.shape), max_iter=100)
     bifurcation = ~lost & (~direct.converged | (np.abs(direct.pose - pose).max(-1) > 1e-6))
     bad = tangency | flip | lost | bifurcation
-    return {"paths": len(corners), "tangency": int(tangency.sum()), "det_A_sign_change": int(flip.sum()),
-            "fk_lost": int(lost.sum()), "not_unique_from_home": int(bifurcation.sum()), "bad": int(bad.sum()),
-            "min_sqrtD_over_L": float(min_sqrtD.min() / plat.params.L.min())}
+    return {
+        "paths": len(corners),
+        "tangency": int(tangency.sum()),
+        "det_A_sign_change": int(flip.sum()),
+        "fk_lost": int(lost.sum()),
+        "not_unique_from_home": int(bifurcation.sum()),
+        "bad": int(bad.sum()),
+        "min_sqrtD_over_L": float(min_sqrtD.min() / plat.params.L.min()),
+    }
 
 
 def largest_clean_box(plat: Rss6Platform, hi: float = 1.5, tol: float = 0.005) -> float:
@@ -94,14 +106,17 @@ def largest_clean_box(plat: Rss6Platform, hi: float = 1.5, tol: float = 0.005) -
 
 def accuracy(plat: Rss6Platform) -> dict[str, Any]:
     """Worst-case pose error at home for |δθ_i| <= ε, ε fitted (least squares in log) to §3.4.3."""
-    J = np.linalg.inv(plat.theta_jacobian(plat.home_pose))         # d pose / d theta (6, 6)
-    per_rad = np.abs(J).sum(axis=1)                                  # worst case per unit ε
+    J = np.linalg.inv(plat.theta_jacobian(plat.home_pose))  # d pose / d theta (6, 6)
+    per_rad = np.abs(J).sum(axis=1)  # worst case per unit ε
     eps = float(np.exp(np.mean(np.log(THESIS_ACCURACY / per_rad))))
     pred = per_rad * eps
-    return {"encoder_eps_rad": eps, "predicted": pred.tolist(),
-            "vertical_over_horizontal": float(pred[2] / max(pred[0], pred[1])),
-            "yaw_over_tilt": float(pred[3] / max(pred[4], pred[5])),
-            "max_rel_misfit": float(np.max(np.abs(np.log(pred / THESIS_ACCURACY))))}
+    return {
+        "encoder_eps_rad": eps,
+        "predicted": pred.tolist(),
+        "vertical_over_horizontal": float(pred[2] / max(pred[0], pred[1])),
+        "yaw_over_tilt": float(pred[3] / max(pred[4], pred[5])),
+        "max_rel_misfit": float(np.max(np.abs(np.log(pred / THESIS_ACCURACY)))),
+    }
 
 
 def crank_circle_height(plat: Rss6Platform) -> float:
@@ -125,8 +140,10 @@ def bowl_offset(plat: Rss6Platform, start: np.ndarray | None = None) -> dict[str
 
     start = plat.home_pose if start is None else start
     out = {}
-    for nm, off in (("z_up (0,-8,13) mm, 4 deg about X", from_chapter3_offset()),
-                    ("as coded before (0,13,8) mm", np.array([0.0, 0.013, 0.008, 0.0, 0.0, math.radians(4.0)]))):
+    for nm, off in (
+        ("z_up (0,-8,13) mm, 4 deg about X", from_chapter3_offset()),
+        ("as coded before (0,13,8) mm", np.array([0.0, 0.013, 0.008, 0.0, 0.0, math.radians(4.0)])),
+    ):
         det = plat.ik_detail(start + off)
         ok = bool(det.reachable.all())
         mx = float(np.abs(det.theta).max()) if ok else float("nan")
@@ -151,7 +168,9 @@ def run(clean_box: bool = True) -> dict[str, Any]:
     return table
 
 
-def zero_scan(zeros: tuple[float, ...] = (0.0, 15.0, 22.5, 30.0, 37.5, 45.0, 52.5, 60.0)) -> list[dict[str, Any]]:
+def zero_scan(
+    zeros: tuple[float, ...] = (0.0, 15.0, 22.5, 30.0, 37.5, 45.0, 52.5, 60.0),
+) -> list[dict[str, Any]]:
     """Both crank planes over the crank zero rotation [deg]: clean corner paths, largest clean box, accuracy
     ratios and the bowl offset's largest crank."""
     rows = []
@@ -160,11 +179,18 @@ def zero_scan(zeros: tuple[float, ...] = (0.0, 15.0, 22.5, 30.0, 37.5, 45.0, 52.
             plat = Rss6Platform.thesis(path, crank_zero_deg=z)
             acc = accuracy(plat)
             off = bowl_offset(plat)["z_up (0,-8,13) mm, 4 deg about X"]
-            rows.append({"plane": plane, "zero_deg": z, "home_height_mm": float(plat.home_pose[2] * 1e3),
-                         "bad_corner_paths": corner_paths(plat, BOX, 0.02)["bad"],
-                         "largest_clean_box_rad": largest_clean_box(plat, 1.6),
-                         "vertical_over_horizontal": acc["vertical_over_horizontal"],
-                         "yaw_over_tilt": acc["yaw_over_tilt"], "offset_max_crank_rad": off["max_crank_rad"]})
+            rows.append(
+                {
+                    "plane": plane,
+                    "zero_deg": z,
+                    "home_height_mm": float(plat.home_pose[2] * 1e3),
+                    "bad_corner_paths": corner_paths(plat, BOX, 0.02)["bad"],
+                    "largest_clean_box_rad": largest_clean_box(plat, 1.6),
+                    "vertical_over_horizontal": acc["vertical_over_horizontal"],
+                    "yaw_over_tilt": acc["yaw_over_tilt"],
+                    "offset_max_crank_rad": off["max_crank_rad"],
+                }
+            )
     return rows
 
 

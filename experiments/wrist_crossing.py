@@ -37,22 +37,31 @@ def run(out_dir: str | Path = OUT_DEFAULT, seed: int = 0, quick: bool = False) -
     r = res["rule"]
     if not r["completed"]:
         when = r.get("trigger_at_stop") or ""
-        phase = ("while holding its offset: the rotation about joint 5's axis shifts J5 by a constant and the "
-                 "plan went on through zero" if when == "wrist" else
-                 "after the release, returning home: J5 had to pass zero to reach the plan's side" if when.endswith(":return")
-                 else f"(policy state '{when}')")
-        notes.append(f"rule-based: stopped at t = {r['stop_time_s']} s ({r['fault']}, |J5| down to "
-                     f"{r['min_abs_j5_deg']:.2f} deg) {phase}. A rotation about joint 5's axis only shifts J5, so "
-                     "the thesis's rule cannot pass a crossing without entering the zone.")
+        phase = (
+            "while holding its offset: the rotation about joint 5's axis shifts J5 by a constant and the "
+            "plan went on through zero"
+            if when == "wrist"
+            else "after the release, returning home: J5 had to pass zero to reach the plan's side"
+            if when.endswith(":return")
+            else f"(policy state '{when}')"
+        )
+        notes.append(
+            f"rule-based: stopped at t = {r['stop_time_s']} s ({r['fault']}, |J5| down to "
+            f"{r['min_abs_j5_deg']:.2f} deg) {phase}. A rotation about joint 5's axis only shifts J5, so "
+            "the thesis's rule cannot pass a crossing without entering the zone."
+        )
     else:
         notes.append("rule-based: completed (unexpected for a rotation about joint 5's axis alone)")
     q = res["qp"]
-    notes.append(f"qp: completed={q['completed']}, min |J5| {q['min_abs_j5_deg']:.2f} deg; it went around the pole: "
-                 f"J4 and J6 swung by 180 deg (max rates {q['max_j4_rate_deg_s']:.1f} and {q['max_j6_rate_deg_s']:.1f} "
-                 f"deg/s, limits 360 and 550), the platform's other rotations took up the difference (max "
-                 f"{q['max_platform_offset_deg']:.2f} deg / {q['max_platform_offset_mm']:.2f} mm).")
+    notes.append(
+        f"qp: completed={q['completed']}, min |J5| {q['min_abs_j5_deg']:.2f} deg; it went around the pole: "
+        f"J4 and J6 swung by 180 deg (max rates {q['max_j4_rate_deg_s']:.1f} and {q['max_j6_rate_deg_s']:.1f} "
+        f"deg/s, limits 360 and 550), the platform's other rotations took up the difference (max "
+        f"{q['max_platform_offset_deg']:.2f} deg / {q['max_platform_offset_mm']:.2f} mm)."
+    )
     res["_notes"] = notes
     from pathlib import Path as _P
+
     t = _P(out_dir) / "table.md"
     if t.exists():
         t.write_text(t.read_text() + "\n" + "\n\n".join(notes) + "\n")

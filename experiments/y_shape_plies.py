@@ -67,15 +67,21 @@ def run(out_dir: str = "results/y_shape_plies", seed: int = 0, tows: int = 8, fi
         t_all = time.perf_counter() - t0
         reg = cov.regions
         row = {
-            "name": name, "path": method, "angle_deg": math.degrees(ply.angle) if ply.angle is not None else deg,
-            "courses": ply.n_courses, "max_kg_per_m": cov.max_abs_kg,
-            "over_limit_fraction": cov.over_limit_fraction, "gap_pct": cov.gap_pct,
+            "name": name,
+            "path": method,
+            "angle_deg": math.degrees(ply.angle) if ply.angle is not None else deg,
+            "courses": ply.n_courses,
+            "max_kg_per_m": cov.max_abs_kg,
+            "over_limit_fraction": cov.over_limit_fraction,
+            "gap_pct": cov.gap_pct,
             "overlap_pct": cov.overlap_pct,
             "layers_per_branch": {b: int(reg[b].layers) for b in ("A", "B", "C")},
             "mean_layers": {r: round(v.mean_layers, 3) for r, v in reg.items()},
             "gap_pct_per_region": {r: round(v.gap_pct, 2) for r, v in reg.items()},
             "overlap_pct_per_region": {r: round(v.overlap_pct, 2) for r, v in reg.items()},
-            "option": option, "total_length_m": ply.total_length, "seconds": round(t_all, 2),
+            "option": option,
+            "total_length_m": ply.total_length,
+            "seconds": round(t_all, 2),
             "seconds_planning": round(t_plan, 2),
         }
         rows.append(row)
@@ -84,16 +90,35 @@ def run(out_dir: str = "results/y_shape_plies", seed: int = 0, tows: int = 8, fi
         if figures:
             from planner.figures.paths import courses_html, plot_courses, plot_coverage, plot_curvature
 
-            title = (f"{name}: {ply.n_courses} courses, gap {cov.gap_pct:.1f} %, overlap {cov.overlap_pct:.1f} %,"
-                     f" max|kg| {cov.max_abs_kg:.2f} 1/m")
+            title = (
+                f"{name}: {ply.n_courses} courses, gap {cov.gap_pct:.1f} %, overlap {cov.overlap_pct:.1f} %,"
+                f" max|kg| {cov.max_abs_kg:.2f} 1/m"
+            )
             plot_courses(y, ply.courses, os.path.join(out_dir, f"{name}_courses.png"), title=title)
             plot_coverage(cov, os.path.join(out_dir, f"{name}_coverage.png"), title=f"{name}: band count")
-            plot_curvature(ply.courses, os.path.join(out_dir, f"{name}_curvature.png"), limit=limit,
-                           title=f"{name}: |kappa_g| along the courses")
-            courses_html(y, ply.courses, os.path.join(out_dir, f"{name}.html"), title=title, mesh=mesh,
-                         counts=cov.counts)
-    result = {"plies": rows, "mandrel": y.to_dict(), "course_width_m": W, "tows": tows,
-              "min_radius_m": MIN_STEERING_RADIUS, "start_phi_rad": phi0, "seed": seed}
+            plot_curvature(
+                ply.courses,
+                os.path.join(out_dir, f"{name}_curvature.png"),
+                limit=limit,
+                title=f"{name}: |kappa_g| along the courses",
+            )
+            courses_html(
+                y,
+                ply.courses,
+                os.path.join(out_dir, f"{name}.html"),
+                title=title,
+                mesh=mesh,
+                counts=cov.counts,
+            )
+    result = {
+        "plies": rows,
+        "mandrel": y.to_dict(),
+        "course_width_m": W,
+        "tows": tows,
+        "min_radius_m": MIN_STEERING_RADIUS,
+        "start_phi_rad": phi0,
+        "seed": seed,
+    }
     _write_table(out_dir, result)
     with open(os.path.join(out_dir, "summary.json"), "w") as fh:
         json.dump(result, fh, indent=2)
@@ -106,12 +131,14 @@ def _write_table(out_dir: str, result: dict[str, Any]) -> str:
     path = os.path.join(out_dir, "table.md")
     y = result["mandrel"]
     lines = [
-        "# Y-shape plies (thesis 6.4.1)", "",
+        "# Y-shape plies (thesis 6.4.1)",
+        "",
         f"Y-shape r = {y['radius'] * 1e3:.0f} mm, branches A/B/C = {y['length_a'] * 1e3:.0f}/"
         f"{y['length_b'] * 1e3:.0f}/{y['length_c'] * 1e3:.0f} mm, arms at {math.degrees(y['arm_angle']):.0f} deg, "
         f"blend {y['blend'] * 1e3:.0f} mm; course width {result['course_width_m'] * 1e3:.2f} mm "
         f"({result['tows']} tows); R_min = {result['min_radius_m'] * 1e3:.0f} mm "
-        f"(1/R_min = {1 / result['min_radius_m']:.3f} 1/m). Routes A->B, B->C, A->C; target 2 layers everywhere.", "",
+        f"(1/R_min = {1 / result['min_radius_m']:.3f} 1/m). Routes A->B, B->C, A->C; target 2 layers everywhere.",
+        "",
         "| ply | path | angle [deg] | courses | max abs kg [1/m] | length over limit | gap % | overlap % "
         "| layers A/B/C | gap % A/B/C/junction | time [s] |",
         "|---|---|---|---|---|---|---|---|---|---|---|",
@@ -123,7 +150,8 @@ def _write_table(out_dir: str, result: dict[str, Any]) -> str:
             f"| {r['name']} | {r['path']} | {r['angle_deg']:.1f} | {r['courses']} | {r['max_kg_per_m']:.2f} | "
             f"{100 * r['over_limit_fraction']:.1f} % | {r['gap_pct']:.1f} | {r['overlap_pct']:.1f} | "
             f"{lb['A']}/{lb['B']}/{lb['C']} | {g.get('A', 0):.1f}/{g.get('B', 0):.1f}/{g.get('C', 0):.1f}/"
-            f"{g.get('junction', 0):.1f} | {r['seconds']:.1f} |")
+            f"{g.get('junction', 0):.1f} | {r['seconds']:.1f} |"
+        )
     with open(path, "w") as fh:
         fh.write("\n".join(lines) + "\n")
     return path
@@ -131,7 +159,9 @@ def _write_table(out_dir: str, result: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """CLI entry point (see the module docstring)."""
-    ap = argparse.ArgumentParser(prog="python -m experiments.y_shape_plies", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.y_shape_plies", description=__doc__.splitlines()[0]
+    )
     ap.add_argument("--json", action="store_true", help="print the JSON summary as the last stdout line")
     ap.add_argument("--out", default="results/y_shape_plies", help="output directory")
     ap.add_argument("--seed", type=int, default=0, help="start azimuth seed (0: azimuth 0)")
@@ -140,13 +170,24 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     res = run(out_dir=args.out, seed=args.seed, tows=args.tows, figures=not args.no_figures)
     for r in res["plies"]:
-        print(f"{r['name']:>26}: {r['courses']:3d} courses, max|kg| {r['max_kg_per_m']:7.2f} 1/m, "
-              f"over limit {100 * r['over_limit_fraction']:5.1f} %, gap {r['gap_pct']:5.1f} %, "
-              f"overlap {r['overlap_pct']:5.1f} %, layers {r['layers_per_branch']}")
+        print(
+            f"{r['name']:>26}: {r['courses']:3d} courses, max|kg| {r['max_kg_per_m']:7.2f} 1/m, "
+            f"over limit {100 * r['over_limit_fraction']:5.1f} %, gap {r['gap_pct']:5.1f} %, "
+            f"overlap {r['overlap_pct']:5.1f} %, layers {r['layers_per_branch']}"
+        )
     print(f"figures and table.md in {args.out}")
     if args.json:
-        keys = ("name", "path", "angle_deg", "courses", "max_kg_per_m", "over_limit_fraction", "gap_pct",
-                "overlap_pct", "layers_per_branch")
+        keys = (
+            "name",
+            "path",
+            "angle_deg",
+            "courses",
+            "max_kg_per_m",
+            "over_limit_fraction",
+            "gap_pct",
+            "overlap_pct",
+            "layers_per_branch",
+        )
         print(json.dumps({"plies": [{k: r[k] for k in keys} for r in res["plies"]]}))
     return 0
 

@@ -51,7 +51,9 @@ class Spindle:
 def _pose_T(raw: dict, key: str, where: str) -> Array:
     v = raw.get(key)
     if v is None or len(v) != 6:
-        raise InvalidInputError(f"{where}: '{key}' must be a 6-vector (x, y, z [mm], alpha, beta, gamma [deg])")
+        raise InvalidInputError(
+            f"{where}: '{key}' must be a 6-vector (x, y, z [mm], alpha, beta, gamma [deg])"
+        )
     v = np.asarray(v, dtype=float)
     return T_from_pose(np.concatenate([v[:3] * 1e-3, np.deg2rad(v[3:])]))
 
@@ -59,12 +61,24 @@ def _pose_T(raw: dict, key: str, where: str) -> Array:
 class Cell:
     """Robot, platform, spindle and placements; built from one entry of ``kinematics/data/cells.toml``."""
 
-    def __init__(self, name: str, robot: SerialRobot, platform: "Rss6Platform", spindle: Spindle,
-                 T_world_robot: Array, T_world_platform: Array, T_top_mandrel: Array, T_flange_roller: Array,
-                 stationary_offset: ArrayLike | None = None):
+    def __init__(
+        self,
+        name: str,
+        robot: SerialRobot,
+        platform: Rss6Platform,
+        spindle: Spindle,
+        T_world_robot: Array,
+        T_world_platform: Array,
+        T_top_mandrel: Array,
+        T_flange_roller: Array,
+        stationary_offset: ArrayLike | None = None,
+    ):
         self.name = name
-        self.stationary_offset = np.zeros(6) if stationary_offset is None else as_array(
-            stationary_offset, "stationary_offset", (6,)).copy()
+        self.stationary_offset = (
+            np.zeros(6)
+            if stationary_offset is None
+            else as_array(stationary_offset, "stationary_offset", (6,)).copy()
+        )
         self.robot = robot
         self.platform = platform
         self.spindle = spindle
@@ -77,11 +91,11 @@ class Cell:
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_data(cls, name: str) -> "Cell":
+    def from_data(cls, name: str) -> Cell:
         """Build the cell ``name`` of ``kinematics/data/cells.toml``."""
+        from .params import serial_params
         from .platform import Rss6Platform
         from .serial import SerialRobot as _SR
-        from .params import serial_params
 
         cells = load_data("cells")
         if name not in cells:
@@ -89,31 +103,48 @@ class Cell:
         raw = cells[name]
         where = f"cells.toml [{name}]"
         from .platform import PLATFORM_FILES
+
         if raw.get("platform") not in PLATFORM_FILES:
-            raise InvalidInputError(f"{where}: platform must be one of {list(PLATFORM_FILES)}, got {raw.get('platform')!r}")
+            raise InvalidInputError(
+                f"{where}: platform must be one of {list(PLATFORM_FILES)}, got {raw.get('platform')!r}"
+            )
         sp = raw["spindle"]
         d2r = np.pi / 180.0
-        spindle = Spindle(velocity=sp["velocity"] * d2r, acceleration=sp["acceleration"] * d2r,
-                          jerk=sp["jerk"] * d2r, accuracy=sp["accuracy_arcsec"] * d2r / 3600.0)
+        spindle = Spindle(
+            velocity=sp["velocity"] * d2r,
+            acceleration=sp["acceleration"] * d2r,
+            jerk=sp["jerk"] * d2r,
+            accuracy=sp["accuracy_arcsec"] * d2r / 3600.0,
+        )
         off = np.zeros(6)
         if "stationary_offset" in raw:
             v = raw["stationary_offset"]
             if not isinstance(v, list) or len(v) != 6:
-                raise InvalidInputError(f"{where}: 'stationary_offset' must be a 6-vector (x, y, z [mm], "
-                                        "alpha, beta, gamma [deg])")
+                raise InvalidInputError(
+                    f"{where}: 'stationary_offset' must be a 6-vector (x, y, z [mm], "
+                    "alpha, beta, gamma [deg])"
+                )
             v = np.asarray(v, dtype=float)
             off = np.concatenate([v[:3] * 1e-3, np.deg2rad(v[3:])])
-        return cls(name, _SR(serial_params(raw["robot"])), Rss6Platform.from_data(raw["platform"]), spindle,
-                   _pose_T(raw, "world_robot", where), _pose_T(raw, "world_platform", where),
-                   _pose_T(raw, "top_mandrel", where), _pose_T(raw, "flange_roller", where), off)
+        return cls(
+            name,
+            _SR(serial_params(raw["robot"])),
+            Rss6Platform.from_data(raw["platform"]),
+            spindle,
+            _pose_T(raw, "world_robot", where),
+            _pose_T(raw, "world_platform", where),
+            _pose_T(raw, "top_mandrel", where),
+            _pose_T(raw, "flange_roller", where),
+            off,
+        )
 
     @classmethod
-    def default(cls) -> "Cell":
+    def default(cls) -> Cell:
         """The Fanuc M-20iA cell (the thesis's experimental cell)."""
         return cls.from_data("default")
 
     @classmethod
-    def denso_bowl(cls) -> "Cell":
+    def denso_bowl(cls) -> Cell:
         """The Denso VP6242G cell of the bowl simulation (§3.4)."""
         return cls.from_data("denso_bowl")
 
@@ -154,7 +185,12 @@ class Cell:
     def flange_target(self, T_mandrel_roller: ArrayLike, pose: ArrayLike, phi: ArrayLike) -> Array:
         """Flange pose in the robot base ``(..., 4, 4)`` that puts the roller at ``T_mandrel_roller``."""
         T_robot_platform = inv_T(self._T_platform_robot)
-        return T_robot_platform @ self.T_platform_mandrel(pose, phi) @ np.asarray(T_mandrel_roller) @ self._T_roller_flange
+        return (
+            T_robot_platform
+            @ self.T_platform_mandrel(pose, phi)
+            @ np.asarray(T_mandrel_roller)
+            @ self._T_roller_flange
+        )
 
     # ------------------------------------------------------------------ the 13-joint Jacobian
     def roller_jacobian(self, q: ArrayLike, pose: ArrayLike, phi: float) -> Array:
@@ -169,7 +205,7 @@ class Cell:
         T_pr = self._T_platform_robot
         R_pr = T_pr[:3, :3]
         T_rf = self.robot.fk(q)
-        T_pro = T_pr @ T_rf @ self.T_flange_roller           # roller in the platform base
+        T_pro = T_pr @ T_rf @ self.T_flange_roller  # roller in the platform base
         p_ro = T_pro[:3, 3]
         # serial: move the flange Jacobian to the press point, into platform-base axes
         Js = self.robot.jacobian(q)

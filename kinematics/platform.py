@@ -47,8 +47,14 @@ from numpy.typing import ArrayLike, NDArray
 
 from .errors import ConvergenceError, InvalidInputError, UnreachableError
 from .transforms import (
-    T_from_pose, as_array, check_finite, euler_zyx_from_matrix, euler_zyx_rate_matrix, matrix_from_euler_zyx,
-    so3_exp, so3_exp_one,
+    T_from_pose,
+    as_array,
+    check_finite,
+    euler_zyx_from_matrix,
+    euler_zyx_rate_matrix,
+    matrix_from_euler_zyx,
+    so3_exp,
+    so3_exp_one,
 )
 
 Array = NDArray[np.float64]
@@ -56,9 +62,23 @@ Array = NDArray[np.float64]
 _BLOCK = 2048  # poses per block in the batched IK
 
 __all__ = [
-    "PlatformParams", "Rss6Platform", "IkResult", "FkResult", "PlatformJacobians", "JointPoints",
-    "ReachRanges", "PlatformUnreachableError", "hexagon_from_sides", "euler_zyx_rate_matrix",
-    "reach_ranges", "load_thesis_params", "require_vertical_cranks", "THESIS_TOML", "HORIZONTAL_TOML", "PLATFORM_FILES", "CRANK_PLANES",
+    "PlatformParams",
+    "Rss6Platform",
+    "IkResult",
+    "FkResult",
+    "PlatformJacobians",
+    "JointPoints",
+    "ReachRanges",
+    "PlatformUnreachableError",
+    "hexagon_from_sides",
+    "euler_zyx_rate_matrix",
+    "reach_ranges",
+    "load_thesis_params",
+    "require_vertical_cranks",
+    "THESIS_TOML",
+    "HORIZONTAL_TOML",
+    "PLATFORM_FILES",
+    "CRANK_PLANES",
 ]
 
 THESIS_TOML = Path(__file__).with_name("data") / "rss6_thesis.toml"
@@ -116,25 +136,37 @@ class PlatformParams:
     def __post_init__(self) -> None:
         if self.crank_perp is None:
             object.__setattr__(self, "crank_perp", np.tile([0.0, 0.0, 1.0], (6, 1)))
-        for nm, shp in (("A", (6, 3)), ("T", (6, 3)), ("crank_dir", (6, 3)), ("crank_perp", (6, 3)), ("r", (6,)), ("L", (6,)),
-                        ("theta_offset", (6,)), ("branch", (6,))):
+        for nm, shp in (
+            ("A", (6, 3)),
+            ("T", (6, 3)),
+            ("crank_dir", (6, 3)),
+            ("crank_perp", (6, 3)),
+            ("r", (6,)),
+            ("L", (6,)),
+            ("theta_offset", (6,)),
+            ("branch", (6,)),
+        ):
             object.__setattr__(self, nm, _frozen(getattr(self, nm), nm, shp))
         u = self.crank_dir
         if np.any(np.abs(np.linalg.norm(u, axis=1) - 1.0) > 1e-9) or np.any(np.abs(u[:, 2]) > 1e-9):
             bad = int(np.argmax(np.abs(np.linalg.norm(u, axis=1) - 1.0) + np.abs(u[:, 2])))
-            raise InvalidInputError(f"PlatformParams.crank_dir: row {bad} must be a unit horizontal vector, "
-                                    f"got {u[bad].tolist()}")
+            raise InvalidInputError(
+                f"PlatformParams.crank_dir: row {bad} must be a unit horizontal vector, got {u[bad].tolist()}"
+            )
         w = self.crank_perp
         bad_w = np.abs(np.linalg.norm(w, axis=1) - 1.0) + np.abs(np.sum(u * w, axis=1))
         if np.any(bad_w > 1e-9):
             bad = int(np.argmax(bad_w))
-            raise InvalidInputError(f"PlatformParams.crank_perp: row {bad} must be a unit vector perpendicular to "
-                                    f"crank_dir, got {w[bad].tolist()}")
+            raise InvalidInputError(
+                f"PlatformParams.crank_perp: row {bad} must be a unit vector perpendicular to "
+                f"crank_dir, got {w[bad].tolist()}"
+            )
         if np.any(self.r <= 0) or np.any(self.L <= 0):
             raise InvalidInputError("PlatformParams.r and .L must be > 0")
         if not np.all(np.abs(self.branch) == 1.0):
             raise InvalidInputError(
-                f"PlatformParams.branch: entries must be +1 or -1, got {self.branch.tolist()}")
+                f"PlatformParams.branch: entries must be +1 or -1, got {self.branch.tolist()}"
+            )
         for nm in ("theta_limit", "velocity", "acceleration", "jerk"):
             v = getattr(self, nm)
             if not (isinstance(v, numbers.Real) and math.isfinite(v) and v > 0):
@@ -150,8 +182,9 @@ class PlatformParams:
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, PlatformParams):
             return NotImplemented
-        return all(np.array_equal(getattr(self, f.name), getattr(other, f.name))
-                   for f in dataclasses.fields(self))
+        return all(
+            np.array_equal(getattr(self, f.name), getattr(other, f.name)) for f in dataclasses.fields(self)
+        )
 
     __hash__ = None  # type: ignore[assignment]
 
@@ -248,11 +281,14 @@ def hexagon_from_sides(short: float, long: float, pair_azimuth: ArrayLike) -> Ar
     az = as_array(pair_azimuth, "pair_azimuth", (3,))
     if az.shape != (3,) or not (short > 0 and long > 0):
         raise InvalidInputError(
-            f"hexagon_from_sides: need short, long > 0 and 3 azimuths, got {short}, {long}, {az.shape}")
+            f"hexagon_from_sides: need short, long > 0 and 3 azimuths, got {short}, {long}, {az.shape}"
+        )
     steps = np.mod(np.diff(np.r_[az, az[0] + 2 * np.pi]), 2 * np.pi)
     if np.any(np.abs(steps - 2 * np.pi / 3) > 1e-9):
-        raise InvalidInputError(f"hexagon_from_sides: pair azimuths must be 120 deg apart counter-clockwise, "
-                                f"got {np.degrees(az).tolist()} deg")
+        raise InvalidInputError(
+            f"hexagon_from_sides: pair azimuths must be 120 deg apart counter-clockwise, "
+            f"got {np.degrees(az).tolist()} deg"
+        )
     h = math.sqrt(3.0) / 6.0 * (2.0 * long + short)
     P = np.zeros((6, 3))
     for k, psi in enumerate(az):
@@ -267,8 +303,10 @@ def require_vertical_cranks(params: PlatformParams, where: str) -> None:
     """Raise :class:`InvalidInputError` naming ``where`` unless every crank turns in a vertical plane
     (``crank_perp`` = z): for code written for that reading only."""
     if not np.allclose(params.crank_perp, [0.0, 0.0, 1.0], atol=1e-12):
-        raise InvalidInputError(f"{where}: supports vertical crank planes only (crank_perp = z); platform "
-                                f"{params.name!r} has another crank plane")
+        raise InvalidInputError(
+            f"{where}: supports vertical crank planes only (crank_perp = z); platform "
+            f"{params.name!r} has another crank plane"
+        )
 
 
 @lru_cache(maxsize=4)
@@ -310,7 +348,8 @@ class Rss6Platform:
     def __init__(self, params: PlatformParams):
         if not isinstance(params, PlatformParams):
             raise InvalidInputError(
-                f"Rss6Platform: params must be PlatformParams, got {type(params).__name__}")
+                f"Rss6Platform: params must be PlatformParams, got {type(params).__name__}"
+            )
         self.params = params
         P = params
         # linear map from the features f = [c (3), R row-major (9), c_k R_kj (9), |c|^2, 1] (23) to
@@ -322,12 +361,12 @@ class Rss6Platform:
             t, a, u, w = P.T[i], P.A[i], P.crank_dir[i], P.crank_perp[i]
             for k in range(3):
                 M[i, k] = u[k]
-                M[i, 3 + 3 * k: 6 + 3 * k] = u[k] * t
+                M[i, 3 + 3 * k : 6 + 3 * k] = u[k] * t
                 M[6 + i, k] = w[k]
-                M[6 + i, 3 + 3 * k: 6 + 3 * k] = w[k] * t
+                M[6 + i, 3 + 3 * k : 6 + 3 * k] = w[k] * t
                 M[12 + i, k] = -2.0 * a[k]
-                M[12 + i, 3 + 3 * k: 6 + 3 * k] = -2.0 * a[k] * t
-                M[12 + i, 12 + 3 * k: 15 + 3 * k] = 2.0 * t
+                M[12 + i, 3 + 3 * k : 6 + 3 * k] = -2.0 * a[k] * t
+                M[12 + i, 12 + 3 * k : 15 + 3 * k] = 2.0 * t
             M[i, 22] = -u @ a
             M[6 + i, 22] = -w @ a
             M[12 + i, 21] = 1.0
@@ -359,13 +398,23 @@ class Rss6Platform:
         n_off = t.get("theta_offset_rad", [0.0] * 6)
         plane = t.get("crank_plane", "vertical")
         return cls.from_sides(
-            L=t["rod_length"] * mm, r=t["crank_radius"] * mm,
-            a=t["top_short"] * mm, b=t["base_long"] * mm, c=t["top_long"] * mm, d=t["base_short"] * mm,
+            L=t["rod_length"] * mm,
+            r=t["crank_radius"] * mm,
+            a=t["top_short"] * mm,
+            b=t["base_long"] * mm,
+            c=t["top_long"] * mm,
+            d=t["base_short"] * mm,
             base_pair_azimuth=np.radians(t["base_pair_azimuth_deg"]),
             top_pair_azimuth=np.radians(t["top_pair_azimuth_deg"]),
-            theta_offset=n_off, theta_limit=t["actuator_range_rad"], velocity=t["crank_velocity"],
-            acceleration=t["crank_acceleration"], jerk=t["crank_jerk"], name=t.get("name", "rss6_thesis"),
-            crank_plane=plane, crank_zero_rotation=math.radians(t.get("crank_zero_deg", 0.0)), where=str(path),
+            theta_offset=n_off,
+            theta_limit=t["actuator_range_rad"],
+            velocity=t["crank_velocity"],
+            acceleration=t["crank_acceleration"],
+            jerk=t["crank_jerk"],
+            name=t.get("name", "rss6_thesis"),
+            crank_plane=plane,
+            crank_zero_rotation=math.radians(t.get("crank_zero_deg", 0.0)),
+            where=str(path),
         )
 
     @classmethod
@@ -374,18 +423,32 @@ class Rss6Platform:
         ``rss6_horizontal``)."""
         path = Path(__file__).with_name("data") / f"{name}.toml"
         if not path.is_file():
-            raise InvalidInputError(f"no platform data file 'kinematics/data/{name}.toml'; known: "
-                                    f"{', '.join(PLATFORM_FILES)}")
+            raise InvalidInputError(
+                f"no platform data file 'kinematics/data/{name}.toml'; known: {', '.join(PLATFORM_FILES)}"
+            )
         return cls.thesis(path)
 
     @classmethod
     def from_sides(
-        cls, L: float, r: float, a: float, b: float, c: float, d: float, *,
+        cls,
+        L: float,
+        r: float,
+        a: float,
+        b: float,
+        c: float,
+        d: float,
+        *,
         base_pair_azimuth: ArrayLike = np.radians([270.0, 30.0, 150.0]),
         top_pair_azimuth: ArrayLike = np.radians([210.0, 330.0, 90.0]),
-        theta_offset: ArrayLike = np.zeros(6), theta_limit: float = 0.9948,
-        velocity: float = 1.5, acceleration: float = 6.0, jerk: float = 60.0, name: str = "rss6",
-        crank_plane: str = "vertical", crank_zero_rotation: float = 0.0, where: str = "from_sides",
+        theta_offset: ArrayLike = np.zeros(6),
+        theta_limit: float = 0.9948,
+        velocity: float = 1.5,
+        acceleration: float = 6.0,
+        jerk: float = 60.0,
+        name: str = "rss6",
+        crank_plane: str = "vertical",
+        crank_zero_rotation: float = 0.0,
+        where: str = "from_sides",
     ) -> Rss6Platform:
         """Platform from the side lengths [m]: rod L, crank r, top a (short) / c (long), base b (long) /
         d (short).
@@ -401,7 +464,9 @@ class Rss6Platform:
         theta = 0 at the home pose ``fk(0)``. The default crank limits are the data file's assumptions.
         """
         if crank_plane not in CRANK_PLANES:
-            raise InvalidInputError(f"{where}: crank_plane must be one of {list(CRANK_PLANES)}, got {crank_plane!r}")
+            raise InvalidInputError(
+                f"{where}: crank_plane must be one of {list(CRANK_PLANES)}, got {crank_plane!r}"
+            )
         for nm, v in (("L", L), ("r", r), ("a", a), ("b", b), ("c", c), ("d", d)):
             if not (math.isfinite(v) and v > 0):
                 raise InvalidInputError(f"from_sides: {nm} must be a finite length > 0 [m], got {v!r}")
@@ -419,33 +484,63 @@ class Rss6Platform:
                 x, y = U[i, 0], U[i, 1]
                 U[i, 0], U[i, 1] = cz * x - sgn * sz * y, sgn * sz * x + cz * y
         W = np.tile([0.0, 0.0, 1.0], (6, 1)) if crank_plane == "vertical" else np.cross([0.0, 0.0, 1.0], U)
-        return cls.from_geometry(A, T, U, np.full(6, r), np.full(6, L), crank_perp=W, theta_offset=theta_offset,
-                                 theta_limit=theta_limit, velocity=velocity, acceleration=acceleration,
-                                 jerk=jerk, name=name)
+        return cls.from_geometry(
+            A,
+            T,
+            U,
+            np.full(6, r),
+            np.full(6, L),
+            crank_perp=W,
+            theta_offset=theta_offset,
+            theta_limit=theta_limit,
+            velocity=velocity,
+            acceleration=acceleration,
+            jerk=jerk,
+            name=name,
+        )
 
     @classmethod
     def from_geometry(
-        cls, A: ArrayLike, T: ArrayLike, crank_dir: ArrayLike, r: ArrayLike, L: ArrayLike, *,
-        theta_offset: ArrayLike = np.zeros(6), branch: ArrayLike | None = None,
-        crank_perp: ArrayLike | None = None, **limits: Any,
+        cls,
+        A: ArrayLike,
+        T: ArrayLike,
+        crank_dir: ArrayLike,
+        r: ArrayLike,
+        L: ArrayLike,
+        *,
+        theta_offset: ArrayLike = np.zeros(6),
+        branch: ArrayLike | None = None,
+        crank_perp: ArrayLike | None = None,
+        **limits: Any,
     ) -> Rss6Platform:
         """Platform from per-leg arrays (see :class:`PlatformParams`); ``branch=None`` picks, per leg, the
         IK branch on which theta = 0 at the home pose fk(0) (the calibration helper's entry point);
         ``crank_perp=None`` = vertical crank planes."""
         s = np.ones(6) if branch is None else branch
-        p = PlatformParams(A=A, T=T, crank_dir=crank_dir, r=r, L=L, crank_perp=crank_perp,
-                           theta_offset=theta_offset, branch=s, **limits)
+        p = PlatformParams(
+            A=A,
+            T=T,
+            crank_dir=crank_dir,
+            r=r,
+            L=L,
+            crank_perp=crank_perp,
+            theta_offset=theta_offset,
+            branch=s,
+            **limits,
+        )
         plat = cls(p)
         if branch is not None:
             return plat
         home = plat.home_pose
         X, _ = plat._legs_one(home)
-        phi = plat.params.theta_offset                   # theta = 0
+        phi = plat.params.theta_offset  # theta = 0
         bdiag = X[6:12] * np.cos(phi) - X[:6] * np.sin(phi)  # z cos(phi) - x sin(phi) = -s sqrt(D)
         if np.any(np.abs(bdiag) < 1e-9):
             legs = (np.flatnonzero(np.abs(bdiag) < 1e-9) + 1).tolist()
-            raise InvalidInputError(f"from_geometry: leg(s) {legs} singular at theta = 0 (rod tangent to the "
-                                    "crank circle): branch undefined")
+            raise InvalidInputError(
+                f"from_geometry: leg(s) {legs} singular at theta = 0 (rod tangent to the "
+                "crank circle): branch undefined"
+            )
         s = np.where(bdiag > 0, -1.0, 1.0)
         out = cls(p.replace(branch=s))
         out.__dict__["home_pose"] = home
@@ -467,9 +562,33 @@ class Rss6Platform:
         r00, r01, r02 = ca * cb, ca * sb * sg - sa * cg, ca * sb * cg + sa * sg
         r10, r11, r12 = sa * cb, sa * sb * sg + ca * cg, sa * sb * cg - ca * sg
         r20, r21, r22 = -sb, cb * sg, cb * cg
-        return np.array([x, y, z, r00, r01, r02, r10, r11, r12, r20, r21, r22,
-                         x * r00, x * r01, x * r02, y * r10, y * r11, y * r12, z * r20, z * r21, z * r22,
-                         x * x + y * y + z * z, 1.0])
+        return np.array(
+            [
+                x,
+                y,
+                z,
+                r00,
+                r01,
+                r02,
+                r10,
+                r11,
+                r12,
+                r20,
+                r21,
+                r22,
+                x * r00,
+                x * r01,
+                x * r02,
+                y * r10,
+                y * r11,
+                y * r12,
+                z * r20,
+                z * r21,
+                z * r22,
+                x * x + y * y + z * z,
+                1.0,
+            ]
+        )
 
     @staticmethod
     def _features_many(flat: Array) -> Array:
@@ -512,13 +631,13 @@ class Rss6Platform:
         n = flat.shape[0]
         theta, D, sq = np.empty((n, 6)), np.empty((n, 6)), np.empty((n, 6))
         for a in range(0, n, _BLOCK):
-            X = self._M @ self._features_many(flat[a:a + _BLOCK])
+            X = self._M @ self._features_many(flat[a : a + _BLOCK])
             Y = X * X
             Db = Y[:6] + Y[6:12] - Y[12:]
             sqb = np.sqrt(np.maximum(Db, 0.0))
-            theta[a:a + _BLOCK] = self._phi_to_theta(X, sqb).T
-            D[a:a + _BLOCK] = Db.T
-            sq[a:a + _BLOCK] = sqb.T
+            theta[a : a + _BLOCK] = self._phi_to_theta(X, sqb).T
+            D[a : a + _BLOCK] = Db.T
+            sq[a : a + _BLOCK] = sqb.T
         return theta.reshape(pose.shape), D.reshape(pose.shape), sq.reshape(pose.shape)
 
     def _phi_to_theta(self, X: Array, sq: Array) -> Array:
@@ -527,11 +646,11 @@ class Rss6Platform:
             XZ, s, co, so = X[:12].reshape(2, 6), self._s, self._coff, self._soff
         else:
             XZ, s, co, so = X[:12].reshape(2, 6, -1), self._s_col, self._coff_col, self._soff_col
-        V = XZ * X[12:]            # [p x; p z]
-        U = XZ * (s * sq)          # [s x sqrt(D); s z sqrt(D)]
-        S = V[1] + U[0]            # ~ sin(phi)
-        C = V[0] - U[1]            # ~ cos(phi)
-        if self._has_offset:       # theta = phi - offset, wrapped into (-pi, pi]
+        V = XZ * X[12:]  # [p x; p z]
+        U = XZ * (s * sq)  # [s x sqrt(D); s z sqrt(D)]
+        S = V[1] + U[0]  # ~ sin(phi)
+        C = V[0] - U[1]  # ~ cos(phi)
+        if self._has_offset:  # theta = phi - offset, wrapped into (-pi, pi]
             S, C = S * co - C * so, C * co + S * so
         return np.arctan2(S, C)
 
@@ -542,7 +661,10 @@ class Rss6Platform:
             legs = tuple(int(i) + 1 for i in np.flatnonzero(bad))
             raise PlatformUnreachableError(
                 f"pose: leg(s) {list(legs)} out of reach (x^2 + z^2 - p^2 = "
-                f"{[float(f'{v:.3g}') for v in D[bad]]} m^2 < 0)", legs=legs, index=None)
+                f"{[float(f'{v:.3g}') for v in D[bad]]} m^2 < 0)",
+                legs=legs,
+                index=None,
+            )
         flat = bad.reshape(-1, 6)
         rows = np.flatnonzero(flat.any(axis=1))
         k = int(rows[0])
@@ -550,7 +672,10 @@ class Rss6Platform:
         midx = np.unravel_index(k, D.shape[:-1])
         raise PlatformUnreachableError(
             f"pose[{', '.join(str(int(i)) for i in midx)}] (flat index {k}): leg(s) {list(legs)} out of "
-            f"reach; {len(rows)} of {flat.shape[0]} poses unreachable", legs=legs, index=k)
+            f"reach; {len(rows)} of {flat.shape[0]} poses unreachable",
+            legs=legs,
+            index=k,
+        )
 
     def _ik_full(self, pose: Array) -> tuple[Array, Array]:
         """Pose-major theta and sqrt(D) of reachable poses (raises if a leg is out of reach)."""
@@ -569,7 +694,9 @@ class Rss6Platform:
         """Crank ends ``B (..., 6, 3)`` [m] in F_b for ``theta (..., 6)``."""
         P = self.params
         phi = theta + P.theta_offset
-        return P.A + (P.r * np.cos(phi))[..., None] * P.crank_dir + (P.r * np.sin(phi))[..., None] * P.crank_perp
+        return (
+            P.A + (P.r * np.cos(phi))[..., None] * P.crank_dir + (P.r * np.sin(phi))[..., None] * P.crank_perp
+        )
 
     def _rotation(self, pose: Array) -> Array:
         """``R (..., 3, 3)`` of poses ``(..., 6)`` (checks finiteness)."""
@@ -580,7 +707,7 @@ class Rss6Platform:
 
     def _top_points(self, pose: Array) -> tuple[Array, Array]:
         """``T_i^b (..., 6, 3)`` [m] in F_b and ``R t_i (..., 6, 3)`` of poses ``(..., 6)``."""
-        Rt = self._rotation(pose) @ self.params.T.T                      # (..., 3, 6)
+        Rt = self._rotation(pose) @ self.params.T.T  # (..., 3, 6)
         Rt = np.swapaxes(Rt, -1, -2)
         return Rt + pose[..., None, :3], Rt
 
@@ -650,8 +777,9 @@ class Rss6Platform:
         B = self._crank_points(theta)
         return np.linalg.norm(Tb - B, axis=-1) - self.params.L
 
-    def fk_detail(self, theta: ArrayLike, guess: ArrayLike | None = None, *, tol: float = 1e-12,
-                  max_iter: int = 30) -> FkResult:
+    def fk_detail(
+        self, theta: ArrayLike, guess: ArrayLike | None = None, *, tol: float = 1e-12, max_iter: int = 30
+    ) -> FkResult:
         """Numerical FK (§3.2.2) of ``theta (..., 6)`` [rad] from ``guess`` (``(6,)`` or ``(..., 6)``,
         default :attr:`home_pose`), without raising on non-convergence.
 
@@ -681,7 +809,7 @@ class Rss6Platform:
 
         def evaluate(c: Array, R: Array) -> tuple[Array, Array, Array]:
             Rt = np.einsum("...kj,ij->...ik", R, P.T)
-            e = Rt + c[..., None, :] - B                                  # T_i - B_i
+            e = Rt + c[..., None, :] - B  # T_i - B_i
             n2 = np.einsum("...ij,...ij->...i", e, e)
             f = 0.5 * (n2 - P.L**2) * invL
             res = np.max(np.abs(np.sqrt(n2) - P.L), axis=-1)
@@ -722,18 +850,18 @@ class Rss6Platform:
     def _fk_one(self, theta: Array, guess: Array, tol: float, max_iter: int) -> FkResult:
         """Single-pose FK (same method as the batched loop, without the batch bookkeeping)."""
         P = self.params
-        BT = self._crank_points(theta).T                                  # (3, 6)
+        BT = self._crank_points(theta).T  # (3, 6)
         TT, L = P.T.T, P.L
         invL = 1.0 / L
         L2 = L * L
 
         def evaluate(c: Array, R: Array) -> tuple[Array, Array, float]:
-            Rt = R @ TT                                                   # (3, 6) R t_i
-            e = Rt + (c[:, None] - BT)                                    # (3, 6) T_i - B_i
+            Rt = R @ TT  # (3, 6) R t_i
+            e = Rt + (c[:, None] - BT)  # (3, 6) T_i - B_i
             n2 = e[0] * e[0] + e[1] * e[1] + e[2] * e[2]
-            JT = np.empty((6, 6))                                         # rows: twist components
+            JT = np.empty((6, 6))  # rows: twist components
             JT[:3] = e
-            JT[3] = Rt[1] * e[2] - Rt[2] * e[1]                           # (R t_i) x (T_i - B_i)
+            JT[3] = Rt[1] * e[2] - Rt[2] * e[1]  # (R t_i) x (T_i - B_i)
             JT[4] = Rt[2] * e[0] - Rt[0] * e[2]
             JT[5] = Rt[0] * e[1] - Rt[1] * e[0]
             JT *= invL
@@ -765,8 +893,9 @@ class Rss6Platform:
         ok = res <= tol and (np.linalg.det(J) > 0.0) == det0
         return FkResult(pose, np.int64(it), np.float64(res), np.bool_(ok))
 
-    def fk(self, theta: ArrayLike, guess: ArrayLike | None = None, *, tol: float = 1e-12,
-           max_iter: int = 30) -> Array:
+    def fk(
+        self, theta: ArrayLike, guess: ArrayLike | None = None, *, tol: float = 1e-12, max_iter: int = 30
+    ) -> Array:
         """Pose ``(..., 6)`` of crank angles ``theta (..., 6)`` [rad] (see :meth:`fk_detail`).
 
         Raises :class:`ConvergenceError` (``.result`` = the :class:`FkResult` with the last iterate) if any
@@ -779,7 +908,9 @@ class Rss6Platform:
             rr = float(np.atleast_1d(res.residual)[k])
             raise ConvergenceError(
                 f"fk: no convergence for {len(bad)} element(s), first at flat index {k} "
-                f"(residual {rr:.3g} m after {int(np.atleast_1d(res.iterations)[k])} iterations)", res)
+                f"(residual {rr:.3g} m after {int(np.atleast_1d(res.iterations)[k])} iterations)",
+                res,
+            )
         return res.pose
 
     # ------------------------------------------------------------------ velocity
@@ -822,8 +953,11 @@ class Rss6Platform:
         Tb, _ = self._top_points(pose)
         B = self._crank_points(theta)
         batch = np.broadcast_shapes(pose.shape[:-1], theta.shape[:-1])
-        return JointPoints(np.broadcast_to(self.params.A, batch + (6, 3)), np.broadcast_to(B, batch + (6, 3)),
-                           np.broadcast_to(Tb, batch + (6, 3)))
+        return JointPoints(
+            np.broadcast_to(self.params.A, batch + (6, 3)),
+            np.broadcast_to(B, batch + (6, 3)),
+            np.broadcast_to(Tb, batch + (6, 3)),
+        )
 
 
 # ----------------------------------------------------------------------------------------------------------

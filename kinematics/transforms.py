@@ -22,11 +22,33 @@ Array = NDArray[np.float64]
 _SMALL = 16  # 1-D arrays up to this size are checked in pure Python (one joint vector or pose)
 
 __all__ = [
-    "as_array", "check_finite", "check_transform", "check_rotation",
-    "rot_x", "rot_y", "rot_z", "trans", "make_T", "inv_T",
-    "matrix_from_euler_zyx", "euler_zyx_from_matrix", "T_from_pose", "pose_from_T",
-    "skew", "so3_exp", "so3_exp_one", "so3_log", "T_from_twist", "pose_error", "interpolate_T", "euler_zyx_rate_matrix",
-    "CH3_TO_ZUP", "from_chapter3", "to_chapter3", "chapter3_offset_pose", "from_chapter3_offset",
+    "as_array",
+    "check_finite",
+    "check_transform",
+    "check_rotation",
+    "rot_x",
+    "rot_y",
+    "rot_z",
+    "trans",
+    "make_T",
+    "inv_T",
+    "matrix_from_euler_zyx",
+    "euler_zyx_from_matrix",
+    "T_from_pose",
+    "pose_from_T",
+    "skew",
+    "so3_exp",
+    "so3_exp_one",
+    "so3_log",
+    "T_from_twist",
+    "pose_error",
+    "interpolate_T",
+    "euler_zyx_rate_matrix",
+    "CH3_TO_ZUP",
+    "from_chapter3",
+    "to_chapter3",
+    "chapter3_offset_pose",
+    "from_chapter3_offset",
 ]
 
 
@@ -38,7 +60,7 @@ def as_array(x: ArrayLike, name: str, shape_tail: tuple[int, ...] | None = None)
         raise InvalidInputError(f"{name}: cannot be read as a float array ({exc})") from None
     if shape_tail is not None:
         k = len(shape_tail)
-        if a.ndim < k or a.shape[a.ndim - k:] != shape_tail:
+        if a.ndim < k or a.shape[a.ndim - k :] != shape_tail:
             want = "(..., " + ", ".join(map(str, shape_tail)) + ")"
             raise InvalidInputError(f"{name}: expected shape {want}, got {a.shape}")
     check_finite(a, name)
@@ -51,7 +73,9 @@ def check_finite(a: Array, name: str) -> None:
         return  # fast path (one joint vector or pose): a finite sum proves every entry finite
     if not np.isfinite(a).all():
         bad = np.argwhere(~np.isfinite(a))[0]
-        raise InvalidInputError(f"{name}: non-finite value {a[tuple(bad)]} at index {tuple(int(i) for i in bad)}")
+        raise InvalidInputError(
+            f"{name}: non-finite value {a[tuple(bad)]} at index {tuple(int(i) for i in bad)}"
+        )
 
 
 def _is_rotation(rows: list[list[float]], tol: float) -> bool:
@@ -59,9 +83,15 @@ def _is_rotation(rows: list[list[float]], tol: float) -> bool:
     (a, b, c), (d, e, f), (g, h, i) = rows[0][:3], rows[1][:3], rows[2][:3]
     det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
     # NaN fails every comparison, so a non-finite entry never passes
-    return (abs(a * a + d * d + g * g - 1.0) <= tol and abs(b * b + e * e + h * h - 1.0) <= tol
-            and abs(c * c + f * f + i * i - 1.0) <= tol and abs(a * b + d * e + g * h) <= tol
-            and abs(a * c + d * f + g * i) <= tol and abs(b * c + e * f + h * i) <= tol and abs(det - 1.0) <= tol)
+    return (
+        abs(a * a + d * d + g * g - 1.0) <= tol
+        and abs(b * b + e * e + h * h - 1.0) <= tol
+        and abs(c * c + f * f + i * i - 1.0) <= tol
+        and abs(a * b + d * e + g * h) <= tol
+        and abs(a * c + d * f + g * i) <= tol
+        and abs(b * c + e * f + h * i) <= tol
+        and abs(det - 1.0) <= tol
+    )
 
 
 def _rotation_residuals(R: Array) -> tuple[Array, Array]:
@@ -95,11 +125,19 @@ def check_rotation(R: Array, name: str, tol: float = 1e-6) -> None:
 
 def check_transform(T: ArrayLike, name: str = "T", tol: float = 1e-6) -> Array:
     """Validate a homogeneous transform ``(..., 4, 4)``: shape, finiteness, rotation, last row."""
-    if type(T) is np.ndarray and T.shape == (4, 4) and T.dtype == np.float64:  # fast path (one pose, online use)
+    if (
+        type(T) is np.ndarray and T.shape == (4, 4) and T.dtype == np.float64
+    ):  # fast path (one pose, online use)
         rows = T.tolist()
         r3 = rows[3]
-        if (math.isfinite(rows[0][3] + rows[1][3] + rows[2][3]) and abs(r3[0]) <= tol and abs(r3[1]) <= tol
-                and abs(r3[2]) <= tol and abs(r3[3] - 1.0) <= tol and _is_rotation(rows, tol)):
+        if (
+            math.isfinite(rows[0][3] + rows[1][3] + rows[2][3])
+            and abs(r3[0]) <= tol
+            and abs(r3[1]) <= tol
+            and abs(r3[2]) <= tol
+            and abs(r3[3] - 1.0) <= tol
+            and _is_rotation(rows, tol)
+        ):
             return T
     T = as_array(T, name, (4, 4))
     if np.any(np.abs(T[..., 3, :] - np.array([0.0, 0.0, 0.0, 1.0])) > tol):
@@ -333,7 +371,9 @@ def chapter3_offset_pose(translation: ArrayLike, axis: ArrayLike, angle: float) 
     a = from_chapter3(axis)
     n = float(np.linalg.norm(a))
     if not n > 0:
-        raise InvalidInputError(f"chapter3_offset_pose: axis must be non-zero, got {np.asarray(axis).tolist()}")
+        raise InvalidInputError(
+            f"chapter3_offset_pose: axis must be non-zero, got {np.asarray(axis).tolist()}"
+        )
     R = so3_exp(a / n * float(angle))
     return np.concatenate([t, euler_zyx_from_matrix(R)])
 

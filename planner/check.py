@@ -8,8 +8,9 @@ JSON view, written at save time; nothing downstream reads verdicts from dict key
 from __future__ import annotations
 
 import enum
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Iterable, Mapping
+from typing import Any
 
 __all__ = ["ViolationKind", "Violation", "PlanCheck", "MAX_LISTED"]
 
@@ -63,7 +64,9 @@ class Violation:
         """One line naming kind, joint, where and how far."""
         where = []
         if self.sample is not None:
-            where.append(f"sample {self.sample}" + (f" (t = {self.time:.3f} s)" if self.time is not None else ""))
+            where.append(
+                f"sample {self.sample}" + (f" (t = {self.time:.3f} s)" if self.time is not None else "")
+            )
         if self.waypoint is not None:
             where.append(f"waypoint {self.waypoint}")
         s = f"{self.kind.value}"
@@ -80,14 +83,29 @@ class Violation:
         return s
 
     def to_json(self) -> dict[str, Any]:
-        return {"kind": self.kind.value, "joint": self.joint, "sample": self.sample, "time": self.time, "value": self.value,
-                "ratio": self.ratio, "waypoint": self.waypoint, "detail": self.detail}
+        return {
+            "kind": self.kind.value,
+            "joint": self.joint,
+            "sample": self.sample,
+            "time": self.time,
+            "value": self.value,
+            "ratio": self.ratio,
+            "waypoint": self.waypoint,
+            "detail": self.detail,
+        }
 
     @classmethod
-    def from_json(cls, d: Mapping[str, Any]) -> "Violation":
-        return cls(kind=ViolationKind(d["kind"]), joint=d.get("joint"), sample=d.get("sample"),
-                   time=d.get("time"), value=d.get("value"), ratio=d.get("ratio"), waypoint=d.get("waypoint"),
-                   detail=d.get("detail", ""))
+    def from_json(cls, d: Mapping[str, Any]) -> Violation:
+        return cls(
+            kind=ViolationKind(d["kind"]),
+            joint=d.get("joint"),
+            sample=d.get("sample"),
+            time=d.get("time"),
+            value=d.get("value"),
+            ratio=d.get("ratio"),
+            waypoint=d.get("waypoint"),
+            detail=d.get("detail", ""),
+        )
 
 
 @dataclass(frozen=True)
@@ -123,27 +141,42 @@ class PlanCheck:
         return f"{self.n_violations} violation{'s' if self.n_violations > 1 else ''}; first: {self.first.describe()}"
 
     @classmethod
-    def of(cls, violations: Iterable[Violation], least: Mapping[str, float] | None = None) -> "PlanCheck":
+    def of(cls, violations: Iterable[Violation], least: Mapping[str, float] | None = None) -> PlanCheck:
         """A check from all violations found (kept in order, the first :data:`MAX_LISTED` listed)."""
         v = list(violations)
-        v.sort(key=lambda x: (x.sample if x.sample is not None else -1,
-                              x.waypoint if x.waypoint is not None else -1))
+        v.sort(
+            key=lambda x: (
+                x.sample if x.sample is not None else -1,
+                x.waypoint if x.waypoint is not None else -1,
+            )
+        )
         return cls(tuple(v[:MAX_LISTED]), len(v), dict(least or {}))
 
-    def merged(self, other: "PlanCheck") -> "PlanCheck":
+    def merged(self, other: PlanCheck) -> PlanCheck:
         """This check and ``other`` (e.g. the clearance check) as one."""
-        v = sorted(self.violations + other.violations,
-                   key=lambda x: (x.sample if x.sample is not None else -1,
-                                  x.waypoint if x.waypoint is not None else -1))
-        return PlanCheck(tuple(v[:MAX_LISTED]), self.n_violations + other.n_violations,
-                         {**self.least, **other.least})
+        v = sorted(
+            self.violations + other.violations,
+            key=lambda x: (
+                x.sample if x.sample is not None else -1,
+                x.waypoint if x.waypoint is not None else -1,
+            ),
+        )
+        return PlanCheck(
+            tuple(v[:MAX_LISTED]), self.n_violations + other.n_violations, {**self.least, **other.least}
+        )
 
     def to_json(self) -> dict[str, Any]:
-        return {"feasible": self.feasible, "n_violations": self.n_violations,
-                "violations": [v.to_json() for v in self.violations],
-                "least": {k: float(x) for k, x in self.least.items()}}
+        return {
+            "feasible": self.feasible,
+            "n_violations": self.n_violations,
+            "violations": [v.to_json() for v in self.violations],
+            "least": {k: float(x) for k, x in self.least.items()},
+        }
 
     @classmethod
-    def from_json(cls, d: Mapping[str, Any]) -> "PlanCheck":
-        return cls(tuple(Violation.from_json(v) for v in d.get("violations", [])), int(d.get("n_violations", 0)),
-                   dict(d.get("least", {})))
+    def from_json(cls, d: Mapping[str, Any]) -> PlanCheck:
+        return cls(
+            tuple(Violation.from_json(v) for v in d.get("violations", [])),
+            int(d.get("n_violations", 0)),
+            dict(d.get("least", {})),
+        )

@@ -190,9 +190,14 @@ def coverage(mandrel: Any, courses: Sequence[Course] | Any, width: float | None 
         order = np.argsort(cr)
         cum = np.cumsum(ar[order])
         med = int(cr[order][np.searchsorted(cum, 0.5 * cum[-1])]) if len(cr) else 0
-        per[r] = RegionCoverage(r, tr, a,
-                                float(ar[cr < tr].sum() / a * 100) if a > 0 and tr > 0 else 0.0,
-                                float(ar[cr > tr].sum() / a * 100) if a > 0 and tr > 0 else 0.0,
-                                float((cr * ar).sum() / a) if a > 0 else 0.0, med)
+        per[r] = RegionCoverage(
+            r,
+            tr,
+            a,
+            float(ar[cr < tr].sum() / a * 100) if a > 0 and tr > 0 else 0.0,
+            float(ar[cr > tr].sum() / a * 100) if a > 0 and tr > 0 else 0.0,
+            float((cr * ar).sum() / a) if a > 0 else 0.0,
+            med,
+        )
     stats = tuple(course_stats(c, steering_limit) for c in courses)
     return Coverage(counts, area, face_regions, tgt, gap, over, per, stats, float(steering_limit), mesh)

@@ -98,17 +98,31 @@ class Plan:
         base.parent.mkdir(parents=True, exist_ok=True)
         npz = base.with_suffix(".npz")
         tmp = base.with_name(base.name + ".tmp.npz")
-        np.savez_compressed(tmp, t=self.t, s=self.s, q=self.q, pose=self.pose, phi=self.phi, theta=self.theta,
-                            T_mandrel_roller=self.T_mandrel_roller)
+        np.savez_compressed(
+            tmp,
+            t=self.t,
+            s=self.s,
+            q=self.q,
+            pose=self.pose,
+            phi=self.phi,
+            theta=self.theta,
+            T_mandrel_roller=self.T_mandrel_roller,
+        )
         tmp.replace(npz)
-        meta = {"format_version": PLAN_FORMAT_VERSION, "n": self.n, "dt": self.dt, "duration_s": self.duration,
-                **self.meta, "feasible": self.feasible,
-                "check": None if self.check is None else self.check.to_json()}
+        meta = {
+            "format_version": PLAN_FORMAT_VERSION,
+            "n": self.n,
+            "dt": self.dt,
+            "duration_s": self.duration,
+            **self.meta,
+            "feasible": self.feasible,
+            "check": None if self.check is None else self.check.to_json(),
+        }
         base.with_suffix(".json").write_text(json.dumps(meta, indent=2, default=_json_default))
         return npz
 
     @classmethod
-    def load(cls, path: str | Path) -> "Plan":
+    def load(cls, path: str | Path) -> Plan:
         """Read a plan written by :meth:`save` (either file name, or the common stem)."""
         path = Path(path)
         base = path.with_suffix("") if path.suffix in (".npz", ".json") else path
@@ -119,7 +133,9 @@ class Plan:
         meta = json.loads(js.read_text())
         version = meta.get("format_version")
         if version != PLAN_FORMAT_VERSION:
-            raise InvalidInputError(f"{js}: plan format_version {version!r}, this coafp reads {PLAN_FORMAT_VERSION}")
+            raise InvalidInputError(
+                f"{js}: plan format_version {version!r}, this coafp reads {PLAN_FORMAT_VERSION}"
+            )
         with np.load(npz) as z:
             arrays = {k: z[k] for k in ("t", "s", "q", "pose", "phi", "theta", "T_mandrel_roller")}
         for k in ("format_version", "n", "dt", "duration_s", "feasible"):

@@ -28,7 +28,14 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from ..plan import Plan
 
-__all__ = ["export_plan", "FORMATS", "RUNNABLE", "InfeasibleExportError", "program_refusal", "infeasible_reason"]
+__all__ = [
+    "export_plan",
+    "FORMATS",
+    "RUNNABLE",
+    "InfeasibleExportError",
+    "program_refusal",
+    "infeasible_reason",
+]
 
 FORMATS = ("csv", "json", "fanuc-ls", "urdf")
 #: formats a cell runs as they are (command streams, robot programs)
@@ -41,7 +48,7 @@ class InfeasibleExportError(InvalidInputError):
     """A runnable export of an infeasible (or never checked) plan was asked for without ``allow_infeasible``."""
 
 
-def program_refusal(fmt: str, cell: "Cell") -> str:
+def program_refusal(fmt: str, cell: Cell) -> str:
     """``""`` when ``cell``'s robot runs programs of format ``fmt`` (or ``fmt`` is no robot program), else
     the refusal: which robot, what the format is for, and the formats available."""
     robots = PROGRAM_ROBOTS.get(fmt)
@@ -49,12 +56,14 @@ def program_refusal(fmt: str, cell: "Cell") -> str:
     if robots is None or name in robots:
         return ""
     avail = [f for f in FORMATS if f not in PROGRAM_ROBOTS or name in PROGRAM_ROBOTS[f]]
-    return (f"{fmt}: a Fanuc TP program is not written for the {name} (it runs no Fanuc programs, and coafp has "
-            f"no writer for its own language, Denso PAC); available for this cell: {', '.join(avail)} (the CSV "
-            f"holds its controller joints every 8 ms)")
+    return (
+        f"{fmt}: a Fanuc TP program is not written for the {name} (it runs no Fanuc programs, and coafp has "
+        f"no writer for its own language, Denso PAC); available for this cell: {', '.join(avail)} (the CSV "
+        f"holds its controller joints every 8 ms)"
+    )
 
 
-def infeasible_reason(plan: "Plan") -> str:
+def infeasible_reason(plan: Plan) -> str:
     """``""`` for a feasible plan, else one line saying why it is not (its check's summary)."""
     if plan.feasible:
         return ""
@@ -63,9 +72,16 @@ def infeasible_reason(plan: "Plan") -> str:
     return plan.check.summary()
 
 
-def export_plan(plan: "Plan", cell: "Cell", out_dir: str | Path, formats: tuple[str, ...] | list[str] = FORMATS,
-                stem: str = "plan", mandrel_mesh: str | Path | None = None, T_mandrel_mesh=None,
-                allow_infeasible: bool = False) -> dict[str, list[Path]]:
+def export_plan(
+    plan: Plan,
+    cell: Cell,
+    out_dir: str | Path,
+    formats: tuple[str, ...] | list[str] = FORMATS,
+    stem: str = "plan",
+    mandrel_mesh: str | Path | None = None,
+    T_mandrel_mesh=None,
+    allow_infeasible: bool = False,
+) -> dict[str, list[Path]]:
     """Write ``formats`` of ``plan`` into ``out_dir`` as ``<stem>_<device>.csv``, ``<stem>.plan.json``,
     ``<stem>.ls``, ``cell.urdf`` (with ``mandrel_mesh`` at ``T_mandrel_mesh`` as the mandrel's visual);
     returns the written paths per format.
@@ -85,8 +101,10 @@ def export_plan(plan: "Plan", cell: "Cell", out_dir: str | Path, formats: tuple[
     runnable = [f for f in formats if f in RUNNABLE]
     if why and runnable and not allow_infeasible:
         name = plan.meta.get("course", stem)
-        raise InfeasibleExportError(f"{name}: not writing {', '.join(runnable)} of an infeasible plan ({why}); "
-                                    f"allow_infeasible (--export-infeasible) writes them with a header saying so")
+        raise InfeasibleExportError(
+            f"{name}: not writing {', '.join(runnable)} of an infeasible plan ({why}); "
+            f"allow_infeasible (--export-infeasible) writes them with a header saying so"
+        )
     out_dir = Path(out_dir)
     written: dict[str, list[Path]] = {}
     if "csv" in formats:
@@ -106,6 +124,7 @@ def export_plan(plan: "Plan", cell: "Cell", out_dir: str | Path, formats: tuple[
     if "urdf" in formats:
         from .urdf import write_urdf
 
-        written["urdf"] = [write_urdf(cell, out_dir / "cell.urdf", mandrel_mesh=mandrel_mesh,
-                                      T_mandrel_mesh=T_mandrel_mesh)]
+        written["urdf"] = [
+            write_urdf(cell, out_dir / "cell.urdf", mandrel_mesh=mandrel_mesh, T_mandrel_mesh=T_mandrel_mesh)
+        ]
     return written

@@ -35,8 +35,9 @@ class DeviceTable(NamedTuple):
     values: np.ndarray
 
 
-def resample(plan: Plan, dt: float = CONTROL_PERIOD) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                                              np.ndarray]:
+def resample(
+    plan: Plan, dt: float = CONTROL_PERIOD
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """``t, q, pose, phi, theta`` linearly interpolated on the uniform grid ``t0, t0 + dt, ...``.
 
     The grid stays uniform to its last sample: when the plan's duration is not a whole number of ``dt``,
@@ -53,32 +54,39 @@ def resample(plan: Plan, dt: float = CONTROL_PERIOD) -> tuple[np.ndarray, np.nda
 
     def interp(a: np.ndarray) -> np.ndarray:
         a2 = a.reshape(plan.n, -1)
-        return np.column_stack([np.interp(t, plan.t, a2[:, k]) for k in range(a2.shape[1])]).reshape((len(t),) + a.shape[1:])
+        return np.column_stack([np.interp(t, plan.t, a2[:, k]) for k in range(a2.shape[1])]).reshape(
+            (len(t),) + a.shape[1:]
+        )
 
     return t, interp(plan.q), interp(plan.pose), interp(plan.phi), interp(plan.theta)
 
 
-def device_tables(plan: Plan, cell: "Cell", dt: float = CONTROL_PERIOD) -> list[DeviceTable]:
+def device_tables(plan: Plan, cell: Cell, dt: float = CONTROL_PERIOD) -> list[DeviceTable]:
     """The three device tables of a plan on the ``dt`` grid (robot, platform, spindle)."""
     t, q, pose, phi, theta = resample(plan, dt)
     J = np.rad2deg(cell.robot.controller_from_dh(q))
     robot = DeviceTable("robot", ("t_s",) + tuple(f"J{i}_deg" for i in range(1, 7)), np.column_stack([t, J]))
     plat_cols = ("t_s", "x_mm", "y_mm", "z_mm", "alpha_deg", "beta_deg", "gamma_deg") + tuple(
-        f"theta{i}_deg" for i in range(1, 7))
-    platform = DeviceTable("platform", plat_cols, np.column_stack(
-        [t, pose[:, :3] * 1e3, np.rad2deg(pose[:, 3:]), np.rad2deg(theta)]))
+        f"theta{i}_deg" for i in range(1, 7)
+    )
+    platform = DeviceTable(
+        "platform",
+        plat_cols,
+        np.column_stack([t, pose[:, :3] * 1e3, np.rad2deg(pose[:, 3:]), np.rad2deg(theta)]),
+    )
     spindle = DeviceTable("spindle", ("t_s", "phi_deg"), np.column_stack([t, np.rad2deg(phi)]))
     return [robot, platform, spindle]
 
 
-def write_csv(plan: Plan, cell: "Cell", out_dir: str | Path, prefix: str = "", dt: float = CONTROL_PERIOD,
-              note: str = "") -> dict[str, Path]:
+def write_csv(
+    plan: Plan, cell: Cell, out_dir: str | Path, prefix: str = "", dt: float = CONTROL_PERIOD, note: str = ""
+) -> dict[str, Path]:
     """Write ``<prefix>robot.csv``, ``<prefix>platform.csv``, ``<prefix>spindle.csv`` (atomically); returns the paths.
 
     ``note`` (why the plan is infeasible) is written as ``# INFEASIBLE PLAN: ...`` lines before the header."""
     out_dir = Path(out_dir)
     out: dict[str, Path] = {}
-    head = ([f"# INFEASIBLE PLAN - do not run: {note}".replace("\n", " ")] if note else [])
+    head = [f"# INFEASIBLE PLAN - do not run: {note}".replace("\n", " ")] if note else []
     for tab in device_tables(plan, cell, dt):
         lines = head + [",".join(tab.columns)]
         lines += [",".join(f"{v:.6f}" for v in row) for row in tab.values]
@@ -95,5 +103,7 @@ def read_csv(path: str | Path) -> DeviceTable:
         rows = list(_csv.reader(line for line in f if not line.startswith("#")))
     if not rows:
         raise InvalidInputError(f"{path}: empty CSV")
-    values = np.array([[float(x) for x in r] for r in rows[1:]]) if len(rows) > 1 else np.zeros((0, len(rows[0])))
+    values = (
+        np.array([[float(x) for x in r] for r in rows[1:]]) if len(rows) > 1 else np.zeros((0, len(rows[0])))
+    )
     return DeviceTable(path.stem.split("_")[-1] if "_" in path.stem else path.stem, tuple(rows[0]), values)

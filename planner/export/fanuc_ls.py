@@ -14,11 +14,10 @@ program: the platform and the spindle have their own controllers (see the CSV ex
 
 from __future__ import annotations
 
-
 import dataclasses
 import re
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -79,8 +78,15 @@ def _decimate(t: np.ndarray, period: float) -> np.ndarray:
     return idx
 
 
-def ls_program(plan: Plan, cell: "Cell", name: str = "COAFP", point_period: float = 0.1, uframe: int = 0,
-               utool: int = 1, comment: str = "coafp plan") -> LsProgram:
+def ls_program(
+    plan: Plan,
+    cell: Cell,
+    name: str = "COAFP",
+    point_period: float = 0.1,
+    uframe: int = 0,
+    utool: int = 1,
+    comment: str = "coafp plan",
+) -> LsProgram:
     """Build the TP program of ``plan``'s robot motion (see the module doc for the format)."""
     if not point_period > 0:
         raise InvalidInputError(f"point_period must be > 0 [s], got {point_period!r}")
@@ -99,7 +105,7 @@ def ls_program(plan: Plan, cell: "Cell", name: str = "COAFP", point_period: floa
         dur[1:] = np.maximum(np.diff(cum), 1)
         speed[1:] = 100.0 * np.max(np.abs(np.diff(J, axis=0)) / (1e-3 * dur[1:, None] * vmax), axis=1)
         clipped = int(np.sum(speed[1:] > 100.0 + 1e-9))
-    now = datetime.now(timezone.utc).strftime("%y-%m-%d  TIME %H:%M:%S")
+    now = datetime.now(UTC).strftime("%y-%m-%d  TIME %H:%M:%S")
     n = len(idx)
     mn = []
     for i in range(n):
@@ -112,7 +118,8 @@ def ls_program(plan: Plan, cell: "Cell", name: str = "COAFP", point_period: floa
         pos.append(
             f"P[{i + 1}]{{\n   GP1:\n\tUF : {uframe}, UT : {utool},\t\n"
             f"\tJ1= {j[0]:10.3f} deg,\tJ2= {j[1]:10.3f} deg,\tJ3= {j[2]:10.3f} deg,\n"
-            f"\tJ4= {j[3]:10.3f} deg,\tJ5= {j[4]:10.3f} deg,\tJ6= {j[5]:10.3f} deg\n}};")
+            f"\tJ4= {j[3]:10.3f} deg,\tJ5= {j[4]:10.3f} deg,\tJ6= {j[5]:10.3f} deg\n}};"
+        )
     safe_comment = re.sub(r"[^A-Za-z0-9 _.\-]", "_", comment)[:16]
     head = [
         f"/PROG  {prog}",
@@ -149,33 +156,48 @@ def with_remarks(prog: LsProgram, remarks: list[str]) -> LsProgram:
     lines = prog.text.split("\n")
     mn = lines.index("/MN")
     pos = lines.index("/POS")
-    rem = [f"{i + 1:4d}:  ! {re.sub(r'[^A-Za-z0-9 _.,:=()<>%+-]', '_', r)[:32]} ;" for i, r in enumerate(remarks)]
+    rem = [
+        f"{i + 1:4d}:  ! {re.sub(r'[^A-Za-z0-9 _.,:=()<>%+-]', '_', r)[:32]} ;" for i, r in enumerate(remarks)
+    ]
     k = len(rem)
-    body = [re.sub(r"^(\s*)(\d+):", lambda m: f"{int(m.group(2)) + k:4d}:", ln) for ln in lines[mn + 1:pos]]
-    head = [re.sub(r"^LINE_COUNT\t= \d+;$", f"LINE_COUNT\t= {len(body) + k};", ln) for ln in lines[:mn + 1]]
+    body = [re.sub(r"^(\s*)(\d+):", lambda m: f"{int(m.group(2)) + k:4d}:", ln) for ln in lines[mn + 1 : pos]]
+    head = [re.sub(r"^LINE_COUNT\t= \d+;$", f"LINE_COUNT\t= {len(body) + k};", ln) for ln in lines[: mn + 1]]
     return dataclasses.replace(prog, text="\n".join(head + rem + body + lines[pos:]))
 
 
 def infeasible_remarks(reason: str) -> list[str]:
     """The remark lines of a program written for an infeasible plan: a warning and ``reason`` in pieces."""
     words = ("INFEASIBLE PLAN - DO NOT RUN", "written on request (--export-infeasible)")
-    parts = [reason[i:i + 32] for i in range(0, min(len(reason), 32 * 6), 32)]
+    parts = [reason[i : i + 32] for i in range(0, min(len(reason), 32 * 6), 32)]
     return list(words) + parts
 
 
-def write_ls(plan: Plan, cell: "Cell", path: str | Path, name: str | None = None, point_period: float = 0.1,
-             uframe: int = 0, utool: int = 1, infeasible: str = "") -> LsProgram:
+def write_ls(
+    plan: Plan,
+    cell: Cell,
+    path: str | Path,
+    name: str | None = None,
+    point_period: float = 0.1,
+    uframe: int = 0,
+    utool: int = 1,
+    infeasible: str = "",
+) -> LsProgram:
     """Write the TP program to ``path`` (atomically); the program name defaults to the file's stem.
 
     ``infeasible`` (why the plan is infeasible) puts remark lines saying so at the top of the program
     (:func:`infeasible_remarks`); callers write such a program only when asked to
     (:func:`planner.export.export_plan`)."""
     path = Path(path)
-    prog = ls_program(plan, cell, name or path.stem, point_period, uframe, utool,
-                      comment=str(plan.meta.get("course", "coafp plan")))
+    prog = ls_program(
+        plan,
+        cell,
+        name or path.stem,
+        point_period,
+        uframe,
+        utool,
+        comment=str(plan.meta.get("course", "coafp plan")),
+    )
     if infeasible:
         prog = with_remarks(prog, infeasible_remarks(infeasible))
     atomic_write_text(path, prog.text)
     return prog
-
-

@@ -26,16 +26,31 @@ __all__ = ["plan_to_dict", "plan_from_dict", "write_json", "read_json", "JSON_FO
 JSON_FORMAT = "coafp-plan"
 JSON_VERSION = 1
 _ARRAYS = ("t", "s", "q", "pose", "phi", "theta", "T_mandrel_roller")
-UNITS = {"t": "s", "s": "m", "q": "rad (serial DH joint variables)", "pose": "m, m, m, rad, rad, rad (x, y, z, alpha, "
-         "beta, gamma of the platform top in the platform base, R = Rz Ry Rx)", "phi": "rad (spindle)",
-         "theta": "rad (platform cranks)", "T_mandrel_roller": "m (4x4 homogeneous, roller seen from the mandrel)"}
+UNITS = {
+    "t": "s",
+    "s": "m",
+    "q": "rad (serial DH joint variables)",
+    "pose": "m, m, m, rad, rad, rad (x, y, z, alpha, "
+    "beta, gamma of the platform top in the platform base, R = Rz Ry Rx)",
+    "phi": "rad (spindle)",
+    "theta": "rad (platform cranks)",
+    "T_mandrel_roller": "m (4x4 homogeneous, roller seen from the mandrel)",
+}
 
 
 def plan_to_dict(plan: Plan) -> dict[str, Any]:
     """The JSON document of a plan (nested lists of floats)."""
-    d: dict[str, Any] = {"format": JSON_FORMAT, "version": JSON_VERSION, "units": UNITS, "n": plan.n,
-                         "dt": plan.dt, "duration_s": plan.duration, "meta": plan.meta,
-                         "feasible": plan.feasible, "check": None if plan.check is None else plan.check.to_json()}
+    d: dict[str, Any] = {
+        "format": JSON_FORMAT,
+        "version": JSON_VERSION,
+        "units": UNITS,
+        "n": plan.n,
+        "dt": plan.dt,
+        "duration_s": plan.duration,
+        "meta": plan.meta,
+        "feasible": plan.feasible,
+        "check": None if plan.check is None else plan.check.to_json(),
+    }
     for k in _ARRAYS:
         d[k] = np.asarray(getattr(plan, k)).tolist()
     return d
@@ -44,15 +59,20 @@ def plan_to_dict(plan: Plan) -> dict[str, Any]:
 def plan_from_dict(d: dict[str, Any], where: str = "plan JSON") -> Plan:
     """Rebuild a :class:`Plan` from :func:`plan_to_dict`'s document (validated)."""
     if d.get("format") != JSON_FORMAT:
-        raise InvalidInputError(f"{where}: not a coafp plan (format {d.get('format')!r}, expected {JSON_FORMAT!r})")
+        raise InvalidInputError(
+            f"{where}: not a coafp plan (format {d.get('format')!r}, expected {JSON_FORMAT!r})"
+        )
     if d.get("version") != JSON_VERSION:
         raise InvalidInputError(f"{where}: version {d.get('version')!r}, this coafp reads {JSON_VERSION}")
     missing = [k for k in _ARRAYS if k not in d]
     if missing:
         raise InvalidInputError(f"{where}: missing arrays {missing}")
     chk = d.get("check")
-    return Plan(meta=dict(d.get("meta") or {}), check=None if chk is None else PlanCheck.from_json(chk),
-                **{k: np.asarray(d[k], dtype=float) for k in _ARRAYS})
+    return Plan(
+        meta=dict(d.get("meta") or {}),
+        check=None if chk is None else PlanCheck.from_json(chk),
+        **{k: np.asarray(d[k], dtype=float) for k in _ARRAYS},
+    )
 
 
 def write_json(plan: Plan, path: str | Path) -> Path:

@@ -7,7 +7,8 @@ course) and returns a :class:`matplotlib.figure.Figure`. Units on the axes: mm, 
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Sequence
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.figure import Figure
@@ -21,10 +22,19 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["fig_courses", "fig_joints", "fig_margins", "fig_platform", "fig_coverage", "timeline"]
 
 _LIMIT = dict(color="tab:red", alpha=0.15, lw=0)
-_COLORS = ["tab:blue", "tab:orange", "tab:green", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan"]
+_COLORS = [
+    "tab:blue",
+    "tab:orange",
+    "tab:green",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:olive",
+    "tab:cyan",
+]
 
 
-def timeline(plans: Sequence["Plan"]) -> list[np.ndarray]:
+def timeline(plans: Sequence[Plan]) -> list[np.ndarray]:
     """Each plan's time axis [s] shifted so the plans follow one another."""
     out, t0 = [], 0.0
     for p in plans:
@@ -38,7 +48,7 @@ def _boundaries(ax, ts: list[np.ndarray]) -> None:
         ax.axvline(t[0], color="0.6", lw=0.6, ls=":")
 
 
-def fig_courses(plans: Sequence["Plan"], surface: np.ndarray | None = None, title: str = "") -> Figure:
+def fig_courses(plans: Sequence[Plan], surface: np.ndarray | None = None, title: str = "") -> Figure:
     """The roller paths (press points) on the mandrel, mandrel frame [mm]; ``surface (K, 3)`` [m] points drawn grey."""
     fig = Figure(figsize=(7.0, 6.0), layout="constrained")
     ax = fig.add_subplot(projection="3d")
@@ -55,8 +65,14 @@ def fig_courses(plans: Sequence["Plan"], surface: np.ndarray | None = None, titl
         ax.quiver(*x[0], *d, color=c, lw=1)
     allp = np.vstack(pts + ([np.asarray(surface) * 1e3] if surface is not None and len(surface) else []))
     mid, half = allp.mean(axis=0), max(np.ptp(allp, axis=0).max() / 2, 1.0)
-    ax.set(xlim=(mid[0] - half, mid[0] + half), ylim=(mid[1] - half, mid[1] + half),
-           zlim=(mid[2] - half, mid[2] + half), xlabel="x [mm]", ylabel="y [mm]", zlabel="z [mm]")
+    ax.set(
+        xlim=(mid[0] - half, mid[0] + half),
+        ylim=(mid[1] - half, mid[1] + half),
+        zlim=(mid[2] - half, mid[2] + half),
+        xlabel="x [mm]",
+        ylabel="y [mm]",
+        zlabel="z [mm]",
+    )
     ax.set_box_aspect((1, 1, 1))
     if len(plans) <= 12:
         ax.legend(loc="upper left", fontsize=7)
@@ -64,7 +80,7 @@ def fig_courses(plans: Sequence["Plan"], surface: np.ndarray | None = None, titl
     return fig
 
 
-def fig_joints(plans: Sequence["Plan"], cell: "Cell", title: str = "") -> Figure:
+def fig_joints(plans: Sequence[Plan], cell: Cell, title: str = "") -> Figure:
     """Robot joints (controller convention, deg) with their limits shaded, the platform cranks with the
     ±0.9948 rad actuator range shaded, and the spindle angle, against time [s]."""
     fig = Figure(figsize=(12.0, 6.5), layout="constrained")
@@ -93,7 +109,13 @@ def fig_joints(plans: Sequence["Plan"], cell: "Cell", title: str = "") -> Figure
     lim = np.rad2deg(cell.platform.params.theta_limit)
     for t, p in zip(ts, plans):
         for k in range(6):
-            ax.plot(t, np.rad2deg(p.theta[:, k]), color=_COLORS[k], lw=1, label=f"crank {k + 1}" if t is ts[0] else None)
+            ax.plot(
+                t,
+                np.rad2deg(p.theta[:, k]),
+                color=_COLORS[k],
+                lw=1,
+                label=f"crank {k + 1}" if t is ts[0] else None,
+            )
     th = np.concatenate([np.rad2deg(p.theta).ravel() for p in plans])
     top = max(lim * 1.15, np.abs(th).max() * 1.1)
     ax.axhspan(lim, top, **_LIMIT)
@@ -113,7 +135,7 @@ def fig_joints(plans: Sequence["Plan"], cell: "Cell", title: str = "") -> Figure
     return fig
 
 
-def fig_margins(plans: Sequence["Plan"], margins: Sequence["PlanMargins"], title: str = "") -> Figure:
+def fig_margins(plans: Sequence[Plan], margins: Sequence[PlanMargins], title: str = "") -> Figure:
     """Safety margins along the lay-up (course after course, against cumulative arclength [mm])."""
     fig = Figure(figsize=(10.0, 6.0), layout="constrained")
     axes = fig.subplots(2, 2, sharex=True)
@@ -121,8 +143,12 @@ def fig_margins(plans: Sequence["Plan"], margins: Sequence["PlanMargins"], title
     for p in plans:
         ss.append((p.s - p.s[0]) * 1e3 + s0)
         s0 = ss[-1][-1]
-    panels = [("joint_limit_deg", "closest joint limit [deg]"), ("wrist_deg", "|J5| − wrist stop 3.5° [deg]"),
-              ("crank_deg", "crank range left [deg]"), ("speed_pct", "robot joint speed [% of max]")]
+    panels = [
+        ("joint_limit_deg", "closest joint limit [deg]"),
+        ("wrist_deg", "|J5| − wrist stop 3.5° [deg]"),
+        ("crank_deg", "crank range left [deg]"),
+        ("speed_pct", "robot joint speed [% of max]"),
+    ]
     for ax, (key, label) in zip(axes.flat, panels):
         for s, m in zip(ss, margins):
             v = getattr(m, key)
@@ -143,7 +169,7 @@ def fig_margins(plans: Sequence["Plan"], margins: Sequence["PlanMargins"], title
     return fig
 
 
-def fig_platform(plans: Sequence["Plan"], cell: "Cell", title: str = "") -> Figure:
+def fig_platform(plans: Sequence[Plan], cell: Cell, title: str = "") -> Figure:
     """The platform's offset from its home pose: x, y, z [mm] and α, β, γ [deg] against time [s]."""
     fig = Figure(figsize=(10.0, 4.5), layout="constrained")
     a1, a2 = fig.subplots(1, 2, sharex=True)
@@ -165,7 +191,7 @@ def fig_platform(plans: Sequence["Plan"], cell: "Cell", title: str = "") -> Figu
     return fig
 
 
-def fig_coverage(coverage: "Coverage", title: str = "") -> Figure:
+def fig_coverage(coverage: Coverage, title: str = "") -> Figure:
     """Coverage map: mesh faces (centroids) coloured by how many courses cover them (0 = gap inside the ply
     region, 2+ = overlap), in a cylindrical projection (azimuth about the mandrel z axis vs. height) and in 3D."""
     from matplotlib.colors import BoundaryNorm, ListedColormap
@@ -182,13 +208,24 @@ def fig_coverage(coverage: "Coverage", title: str = "") -> Figure:
     ax.set(xlabel="azimuth about the mandrel z axis [deg]", ylabel="z [mm]", xlim=(-180, 180))
     cb = fig.colorbar(sc, ax=ax, ticks=[-1, 0, 1, 2, 3])
     cb.ax.set_yticklabels(["outside", "gap", "1", "2", "3+"])
-    ax.set_title(f"covered {100 * coverage.covered_fraction:.1f} % of the ply region, "
-                 f"overlap {100 * coverage.overlap_fraction:.1f} %", fontsize=9)
+    ax.set_title(
+        f"covered {100 * coverage.covered_fraction:.1f} % of the ply region, "
+        f"overlap {100 * coverage.overlap_fraction:.1f} %",
+        fontsize=9,
+    )
     ax3 = fig.add_subplot(1, 2, 2, projection="3d")
-    ax3.scatter(p[:, 0], p[:, 1], p[:, 2], c=code, cmap=cmap, norm=norm, s=1, depthshade=False, rasterized=True)
+    ax3.scatter(
+        p[:, 0], p[:, 1], p[:, 2], c=code, cmap=cmap, norm=norm, s=1, depthshade=False, rasterized=True
+    )
     mid, half = p.mean(axis=0), max(np.ptp(p, axis=0).max() / 2, 1.0)
-    ax3.set(xlim=(mid[0] - half, mid[0] + half), ylim=(mid[1] - half, mid[1] + half),
-            zlim=(mid[2] - half, mid[2] + half), xlabel="x [mm]", ylabel="y [mm]", zlabel="z [mm]")
+    ax3.set(
+        xlim=(mid[0] - half, mid[0] + half),
+        ylim=(mid[1] - half, mid[1] + half),
+        zlim=(mid[2] - half, mid[2] + half),
+        xlabel="x [mm]",
+        ylabel="y [mm]",
+        zlabel="z [mm]",
+    )
     ax3.set_box_aspect((1, 1, 1))
     fig.suptitle(title or f"Coverage map (course width {coverage.width * 1e3:.1f} mm)")
     return fig

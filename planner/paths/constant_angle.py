@@ -26,7 +26,9 @@ DEFAULT_MAX_LENGTH = 20.0
 """Cap [m] on a course's length when none is given."""
 
 
-def as_reference(mandrel: Mandrel, reference: ReferenceField | ArrayLike | None, start=None) -> ReferenceField:
+def as_reference(
+    mandrel: Mandrel, reference: ReferenceField | ArrayLike | None, start=None
+) -> ReferenceField:
     """A :class:`ReferenceField` from a field, a fixed 3-vector, or None (the mandrel's default)."""
     if reference is None:
         return mandrel.default_reference(start)
@@ -67,10 +69,19 @@ def _check_length(length: float | None) -> float:
     return L
 
 
-def constant_angle(mandrel: Mandrel, start: ArrayLike, angle: float,
-                   reference: ReferenceField | ArrayLike | None = None, length: float | None = None, *,
-                   step: float = 1e-3, order: int | None = None, stop_at_boundary: bool = True,
-                   close_loops: bool = True, name: str = "") -> Course:
+def constant_angle(
+    mandrel: Mandrel,
+    start: ArrayLike,
+    angle: float,
+    reference: ReferenceField | ArrayLike | None = None,
+    length: float | None = None,
+    *,
+    step: float = 1e-3,
+    order: int | None = None,
+    stop_at_boundary: bool = True,
+    close_loops: bool = True,
+    name: str = "",
+) -> Course:
     """Course at constant placement ``angle`` psi [rad] to the ``reference`` direction (Fig. 6.4).
 
     Args:
@@ -105,8 +116,9 @@ def constant_angle(mandrel: Mandrel, start: ArrayLike, angle: float,
         f(*p0)
     except DegenerateReference:
         raise PathError(f"reference: parallel to the surface normal at the start {p0.tolist()}") from None
-    res = march_field(kernel, f, p0, h, L, order=order, stop_at_boundary=stop_at_boundary,
-                      close_loops=close_loops)
+    res = march_field(
+        kernel, f, p0, h, L, order=order, stop_at_boundary=stop_at_boundary, close_loops=close_loops
+    )
     P = np.array(res.P)
     if len(P) < 2:
         raise PathError(f"start: the course ends immediately ({res.reason}) at {p0.tolist()}")
@@ -115,6 +127,13 @@ def constant_angle(mandrel: Mandrel, start: ArrayLike, angle: float,
     if abs(last - h) > 1e-9 * h and len(P) > 2 and mandrel.smooth:
         S, P, N, T = uniform_resample(mandrel, S, P, T, h, res.closed, f)
     regions = mandrel.region(P)
-    return Course.build(P, N, T, S, regions, name=name,
-                        closed=res.closed,
-                        meta={"kind": "constant_angle", "angle": psi, "stop": res.reason, "step": h})
+    return Course.build(
+        P,
+        N,
+        T,
+        S,
+        regions,
+        name=name,
+        closed=res.closed,
+        meta={"kind": "constant_angle", "angle": psi, "stop": res.reason, "step": h},
+    )

@@ -231,8 +231,15 @@ class Course:
     def _take(self, idx: NDArray[np.int_], name: str | None = None, **meta: Any) -> Course:
         m = dict(self.meta)
         m.update(meta)
-        return Course.build(self.points[idx], self.normals[idx], self.tangents[idx], self.s[idx] - self.s[idx[0]],
-                            self.regions[idx], name=self.name if name is None else name, meta=m)
+        return Course.build(
+            self.points[idx],
+            self.normals[idx],
+            self.tangents[idx],
+            self.s[idx] - self.s[idx[0]],
+            self.regions[idx],
+            name=self.name if name is None else name,
+            meta=m,
+        )
 
     def segment(self, i0: int, i1: int, name: str | None = None) -> Course:
         """Points ``i0 .. i1`` (inclusive) as a new course (s restarts at 0; ``meta['s_offset']``)."""
@@ -249,15 +256,28 @@ class Course:
         edges = np.flatnonzero(np.diff(np.concatenate([[0], k.astype(int), [0]])))
         for a, b in zip(edges[::2], edges[1::2]):
             if b - a >= max(2, min_points) and self.s[b - 1] - self.s[a] >= min_length:
-                out.append(self.segment(int(a), int(b - 1), name=f"{self.name}" if len(edges) == 2 else
-                                        f"{self.name}.{len(out)}"))
+                out.append(
+                    self.segment(
+                        int(a),
+                        int(b - 1),
+                        name=f"{self.name}" if len(edges) == 2 else f"{self.name}.{len(out)}",
+                    )
+                )
         return out
 
     def reversed(self) -> Course:
         """The same course run backwards (tangents flipped)."""
         i = np.arange(len(self))[::-1]
-        return Course.build(self.points[i], self.normals[i], -self.tangents[i], self.s[-1] - self.s[i],
-                            self.regions[i], name=self.name, closed=self.closed, meta=dict(self.meta))
+        return Course.build(
+            self.points[i],
+            self.normals[i],
+            -self.tangents[i],
+            self.s[-1] - self.s[i],
+            self.regions[i],
+            name=self.name,
+            closed=self.closed,
+            meta=dict(self.meta),
+        )
 
     def resample(self, step: float, mandrel: Any | None = None) -> Course:
         """Course at a fixed arclength ``step`` [m] (last step shorter): cubic Hermite positions from the
@@ -297,16 +317,31 @@ class Course:
             Nn.append(c.normals[k:])
             T.append(c.tangents[k:])
             R.append(c.regions[k:])
-        return Course.build(np.concatenate(P), np.concatenate(Nn), np.concatenate(T), None, np.concatenate(R),
-                            name=name or parts[0].name, meta=dict(meta or parts[0].meta))
+        return Course.build(
+            np.concatenate(P),
+            np.concatenate(Nn),
+            np.concatenate(T),
+            None,
+            np.concatenate(R),
+            name=name or parts[0].name,
+            meta=dict(meta or parts[0].meta),
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready arrays (lists) of the course [m]."""
-        return {"name": self.name, "closed": self.closed, "s": self.s.tolist(), "points": self.points.tolist(),
-                "tangents": self.tangents.tolist(), "normals": self.normals.tolist(),
-                "regions": self.regions.tolist(), "meta": {k: v for k, v in self.meta.items()
-                                                          if isinstance(v, (int, float, str, bool))}}
+        return {
+            "name": self.name,
+            "closed": self.closed,
+            "s": self.s.tolist(),
+            "points": self.points.tolist(),
+            "tangents": self.tangents.tolist(),
+            "normals": self.normals.tolist(),
+            "regions": self.regions.tolist(),
+            "meta": {k: v for k, v in self.meta.items() if isinstance(v, (int, float, str, bool))},
+        }
 
     def __repr__(self) -> str:
-        return (f"Course({self.name!r}, N={len(self)}, length={self.length:.4f} m, "
-                f"max|kg|={self.max_abs_geodesic_curvature():.3g} 1/m)")
+        return (
+            f"Course({self.name!r}, N={len(self)}, length={self.length:.4f} m, "
+            f"max|kg|={self.max_abs_geodesic_curvature():.3g} 1/m)"
+        )

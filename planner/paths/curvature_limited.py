@@ -89,7 +89,9 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
     if option == "straight":
         target_angle = 0.0 if target_angle is None else float(target_angle)
     if option == "helix" and target_angle is None:
-        raise PathError("target_angle: needed for option 'helix' (e.g. helix_angle(branch_radius, course_width))")
+        raise PathError(
+            "target_angle: needed for option 'helix' (e.g. helix_angle(branch_radius, course_width))"
+        )
     p0, n0 = surface_start(mandrel, start)
     ref = as_reference(mandrel, reference, p0)
     tref = as_reference(mandrel, target_reference, p0) if target_reference is not None else ref
@@ -133,7 +135,7 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
             except DegenerateReference:
                 ok = False
             if ok:
-                step_fn = (lambda l, fld=fld, x=x, y=y, z=z: stepper(proj, fld, x, y, z, l))
+                step_fn = lambda l, fld=fld, x=x, y=y, z=z: stepper(proj, fld, x, y, z, l)
             else:
                 if len(P) < 2:
                     reason = "degenerate_reference"
@@ -154,7 +156,11 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
             def cand(d: float, l: float = hh):
                 """The Fig. 6.4 step with angle d from the incoming chord: translate, project."""
                 c, s_ = math.cos(d), math.sin(d)
-                raw = (x + l * (c * a[0] + s_ * bx), y + l * (c * a[1] + s_ * by), z + l * (c * a[2] + s_ * bz))
+                raw = (
+                    x + l * (c * a[0] + s_ * bx),
+                    y + l * (c * a[1] + s_ * by),
+                    z + l * (c * a[2] + s_ * bz),
+                )
                 return proj(*raw), None, raw
 
             k0 = kappa(cand(0.0)[0])
@@ -167,8 +173,10 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
             half = 0.995 * kcap / slope  # kappa is linear in delta to ~1e-4 over this range
             lo, hi = d_geo - half, d_geo + half
             if option == "min_curvature":
+
                 def fit(d: float) -> float:
                     return abs(kappa(cand(d)[0]))
+
                 d_best = golden_section(fit, lo, hi, tol=1e-3 * (hi - lo))
             else:
                 ax, ay, az = tref.at(x, y, z)
@@ -181,6 +189,7 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
                     cr = (ty * vz - tz * vy) * nx + (tz * vx - tx * vz) * ny + (tx * vy - ty * vx) * nz
                     th = math.atan2(cr, tx * vx + ty * vy + tz * vz)
                     return abs(_wrap(th - target_angle))  # type: ignore[operator]
+
                 # the fitness is unimodal; when the target angle is out of reach the optimum is at an end
                 # of the admissible range (turn as hard as allowed), otherwise golden-section search
                 e_lo, e_hi = fit(lo), fit(hi)
@@ -197,7 +206,7 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
                     break
                 d_best = 0.5 * (d_best + d_geo)
                 q, _, raw = cand(d_best)
-            step_fn = (lambda l, d=d_best: cand(d, l))
+            step_fn = lambda l, d=d_best: cand(d, l)
             if target is not None and fit(d_best) < 1e-6:
                 mode = "target"
         m = margin(raw[0], raw[1], raw[2])
@@ -215,9 +224,23 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
     Pa, Na = np.array(P), np.array(N)
     if len(Pa) < 2:
         raise PathError(f"start: the course ends immediately ({reason}) at {p0.tolist()}")
-    course = Course.build(Pa, Na, None, None, mandrel.region(Pa), name=name,
-                          meta={"kind": "curvature_limited", "angle": float(angle), "option": option,
-                                "min_radius": float(min_radius), "s_steer": s_steer, "stop": reason, "step": h})
+    course = Course.build(
+        Pa,
+        Na,
+        None,
+        None,
+        mandrel.region(Pa),
+        name=name,
+        meta={
+            "kind": "curvature_limited",
+            "angle": float(angle),
+            "option": option,
+            "min_radius": float(min_radius),
+            "s_steer": s_steer,
+            "stop": reason,
+            "step": h,
+        },
+    )
     # the short last step (boundary) can raise the estimate at the last points: drop them if so
     kg = np.abs(course.geodesic_curvature)
     if np.any(kg > kmax):

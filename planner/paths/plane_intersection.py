@@ -62,9 +62,18 @@ def _correct(mandrel: Mandrel, x: np.ndarray, m: np.ndarray, d: float, tol: floa
     raise PathError(f"plane: corrector did not converge near {x.tolist()}")
 
 
-def plane_intersection(mandrel: Mandrel, point: ArrayLike, axis: ArrayLike, direction: ArrayLike | None = None,
-                       *, normal: ArrayLike | None = None, start: ArrayLike | None = None,
-                       step: float = 1e-3, length: float | None = None, name: str = "") -> Course:
+def plane_intersection(
+    mandrel: Mandrel,
+    point: ArrayLike,
+    axis: ArrayLike,
+    direction: ArrayLike | None = None,
+    *,
+    normal: ArrayLike | None = None,
+    start: ArrayLike | None = None,
+    step: float = 1e-3,
+    length: float | None = None,
+    name: str = "",
+) -> Course:
     """Intersection of the mandrel with the plane through ``point`` X containing ``axis`` K and
     ``direction`` P (Eq. 6-8) -- or with plane normal ``normal`` through X.
 
@@ -131,7 +140,11 @@ def plane_intersection(mandrel: Mandrel, point: ArrayLike, axis: ArrayLike, dire
             tn = _tangent(m, nn, t)
             s += float(np.linalg.norm(xn - x))
             # closed: back near the start, having gone around
-            if s > 4 * h and np.linalg.norm(xn - p0) < 1.5 * h and (xn - p0) @ t0 * sign >= 0 > (x - p0) @ t0 * sign:
+            if (
+                s > 4 * h
+                and np.linalg.norm(xn - p0) < 1.5 * h
+                and (xn - p0) @ t0 * sign >= 0 > (x - p0) @ t0 * sign
+            ):
                 reason = "closed"
                 break
             P.append(xn)
@@ -159,9 +172,22 @@ def plane_intersection(mandrel: Mandrel, point: ArrayLike, axis: ArrayLike, dire
     P = np.array([a for a, _ in PN])
     N = np.array([b for _, b in PN])
     T = np.array([_tangent(m, nn, t) for nn, t in zip(N, T)])
-    return Course.build(P, N, T, None, mandrel.region(P), name=name, closed=closed,
-                        meta={"kind": "plane_intersection", "stop": f"{rb}|{rf}", "step": h,
-                              "plane_normal": tuple(float(v) for v in m), "plane_d": d})
+    return Course.build(
+        P,
+        N,
+        T,
+        None,
+        mandrel.region(P),
+        name=name,
+        closed=closed,
+        meta={
+            "kind": "plane_intersection",
+            "stop": f"{rb}|{rf}",
+            "step": h,
+            "plane_normal": tuple(float(v) for v in m),
+            "plane_d": d,
+        },
+    )
 
 
 def _tangent(m: np.ndarray, n: np.ndarray, t_prev: np.ndarray) -> np.ndarray:
@@ -171,5 +197,3 @@ def _tangent(m: np.ndarray, n: np.ndarray, t_prev: np.ndarray) -> np.ndarray:
         return t_prev
     t /= nt
     return t if t @ t_prev >= 0 else -t
-
-

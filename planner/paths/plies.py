@@ -344,13 +344,29 @@ def offset_ply(mandrel: Mandrel, reference: Course, width: float, *, both_sides:
         for q in cut_course(p, None, kink, 0.0) if p.max_abs_geodesic_curvature() > kink else [p]:
             courses.extend(cut_course(q, keep_regions, steering_limit, ml))
     tl = dict(target_layers) if target_layers is not None else {r: 1 for r in (keep_regions or mandrel.regions)}
-    return Ply(name, tuple(courses), W, angle, tl,
-               meta={"paths": tuple(paths), "n_paths": len(paths), "offsets": tuple(sorted(offsets))})
+    return Ply(
+        name,
+        tuple(courses),
+        W,
+        angle,
+        tl,
+        meta={"paths": tuple(paths), "n_paths": len(paths), "offsets": tuple(sorted(offsets))},
+    )
 
 
-def constant_angle_ply(mandrel: Mandrel, start: ArrayLike, angle: float, width: float,
-                       reference: Any = None, *, step: float = 1e-3, length: float | None = None,
-                       both_sides: bool = True, name: str = "ply", **kw: Any) -> Ply:
+def constant_angle_ply(
+    mandrel: Mandrel,
+    start: ArrayLike,
+    angle: float,
+    width: float,
+    reference: Any = None,
+    *,
+    step: float = 1e-3,
+    length: float | None = None,
+    both_sides: bool = True,
+    name: str = "ply",
+    **kw: Any,
+) -> Ply:
     """Constant-angle reference course (Fig. 6.4) from ``start`` and its offsets (:func:`offset_ply`)."""
     W = _check_width(width)
     ref = constant_angle(mandrel, start, angle, reference, length, step=step, name=f"{name}.+0")
@@ -359,17 +375,34 @@ def constant_angle_ply(mandrel: Mandrel, start: ArrayLike, angle: float, width: 
     psi = float(angle)
 
     def rule(p: np.ndarray, forward: bool) -> Course:
-        return constant_angle(mandrel, p, psi if forward else psi + math.pi, reference,
-                              kw["max_extension"], step=step, close_loops=False)
+        return constant_angle(
+            mandrel,
+            p,
+            psi if forward else psi + math.pi,
+            reference,
+            kw["max_extension"],
+            step=step,
+            close_loops=False,
+        )
 
     kw.setdefault("rule", rule)
     return offset_ply(mandrel, ref, W, both_sides=both_sides, angle=float(angle), name=name, **kw)
 
 
-def y_shape_ply(y: Any, angle: float, width: float, *, routes: Sequence[tuple[str, str]] = DEFAULT_ROUTES,
-                method: str = "constant_angle", option: str = "helix", start_phi: float = 0.0,
-                step: float = 1e-3, min_radius: float = MIN_STEERING_RADIUS, cut_to_route: bool = True,
-                name: str | None = None) -> Ply:
+def y_shape_ply(
+    y: Any,
+    angle: float,
+    width: float,
+    *,
+    routes: Sequence[tuple[str, str]] = DEFAULT_ROUTES,
+    method: str = "constant_angle",
+    option: str = "helix",
+    start_phi: float = 0.0,
+    step: float = 1e-3,
+    min_radius: float = MIN_STEERING_RADIUS,
+    cut_to_route: bool = True,
+    name: str | None = None,
+) -> Ply:
     """The Y-shape's multi-branch ply (section 6.4.1): one sub-ply per route X -> Y.
 
     Each route starts at the free end of branch X (azimuth ``start_phi``), runs towards the junction
@@ -401,8 +434,19 @@ def y_shape_ply(y: Any, angle: float, width: float, *, routes: Sequence[tuple[st
         layers[b] += 1
         rn = f"{nm}.{a}{b}"
         if method == "constant_angle":
-            sub = constant_angle_ply(y, start, psi, W, ref_field, step=step, length=10.0, both_sides=False,
-                                     keep_regions=keep, name=rn, max_courses=1 if helix else 200)
+            sub = constant_angle_ply(
+                y,
+                start,
+                psi,
+                W,
+                ref_field,
+                step=step,
+                length=10.0,
+                both_sides=False,
+                keep_regions=keep,
+                name=rn,
+                max_courses=1 if helix else 200,
+            )
             courses.extend(sub.courses)
             paths.extend(sub.meta["paths"])
             continue
@@ -417,13 +461,34 @@ def y_shape_ply(y: Any, angle: float, width: float, *, routes: Sequence[tuple[st
         dphi = 2 * math.pi * (W / perim if n_start > 1 else 1.0)
         for k in range(n_start):
             st = y.branch_point(a, float(y.lengths[i]), start_phi + k * dphi)
-            c = curvature_limited(y, st, psi, ref_field, 10.0, min_radius=min_radius, option=option,
-                                  target_reference=y.axis(b), target_angle=t_ang, step=step,
-                                  name=f"{rn}.{k}")
+            c = curvature_limited(
+                y,
+                st,
+                psi,
+                ref_field,
+                10.0,
+                min_radius=min_radius,
+                option=option,
+                target_reference=y.axis(b),
+                target_angle=t_ang,
+                step=step,
+                name=f"{rn}.{k}",
+            )
             paths.append(c)
             courses.extend(cut_course(c, keep, limit, 2 * W))
     layers["junction"] = 2 if len(routes) >= 3 else 1
     target = {r: n for r, n in layers.items() if n > 0}
-    return Ply(nm, tuple(courses), W, psi, target,
-               meta={"method": method, "routes": tuple(routes), "paths": tuple(paths), "option": option,
-                     "helix": helix})
+    return Ply(
+        nm,
+        tuple(courses),
+        W,
+        psi,
+        target,
+        meta={
+            "method": method,
+            "routes": tuple(routes),
+            "paths": tuple(paths),
+            "option": option,
+            "helix": helix,
+        },
+    )

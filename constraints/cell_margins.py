@@ -5,8 +5,9 @@ crank margins ``crank*_lower/upper`` [rad], the spindle box if any, the 6 platfo
 ``leg*_tangency`` (dimensionless, :func:`constraints.platform_singularity.tangency_margins`), then
 ``wrist`` [rad], ``elbow`` [m] and ``shoulder`` [m] (``side · factor - minimum``, see
 :mod:`constraints.singularity`). Values and gradients are those of :meth:`JointLimits.position_margins`,
-``tangency_margins`` and :func:`constraints.singularity.singularity_margins` (tested equal); the hot path is one scalar kernel compiled with numba when numba is installed (else the
-reference functions are called). :meth:`CellMargins.sx` is the CasADi twin for the NLP.
+``tangency_margins`` and :func:`constraints.singularity.singularity_margins` (tested equal); the hot path
+is one scalar kernel compiled with numba when numba is installed (else the reference functions are
+called). :meth:`CellMargins.sx` is the CasADi twin for the NLP.
 """
 
 from __future__ import annotations
@@ -33,9 +34,10 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["CellMargins", "numba_available"]
 
 
+# numba types the arguments from the call (float64 arrays, lim and tmin floats): ANN001 waived on the line
 def _kernel(
-    x, value, grad, sM, sc, slo, shi, T, A, U, r, rl, br, co, so, lim, Lv, tmin, arm, smin, sside, spin
-):
+    x, value, grad, sM, sc, slo, shi, T, A, U, r, rl, br, co, so, lim, Lv, tmin, arm, smin, sside, spin  # noqa: ANN001
+) -> int:
     """Scalar kernel (numba-compilable). Writes ``value (m,)`` and the non-constant entries of ``grad
     (m, 13)``; returns 0, or ``1 + i`` if leg i is out of reach."""
     # ---- serial box: J = M q + c

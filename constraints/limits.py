@@ -160,7 +160,8 @@ class JointLimits:
 
     # ------------------------------------------------------------------ positions
     def serial_margins(self, q: ArrayLike) -> Margin:
-        """12 margins [rad] ``J_i - lower_i, upper_i - J_i`` of DH joints ``q (6,)`` (controller convention)."""
+        """12 margins [rad] ``J_i - lower_i, upper_i - J_i`` of DH joints ``q (6,)`` (controller
+        convention)."""
         q = as_array(q, "q", (6,))
         if q.shape != (6,):
             raise InvalidInputError(f"q: expected shape (6,), got {q.shape}")
@@ -312,7 +313,8 @@ class JointLimits:
         return ca.vec(ca.horzcat(J - lo, hi - J).T)
 
     def crank_margins_sx(self, pose: ca.SX) -> ca.SX:
-        """SX ``(12, 1)`` twin of :meth:`crank_margins` via :func:`kinematics.platform_casadi.platform_ik_expressions`."""
+        """SX ``(12, 1)`` twin of :meth:`crank_margins` via
+        :func:`kinematics.platform_casadi.platform_ik_expressions`."""
         from kinematics.platform_casadi import platform_ik_expressions
 
         theta, _ = platform_ik_expressions(self.params, pose)

@@ -56,7 +56,8 @@ class Margin(NamedTuple):
         return Margin(self.value[rows], self.gradient[rows], tuple(self.names[i] for i in rows))
 
     def linear_inequality(self) -> tuple[Array, Array]:
-        """``(G (m, 13), h (m,))`` of the QP inequality ``G dx <= h`` that keeps the linearised margin >= 0."""
+        """``(G (m, 13), h (m,))`` of the QP inequality ``G dx <= h`` that keeps the linearised
+        margin >= 0."""
         return -self.gradient, self.value.copy()
 
 

@@ -16,8 +16,9 @@ readable measures.
 The thesis takes the actuator box ``|theta_i| <= 0.9948 rad`` as singularity- and bifurcation-free
 (§4.3.1). For this model (calibrated lengths, DESIGN.md layout) that holds for the second kind (over the
 box, ``cond(A_n) < 2.5`` and ``det A_n`` changes by < 1 %), but **not entirely for the first kind**: on the
-straight line in crank space from home to most corners of the 6-D box (53 of 64) a leg reaches tangency (``D_i = 0``) at
-78-97 % of the range, so poses whose cranks are all inside the box can still be first-kind singular.
+straight line in crank space from home to most corners of the 6-D box (53 of 64) a leg reaches tangency
+(``D_i = 0``) at 78-97 % of the range, so poses whose cranks are all inside the box can still be
+first-kind singular.
 :func:`in_singularity_free_box` therefore also takes a minimum leg tangency, and :func:`tangency_margins`
 (with its SX twin) gives the margin the QP/NLP should keep (``sqrt(D_i)/L_i >= minimum``).
 """
@@ -115,8 +116,9 @@ def tangency_margins(
     gradient over the 13 cell joints (pose columns 6..11). Raises
     :class:`kinematics.platform.PlatformUnreachableError` if a leg is out of reach.
 
-    With ``d_i = T_i - A_i``: ``dD_i / d d_i = 2 (x_i u_i + z_i w_i - p_i d_i / r_i)`` (``w_i`` = ``params.crank_perp``); the pose derivative
-    follows as in :func:`constraints.limits.crank_angles_and_gradient`.
+    With ``d_i = T_i - A_i``: ``dD_i / d d_i = 2 (x_i u_i + z_i w_i - p_i d_i / r_i)``
+    (``w_i`` = ``params.crank_perp``); the pose derivative follows as in
+    :func:`constraints.limits.crank_angles_and_gradient`.
     """
     pose = as_array(pose, "pose", (6,))
     if pose.shape != (6,):
@@ -143,7 +145,8 @@ def tangency_margins(
 
 
 def tangency_margins_sx(platform: Rss6Platform, pose: ca.SX, minimum: float = DEFAULT_MIN_TANGENCY) -> ca.SX:
-    """SX ``(6, 1)`` twin of :func:`tangency_margins` via :func:`kinematics.platform_casadi.platform_ik_expressions`."""
+    """SX ``(6, 1)`` twin of :func:`tangency_margins` via
+    :func:`kinematics.platform_casadi.platform_ik_expressions`."""
     from kinematics.platform_casadi import platform_ik_expressions
 
     _, disc = platform_ik_expressions(platform.params, pose)

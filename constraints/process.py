@@ -133,7 +133,8 @@ class Alignment(NamedTuple):
 
 
 def roller_alignment(T_mandrel_roller: ArrayLike, T_mandrel_course: ArrayLike) -> Alignment:
-    """Alignment angles of roller poses ``(..., 4, 4)`` against course frames ``(..., 4, 4)`` (mandrel frame)."""
+    """Alignment angles of roller poses ``(..., 4, 4)`` against course frames ``(..., 4, 4)``
+    (mandrel frame)."""
     Tr = check_transform(T_mandrel_roller, "T_mandrel_roller")
     Tc = check_transform(T_mandrel_course, "T_mandrel_course")
     R = np.swapaxes(Tc[..., :3, :3], -1, -2) @ Tr[..., :3, :3]

@@ -117,12 +117,14 @@ class PolarWorkspace:
         )
 
     def polar(self, points: ArrayLike) -> Array:
-        """``(R_w, θ_w, α_w)`` ``(..., 3)`` of points ``(..., 3)`` [m] in the robot base (inverse of Eq. 4-10)."""
+        """``(R_w, θ_w, α_w)`` ``(..., 3)`` of points ``(..., 3)`` [m] in the robot base (inverse of
+        Eq. 4-10)."""
         return _polar(as_array(points, "points", (3,)) - self.centre)
 
     def margins(self, points: ArrayLike) -> Array:
         """``(..., 6)`` signed margins ``R - R_min, R_max - R`` [m], ``θ - θ_min, θ_max - θ``,
-        ``α - α_min, α_max - α`` [rad] of points ``(..., 3)`` (azimuth margins are +inf for the full circle)."""
+        ``α - α_min, α_max - α`` [rad] of points ``(..., 3)`` (azimuth margins are +inf for the full
+        circle)."""
         P = self.polar(points)
         out = np.stack(
             [
@@ -359,7 +361,8 @@ def constant_orientation_workspace(
 
 
 class RadialBoundary(NamedTuple):
-    """The workspace boundary as a surface ``centre + radius(θ, α) · direction(θ, α)`` (for a star-shaped set).
+    """The workspace boundary as a surface ``centre + radius(θ, α) · direction(θ, α)`` (for a star-shaped
+    set).
 
     Attributes:
         centre: ``(3,)`` [m] the pole (the centroid of the inside grid points).

@@ -22,8 +22,10 @@ Not a mandrel model (``planner.mandrels`` is not used): the surface is implied b
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -32,6 +34,11 @@ from kinematics.cell import Cell
 from kinematics.transforms import inv_T, make_T, so3_exp
 from planner.plan import CONTROL_PERIOD, Plan
 from planner.simulate.servo import nearest_ik
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from planner.online.rule_based import RuleSettings
 
 Array = np.ndarray
 
@@ -293,13 +300,13 @@ def run_course_experiment(
     name: str,
     spec: CourseSpec,
     *,
-    out_dir,
+    out_dir: str | Path,
     seed: int,
     quick: bool,
-    critical,
+    critical: Callable[[np.ndarray], np.ndarray],
     limit_deg: float | None = None,
     zone_deg: float | None = None,
-    rule_settings=None,
+    rule_settings: RuleSettings | None = None,
     title: str = "",
     notes: list[str] | None = None,
 ) -> dict:
@@ -359,15 +366,17 @@ def run_course_experiment(
         ),
         "",
         (
-            "| policy | completed | stop [s] | fault | max abs J5 [deg] | min abs J5 [deg] | max rel. pos. err [mm] "
-            "| max rel. rot. err [deg] | RMS sync err [mm] | max platform offset [mm] | [deg] | fallback cycles |"
+            "| policy | completed | stop [s] | fault | max abs J5 [deg] | min abs J5 [deg] "
+            "| max rel. pos. err [mm] | max rel. rot. err [deg] | RMS sync err [mm] "
+            "| max platform offset [mm] | [deg] | fallback cycles |"
         ),
         "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for key, rec in summary.items():
         lines.append(
-            f"| {key} | {rec['completed']} | {rec['stop_time_s']} | {rec['fault']} | {rec['max_abs_j5_deg']:.3f} "
-            f"| {rec['min_abs_j5_deg']:.3f} | {rec['max_rel_pos_err_mm']:.4f} | {rec['max_rel_rot_err_deg']:.4f} "
+            f"| {key} | {rec['completed']} | {rec['stop_time_s']} | {rec['fault']} "
+            f"| {rec['max_abs_j5_deg']:.3f} | {rec['min_abs_j5_deg']:.3f} "
+            f"| {rec['max_rel_pos_err_mm']:.4f} | {rec['max_rel_rot_err_deg']:.4f} "
             f"| {rec['rms_sync_err_mm']:.4f} | {rec['max_platform_offset_mm']:.3f} "
             f"| {rec['max_platform_offset_deg']:.3f} | {rec['fallback_cycles']} |"
         )
@@ -389,7 +398,7 @@ def run_course_experiment(
     return summary
 
 
-def experiment_main(run, doc: str, argv: list[str] | None = None) -> None:
+def experiment_main(run: Callable[..., dict[str, Any]], doc: str, argv: list[str] | None = None) -> None:
     """The command line of an online-correction experiment: ``[--json] [--out DIR] [--seed N] [--quick]``;
     the last line with ``--json`` is ``{"none": {...}, "rule": {...}, "qp": {...}}``."""
     import argparse
@@ -408,7 +417,8 @@ def experiment_main(run, doc: str, argv: list[str] | None = None) -> None:
     for key in ("none", "rule", "qp"):
         r = res[key]
         print(
-            f"{key:5s} completed={r['completed']} stop={r['stop_time_s']} |J5| in [{r['min_abs_j5_deg']:.2f}, "
+            f"{key:5s} completed={r['completed']} stop={r['stop_time_s']} "
+            f"|J5| in [{r['min_abs_j5_deg']:.2f}, "
             f"{r['max_abs_j5_deg']:.2f}] deg, max rel err {r['max_rel_pos_err_mm']:.3f} mm / "
             f"{r['max_rel_rot_err_deg']:.4f} deg, platform {r['max_platform_offset_mm']:.2f} mm / "
             f"{r['max_platform_offset_deg']:.2f} deg"

@@ -37,8 +37,9 @@ def run(out_dir: str | Path = OUT_DEFAULT, seed: int = 0, quick: bool = False) -
         title="Test One: J5 limit (thesis Fig. 7.13)",
         notes=[
             (
-                "Rule-based: trigger 0.2 deg before the limit (J5 >= 119.8 deg, encoders), offset 4 deg about "
-                "joint 5's axis; release tested on the plan's J5 (< 119.8 deg), then back to the initial pose."
+                "Rule-based: trigger 0.2 deg before the limit (J5 >= 119.8 deg, encoders), offset 4 deg "
+                "about joint 5's axis; release tested on the plan's J5 (< 119.8 deg), then back to the "
+                "initial pose."
             )
         ],
     )

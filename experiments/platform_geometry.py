@@ -1,4 +1,5 @@
-"""Which crank plane is the thesis's platform? Both readings of Eq. 3-2 measured against the thesis's own claims.
+"""Which crank plane is the thesis's platform? Both readings of Eq. 3-2 measured against the thesis's own
+claims.
 
 ``python -m experiments.platform_geometry [--json]`` prints the evidence table of
 ``docs/platform_geometry.md``: for the vertical-crank reading (``rss6_thesis.toml``) and the horizontal-crank
@@ -135,7 +136,8 @@ def horizontal_r_spread(plat: Rss6Platform, box: float = BOX) -> float:
 
 
 def bowl_offset(plat: Rss6Platform, start: np.ndarray | None = None) -> dict[str, Any]:
-    """Cranks for the §3.4.2 offset (13 mm lift, 8 mm horizontal, 4° about X) from ``start`` (default home)."""
+    """Cranks for the §3.4.2 offset (13 mm lift, 8 mm horizontal, 4° about X) from ``start`` (default
+    home)."""
     from kinematics.transforms import from_chapter3_offset
 
     start = plat.home_pose if start is None else start
@@ -195,7 +197,7 @@ def zero_scan(
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--no-clean-box", action="store_true", help="skip the largest-clean-box bisection")
     ap.add_argument("--scan", action="store_true", help="also scan the crank zero rotation (slow, ~2 min)")

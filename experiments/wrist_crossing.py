@@ -55,8 +55,9 @@ def run(out_dir: str | Path = OUT_DEFAULT, seed: int = 0, quick: bool = False) -
     q = res["qp"]
     notes.append(
         f"qp: completed={q['completed']}, min |J5| {q['min_abs_j5_deg']:.2f} deg; it went around the pole: "
-        f"J4 and J6 swung by 180 deg (max rates {q['max_j4_rate_deg_s']:.1f} and {q['max_j6_rate_deg_s']:.1f} "
-        f"deg/s, limits 360 and 550), the platform's other rotations took up the difference (max "
+        f"J4 and J6 swung by 180 deg (max rates {q['max_j4_rate_deg_s']:.1f} and "
+        f"{q['max_j6_rate_deg_s']:.1f} deg/s, limits 360 and 550), the platform's other rotations took up "
+        f"the difference (max "
         f"{q['max_platform_offset_deg']:.2f} deg / {q['max_platform_offset_mm']:.2f} mm)."
     )
     res["_notes"] = notes

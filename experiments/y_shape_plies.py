@@ -134,10 +134,12 @@ def _write_table(out_dir: str, result: dict[str, Any]) -> str:
         "# Y-shape plies (thesis 6.4.1)",
         "",
         f"Y-shape r = {y['radius'] * 1e3:.0f} mm, branches A/B/C = {y['length_a'] * 1e3:.0f}/"
-        f"{y['length_b'] * 1e3:.0f}/{y['length_c'] * 1e3:.0f} mm, arms at {math.degrees(y['arm_angle']):.0f} deg, "
+        f"{y['length_b'] * 1e3:.0f}/{y['length_c'] * 1e3:.0f} mm, "
+        f"arms at {math.degrees(y['arm_angle']):.0f} deg, "
         f"blend {y['blend'] * 1e3:.0f} mm; course width {result['course_width_m'] * 1e3:.2f} mm "
         f"({result['tows']} tows); R_min = {result['min_radius_m'] * 1e3:.0f} mm "
-        f"(1/R_min = {1 / result['min_radius_m']:.3f} 1/m). Routes A->B, B->C, A->C; target 2 layers everywhere.",
+        f"(1/R_min = {1 / result['min_radius_m']:.3f} 1/m). Routes A->B, B->C, A->C; "
+        "target 2 layers everywhere.",
         "",
         "| ply | path | angle [deg] | courses | max abs kg [1/m] | length over limit | gap % | overlap % "
         "| layers A/B/C | gap % A/B/C/junction | time [s] |",
@@ -147,7 +149,8 @@ def _write_table(out_dir: str, result: dict[str, Any]) -> str:
         lb = r["layers_per_branch"]
         g = r["gap_pct_per_region"]
         lines.append(
-            f"| {r['name']} | {r['path']} | {r['angle_deg']:.1f} | {r['courses']} | {r['max_kg_per_m']:.2f} | "
+            f"| {r['name']} | {r['path']} | {r['angle_deg']:.1f} | {r['courses']} "
+            f"| {r['max_kg_per_m']:.2f} | "
             f"{100 * r['over_limit_fraction']:.1f} % | {r['gap_pct']:.1f} | {r['overlap_pct']:.1f} | "
             f"{lb['A']}/{lb['B']}/{lb['C']} | {g.get('A', 0):.1f}/{g.get('B', 0):.1f}/{g.get('C', 0):.1f}/"
             f"{g.get('junction', 0):.1f} | {r['seconds']:.1f} |"

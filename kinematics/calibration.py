@@ -27,13 +27,13 @@ from __future__ import annotations
 import dataclasses
 import math
 import tomllib
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
-from scipy.optimize import least_squares
+from scipy.optimize import OptimizeResult, least_squares
 
 from .errors import ConvergenceError, InvalidInputError
 from .platform import PlatformParams, Rss6Platform, require_vertical_cranks
@@ -411,7 +411,9 @@ class JointCentrePrior(NamedTuple):
 
 
 
-def _least_squares(fun, x0: Array, jac, scale: Array):  # type: ignore[no-untyped-def]
+def _least_squares(
+    fun: Callable[[Array], Array], x0: Array, jac: Callable[[Array], Array], scale: Array
+) -> OptimizeResult:
     """The one least-squares setting of the calibration (trust-region reflective, tight tolerances)."""
     return least_squares(fun, x0, jac=jac, x_scale=scale, method="trf", xtol=1e-12, ftol=1e-12, gtol=1e-12,
                          max_nfev=200)
@@ -482,10 +484,18 @@ def identify(
             target = np.array([(pa if g == "A" else pt)[i, k] for g, _, k in sub._entries if g in ("A", "T")])
             P = np.eye(sub.size)[sel] / prior.std
 
-            def fun_p(xl: Array, fun=fun, sigma=sigma, sel=sel, target=target) -> Array:  # type: ignore[no-untyped-def]
+            def fun_p(
+                xl: Array,
+                fun: Callable[[Array], Array] = fun,
+                sigma: float = sigma,
+                sel: NDArray[np.bool_] = sel,
+                target: Array = target,
+            ) -> Array:
                 return np.concatenate([fun(xl) / sigma, (xl[sel] - target) / prior.std])
 
-            def jac_p(xl: Array, jac=jac, sigma=sigma, P=P) -> Array:  # type: ignore[no-untyped-def]
+            def jac_p(
+                xl: Array, jac: Callable[[Array], Array] = jac, sigma: float = sigma, P: Array = P
+            ) -> Array:
                 return np.vstack([jac(xl) / sigma, P])
 
             solp = _least_squares(fun_p, xl, jac_p, sc[cols])

@@ -40,7 +40,8 @@ def split_joints(x: ArrayLike) -> tuple[Array, Array, Array]:
 
 @dataclass(frozen=True)
 class Spindle:
-    """The 1-DOF rotary spindle on the platform top (axis = z of F_t^P). Limits in [rad/s], [rad/s²], [rad/s³]."""
+    """The 1-DOF rotary spindle on the platform top (axis = z of F_t^P). Limits in [rad/s], [rad/s²],
+    [rad/s³]."""
 
     velocity: float
     acceleration: float

@@ -5,8 +5,9 @@ Model (one leg i = 1..6, everything in the base frame F_b, z up, SI units):
 - ``A_i`` base revolute-joint centre [m]; ``u_i`` the unit horizontal crank direction at ``theta = 0``;
 - crank end ``B_i = A_i + r_i (cos phi_i u_i + sin phi_i w_i)``, ``phi_i = theta_i + theta_offset_i``; the
   crank plane is spanned by ``u_i`` and ``w_i`` (``params.crank_perp``): ``w_i = z`` puts each crank in the
-  vertical plane through ``u_i`` (the "vertical" reading of Eq. 3-2: in the leg frame), ``w_i = z x u_i`` makes
-  it a horizontal crank turning about a vertical axis (the "horizontal" reading: Eq. 3-2 in F_b, y up);
+  vertical plane through ``u_i`` (the "vertical" reading of Eq. 3-2: in the leg frame), ``w_i = z x u_i``
+  makes it a horizontal crank turning about a vertical axis (the "horizontal" reading: Eq. 3-2 in F_b,
+  y up);
   which of the two is the thesis's robot is settled in ``docs/platform_geometry.md``;
 - top spherical-joint centre ``T_i^b = c + R t_i`` with ``t_i`` (= ``params.T[i]``) in the top frame F_t^P
   and the pose ``(c, R)`` of F_t^P in F_b, ``R = Rz(alpha) Ry(beta) Rx(gamma)`` (Eq. 5-3);
@@ -454,10 +455,10 @@ class Rss6Platform:
         d (short).
 
         Base pairs (A1, A2), (A3, A4), (A5, A6) (side d) centred at ``base_pair_azimuth`` [rad]; top pairs
-        (T6, T1), (T2, T3), (T4, T5) (side a) at ``top_pair_azimuth`` [rad]; at theta = 0 crank i points along
-        its base pair's side, away from its partner, turned by ``crank_zero_rotation`` [rad] about the vertical
-        (counter-clockwise for A1, A3, A5, mirrored for their partners; the data files use 30 deg, the pi/6 of
-        Eq. 4-3). ``crank_plane="vertical"``: the crank turns in the
+        (T6, T1), (T2, T3), (T4, T5) (side a) at ``top_pair_azimuth`` [rad]; at theta = 0 crank i points
+        along its base pair's side, away from its partner, turned by ``crank_zero_rotation`` [rad] about the
+        vertical (counter-clockwise for A1, A3, A5, mirrored for their partners; the data files use 30 deg,
+        the pi/6 of Eq. 4-3). ``crank_plane="vertical"``: the crank turns in the
         vertical plane through its base pair (w_i = z, positive theta lifts); ``"horizontal"``: it turns about
         a vertical axis through A_i (w_i = z x u_i, positive theta counter-clockwise seen from above). The
         crank ends at theta = 0, hence the home pose, are the same for both. The IK branch is the one with

@@ -175,7 +175,8 @@ def rot_z(angle: ArrayLike) -> Array:
 
 
 def make_T(R: ArrayLike | None = None, p: ArrayLike | None = None) -> Array:
-    """Homogeneous transform ``(..., 4, 4)`` from a rotation ``(..., 3, 3)`` and a translation ``(..., 3)`` [m]."""
+    """Homogeneous transform ``(..., 4, 4)`` from a rotation ``(..., 3, 3)`` and a translation
+    ``(..., 3)`` [m]."""
     R = np.eye(3) if R is None else np.asarray(R, dtype=float)
     p = np.zeros(3) if p is None else np.asarray(p, dtype=float)
     batch = np.broadcast_shapes(R.shape[:-2], p.shape[:-1])
@@ -365,8 +366,8 @@ def to_chapter3(v: ArrayLike) -> Array:
 
 def chapter3_offset_pose(translation: ArrayLike, axis: ArrayLike, angle: float) -> Array:
     """Pose vector ``(6,)`` (x, y, z [m], alpha, beta, gamma [rad], Eq. 5-3, z up) of an offset quoted in
-    chapter 3: translate by ``translation (3,)`` [m] and rotate by ``angle`` [rad] about the unit ``axis (3,)``,
-    both written in chapter 3's y-up frame."""
+    chapter 3: translate by ``translation (3,)`` [m] and rotate by ``angle`` [rad] about the unit
+    ``axis (3,)``, both written in chapter 3's y-up frame."""
     t = from_chapter3(translation)
     a = from_chapter3(axis)
     n = float(np.linalg.norm(a))

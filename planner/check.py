@@ -116,7 +116,8 @@ class PlanCheck:
         violations: the first :data:`MAX_LISTED` violations, in sample (then waypoint) order.
         n_violations: how many there were in all.
         least: the least margin (or the largest ratio, for ``*_ratio`` keys) of each checked quantity over
-            the whole plan, e.g. ``{"velocity_ratio": 0.93, "acceleration_ratio": 0.99, "min_abs_j5_deg": 6.1}``.
+            the whole plan, e.g.
+            ``{"velocity_ratio": 0.93, "acceleration_ratio": 0.99, "min_abs_j5_deg": 6.1}``.
     """
 
     violations: tuple[Violation, ...] = ()
@@ -138,7 +139,10 @@ class PlanCheck:
         if self.feasible:
             return "ok"
         assert self.first is not None
-        return f"{self.n_violations} violation{'s' if self.n_violations > 1 else ''}; first: {self.first.describe()}"
+        return (
+            f"{self.n_violations} violation{'s' if self.n_violations > 1 else ''}; "
+            f"first: {self.first.describe()}"
+        )
 
     @classmethod
     def of(cls, violations: Iterable[Violation], least: Mapping[str, float] | None = None) -> PlanCheck:

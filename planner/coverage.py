@@ -173,7 +173,11 @@ def coverage(mandrel: Any, courses: Sequence[Course] | Any, width: float | None 
     regions = list(dict.fromkeys(face_regions.tolist()))
     if target is None:
         target = 1
-    tmap = {r: int(target) for r in regions} if np.isscalar(target) else {str(k): int(v) for k, v in target.items()}
+    tmap = (
+        {r: int(target) for r in regions}
+        if np.isscalar(target)
+        else {str(k): int(v) for k, v in target.items()}
+    )
     tgt = np.array([tmap.get(r, 0) for r in face_regions], dtype=np.int64)
     counts = band_counts(mandrel, mesh, courses, float(width))
     area = np.asarray(mesh.area_faces)

@@ -13,6 +13,10 @@ import signal
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import TYPE_CHECKING, NoReturn
+
+if TYPE_CHECKING:
+    from types import FrameType
 
 __all__ = ["watch", "requested", "check", "request", "clear"]
 
@@ -49,7 +53,7 @@ def watch() -> Iterator[None]:
         yield
         return
 
-    def handler(signum, frame):  # noqa: ARG001
+    def handler(signum: int, frame: FrameType | None) -> NoReturn:  # noqa: ARG001
         _flag.set()
         raise KeyboardInterrupt(f"signal {signal.Signals(signum).name}")
 

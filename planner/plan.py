@@ -92,7 +92,8 @@ class Plan:
         return np.column_stack([self.q, self.pose, self.phi])
 
     def save(self, path: str | Path) -> Path:
-        """Write ``<path>.npz`` (arrays) and ``<path>.json`` (metadata + format version); returns the npz path."""
+        """Write ``<path>.npz`` (arrays) and ``<path>.json`` (metadata + format version); returns the npz
+        path."""
         path = Path(path)
         base = path.with_suffix("") if path.suffix in (".npz", ".json") else path
         base.parent.mkdir(parents=True, exist_ok=True)

@@ -24,6 +24,8 @@ from typing import TYPE_CHECKING
 from kinematics.errors import InvalidInputError
 
 if TYPE_CHECKING:  # pragma: no cover
+    import numpy as np
+
     from kinematics.cell import Cell
 
     from ..plan import Plan
@@ -45,7 +47,8 @@ PROGRAM_ROBOTS = {"fanuc-ls": ("fanuc_m20ia",)}
 
 
 class InfeasibleExportError(InvalidInputError):
-    """A runnable export of an infeasible (or never checked) plan was asked for without ``allow_infeasible``."""
+    """A runnable export of an infeasible (or never checked) plan was asked for without
+    ``allow_infeasible``."""
 
 
 def program_refusal(fmt: str, cell: Cell) -> str:
@@ -79,7 +82,7 @@ def export_plan(
     formats: tuple[str, ...] | list[str] = FORMATS,
     stem: str = "plan",
     mandrel_mesh: str | Path | None = None,
-    T_mandrel_mesh=None,
+    T_mandrel_mesh: np.ndarray | None = None,
     allow_infeasible: bool = False,
 ) -> dict[str, list[Path]]:
     """Write ``formats`` of ``plan`` into ``out_dir`` as ``<stem>_<device>.csv``, ``<stem>.plan.json``,

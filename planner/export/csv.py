@@ -1,4 +1,5 @@
-"""Per-device CSV files on the 8 ms controller grid: robot (controller joints), platform (pose and cranks), spindle.
+"""Per-device CSV files on the 8 ms controller grid: robot (controller joints), platform (pose and cranks),
+spindle.
 
 Units at this edge: time [s], angles [deg], lengths [mm]. The robot's joints ``J1_deg … J6_deg`` are in its
 controller's convention (:meth:`kinematics.serial.SerialRobot.controller_from_dh`), not the DH joint
@@ -81,7 +82,8 @@ def device_tables(plan: Plan, cell: Cell, dt: float = CONTROL_PERIOD) -> list[De
 def write_csv(
     plan: Plan, cell: Cell, out_dir: str | Path, prefix: str = "", dt: float = CONTROL_PERIOD, note: str = ""
 ) -> dict[str, Path]:
-    """Write ``<prefix>robot.csv``, ``<prefix>platform.csv``, ``<prefix>spindle.csv`` (atomically); returns the paths.
+    """Write ``<prefix>robot.csv``, ``<prefix>platform.csv``, ``<prefix>spindle.csv`` (atomically); returns
+    the paths.
 
     ``note`` (why the plan is infeasible) is written as ``# INFEASIBLE PLAN: ...`` lines before the header."""
     out_dir = Path(out_dir)

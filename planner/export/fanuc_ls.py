@@ -1,11 +1,12 @@
 """Fanuc TP program (``.LS`` text) of a plan's robot motion: joint-position points with the plan's times.
 
 The robot's 8 ms trajectory is decimated to one point every ``point_period`` seconds (and the last sample);
-points are in the controller's joint convention, degrees (:meth:`kinematics.serial.SerialRobot.controller_from_dh`).
-The first point is reached by ``J P[1] 100% FINE`` (the approach, not part of the plan); every later point is a
-timed joint move ``J P[i] <d>msec CNT100`` (``FINE`` at the last point, where the plan ends at rest) whose
-duration ``d`` is the plan's interval between the two points, in whole milliseconds rounded on the cumulative
-time (``d_k = round(1000 (t_k − t_1)) − round(1000 (t_{k−1} − t_1))``), so the program's total time equals the
+points are in the controller's joint convention, degrees
+(:meth:`kinematics.serial.SerialRobot.controller_from_dh`). The first point is reached by ``J P[1] 100% FINE``
+(the approach, not part of the plan); every later point is a timed joint move ``J P[i] <d>msec CNT100``
+(``FINE`` at the last point, where the plan ends at rest) whose duration ``d`` is the plan's interval
+between the two points, in whole milliseconds rounded on the cumulative time
+(``d_k = round(1000 (t_k − t_1)) − round(1000 (t_{k−1} − t_1))``), so the program's total time equals the
 plan's duration within 0.5 ms and never drifts ahead of the platform's and spindle's timelines. A move whose
 joint changes would need more than a joint's datasheet speed in its time is counted in
 :attr:`LsProgram.clipped` (the controller would stretch it). Only the robot (motion group 1) is in the
@@ -60,7 +61,8 @@ class LsProgram:
 
 
 def program_name(name: str) -> str:
-    """A valid TP program name: upper-case letters, digits and ``_``, starting with a letter, at most 36 chars."""
+    """A valid TP program name: upper-case letters, digits and ``_``, starting with a letter, at most 36
+    chars."""
     s = re.sub(r"[^A-Z0-9_]", "_", name.upper())
     if not s or not s[0].isalpha():
         s = "P" + s

@@ -66,7 +66,8 @@ def _origin(T: np.ndarray) -> str:
 
 
 def dh_joint_ranges(cell: Cell) -> tuple[np.ndarray, np.ndarray]:
-    """``lower, upper (6,)`` [rad]: the smallest DH-joint box holding the controller box (interval arithmetic).
+    """``lower, upper (6,)`` [rad]: the smallest DH-joint box holding the controller box (interval
+    arithmetic).
 
     With the Fanuc's J2/J3 coupling the true set is not a box; the controller's limits still apply.
     """
@@ -133,7 +134,10 @@ def cell_urdf(
         if axis:
             s += f'<axis xyz="{axis}"/>'
         if limits:
-            s += f'<limit lower="{limits[0]:.17g}" upper="{limits[1]:.17g}" effort="1000" velocity="{limits[2]:.6g}"/>'
+            s += (
+                f'<limit lower="{limits[0]:.17g}" upper="{limits[1]:.17g}" effort="1000" '
+                f'velocity="{limits[2]:.6g}"/>'
+            )
         out.append(s + "</joint>")
 
     # ---------------------------------------------------------------- serial robot
@@ -213,7 +217,8 @@ def cell_urdf(
         mesh = (
             f"<visual>{_origin(np.eye(4) if T_mandrel_mesh is None else np.asarray(T_mandrel_mesh))}"
             f'<geometry><mesh filename="{escape(Path(mandrel_mesh).as_posix())}" '
-            f'scale="{mesh_scale:g} {mesh_scale:g} {mesh_scale:g}"/></geometry><material name="grey"/></visual>'
+            f'scale="{mesh_scale:g} {mesh_scale:g} {mesh_scale:g}"/></geometry>'
+            '<material name="grey"/></visual>'
         )
     link("mandrel", mesh)
     joint("chuck", "fixed", "spindle", "mandrel", cell.T_top_mandrel)

@@ -13,6 +13,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 if TYPE_CHECKING:  # pragma: no cover
+    from kinematics.cell import Cell
     from planner.simulate import SimResult
 
 __all__ = ["fig_joint5", "fig_relative_error", "fig_trajectory"]
@@ -70,7 +71,7 @@ def fig_joint5(results: Mapping[str, SimResult], limit_deg: float | None = None,
     return fig
 
 
-def fig_trajectory(results: Mapping[str, SimResult], cell, title: str = "") -> Figure:
+def fig_trajectory(results: Mapping[str, SimResult], cell: Cell, title: str = "") -> Figure:
     """Fig. 7.14 / 7.16: the serial robot's roller path in the world (x-y and x-z views) for each policy;
     the stops marked."""
     fig = Figure(figsize=(9.0, 4.2))

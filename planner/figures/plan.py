@@ -14,6 +14,8 @@ import numpy as np
 from matplotlib.figure import Figure
 
 if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.axes import Axes
+
     from kinematics.cell import Cell
 
     from ..plan import Plan
@@ -43,13 +45,14 @@ def timeline(plans: Sequence[Plan]) -> list[np.ndarray]:
     return out
 
 
-def _boundaries(ax, ts: list[np.ndarray]) -> None:
+def _boundaries(ax: Axes, ts: list[np.ndarray]) -> None:
     for t in ts[1:]:
         ax.axvline(t[0], color="0.6", lw=0.6, ls=":")
 
 
 def fig_courses(plans: Sequence[Plan], surface: np.ndarray | None = None, title: str = "") -> Figure:
-    """The roller paths (press points) on the mandrel, mandrel frame [mm]; ``surface (K, 3)`` [m] points drawn grey."""
+    """The roller paths (press points) on the mandrel, mandrel frame [mm]; ``surface (K, 3)`` [m] points
+    drawn grey."""
     fig = Figure(figsize=(7.0, 6.0), layout="constrained")
     ax = fig.add_subplot(projection="3d")
     pts = [p.T_mandrel_roller[:, :3, 3] * 1e3 for p in plans]
@@ -193,7 +196,8 @@ def fig_platform(plans: Sequence[Plan], cell: Cell, title: str = "") -> Figure:
 
 def fig_coverage(coverage: Coverage, title: str = "") -> Figure:
     """Coverage map: mesh faces (centroids) coloured by how many courses cover them (0 = gap inside the ply
-    region, 2+ = overlap), in a cylindrical projection (azimuth about the mandrel z axis vs. height) and in 3D."""
+    region, 2+ = overlap), in a cylindrical projection (azimuth about the mandrel z axis vs. height) and in
+    3D."""
     from matplotlib.colors import BoundaryNorm, ListedColormap
 
     fig = Figure(figsize=(12.0, 5.0), layout="constrained")

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -19,8 +20,14 @@ from kinematics.transforms import as_array
 
 from ..errors import PathError
 
+if TYPE_CHECKING:
+    from ..mandrels.base import Mandrel, _Kernel
+
 Vec = tuple[float, float, float]
-Proj = Callable[[float, float, float], tuple[float, float, float, float, float, float]]
+Point6 = tuple[float, float, float, float, float, float]
+Proj = Callable[[float, float, float], Point6]
+Step = tuple[Point6, Vec | None, Vec]
+"""A step's (projected point and normal, field at the start point or None, point before projection)."""
 Field = Callable[[float, float, float], Vec]
 
 
@@ -28,7 +35,9 @@ class DegenerateReference(Exception):
     """The reference direction is parallel to the surface normal (no tangent direction)."""
 
 
-def surface_start(mandrel, start: ArrayLike, name: str = "start", tol: float = 1e-5):
+def surface_start(
+    mandrel: Mandrel, start: ArrayLike, name: str = "start", tol: float = 1e-5
+) -> tuple[np.ndarray, np.ndarray]:
     """Foot point (3,) and normal (3,) of ``start``; :class:`PathError` if it is off the surface/domain."""
     try:
         p = as_array(start, name, (3,)).reshape(3)
@@ -86,7 +95,7 @@ def fixed_angle_field(proj: Proj, a: Vec, angle: float) -> Field:
     return angle_field(proj, lambda x, y, z: a, angle)
 
 
-def rk4_step(proj: Proj, f: Field, x: float, y: float, z: float, h: float):
+def rk4_step(proj: Proj, f: Field, x: float, y: float, z: float, h: float) -> Step:
     """One projected RK4 step of length h along field f from surface point (x, y, z).
 
     Returns ((px, py, pz, nx, ny, nz) of the new point, k1 = f at the start point, the point before
@@ -104,7 +113,7 @@ def rk4_step(proj: Proj, f: Field, x: float, y: float, z: float, h: float):
     return proj(*raw), k1, raw
 
 
-def euler_step(proj: Proj, f: Field, x: float, y: float, z: float, h: float):
+def euler_step(proj: Proj, f: Field, x: float, y: float, z: float, h: float) -> Step:
     """The literal Fig. 6.4 step: translate along t by h, project. Same return as :func:`rk4_step`."""
     k1 = f(x, y, z)
     raw = (x + h * k1[0], y + h * k1[1], z + h * k1[2])
@@ -139,7 +148,7 @@ class MarchResult:
         self.closed = False
 
 
-def march_field(kernel, f: Field, p0: np.ndarray, h: float, max_len: float, order: int = 4,
+def march_field(kernel: _Kernel, f: Field, p0: np.ndarray, h: float, max_len: float, order: int = 4,
                 stop_at_boundary: bool = True, close_loops: bool = True) -> MarchResult:
     """March along the unit field ``f`` from surface point ``p0`` (Fig. 6.4), RK4 (order 4) or Euler.
 
@@ -174,8 +183,9 @@ def march_field(kernel, f: Field, p0: np.ndarray, h: float, max_len: float, orde
             m = margin(raw[0], raw[1], raw[2])
             if m < 0.0:
                 m0 = margin(x, y, z)
-                xx, yy, zz = x, y, z
-                lam = boundary_fraction(margin, lambda l: stepper(proj, f, xx, yy, zz, l * hh), m0)
+                lam = boundary_fraction(
+                    margin, lambda l, x=x, y=y, z=z, hh=hh: stepper(proj, f, x, y, z, l * hh), m0
+                )
                 if lam * hh > 1e-9:
                     q = stepper(proj, f, x, y, z, lam * hh)[0]
                     x, y, z = q[0], q[1], q[2]
@@ -210,7 +220,7 @@ def march_field(kernel, f: Field, p0: np.ndarray, h: float, max_len: float, orde
     return out
 
 
-def uniform_resample(mandrel, S: np.ndarray, P: np.ndarray, T: np.ndarray, h: float, closed: bool,
+def uniform_resample(mandrel: Mandrel, S: np.ndarray, P: np.ndarray, T: np.ndarray, h: float, closed: bool,
                      tangent_at: Field | None = None):
     """Resample a marched polyline at equal arclength steps (<= h) with a cubic Hermite interpolant of
     (points, unit tangents), projected onto the mandrel. Equal steps keep the curvature estimator of
@@ -243,7 +253,7 @@ def uniform_resample(mandrel, S: np.ndarray, P: np.ndarray, T: np.ndarray, h: fl
     return s_new, Pn, Nn, Tn
 
 
-def march_geodesic(kernel, p0: np.ndarray, t0: np.ndarray, h: float, max_len: float,
+def march_geodesic(kernel: _Kernel, p0: np.ndarray, t0: np.ndarray, h: float, max_len: float,
                    stop_at_boundary: bool = True) -> MarchResult:
     """Fixed-step projected RK4 of the geodesic equation x' = t, t' = -(t^T S t) n (pure Python);
     the fast internal geodesic used to extend courses (the public :func:`geodesic` uses DOP853)."""
@@ -257,7 +267,7 @@ def march_geodesic(kernel, p0: np.ndarray, t0: np.ndarray, h: float, max_len: fl
     out.T.append(tuple(t))
     out.S.append(0.0)
 
-    def acc(px, py, pz, tx, ty, tz):
+    def acc(px: float, py: float, pz: float, tx: float, ty: float, tz: float) -> Vec:
         r = pkn(px, py, pz, tx, ty, tz)
         a = -r[6] * (tx * tx + ty * ty + tz * tz)
         return a * r[3], a * r[4], a * r[5]
@@ -268,7 +278,9 @@ def march_geodesic(kernel, p0: np.ndarray, t0: np.ndarray, h: float, max_len: fl
         if hh <= 1e-12:
             break
 
-        def stepf(l: float, x=tuple(x), t=tuple(t)):
+        def stepf(
+            l: float, x: tuple[float, ...] = tuple(x), t: tuple[float, ...] = tuple(t)
+        ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
             a1 = acc(*x, *t)
             x2 = [x[i] + 0.5 * l * t[i] for i in range(3)]
             t2 = [t[i] + 0.5 * l * a1[i] for i in range(3)]

@@ -27,7 +27,7 @@ DEFAULT_MAX_LENGTH = 20.0
 
 
 def as_reference(
-    mandrel: Mandrel, reference: ReferenceField | ArrayLike | None, start=None
+    mandrel: Mandrel, reference: ReferenceField | ArrayLike | None, start: ArrayLike | None = None
 ) -> ReferenceField:
     """A :class:`ReferenceField` from a field, a fixed 3-vector, or None (the mandrel's default)."""
     if reference is None:

@@ -24,13 +24,23 @@ factor, so the limit is met on every sample, not only on average.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import PathError
 from ..mandrels.base import Mandrel, ReferenceField
-from ._march import DegenerateReference, angle_field, boundary_fraction, euler_step, rk4_step, surface_start
+from ._march import (
+    DegenerateReference,
+    Field,
+    Step,
+    angle_field,
+    boundary_fraction,
+    euler_step,
+    rk4_step,
+    surface_start,
+)
 from .constant_angle import _check_length, _check_step, as_reference
 from .course import Course, point_curvature
 
@@ -43,7 +53,7 @@ MIN_STEERING_RADIUS = 0.635
 _INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0  # 0.618...
 
 
-def golden_section(f, a: float, b: float, tol: float, max_iter: int = 200) -> float:
+def golden_section(f: Callable[[float], float], a: float, b: float, tol: float, max_iter: int = 200) -> float:
     """Minimiser of a unimodal ``f`` on [a, b] by golden-section search (interval shrinks by 0.618)."""
     c = b - _INV_PHI * (b - a)
     d = a + _INV_PHI * (b - a)
@@ -116,7 +126,7 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
     s = 0.0
     nmax = int(math.ceil(L / h)) + 2
 
-    def kappa(q) -> float:
+    def kappa(q: Sequence[float]) -> float:
         return point_curvature(P[-2], P[-1], q, N[-1])[0]
 
     for _ in range(nmax):
@@ -135,7 +145,10 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
             except DegenerateReference:
                 ok = False
             if ok:
-                step_fn = lambda l, fld=fld, x=x, y=y, z=z: stepper(proj, fld, x, y, z, l)
+
+                def step_fn(l: float, fld: Field = fld, x: float = x, y: float = y, z: float = z) -> Step:
+                    return stepper(proj, fld, x, y, z, l)
+
             else:
                 if len(P) < 2:
                     reason = "degenerate_reference"
@@ -206,7 +219,10 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
                     break
                 d_best = 0.5 * (d_best + d_geo)
                 q, _, raw = cand(d_best)
-            step_fn = lambda l, d=d_best: cand(d, l)
+
+            def step_fn(l: float, d: float = d_best) -> Step:
+                return cand(d, l)
+
             if target is not None and fit(d_best) < 1e-6:
                 mode = "target"
         m = margin(raw[0], raw[1], raw[2])

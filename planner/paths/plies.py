@@ -20,7 +20,7 @@ import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -32,6 +32,9 @@ from .constant_angle import constant_angle, helix_angle
 from .course import Course
 from .curvature_limited import MIN_STEERING_RADIUS, curvature_limited
 from .geodesic import shoot
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
 
 __all__ = [
     "DEFAULT_ROUTES",
@@ -250,7 +253,9 @@ def cut_course(course: Course, keep_regions: Iterable[str] | None = None, steeri
 
 
 # ---- plies -------------------------------------------------------------------------------------------
-def _lateral(mandrel: Mandrel, course: Course, pts: np.ndarray, tree) -> tuple[np.ndarray, np.ndarray]:
+def _lateral(
+    mandrel: Mandrel, course: Course, pts: np.ndarray, tree: cKDTree
+) -> tuple[np.ndarray, np.ndarray]:
     """Signed geodesic-ish lateral offset of ``pts`` from ``course`` (along its e3) and distances."""
     dist, j = tree.query(pts)
     r = course.points[j]
@@ -343,7 +348,11 @@ def offset_ply(mandrel: Mandrel, reference: Course, width: float, *, both_sides:
         kink = 2 * math.sin(0.5 * kink_angle) / h
         for q in cut_course(p, None, kink, 0.0) if p.max_abs_geodesic_curvature() > kink else [p]:
             courses.extend(cut_course(q, keep_regions, steering_limit, ml))
-    tl = dict(target_layers) if target_layers is not None else {r: 1 for r in (keep_regions or mandrel.regions)}
+    tl = (
+        dict(target_layers)
+        if target_layers is not None
+        else {r: 1 for r in (keep_regions or mandrel.regions)}
+    )
     return Ply(
         name,
         tuple(courses),

@@ -193,8 +193,8 @@ class CellMargins:
         for s in sides:
             if s not in (None, 1, -1, 1.0, -1.0):
                 raise InvalidInputError(f"CellMargins: sides must be +1, -1 or None, got {sides}")
-        self.minimums = tuple(float(m) for m in minimums)
-        self.sides = tuple(sides)
+        self.minimums = (float(minimums[0]), float(minimums[1]), float(minimums[2]))
+        self.sides: tuple[float | None, float | None, float | None] = (sides[0], sides[1], sides[2])
         self.min_tangency = float(min_tangency)
         if backend == "auto":
             backend = "numba" if numba_available() else "reference"
@@ -304,11 +304,11 @@ class CellMargins:
     def sx(self, x: ca.SX, sides: tuple[float, float, float] | None = None) -> ca.SX:
         """SX ``(m, 1)`` twin for a 13x1 SX ``x``; ``sides`` (default: the fixed sides of the constructor)
         must all be +-1 (an NLP fixes them from its warm start)."""
-        sides = self.sides if sides is None else sides
-        if any(s is None for s in sides):
+        w, e, s = self.sides if sides is None else sides
+        if w is None or e is None or s is None:
             raise InvalidInputError("CellMargins.sx: give fixed sides (+-1) for (wrist, elbow, shoulder)")
         return ca.vertcat(
             self.limits.position_margins_sx(x),
             tangency_margins_sx(self.limits.platform, x[6:12], self.min_tangency),
-            singularity_margins_sx(self.robot, x[0:6], self.minimums, tuple(sides)),
-        )  # type: ignore[arg-type]
+            singularity_margins_sx(self.robot, x[0:6], self.minimums, (w, e, s)),
+        )

@@ -331,7 +331,8 @@ def constant_orientation_workspace(
             raise InvalidInputError(
                 f"bounds: expected (3, 2) [[lo, hi] per axis] with lo < hi, got {B.tolist()}"
             )
-    axes = tuple(np.arange(B[k, 0] + 0.5 * spacing, B[k, 1], spacing) for k in range(3))
+    gx, gy, gz = (np.arange(B[k, 0] + 0.5 * spacing, B[k, 1], spacing) for k in range(3))
+    axes = (gx, gy, gz)
     if any(len(a) < 2 for a in axes):
         raise InvalidInputError("spacing: larger than the bounds (fewer than 2 grid points on an axis)")
     G = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1)

@@ -319,7 +319,7 @@ def run_course_experiment(
     import json
     from pathlib import Path
 
-    from planner.online import NoCorrection, QpOffsets, RuleBasedOffsets
+    from planner.online import NoCorrection, OnlineCorrector, QpOffsets, RuleBasedOffsets
     from planner.simulate import simulate
 
     cell = Cell.default()
@@ -335,6 +335,7 @@ def run_course_experiment(
         r = simulate(cell, plan, pol, seed=seed)
         results[key] = r
         rec = r.metrics.to_json()
+        assert isinstance(r.corrector, OnlineCorrector)  # SimResult types it as object
         rec["fallback_cycles"] = r.corrector.counts["FALLBACK"]
         rec["hold_cycles"] = r.corrector.counts["HOLD"]
         L = r.log

@@ -89,7 +89,7 @@ def thesis_tables() -> dict[str, Any]:
 
 def pose_estimation(rng: np.random.Generator, trials: int = 2000) -> dict[str, Any]:
     T = T_from_pose([0.05, -0.02, 0.15, 0.3, 0.1, -0.2])
-    out = {}
+    out: dict[str, Any] = {}
     for n in (4, 6, 8):
         b = default_targets(n, radius=0.18, height=0.02)
         C = pose_covariance_from_targets(b, T, DEFAULT_NOISE_STD)
@@ -123,7 +123,7 @@ def fits(rng: np.random.Generator, trials: int = 100) -> dict[str, Any]:
     e2 = np.cross(n_true, e1)
     th = np.linspace(-0.9, 0.9, 7)
     circle_pts = c_true + 0.038455 * (np.cos(th)[:, None] * e1 + np.sin(th)[:, None] * e2)
-    res: dict[str, list[float]] = {
+    res: dict[str, Any] = {
         "noise_mm": [s * MM for s in noise],
         "circle_mm": [],
         "sphere_mm": [],
@@ -273,7 +273,7 @@ def filter_run(seed: int, duration: float = 12.0, model: str = "ca") -> dict[str
     filt, hold = PoseFilter(model=model), RawPoseHold()
     d = sensor.latency
     dt = 0.008
-    ts, e_f, e_r, e_now, ages = [], [], [], [], []
+    ts, list_f, list_r, list_now, ages = [], [], [], [], []
     e_stamp_f, e_stamp_r = [], []
     steps = []
     for k in range(int(duration / dt)):
@@ -293,12 +293,12 @@ def filter_run(seed: int, duration: float = 12.0, model: str = "ca") -> dict[str
             continue
         T_ref = _truth_trajectory(t - d)
         ts.append(t)
-        e_f.append(pose_error(T_ref, est.T))
-        e_r.append(pose_error(T_ref, hold.estimate(t).T))
-        e_now.append(pose_error(_truth_trajectory(t), filt.estimate(t).T))
+        list_f.append(pose_error(T_ref, est.T))
+        list_r.append(pose_error(T_ref, hold.estimate(t).T))
+        list_now.append(pose_error(_truth_trajectory(t), filt.estimate(t).T))
         ages.append(est.age)
     tt = np.array(ts)
-    e_f, e_r, e_now = np.array(e_f), np.array(e_r), np.array(e_now)
+    e_f, e_r, e_now = np.array(list_f), np.array(list_r), np.array(list_now)
     in_bo = np.zeros(len(tt), dtype=bool)
     for a, b in blackouts:
         in_bo |= (tt >= a + d) & (tt < b + d)

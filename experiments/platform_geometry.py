@@ -67,13 +67,13 @@ def corner_paths(plat: Rss6Platform, box: float, step: float = 0.01) -> dict[str
         th = s * corners
         res = plat.fk_detail(th, guess=pose, max_iter=50)
         lost |= ~res.converged
-        pose = np.where(res.converged[:, None], res.pose, pose)
+        pose = np.where(np.asarray(res.converged)[:, None], res.pose, pose)
         det = plat.ik_detail(pose)
         min_sqrtD = np.minimum(min_sqrtD, np.sqrt(np.maximum(det.discriminant, 0.0)).min(-1))
         tangency |= (
             ~np.all(np.abs(np.where(det.reachable, det.theta, np.inf) - th) < 1e-6, axis=-1) & res.converged
         )
-        ok = det.reachable.all(-1)
+        ok = np.asarray(det.reachable.all(-1))
         if ok.any():
             A = plat.jacobians(np.where(ok[:, None], pose, home)).A
             flip |= ok & (np.sign(np.linalg.det(A)) != det0)

@@ -92,6 +92,11 @@ CRANK_PLANES = ("vertical", "horizontal")
 # ----------------------------------------------------------------------------------------------------------
 
 
+def _vertical_crank_perp() -> Array:
+    """``(6, 3)`` crank-plane normals ``w_i = z`` of every leg: vertical crank planes."""
+    return np.tile([0.0, 0.0, 1.0], (6, 1))
+
+
 def _frozen(a: ArrayLike, name: str, shape: tuple[int, ...]) -> Array:
     arr = np.array(a, dtype=float)  # a copy: the params own their arrays
     if arr.shape != shape:
@@ -110,7 +115,7 @@ class PlatformParams:
         T: ``(6, 3)`` [m] top spherical-joint centres T_i in the top frame F_t^P.
         crank_dir: ``(6, 3)`` unit horizontal direction u_i of crank i at theta = 0.
         crank_perp: ``(6, 3)`` unit w_i perpendicular to u_i, the crank's direction at phi = 90 deg (the
-            crank plane is span(u_i, w_i)); default ``None`` = z for every leg (vertical crank planes).
+            crank plane is span(u_i, w_i)); default (or ``None``) z for every leg (vertical crank planes).
         r: ``(6,)`` [m] crank radii.
         L: ``(6,)`` [m] rod lengths.
         theta_offset: ``(6,)`` [rad] crank zero offsets (phi_i = theta_i + offset_i).
@@ -125,7 +130,7 @@ class PlatformParams:
     crank_dir: Array
     r: Array
     L: Array
-    crank_perp: Array | None = None
+    crank_perp: Array = field(default_factory=_vertical_crank_perp)
     theta_offset: Array = field(default_factory=lambda: np.zeros(6))
     branch: Array = field(default_factory=lambda: np.ones(6))
     theta_limit: float = 0.9948
@@ -136,7 +141,7 @@ class PlatformParams:
 
     def __post_init__(self) -> None:
         if self.crank_perp is None:
-            object.__setattr__(self, "crank_perp", np.tile([0.0, 0.0, 1.0], (6, 1)))
+            object.__setattr__(self, "crank_perp", _vertical_crank_perp())
         for nm, shp in (
             ("A", (6, 3)),
             ("T", (6, 3)),
@@ -170,7 +175,7 @@ class PlatformParams:
             )
         for nm in ("theta_limit", "velocity", "acceleration", "jerk"):
             v = getattr(self, nm)
-            if not (isinstance(v, numbers.Real) and math.isfinite(v) and v > 0):
+            if not (isinstance(v, numbers.Real) and math.isfinite(v) and float(v) > 0):
                 raise InvalidInputError(f"PlatformParams.{nm}: must be a finite number > 0, got {v!r}")
             object.__setattr__(self, nm, float(v))
         if self.theta_limit > math.pi:
@@ -215,9 +220,9 @@ class FkResult(NamedTuple):
     """
 
     pose: Array
-    iterations: NDArray[np.int64]
-    residual: Array
-    converged: NDArray[np.bool_]
+    iterations: NDArray[np.int64] | np.int64
+    residual: Array | np.float64
+    converged: NDArray[np.bool_] | np.bool_
 
 
 class PlatformJacobians(NamedTuple):
@@ -484,7 +489,7 @@ class Rss6Platform:
                 sgn = 1.0 if i % 2 == 0 else -1.0
                 x, y = U[i, 0], U[i, 1]
                 U[i, 0], U[i, 1] = cz * x - sgn * sz * y, sgn * sz * x + cz * y
-        W = np.tile([0.0, 0.0, 1.0], (6, 1)) if crank_plane == "vertical" else np.cross([0.0, 0.0, 1.0], U)
+        W = _vertical_crank_perp() if crank_plane == "vertical" else np.cross([0.0, 0.0, 1.0], U)
         return cls.from_geometry(
             A,
             T,
@@ -519,14 +524,14 @@ class Rss6Platform:
         ``crank_perp=None`` = vertical crank planes."""
         s = np.ones(6) if branch is None else branch
         p = PlatformParams(
-            A=A,
-            T=T,
-            crank_dir=crank_dir,
-            r=r,
-            L=L,
-            crank_perp=crank_perp,
-            theta_offset=theta_offset,
-            branch=s,
+            A=np.asarray(A, dtype=float),
+            T=np.asarray(T, dtype=float),
+            crank_dir=np.asarray(crank_dir, dtype=float),
+            r=np.asarray(r, dtype=float),
+            L=np.asarray(L, dtype=float),
+            crank_perp=_vertical_crank_perp() if crank_perp is None else np.asarray(crank_perp, dtype=float),
+            theta_offset=np.asarray(theta_offset, dtype=float),
+            branch=np.asarray(s, dtype=float),
             **limits,
         )
         plat = cls(p)
@@ -643,6 +648,7 @@ class Rss6Platform:
 
     def _phi_to_theta(self, X: Array, sq: Array) -> Array:
         """Leg-major crank angles theta from ``X`` and ``sqrt(D)`` (Eq. 3-8..3-10 with the branch s_i)."""
+        XZ: Array
         if X.ndim == 1:
             XZ, s, co, so = X[:12].reshape(2, 6), self._s, self._coff, self._soff
         else:

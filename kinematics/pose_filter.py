@@ -180,6 +180,8 @@ class PoseFilter:
     def _fq(self, dt: float) -> tuple[Array, Array]:
         F, Q, m = self._F, self._Q, self._m
         a = abs(dt)
+        f: tuple[tuple[int, int, float], ...]
+        q: tuple[tuple[int, int, float], ...]
         if m == 2:
             f = ((0, 1, dt),)
             q = ((0, 0, a**3 / 3.0), (0, 1, a**2 / 2.0), (1, 1, a))

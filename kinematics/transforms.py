@@ -97,14 +97,15 @@ def _is_rotation(rows: list[list[float]], tol: float) -> bool:
 def _rotation_residuals(R: Array) -> tuple[Array, Array]:
     """``max |R^T R - I|`` and ``det R`` for ``R (..., 3, 3)``, entrywise (no per-matrix LAPACK calls)."""
     c = [[R[..., k, j] for j in range(3)] for k in range(3)]  # c[k][j] = R[..., k, j]
-    err = None
+    err: Array | None = None
     for i in range(3):
         for j in range(i, 3):
             g = c[0][i] * c[0][j] + c[1][i] * c[1][j] + c[2][i] * c[2][j]
             r = np.abs(g - 1.0) if i == j else np.abs(g)
             err = r if err is None else np.maximum(err, r)
-    (a, b, cc), (d, e, f), (g, h, i) = c
-    det = a * (e * i - f * h) - b * (d * i - f * g) + cc * (d * h - e * g)
+    (a, b, cc), (d, e, f), (g, h, k) = c
+    det = a * (e * k - f * h) - b * (d * k - f * g) + cc * (d * h - e * g)
+    assert err is not None  # the loop above ran
     return err, det
 
 

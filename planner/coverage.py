@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -21,6 +21,12 @@ from numpy.typing import NDArray
 from .errors import PathError
 from .paths.course import Course
 from .paths.curvature_limited import MIN_STEERING_RADIUS
+from .paths.plies import Ply
+
+if TYPE_CHECKING:  # pragma: no cover
+    from trimesh import Trimesh
+
+    from .mandrels.base import Mandrel
 
 __all__ = ["CourseStats", "Coverage", "RegionCoverage", "band_counts", "course_stats", "coverage"]
 
@@ -76,7 +82,7 @@ class Coverage:
     courses: tuple[CourseStats, ...]
     steering_limit: float
     """[1/m]"""
-    mesh: Any = field(repr=False, default=None)
+    mesh: Trimesh | None = field(repr=False, default=None)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "regions", MappingProxyType(dict(self.regions)))
@@ -111,7 +117,7 @@ def course_stats(course: Course, limit: float = 1.0 / MIN_STEERING_RADIUS) -> Co
                        course.over_limit_fraction(limit))
 
 
-def band_counts(mandrel: Any, mesh: Any, courses: Iterable[Course], width: float) -> NDArray[np.int_]:
+def band_counts(mandrel: Mandrel, mesh: Trimesh, courses: Iterable[Course], width: float) -> NDArray[np.int_]:
     """(F,) number of courses whose band of ``width`` [m] covers each face centroid of ``mesh``."""
     from scipy.spatial import cKDTree
 
@@ -124,7 +130,11 @@ def band_counts(mandrel: Any, mesh: Any, courses: Iterable[Course], width: float
         h = float(np.max(np.diff(c.s))) if len(c) > 1 else 0.0
         kn_b = None
         cand = tree.query_ball_point(c.points, r=half + h)
-        idx = np.unique(np.concatenate([np.asarray(a, dtype=np.int64) for a in cand])) if len(cand) else []
+        idx = (
+            np.unique(np.concatenate([np.asarray(a, dtype=np.int64) for a in cand]))
+            if len(cand)
+            else np.zeros(0, dtype=np.int64)
+        )
         if len(idx) == 0:
             continue
         ctree = cKDTree(c.points)
@@ -149,15 +159,16 @@ def band_counts(mandrel: Any, mesh: Any, courses: Iterable[Course], width: float
     return counts
 
 
-def coverage(mandrel: Any, courses: Sequence[Course] | Any, width: float | None = None,
-             target: int | Mapping[str, int] | None = None, *, mesh: Any = None, resolution: float = 0.003,
+def coverage(mandrel: Mandrel, courses: Sequence[Course] | Ply, width: float | None = None,
+             target: int | Mapping[str, int] | None = None, *, mesh: Trimesh | None = None,
+             resolution: float = 0.003,
              steering_limit: float = 1.0 / MIN_STEERING_RADIUS) -> Coverage:
     """Coverage of ``courses`` (or a :class:`~planner.paths.plies.Ply`, which gives width and target).
 
     ``target``: layers wanted per region (int: the same on every region); regions not listed are not
     targeted. ``mesh`` defaults to ``mandrel.to_mesh(resolution)``.
     """
-    if hasattr(courses, "courses") and hasattr(courses, "width"):
+    if isinstance(courses, Ply):
         ply = courses
         courses = ply.courses
         width = ply.width if width is None else width
@@ -174,9 +185,9 @@ def coverage(mandrel: Any, courses: Sequence[Course] | Any, width: float | None 
     if target is None:
         target = 1
     tmap = (
-        {r: int(target) for r in regions}
-        if np.isscalar(target)
-        else {str(k): int(v) for k, v in target.items()}
+        {str(k): int(v) for k, v in target.items()}
+        if isinstance(target, Mapping)
+        else {r: int(target) for r in regions}
     )
     tgt = np.array([tmap.get(r, 0) for r in face_regions], dtype=np.int64)
     counts = band_counts(mandrel, mesh, courses, float(width))

@@ -18,12 +18,14 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["fig_joint5", "fig_relative_error", "fig_trajectory"]
 
-_STYLE = {"none": {"color": "tab:blue", "ls": "-", "label": "without correction"},
-          "rule": {"color": "tab:red", "ls": ":", "lw": 1.8, "label": "rule-based offsets (§6.5)"},
-          "qp": {"color": "tab:green", "ls": "--", "label": "QP offsets"}}
+_STYLE: dict[str, dict[str, str | float]] = {
+    "none": {"color": "tab:blue", "ls": "-", "label": "without correction"},
+    "rule": {"color": "tab:red", "ls": ":", "lw": 1.8, "label": "rule-based offsets (§6.5)"},
+    "qp": {"color": "tab:green", "ls": "--", "label": "QP offsets"},
+}
 
 
-def _style(name: str) -> dict:
+def _style(name: str) -> dict[str, str | float]:
     return dict(_STYLE.get(name, {"label": name}))
 
 

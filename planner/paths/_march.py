@@ -26,8 +26,8 @@ if TYPE_CHECKING:
 Vec = tuple[float, float, float]
 Point6 = tuple[float, float, float, float, float, float]
 Proj = Callable[[float, float, float], Point6]
-Step = tuple[Point6, Vec | None, Vec]
-"""A step's (projected point and normal, field at the start point or None, point before projection)."""
+Step = tuple[Point6, Vec, Vec]
+"""A step's (projected point and normal, field at the start point, point before projection)."""
 Field = Callable[[float, float, float], Vec]
 
 
@@ -140,9 +140,9 @@ class MarchResult:
     __slots__ = ("N", "P", "S", "T", "closed", "reason")
 
     def __init__(self) -> None:
-        self.P: list[Vec] = []
-        self.N: list[Vec] = []
-        self.T: list[Vec] = []
+        self.P: list[tuple[float, ...]] = []  # 3-tuples
+        self.N: list[tuple[float, ...]] = []
+        self.T: list[tuple[float, ...]] = []
         self.S: list[float] = []
         self.reason = "length"
         self.closed = False
@@ -164,7 +164,7 @@ def march_field(kernel: _Kernel, f: Field, p0: np.ndarray, h: float, max_len: fl
     out.N.append(q0[3:])
     s = 0.0
     out.S.append(0.0)
-    t0 = None
+    t0: Vec | None = None
     nmax = int(math.ceil(max_len / h)) + 2
     for _ in range(nmax):
         hh = min(h, max_len - s)
@@ -183,9 +183,11 @@ def march_field(kernel: _Kernel, f: Field, p0: np.ndarray, h: float, max_len: fl
             m = margin(raw[0], raw[1], raw[2])
             if m < 0.0:
                 m0 = margin(x, y, z)
-                lam = boundary_fraction(
-                    margin, lambda l, x=x, y=y, z=z, hh=hh: stepper(proj, f, x, y, z, l * hh), m0
-                )
+
+                def part_step(l: float, x: float = x, y: float = y, z: float = z, hh: float = hh) -> Step:
+                    return stepper(proj, f, x, y, z, l * hh)
+
+                lam = boundary_fraction(margin, part_step, m0)
                 if lam * hh > 1e-9:
                     q = stepper(proj, f, x, y, z, lam * hh)[0]
                     x, y, z = q[0], q[1], q[2]
@@ -197,7 +199,7 @@ def march_field(kernel: _Kernel, f: Field, p0: np.ndarray, h: float, max_len: fl
                     out.T.pop()
                 out.reason = "boundary"
                 break
-        if close_loops and s > 3 * h:
+        if close_loops and t0 is not None and s > 3 * h:  # t0 is set after the first step
             dx, dy, dz = q[0] - p0[0], q[1] - p0[1], q[2] - p0[2]
             back = (x - p0[0]) * t0[0] + (y - p0[1]) * t0[1] + (z - p0[2]) * t0[2] < 0.0
             if (back and dx * dx + dy * dy + dz * dz < (2 * h) ** 2
@@ -280,7 +282,7 @@ def march_geodesic(kernel: _Kernel, p0: np.ndarray, t0: np.ndarray, h: float, ma
 
         def stepf(
             l: float, x: tuple[float, ...] = tuple(x), t: tuple[float, ...] = tuple(t)
-        ) -> tuple[tuple[float, ...], tuple[float, ...], tuple[float, ...]]:
+        ) -> tuple[Point6, tuple[float, ...], tuple[float, ...]]:
             a1 = acc(*x, *t)
             x2 = [x[i] + 0.5 * l * t[i] for i in range(3)]
             t2 = [t[i] + 0.5 * l * a1[i] for i in range(3)]
@@ -301,7 +303,11 @@ def march_geodesic(kernel: _Kernel, p0: np.ndarray, t0: np.ndarray, h: float, ma
 
         q, tn, raw = stepf(hh)
         if stop_at_boundary and margin(*raw) < 0.0:
-            lam = boundary_fraction(margin, lambda l, hh=hh: stepf(l * hh), margin(*x))
+
+            def part_stepf(l: float, hh: float = hh) -> tuple[Point6, tuple[float, ...], tuple[float, ...]]:
+                return stepf(l * hh)
+
+            lam = boundary_fraction(margin, part_stepf, margin(*x))
             if lam * hh > 1e-9:
                 q, tn, raw = stepf(lam * hh)
                 s += lam * hh

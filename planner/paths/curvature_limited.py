@@ -34,7 +34,8 @@ from ..mandrels.base import Mandrel, ReferenceField
 from ._march import (
     DegenerateReference,
     Field,
-    Step,
+    Point6,
+    Vec,
     angle_field,
     boundary_fraction,
     euler_step,
@@ -51,6 +52,8 @@ MIN_STEERING_RADIUS = 0.635
 """Minimum steering radius [m] for 3.175 mm tows (section 6.4.1 B)."""
 
 _INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0  # 0.618...
+
+_Step = tuple[Point6, Vec | None, Vec]  # a march step's result; the steering step has no field value
 
 
 def golden_section(f: Callable[[float], float], a: float, b: float, tol: float, max_iter: int = 200) -> float:
@@ -134,10 +137,11 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
         if hh <= 1e-12:
             break
         x, y, z = P[-1]
-        q = None
-        step_fn = None
+        q: Point6 | None = None
+        step_fn: Callable[[float], _Step] | None = None
         if mode in ("follow", "target"):
             fld = follow if mode == "follow" else target
+            assert fld is not None  # "target" is entered only with a target field
             try:
                 q, _, raw = stepper(proj, fld, x, y, z, hh)
                 # a step that leaves the domain ends the course (no steering on the last, short step)
@@ -146,9 +150,12 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
                 ok = False
             if ok:
 
-                def step_fn(l: float, fld: Field = fld, x: float = x, y: float = y, z: float = z) -> Step:
+                def follow_step(
+                    l: float, fld: Field = fld, x: float = x, y: float = y, z: float = z
+                ) -> _Step:
                     return stepper(proj, fld, x, y, z, l)
 
+                step_fn = follow_step
             else:
                 if len(P) < 2:
                     reason = "degenerate_reference"
@@ -220,11 +227,13 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
                 d_best = 0.5 * (d_best + d_geo)
                 q, _, raw = cand(d_best)
 
-            def step_fn(l: float, d: float = d_best) -> Step:
+            def steer_step(l: float, d: float = d_best) -> _Step:
                 return cand(d, l)
 
+            step_fn = steer_step
             if target is not None and fit(d_best) < 1e-6:
                 mode = "target"
+        assert q is not None and step_fn is not None  # set by the field step or by steering
         m = margin(raw[0], raw[1], raw[2])
         if m < 0.0:
             lam = boundary_fraction(margin, lambda l: step_fn(l * hh), margin(x, y, z))

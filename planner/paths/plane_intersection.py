@@ -157,12 +157,12 @@ def plane_intersection(
     closed = rf == "closed"
     if not closed and rf != "length":
         Pb, Nb, Tb, rb = trace(-1.0)
-        P = Pb[:0:-1] + Pf
-        N = Nb[:0:-1] + Nf
-        T = [-t for t in Tb[:0:-1]] + Tf
+        Pl = Pb[:0:-1] + Pf
+        Nl = Nb[:0:-1] + Nf
+        Tl = [-t for t in Tb[:0:-1]] + Tf
     else:
-        P, N, T, rb = Pf, Nf, Tf, rf
-    P, N, T = np.array(P), np.array(N), np.array(T)
+        Pl, Nl, Tl, rb = Pf, Nf, Tf, rf
+    P, N, T = np.array(Pl), np.array(Nl), np.array(Tl)
     if len(P) < 2:
         raise PathError("plane: the intersection through the start has no extent inside the domain")
     S = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])

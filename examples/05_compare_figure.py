@@ -1,7 +1,8 @@
 """A comparison a researcher makes: the thesis's rule (platform still) against the NLP (platform and
 spindle help) on courses of several ply angles — least joint-limit and wrist margins — as a figure.
 
-Run: python examples/05_compare_figure.py   (writes compare_margins.png into $COAFP_EXAMPLE_OUT or .)
+Run: python examples/05_compare_figure.py
+(writes compare_margins.png into $COAFP_EXAMPLE_OUT or ./out/examples)
 """
 
 import os
@@ -41,7 +42,8 @@ for ax, (k, label) in zip(axes, [(0, "least joint-limit margin [deg]"), (1, "lea
     ax.set_xticks(x, [f"{a:.0f}°" for a in angles])
     ax.set_title(label, fontsize=9)
 axes[0].legend(fontsize=8)
-out = Path(os.environ.get("COAFP_EXAMPLE_OUT", ".")) / "compare_margins.png"
+out = Path(os.environ.get("COAFP_EXAMPLE_OUT", "out/examples")) / "compare_margins.png"
+out.parent.mkdir(parents=True, exist_ok=True)
 fig.tight_layout()
 fig.savefig(out, dpi=120)
 print(f"wrote {out}")

@@ -5,9 +5,16 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:  # pragma: no cover
+    from trimesh import Trimesh
+
+    from ..coverage import Coverage
+    from ..mandrels.base import Mandrel
+    from ..paths.course import Course
 
 __all__ = ["courses_html", "plot_courses", "plot_coverage", "plot_curvature"]
 
@@ -33,7 +40,7 @@ def _equal_axes(ax: Any, pts: np.ndarray) -> None:
         pass
 
 
-def _draw_mesh(ax: Any, mesh: Any, colors: Any = "0.85", alpha: float = 0.35) -> None:
+def _draw_mesh(ax: Any, mesh: Trimesh, colors: Any = "0.85", alpha: float = 0.35) -> None:
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     pc = Poly3DCollection(np.asarray(mesh.triangles), facecolors=colors, edgecolors="none", alpha=alpha,
@@ -41,7 +48,8 @@ def _draw_mesh(ax: Any, mesh: Any, colors: Any = "0.85", alpha: float = 0.35) ->
     ax.add_collection3d(pc)
 
 
-def plot_courses(mandrel: Any, courses: Sequence[Any], path: str, *, title: str = "", mesh: Any = None,
+def plot_courses(mandrel: Mandrel, courses: Sequence[Course], path: str, *, title: str = "",
+                 mesh: Trimesh | None = None,
                  views: Sequence[tuple[float, float]] = ((25, -60), (25, 120)), dpi: int = 110) -> str:
     """PNG of ``courses`` on the mandrel (mm axes), one panel per (elev, azim) view; returns ``path``."""
     plt = _mpl()
@@ -69,7 +77,8 @@ def plot_courses(mandrel: Any, courses: Sequence[Any], path: str, *, title: str 
     return path
 
 
-def courses_html(mandrel: Any, courses: Sequence[Any], path: str, *, title: str = "", mesh: Any = None,
+def courses_html(mandrel: Mandrel, courses: Sequence[Course], path: str, *, title: str = "",
+                 mesh: Trimesh | None = None,
                  counts: np.ndarray | None = None) -> str:
     """Self-contained interactive HTML (plotly.js embedded) of the mandrel and the courses (mm).
 
@@ -104,13 +113,17 @@ def courses_html(mandrel: Any, courses: Sequence[Any], path: str, *, title: str 
     return path
 
 
-def plot_coverage(cov: Any, path: str, *, title: str = "",
+def plot_coverage(cov: Coverage, path: str, *, title: str = "",
                   views: Sequence[tuple[float, float]] = ((25, -60), (25, 120)), dpi: int = 110) -> str:
     """PNG map of (bands - target layers) per face: red below target (gap), green on target, blue above
     (overlap), grey where the region is not targeted."""
     plt = _mpl()
     from matplotlib.colors import BoundaryNorm, ListedColormap
 
+    if cov.mesh is None:
+        from kinematics.errors import InvalidInputError
+
+        raise InvalidInputError("plot_coverage: cov has no mesh (build it with planner.coverage.coverage)")
     mesh = cov.mesh.copy()
     mesh.apply_scale(1000.0)
     diff = np.asarray(cov.counts) - np.asarray(cov.target)
@@ -139,7 +152,7 @@ def plot_coverage(cov: Any, path: str, *, title: str = "",
     return path
 
 
-def plot_curvature(courses: Sequence[Any], path: str, *, limit: float | None = None, title: str = "",
+def plot_curvature(courses: Sequence[Course], path: str, *, limit: float | None = None, title: str = "",
                    dpi: int = 110) -> str:
     """PNG of |kappa_g| [1/m] along the arclength [mm] of each course, with the steering limit."""
     plt = _mpl()

@@ -18,7 +18,7 @@ from __future__ import annotations
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -26,6 +26,9 @@ from numpy.typing import ArrayLike, NDArray
 from kinematics.transforms import make_T
 
 from ..errors import PathError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from ..mandrels.base import Mandrel
 
 Array = NDArray[np.float64]
 
@@ -279,7 +282,7 @@ class Course:
             meta=dict(self.meta),
         )
 
-    def resample(self, step: float, mandrel: Any | None = None) -> Course:
+    def resample(self, step: float, mandrel: Mandrel | None = None) -> Course:
         """Course at a fixed arclength ``step`` [m] (last step shorter): cubic Hermite positions from the
         tangents; projected onto ``mandrel`` (exact normals and regions) when given."""
         from scipy.interpolate import CubicHermiteSpline

@@ -26,7 +26,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import PathError
-from ..mandrels.base import Mandrel
+from ..mandrels.base import Mandrel, ReferenceField
 from ._march import march_geodesic
 from .constant_angle import constant_angle, helix_angle
 from .course import Course
@@ -35,6 +35,8 @@ from .geodesic import shoot
 
 if TYPE_CHECKING:
     from scipy.spatial import cKDTree
+
+    from ..mandrels.yshape import YShape
 
 __all__ = [
     "DEFAULT_ROUTES",
@@ -270,7 +272,7 @@ def _lateral(
     return sgn * arc, dist
 
 
-def _stop_offsetting(mandrel: Mandrel, cand: Course, existing: Sequence[tuple[Course, Any]], side: int,
+def _stop_offsetting(mandrel: Mandrel, cand: Course, existing: Sequence[tuple[Course, cKDTree]], side: int,
                      width: float, region: str | None = None) -> bool:
     """True if ``cand`` reaches an existing course from behind within less than the width (wrap).
 
@@ -368,7 +370,7 @@ def constant_angle_ply(
     start: ArrayLike,
     angle: float,
     width: float,
-    reference: Any = None,
+    reference: ReferenceField | ArrayLike | None = None,
     *,
     step: float = 1e-3,
     length: float | None = None,
@@ -399,7 +401,7 @@ def constant_angle_ply(
 
 
 def y_shape_ply(
-    y: Any,
+    y: YShape,
     angle: float,
     width: float,
     *,

@@ -56,7 +56,8 @@ class Margin(NamedTuple):
         return Margin(self.value[rows], self.gradient[rows], tuple(self.names[i] for i in rows))
 
     def linear_inequality(self) -> tuple[Array, Array]:
-        """``(G (m, 13), h (m,))`` of the QP inequality ``G dx <= h`` that keeps the linearised margin >= 0."""
+        """``(G (m, 13), h (m,))`` of the QP inequality ``G dx <= h`` that keeps the linearised
+        margin >= 0."""
         return -self.gradient, self.value.copy()
 
 
@@ -69,4 +70,6 @@ def stack_margins(margins: Iterable[Margin]) -> Margin:
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
         raise InvalidInputError(f"stack_margins: duplicate row names {dup}")
-    return Margin(np.concatenate([m.value for m in ms]), np.concatenate([m.gradient for m in ms], axis=0), names)
+    return Margin(
+        np.concatenate([m.value for m in ms]), np.concatenate([m.gradient for m in ms], axis=0), names
+    )

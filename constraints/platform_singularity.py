@@ -16,8 +16,9 @@ readable measures.
 The thesis takes the actuator box ``|theta_i| <= 0.9948 rad`` as singularity- and bifurcation-free
 (§4.3.1). For this model (calibrated lengths, DESIGN.md layout) that holds for the second kind (over the
 box, ``cond(A_n) < 2.5`` and ``det A_n`` changes by < 1 %), but **not entirely for the first kind**: on the
-straight line in crank space from home to most corners of the 6-D box (53 of 64) a leg reaches tangency (``D_i = 0``) at
-78-97 % of the range, so poses whose cranks are all inside the box can still be first-kind singular.
+straight line in crank space from home to most corners of the 6-D box (53 of 64) a leg reaches tangency
+(``D_i = 0``) at 78-97 % of the range, so poses whose cranks are all inside the box can still be
+first-kind singular.
 :func:`in_singularity_free_box` therefore also takes a minimum leg tangency, and :func:`tangency_margins`
 (with its SX twin) gives the margin the QP/NLP should keep (``sqrt(D_i)/L_i >= minimum``).
 """
@@ -46,7 +47,7 @@ __all__ = [
     "tangency_margins_sx",
 ]
 
-DEFAULT_MIN_TANGENCY = 0.05   # |cos| of the rod/crank-velocity angle; crank speed gain <= 20 (assumption)
+DEFAULT_MIN_TANGENCY = 0.05  # |cos| of the rod/crank-velocity angle; crank speed gain <= 20 (assumption)
 
 
 class PlatformSingularity(NamedTuple):
@@ -88,12 +89,14 @@ def platform_singularity(platform: Rss6Platform, pose: ArrayLike) -> PlatformSin
     with np.errstate(divide="ignore"):
         cond_A = sv[..., 0] / sv[..., -1]
         cond_B = np.max(np.abs(b), axis=-1) / np.min(np.abs(b), axis=-1)
-    return PlatformSingularity(np.linalg.det(A), np.linalg.det(An), cond_A, np.prod(b, axis=-1), cond_B,
-                               b / (P.r * P.L), theta)
+    return PlatformSingularity(
+        np.linalg.det(A), np.linalg.det(An), cond_A, np.prod(b, axis=-1), cond_B, b / (P.r * P.L), theta
+    )
 
 
-def in_singularity_free_box(platform: Rss6Platform, pose: ArrayLike, margin: float = 0.0,
-                            min_tangency: float = 0.0) -> NDArray[np.bool_]:
+def in_singularity_free_box(
+    platform: Rss6Platform, pose: ArrayLike, margin: float = 0.0, min_tangency: float = 0.0
+) -> NDArray[np.bool_]:
     """``(...)`` bool at poses ``(..., 6)``: every leg reachable, ``|theta_i| <= theta_limit - margin`` [rad]
     and ``|leg_tangency_i| = sqrt(D_i) / L_i >= min_tangency`` (see the module docstring for why the box
     alone is not enough)."""
@@ -106,13 +109,16 @@ def in_singularity_free_box(platform: Rss6Platform, pose: ArrayLike, margin: flo
     return np.all(inside & tang & det.reachable, axis=-1)
 
 
-def tangency_margins(platform: Rss6Platform, pose: ArrayLike, minimum: float = DEFAULT_MIN_TANGENCY) -> Margin:
+def tangency_margins(
+    platform: Rss6Platform, pose: ArrayLike, minimum: float = DEFAULT_MIN_TANGENCY
+) -> Margin:
     """Six rows ``leg{i}_tangency`` = ``sqrt(D_i) / L_i - minimum`` (dimensionless) at one pose ``(6,)``;
     gradient over the 13 cell joints (pose columns 6..11). Raises
     :class:`kinematics.platform.PlatformUnreachableError` if a leg is out of reach.
 
-    With ``d_i = T_i - A_i``: ``dD_i / d d_i = 2 (x_i u_i + z_i w_i - p_i d_i / r_i)`` (``w_i`` = ``params.crank_perp``); the pose derivative
-    follows as in :func:`constraints.limits.crank_angles_and_gradient`.
+    With ``d_i = T_i - A_i``: ``dD_i / d d_i = 2 (x_i u_i + z_i w_i - p_i d_i / r_i)``
+    (``w_i`` = ``params.crank_perp``); the pose derivative follows as in
+    :func:`constraints.limits.crank_angles_and_gradient`.
     """
     pose = as_array(pose, "pose", (6,))
     if pose.shape != (6,):
@@ -131,7 +137,7 @@ def tangency_margins(platform: Rss6Platform, pose: ArrayLike, minimum: float = D
     sq = np.sqrt(D)
     W = x[:, None] * P.crank_dir - (p / P.r)[:, None] * d
     W += z[:, None] * P.crank_perp
-    W /= (sq * P.L)[:, None]                        # d (sqrt(D_i)/L_i) / d d_i
+    W /= (sq * P.L)[:, None]  # d (sqrt(D_i)/L_i) / d d_i
     grad = np.zeros((6, N_JOINTS))
     grad[:, 6:9] = W
     grad[:, 9:12] = np.cross(Rt, W) @ euler_zyx_rate_matrix(pose)
@@ -139,7 +145,8 @@ def tangency_margins(platform: Rss6Platform, pose: ArrayLike, minimum: float = D
 
 
 def tangency_margins_sx(platform: Rss6Platform, pose: ca.SX, minimum: float = DEFAULT_MIN_TANGENCY) -> ca.SX:
-    """SX ``(6, 1)`` twin of :func:`tangency_margins` via :func:`kinematics.platform_casadi.platform_ik_expressions`."""
+    """SX ``(6, 1)`` twin of :func:`tangency_margins` via
+    :func:`kinematics.platform_casadi.platform_ik_expressions`."""
     from kinematics.platform_casadi import platform_ik_expressions
 
     _, disc = platform_ik_expressions(platform.params, pose)

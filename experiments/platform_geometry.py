@@ -1,4 +1,5 @@
-"""Which crank plane is the thesis's platform? Both readings of Eq. 3-2 measured against the thesis's own claims.
+"""Which crank plane is the thesis's platform? Both readings of Eq. 3-2 measured against the thesis's own
+claims.
 
 ``python -m experiments.platform_geometry [--json]`` prints the evidence table of
 ``docs/platform_geometry.md``: for the vertical-crank reading (``rss6_thesis.toml``) and the horizontal-crank
@@ -36,14 +37,18 @@ import numpy as np
 from kinematics.platform import HORIZONTAL_TOML, THESIS_TOML, Rss6Platform
 
 # (label, data file, crank zero rotation [deg] or None = the file's 30 deg)
-GEOMETRIES = (("vertical, zero 0 deg (former layout)", THESIS_TOML, 0.0),
-              ("horizontal, zero 0 deg", HORIZONTAL_TOML, 0.0),
-              ("vertical, zero 30 deg (default, rss6_thesis)", THESIS_TOML, None),
-              ("horizontal, zero 30 deg (rss6_horizontal)", HORIZONTAL_TOML, None))
+GEOMETRIES = (
+    ("vertical, zero 0 deg (former layout)", THESIS_TOML, 0.0),
+    ("horizontal, zero 0 deg", HORIZONTAL_TOML, 0.0),
+    ("vertical, zero 30 deg (default, rss6_thesis)", THESIS_TOML, None),
+    ("horizontal, zero 30 deg (rss6_horizontal)", HORIZONTAL_TOML, None),
+)
 BOX = 0.9948
 # §3.4.3 accuracy, mapped to z up (chapter 3's y is the vertical): x, y horizontal 1 mm, z vertical 0.7 mm;
 # roll/pitch (tilts) 0.0044/0.0046 rad, yaw (about the vertical) 0.0036 rad.
-THESIS_ACCURACY = np.array([1.0e-3, 1.0e-3, 0.7e-3, 0.0036, 0.0046, 0.0044])  # x, y, z, alpha(yaw), beta, gamma
+THESIS_ACCURACY = np.array(
+    [1.0e-3, 1.0e-3, 0.7e-3, 0.0036, 0.0046, 0.0044]
+)  # x, y, z, alpha(yaw), beta, gamma
 
 
 def corner_paths(plat: Rss6Platform, box: float, step: float = 0.01) -> dict[str, Any]:
@@ -62,20 +67,28 @@ def corner_paths(plat: Rss6Platform, box: float, step: float = 0.01) -> dict[str
         th = s * corners
         res = plat.fk_detail(th, guess=pose, max_iter=50)
         lost |= ~res.converged
-        pose = np.where(res.converged[:, None], res.pose, pose)
+        pose = np.where(np.asarray(res.converged)[:, None], res.pose, pose)
         det = plat.ik_detail(pose)
         min_sqrtD = np.minimum(min_sqrtD, np.sqrt(np.maximum(det.discriminant, 0.0)).min(-1))
-        tangency |= ~np.all(np.abs(np.where(det.reachable, det.theta, np.inf) - th) < 1e-6, axis=-1) & res.converged
-        ok = det.reachable.all(-1)
+        tangency |= (
+            ~np.all(np.abs(np.where(det.reachable, det.theta, np.inf) - th) < 1e-6, axis=-1) & res.converged
+        )
+        ok = np.asarray(det.reachable.all(-1))
         if ok.any():
             A = plat.jacobians(np.where(ok[:, None], pose, home)).A
             flip |= ok & (np.sign(np.linalg.det(A)) != det0)
     direct = plat.fk_detail(corners, guess=np.broadcast_to(home, corners.shape), max_iter=100)
     bifurcation = ~lost & (~direct.converged | (np.abs(direct.pose - pose).max(-1) > 1e-6))
     bad = tangency | flip | lost | bifurcation
-    return {"paths": len(corners), "tangency": int(tangency.sum()), "det_A_sign_change": int(flip.sum()),
-            "fk_lost": int(lost.sum()), "not_unique_from_home": int(bifurcation.sum()), "bad": int(bad.sum()),
-            "min_sqrtD_over_L": float(min_sqrtD.min() / plat.params.L.min())}
+    return {
+        "paths": len(corners),
+        "tangency": int(tangency.sum()),
+        "det_A_sign_change": int(flip.sum()),
+        "fk_lost": int(lost.sum()),
+        "not_unique_from_home": int(bifurcation.sum()),
+        "bad": int(bad.sum()),
+        "min_sqrtD_over_L": float(min_sqrtD.min() / plat.params.L.min()),
+    }
 
 
 def largest_clean_box(plat: Rss6Platform, hi: float = 1.5, tol: float = 0.005) -> float:
@@ -94,14 +107,17 @@ def largest_clean_box(plat: Rss6Platform, hi: float = 1.5, tol: float = 0.005) -
 
 def accuracy(plat: Rss6Platform) -> dict[str, Any]:
     """Worst-case pose error at home for |δθ_i| <= ε, ε fitted (least squares in log) to §3.4.3."""
-    J = np.linalg.inv(plat.theta_jacobian(plat.home_pose))         # d pose / d theta (6, 6)
-    per_rad = np.abs(J).sum(axis=1)                                  # worst case per unit ε
+    J = np.linalg.inv(plat.theta_jacobian(plat.home_pose))  # d pose / d theta (6, 6)
+    per_rad = np.abs(J).sum(axis=1)  # worst case per unit ε
     eps = float(np.exp(np.mean(np.log(THESIS_ACCURACY / per_rad))))
     pred = per_rad * eps
-    return {"encoder_eps_rad": eps, "predicted": pred.tolist(),
-            "vertical_over_horizontal": float(pred[2] / max(pred[0], pred[1])),
-            "yaw_over_tilt": float(pred[3] / max(pred[4], pred[5])),
-            "max_rel_misfit": float(np.max(np.abs(np.log(pred / THESIS_ACCURACY))))}
+    return {
+        "encoder_eps_rad": eps,
+        "predicted": pred.tolist(),
+        "vertical_over_horizontal": float(pred[2] / max(pred[0], pred[1])),
+        "yaw_over_tilt": float(pred[3] / max(pred[4], pred[5])),
+        "max_rel_misfit": float(np.max(np.abs(np.log(pred / THESIS_ACCURACY)))),
+    }
 
 
 def crank_circle_height(plat: Rss6Platform) -> float:
@@ -120,13 +136,16 @@ def horizontal_r_spread(plat: Rss6Platform, box: float = BOX) -> float:
 
 
 def bowl_offset(plat: Rss6Platform, start: np.ndarray | None = None) -> dict[str, Any]:
-    """Cranks for the §3.4.2 offset (13 mm lift, 8 mm horizontal, 4° about X) from ``start`` (default home)."""
+    """Cranks for the §3.4.2 offset (13 mm lift, 8 mm horizontal, 4° about X) from ``start`` (default
+    home)."""
     from kinematics.transforms import from_chapter3_offset
 
     start = plat.home_pose if start is None else start
     out = {}
-    for nm, off in (("z_up (0,-8,13) mm, 4 deg about X", from_chapter3_offset()),
-                    ("as coded before (0,13,8) mm", np.array([0.0, 0.013, 0.008, 0.0, 0.0, math.radians(4.0)]))):
+    for nm, off in (
+        ("z_up (0,-8,13) mm, 4 deg about X", from_chapter3_offset()),
+        ("as coded before (0,13,8) mm", np.array([0.0, 0.013, 0.008, 0.0, 0.0, math.radians(4.0)])),
+    ):
         det = plat.ik_detail(start + off)
         ok = bool(det.reachable.all())
         mx = float(np.abs(det.theta).max()) if ok else float("nan")
@@ -151,7 +170,9 @@ def run(clean_box: bool = True) -> dict[str, Any]:
     return table
 
 
-def zero_scan(zeros: tuple[float, ...] = (0.0, 15.0, 22.5, 30.0, 37.5, 45.0, 52.5, 60.0)) -> list[dict[str, Any]]:
+def zero_scan(
+    zeros: tuple[float, ...] = (0.0, 15.0, 22.5, 30.0, 37.5, 45.0, 52.5, 60.0),
+) -> list[dict[str, Any]]:
     """Both crank planes over the crank zero rotation [deg]: clean corner paths, largest clean box, accuracy
     ratios and the bowl offset's largest crank."""
     rows = []
@@ -160,16 +181,23 @@ def zero_scan(zeros: tuple[float, ...] = (0.0, 15.0, 22.5, 30.0, 37.5, 45.0, 52.
             plat = Rss6Platform.thesis(path, crank_zero_deg=z)
             acc = accuracy(plat)
             off = bowl_offset(plat)["z_up (0,-8,13) mm, 4 deg about X"]
-            rows.append({"plane": plane, "zero_deg": z, "home_height_mm": float(plat.home_pose[2] * 1e3),
-                         "bad_corner_paths": corner_paths(plat, BOX, 0.02)["bad"],
-                         "largest_clean_box_rad": largest_clean_box(plat, 1.6),
-                         "vertical_over_horizontal": acc["vertical_over_horizontal"],
-                         "yaw_over_tilt": acc["yaw_over_tilt"], "offset_max_crank_rad": off["max_crank_rad"]})
+            rows.append(
+                {
+                    "plane": plane,
+                    "zero_deg": z,
+                    "home_height_mm": float(plat.home_pose[2] * 1e3),
+                    "bad_corner_paths": corner_paths(plat, BOX, 0.02)["bad"],
+                    "largest_clean_box_rad": largest_clean_box(plat, 1.6),
+                    "vertical_over_horizontal": acc["vertical_over_horizontal"],
+                    "yaw_over_tilt": acc["yaw_over_tilt"],
+                    "offset_max_crank_rad": off["max_crank_rad"],
+                }
+            )
     return rows
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(description=(__doc__ or "").split("\n\n")[0])
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--no-clean-box", action="store_true", help="skip the largest-clean-box bisection")
     ap.add_argument("--scan", action="store_true", help="also scan the crank zero rotation (slow, ~2 min)")

@@ -13,16 +13,19 @@ import numpy as np
 from matplotlib.figure import Figure
 
 if TYPE_CHECKING:  # pragma: no cover
+    from kinematics.cell import Cell
     from planner.simulate import SimResult
 
 __all__ = ["fig_joint5", "fig_relative_error", "fig_trajectory"]
 
-_STYLE = {"none": {"color": "tab:blue", "ls": "-", "label": "without correction"},
-          "rule": {"color": "tab:red", "ls": ":", "lw": 1.8, "label": "rule-based offsets (§6.5)"},
-          "qp": {"color": "tab:green", "ls": "--", "label": "QP offsets"}}
+_STYLE: dict[str, dict[str, str | float]] = {
+    "none": {"color": "tab:blue", "ls": "-", "label": "without correction"},
+    "rule": {"color": "tab:red", "ls": ":", "lw": 1.8, "label": "rule-based offsets (§6.5)"},
+    "qp": {"color": "tab:green", "ls": "--", "label": "QP offsets"},
+}
 
 
-def _style(name: str) -> dict:
+def _style(name: str) -> dict[str, str | float]:
     return dict(_STYLE.get(name, {"label": name}))
 
 
@@ -70,7 +73,7 @@ def fig_joint5(results: Mapping[str, SimResult], limit_deg: float | None = None,
     return fig
 
 
-def fig_trajectory(results: Mapping[str, SimResult], cell, title: str = "") -> Figure:
+def fig_trajectory(results: Mapping[str, SimResult], cell: Cell, title: str = "") -> Figure:
     """Fig. 7.14 / 7.16: the serial robot's roller path in the world (x-y and x-z views) for each policy;
     the stops marked."""
     fig = Figure(figsize=(9.0, 4.2))

@@ -24,13 +24,24 @@ factor, so the limit is met on every sample, not only on average.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 
 import numpy as np
 from numpy.typing import ArrayLike
 
 from ..errors import PathError
 from ..mandrels.base import Mandrel, ReferenceField
-from ._march import DegenerateReference, angle_field, boundary_fraction, euler_step, rk4_step, surface_start
+from ._march import (
+    DegenerateReference,
+    Field,
+    Point6,
+    Vec,
+    angle_field,
+    boundary_fraction,
+    euler_step,
+    rk4_step,
+    surface_start,
+)
 from .constant_angle import _check_length, _check_step, as_reference
 from .course import Course, point_curvature
 
@@ -42,8 +53,10 @@ MIN_STEERING_RADIUS = 0.635
 
 _INV_PHI = (math.sqrt(5.0) - 1.0) / 2.0  # 0.618...
 
+_Step = tuple[Point6, Vec | None, Vec]  # a march step's result; the steering step has no field value
 
-def golden_section(f, a: float, b: float, tol: float, max_iter: int = 200) -> float:
+
+def golden_section(f: Callable[[float], float], a: float, b: float, tol: float, max_iter: int = 200) -> float:
     """Minimiser of a unimodal ``f`` on [a, b] by golden-section search (interval shrinks by 0.618)."""
     c = b - _INV_PHI * (b - a)
     d = a + _INV_PHI * (b - a)
@@ -89,7 +102,9 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
     if option == "straight":
         target_angle = 0.0 if target_angle is None else float(target_angle)
     if option == "helix" and target_angle is None:
-        raise PathError("target_angle: needed for option 'helix' (e.g. helix_angle(branch_radius, course_width))")
+        raise PathError(
+            "target_angle: needed for option 'helix' (e.g. helix_angle(branch_radius, course_width))"
+        )
     p0, n0 = surface_start(mandrel, start)
     ref = as_reference(mandrel, reference, p0)
     tref = as_reference(mandrel, target_reference, p0) if target_reference is not None else ref
@@ -114,7 +129,7 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
     s = 0.0
     nmax = int(math.ceil(L / h)) + 2
 
-    def kappa(q) -> float:
+    def kappa(q: Sequence[float]) -> float:
         return point_curvature(P[-2], P[-1], q, N[-1])[0]
 
     for _ in range(nmax):
@@ -122,10 +137,11 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
         if hh <= 1e-12:
             break
         x, y, z = P[-1]
-        q = None
-        step_fn = None
+        q: Point6 | None = None
+        step_fn: Callable[[float], _Step] | None = None
         if mode in ("follow", "target"):
             fld = follow if mode == "follow" else target
+            assert fld is not None  # "target" is entered only with a target field
             try:
                 q, _, raw = stepper(proj, fld, x, y, z, hh)
                 # a step that leaves the domain ends the course (no steering on the last, short step)
@@ -133,7 +149,13 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
             except DegenerateReference:
                 ok = False
             if ok:
-                step_fn = (lambda l, fld=fld, x=x, y=y, z=z: stepper(proj, fld, x, y, z, l))
+
+                def follow_step(
+                    l: float, fld: Field = fld, x: float = x, y: float = y, z: float = z
+                ) -> _Step:
+                    return stepper(proj, fld, x, y, z, l)
+
+                step_fn = follow_step
             else:
                 if len(P) < 2:
                     reason = "degenerate_reference"
@@ -154,7 +176,11 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
             def cand(d: float, l: float = hh):
                 """The Fig. 6.4 step with angle d from the incoming chord: translate, project."""
                 c, s_ = math.cos(d), math.sin(d)
-                raw = (x + l * (c * a[0] + s_ * bx), y + l * (c * a[1] + s_ * by), z + l * (c * a[2] + s_ * bz))
+                raw = (
+                    x + l * (c * a[0] + s_ * bx),
+                    y + l * (c * a[1] + s_ * by),
+                    z + l * (c * a[2] + s_ * bz),
+                )
                 return proj(*raw), None, raw
 
             k0 = kappa(cand(0.0)[0])
@@ -167,8 +193,10 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
             half = 0.995 * kcap / slope  # kappa is linear in delta to ~1e-4 over this range
             lo, hi = d_geo - half, d_geo + half
             if option == "min_curvature":
+
                 def fit(d: float) -> float:
                     return abs(kappa(cand(d)[0]))
+
                 d_best = golden_section(fit, lo, hi, tol=1e-3 * (hi - lo))
             else:
                 ax, ay, az = tref.at(x, y, z)
@@ -181,6 +209,7 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
                     cr = (ty * vz - tz * vy) * nx + (tz * vx - tx * vz) * ny + (tx * vy - ty * vx) * nz
                     th = math.atan2(cr, tx * vx + ty * vy + tz * vz)
                     return abs(_wrap(th - target_angle))  # type: ignore[operator]
+
                 # the fitness is unimodal; when the target angle is out of reach the optimum is at an end
                 # of the admissible range (turn as hard as allowed), otherwise golden-section search
                 e_lo, e_hi = fit(lo), fit(hi)
@@ -197,9 +226,14 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
                     break
                 d_best = 0.5 * (d_best + d_geo)
                 q, _, raw = cand(d_best)
-            step_fn = (lambda l, d=d_best: cand(d, l))
+
+            def steer_step(l: float, d: float = d_best) -> _Step:
+                return cand(d, l)
+
+            step_fn = steer_step
             if target is not None and fit(d_best) < 1e-6:
                 mode = "target"
+        assert q is not None and step_fn is not None  # set by the field step or by steering
         m = margin(raw[0], raw[1], raw[2])
         if m < 0.0:
             lam = boundary_fraction(margin, lambda l: step_fn(l * hh), margin(x, y, z))
@@ -215,9 +249,23 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
     Pa, Na = np.array(P), np.array(N)
     if len(Pa) < 2:
         raise PathError(f"start: the course ends immediately ({reason}) at {p0.tolist()}")
-    course = Course.build(Pa, Na, None, None, mandrel.region(Pa), name=name,
-                          meta={"kind": "curvature_limited", "angle": float(angle), "option": option,
-                                "min_radius": float(min_radius), "s_steer": s_steer, "stop": reason, "step": h})
+    course = Course.build(
+        Pa,
+        Na,
+        None,
+        None,
+        mandrel.region(Pa),
+        name=name,
+        meta={
+            "kind": "curvature_limited",
+            "angle": float(angle),
+            "option": option,
+            "min_radius": float(min_radius),
+            "s_steer": s_steer,
+            "stop": reason,
+            "step": h,
+        },
+    )
     # the short last step (boundary) can raise the estimate at the last points: drop them if so
     kg = np.abs(course.geodesic_curvature)
     if np.any(kg > kmax):

@@ -62,9 +62,18 @@ def _correct(mandrel: Mandrel, x: np.ndarray, m: np.ndarray, d: float, tol: floa
     raise PathError(f"plane: corrector did not converge near {x.tolist()}")
 
 
-def plane_intersection(mandrel: Mandrel, point: ArrayLike, axis: ArrayLike, direction: ArrayLike | None = None,
-                       *, normal: ArrayLike | None = None, start: ArrayLike | None = None,
-                       step: float = 1e-3, length: float | None = None, name: str = "") -> Course:
+def plane_intersection(
+    mandrel: Mandrel,
+    point: ArrayLike,
+    axis: ArrayLike,
+    direction: ArrayLike | None = None,
+    *,
+    normal: ArrayLike | None = None,
+    start: ArrayLike | None = None,
+    step: float = 1e-3,
+    length: float | None = None,
+    name: str = "",
+) -> Course:
     """Intersection of the mandrel with the plane through ``point`` X containing ``axis`` K and
     ``direction`` P (Eq. 6-8) -- or with plane normal ``normal`` through X.
 
@@ -131,7 +140,11 @@ def plane_intersection(mandrel: Mandrel, point: ArrayLike, axis: ArrayLike, dire
             tn = _tangent(m, nn, t)
             s += float(np.linalg.norm(xn - x))
             # closed: back near the start, having gone around
-            if s > 4 * h and np.linalg.norm(xn - p0) < 1.5 * h and (xn - p0) @ t0 * sign >= 0 > (x - p0) @ t0 * sign:
+            if (
+                s > 4 * h
+                and np.linalg.norm(xn - p0) < 1.5 * h
+                and (xn - p0) @ t0 * sign >= 0 > (x - p0) @ t0 * sign
+            ):
                 reason = "closed"
                 break
             P.append(xn)
@@ -144,12 +157,12 @@ def plane_intersection(mandrel: Mandrel, point: ArrayLike, axis: ArrayLike, dire
     closed = rf == "closed"
     if not closed and rf != "length":
         Pb, Nb, Tb, rb = trace(-1.0)
-        P = Pb[:0:-1] + Pf
-        N = Nb[:0:-1] + Nf
-        T = [-t for t in Tb[:0:-1]] + Tf
+        Pl = Pb[:0:-1] + Pf
+        Nl = Nb[:0:-1] + Nf
+        Tl = [-t for t in Tb[:0:-1]] + Tf
     else:
-        P, N, T, rb = Pf, Nf, Tf, rf
-    P, N, T = np.array(P), np.array(N), np.array(T)
+        Pl, Nl, Tl, rb = Pf, Nf, Tf, rf
+    P, N, T = np.array(Pl), np.array(Nl), np.array(Tl)
     if len(P) < 2:
         raise PathError("plane: the intersection through the start has no extent inside the domain")
     S = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(P, axis=0), axis=1))])
@@ -159,9 +172,22 @@ def plane_intersection(mandrel: Mandrel, point: ArrayLike, axis: ArrayLike, dire
     P = np.array([a for a, _ in PN])
     N = np.array([b for _, b in PN])
     T = np.array([_tangent(m, nn, t) for nn, t in zip(N, T)])
-    return Course.build(P, N, T, None, mandrel.region(P), name=name, closed=closed,
-                        meta={"kind": "plane_intersection", "stop": f"{rb}|{rf}", "step": h,
-                              "plane_normal": tuple(float(v) for v in m), "plane_d": d})
+    return Course.build(
+        P,
+        N,
+        T,
+        None,
+        mandrel.region(P),
+        name=name,
+        closed=closed,
+        meta={
+            "kind": "plane_intersection",
+            "stop": f"{rb}|{rf}",
+            "step": h,
+            "plane_normal": tuple(float(v) for v in m),
+            "plane_d": d,
+        },
+    )
 
 
 def _tangent(m: np.ndarray, n: np.ndarray, t_prev: np.ndarray) -> np.ndarray:
@@ -171,5 +197,3 @@ def _tangent(m: np.ndarray, n: np.ndarray, t_prev: np.ndarray) -> np.ndarray:
         return t_prev
     t /= nt
     return t if t @ t_prev >= 0 else -t
-
-

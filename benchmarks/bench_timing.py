@@ -18,7 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from planner.jobs import load_job
-from planner.pipeline import _placed_task, build_mandrel, placement_T, ply_courses, plan_course
+from planner.jobs.build import build_mandrel, placed_task, placement_T, ply_courses
+from planner.pipeline import plan_course
 from planner.timing import time_parameterize
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,7 +39,7 @@ def main() -> int:
     for p in range(len(job.spec.plies)):
         for k, c in enumerate(ply_courses(mandrel, job, p)):
             name = f"ply{p}_c{k:02d}"
-            task = _placed_task(c, T_pl, job.spec.plies[p].direction, name)
+            task = placed_task(c, T_pl, job.spec.plies[p].direction, name)
             d, _ = plan_course(task, cell, job)
             ts, plan = [], None
             time_parameterize(d, cell, layup_speed=job.spec.timing.layup_speed, dt=job.spec.timing.dt)  # warm-up

@@ -21,7 +21,8 @@ def main() -> None:
     a = ap.parse_args()
     from planner.cli import demo_job_path
     from planner.jobs import load_job
-    from planner.pipeline import build_mandrel, run_job
+    from planner.jobs.build import build_mandrel
+    from planner.pipeline import run_job
     from planner.plan import Plan
     from planner.report import write_report
     from planner.view import view_div

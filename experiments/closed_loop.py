@@ -48,9 +48,9 @@ def job_plans(jobs=JOBS, speeds=SPEEDS_MM_S, max_courses: int | None = None):
     out = []
     for path in jobs:
         job = load_job(ROOT / path)
-        cell = job.build_cell()
-        planned, _ = plan_job(job)
-        for pc in planned[:max_courses]:
+        planned = plan_job(job)
+        cell = planned.cell
+        for pc in planned.courses[:max_courses]:
             for v in speeds:
                 plan = time_parameterize(pc.decomposition, cell, layup_speed=v * 1e-3)
                 out.append((f"{job.name}/{pc.name}", v, cell, plan))

@@ -7,7 +7,7 @@ Guarantees:
   which is renamed to ``<out>/<job name>/`` only when complete (with ``job.json``, the "done" marker,
   written last);
 - a job folder that exists already (an earlier run, the user's own files in it) is updated, not replaced:
-  :func:`planner.pipeline.install_outputs` moves the new files in and removes only the files the earlier
+  :func:`planner.outputs.install_outputs` moves the new files in and removes only the files the earlier
   run listed (``job.json``'s ``files``);
 - re-running skips a job whose ``<out>/<job name>/job.json`` records the same content hash
   (:attr:`planner.jobs.Job.content_hash`: the validated job, the files it refers to, the pipeline version);
@@ -34,21 +34,52 @@ import socket
 import time
 import traceback
 import uuid
+from collections.abc import Callable, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import asdict, dataclass, field
+from enum import StrEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Callable, Literal, Sequence
+from typing import TYPE_CHECKING, Any
 
 if TYPE_CHECKING:  # pragma: no cover
     from .jobs import Job
 
-__all__ = ["JobOutcome", "BatchResult", "BatchInterrupted", "run_batch", "run_one", "is_done", "DONE_MARKER",
-           "Status", "STATUSES", "EXIT_INTERRUPTED"]
+__all__ = [
+    "DONE_MARKER",
+    "EXIT_INTERRUPTED",
+    "STATUSES",
+    "BatchInterrupted",
+    "BatchResult",
+    "JobOutcome",
+    "JobStatus",
+    "is_done",
+    "run_batch",
+    "run_one",
+]
 
 DONE_MARKER = "job.json"
-Status = Literal["done", "skipped", "infeasible", "failed", "invalid", "interrupted"]
-STATUSES = ("done", "skipped", "infeasible", "failed", "invalid", "interrupted")
+
+
+class JobStatus(StrEnum):
+    """What happened to one job of a batch (:attr:`JobOutcome.status`); a ``str``, so ``batch.json`` and the
+    CLI show the values."""
+
+    DONE = "done"
+    """planned now, every course ok"""
+    SKIPPED = "skipped"
+    """already done with the same content"""
+    INFEASIBLE = "infeasible"
+    """planned (now or before, same content) but some course is infeasible or failed"""
+    FAILED = "failed"
+    """planning raised or the worker died"""
+    INVALID = "invalid"
+    """the job file is malformed"""
+    INTERRUPTED = "interrupted"
+    """stopped by SIGINT/SIGTERM; the next run plans it"""
+
+
+STATUSES = tuple(JobStatus)
 EXIT_INTERRUPTED = 130
 PlanFn = Callable[["Job", Path], dict]
 _THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS",
@@ -75,12 +106,15 @@ class JobOutcome:
 
     job: str
     source: str
-    status: Status
+    status: JobStatus
     content_hash: str | None = None
     out_dir: str | None = None
     message: str = ""
     seconds: float = 0.0
     summary: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "status", JobStatus(self.status))   # ValueError naming a status that is none
 
 
 @dataclass(frozen=True)
@@ -91,19 +125,19 @@ class BatchResult:
     out_dir: Path
     seconds: float
 
-    def count(self, status: Status) -> int:
+    def count(self, status: JobStatus) -> int:
         """How many jobs ended with ``status``."""
         return sum(o.status == status for o in self.outcomes)
 
     @property
     def ok(self) -> bool:
         """True when every job is done or skipped."""
-        return all(o.status in ("done", "skipped") for o in self.outcomes)
+        return all(o.status in (JobStatus.DONE, JobStatus.SKIPPED) for o in self.outcomes)
 
     @property
     def interrupted(self) -> bool:
         """True when the batch was stopped by an interrupt."""
-        return any(o.status == "interrupted" for o in self.outcomes)
+        return any(o.status == JobStatus.INTERRUPTED for o in self.outcomes)
 
     @property
     def exit_code(self) -> int:
@@ -114,7 +148,7 @@ class BatchResult:
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary."""
         return {"out_dir": str(self.out_dir), "seconds": self.seconds, "exit_code": self.exit_code,
-                "counts": {s: self.count(s) for s in STATUSES},
+                "counts": {s.value: self.count(s) for s in STATUSES},
                 "jobs": [asdict(o) for o in self.outcomes]}
 
 
@@ -139,18 +173,18 @@ def _marker(final_dir: Path) -> dict[str, Any]:
 def is_done(final_dir: Path, content_hash: str) -> bool:
     """True when ``final_dir`` holds a completed job (done or infeasible) with this content hash."""
     d = _marker(final_dir)
-    return d.get("status") in ("done", "infeasible") and d.get("content_hash") == content_hash
+    return d.get("status") in (JobStatus.DONE, JobStatus.INFEASIBLE) and d.get("content_hash") == content_hash
 
 
-def _skipped(job: "Job", final: Path) -> JobOutcome:
+def _skipped(job: Job, final: Path) -> JobOutcome:
     """The outcome of a job already planned with the same content: ``skipped``, or ``infeasible`` again."""
     d = _marker(final)
     src = str(job.source) if job.source else ""
     summary = d.get("summary") if isinstance(d.get("summary"), dict) else {}
-    if d.get("status") == "infeasible":
-        return JobOutcome(job.name, src, "infeasible", job.content_hash, str(final),
+    if d.get("status") == JobStatus.INFEASIBLE:
+        return JobOutcome(job.name, src, JobStatus.INFEASIBLE, job.content_hash, str(final),
                           "already planned with the same content: " + _infeasible_note(summary), 0.0, summary)
-    return JobOutcome(job.name, src, "skipped", job.content_hash, str(final), "already done (same content hash)",
+    return JobOutcome(job.name, src, JobStatus.SKIPPED, job.content_hash, str(final), "already done (same content hash)",
                       0.0, summary)
 
 
@@ -163,13 +197,13 @@ def _infeasible_note(summary: dict[str, Any]) -> str:
     return f"{c.get('name')} {c.get('status')}: {c.get('message', '')}{more}"
 
 
-def _default_plan_fn(job: "Job", out_dir: Path) -> dict:
+def _default_plan_fn(job: Job, out_dir: Path) -> dict:
     from .pipeline import run_job
 
     return run_job(job, out_dir, quiet=True).to_dict()
 
 
-def run_one(job: "Job", out_root: str | Path, plan_fn: PlanFn | None = None) -> JobOutcome:
+def run_one(job: Job, out_root: str | Path, plan_fn: PlanFn | None = None) -> JobOutcome:
     """Plan one job into ``<out_root>/<job.name>/`` atomically (skip when already done); never raises for a
     planning error (the outcome says ``failed``)."""
     out_root = Path(os.path.abspath(out_root))
@@ -185,57 +219,58 @@ def run_one(job: "Job", out_root: str | Path, plan_fn: PlanFn | None = None) -> 
     t0 = time.perf_counter()
     try:
         summary = (plan_fn or _default_plan_fn)(job, stage)
-    except BaseException as exc:  # noqa: BLE001 - a job's failure is an outcome, not a crash of the batch
+    except BaseException as exc:
         shutil.rmtree(stage, ignore_errors=True)
         if isinstance(exc, (KeyboardInterrupt, SystemExit)):
             raise
         tb = traceback.format_exception_only(type(exc), exc)
-        return JobOutcome(job.name, src, "failed", job.content_hash, None, "".join(tb).strip(),
+        return JobOutcome(job.name, src, JobStatus.FAILED, job.content_hash, None, "".join(tb).strip(),
                           time.perf_counter() - t0)
     seconds = time.perf_counter() - t0
     if isinstance(summary, dict) and "out_dir" in summary:
         summary = {**summary, "out_dir": str(final)}     # where the outputs are, not the stage they were made in
-    status: Status = "infeasible" if isinstance(summary, dict) and summary.get("ok") is False else "done"
+    status = (JobStatus.INFEASIBLE if isinstance(summary, dict) and summary.get("ok") is False
+              else JobStatus.DONE)
     try:
         files = _commit(stage, final, staging, job, status, seconds, summary)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise
-    msg = _infeasible_note(summary) if status == "infeasible" else ""
+    msg = _infeasible_note(summary) if status == JobStatus.INFEASIBLE else ""
     return JobOutcome(job.name, src, status, job.content_hash, str(final), msg, seconds,
                       {**summary, "files": files} if isinstance(summary, dict) else summary)
 
 
 def _clean_stale_stages(out_root: Path) -> None:
     """Remove the staging folders of any job that a killed run on this host left (its process is gone)."""
-    from .pipeline import _pid_alive
+    from .outputs import pid_alive
 
     host = socket.gethostname()
     for d in (out_root / ".staging").glob("*"):
         rest, pid, _ = (d.name.rsplit("-", 2) + ["", ""])[:3]
-        if rest.endswith(f"-{host}") and pid.isdigit() and int(pid) != os.getpid() and not _pid_alive(int(pid)):
+        if rest.endswith(f"-{host}") and pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
             shutil.rmtree(d, ignore_errors=True)
 
 
-def _clean_stage(out_root: Path, job: "Job") -> None:
+def _clean_stage(out_root: Path, job: Job) -> None:
     """Remove the staging folders of ``job`` (left by a killed run or a dead worker)."""
     for stale in (out_root / ".staging").glob(f"{job.name}-{job.content_hash[:12]}-*"):
         shutil.rmtree(stale, ignore_errors=True)
 
 
-def _commit(stage: Path, final: Path, staging: Path, job: "Job", status: str, seconds: float,
+def _commit(stage: Path, final: Path, staging: Path, job: Job, status: str, seconds: float,
             summary: Any) -> list[str]:
     """Put the completed ``stage`` at ``final`` with its ``job.json`` marker (written last); returns the
     job's files.
 
     A new ``final`` is the stage renamed (atomic). An existing one (an earlier run, the user's files) is
     updated: its marker goes first (so a run killed half-way is not taken as done), then
-    :func:`planner.pipeline.install_outputs` moves the new files in and removes only the files the earlier
+    :func:`planner.outputs.install_outputs` moves the new files in and removes only the files the earlier
     marker listed; the user's files stay.
     """
-    from .pipeline import _files_under, install_outputs
+    from .outputs import files_under, install_outputs
 
-    files = sorted(set(_files_under(stage)) | {DONE_MARKER})
+    files = sorted(set(files_under(stage)) | {DONE_MARKER})
     marker = {"status": status, "job": job.name, "source": str(job.source or ""), "content_hash": job.content_hash,
               "seconds": seconds, "summary": summary, "files": files}
     text = json.dumps(marker, indent=2, default=str)
@@ -258,13 +293,13 @@ def _init_worker() -> None:
         os.environ[k] = "1"
 
 
-def _worker_entry(job: "Job", out_root: str, plan_fn: PlanFn | None) -> JobOutcome:
+def _worker_entry(job: Job, out_root: str, plan_fn: PlanFn | None) -> JobOutcome:
     _init_worker()
     return run_one(job, out_root, plan_fn)
 
 
 # --------------------------------------------------------------------------------------------- the batch
-def _load_all(paths: Sequence[str | Path]) -> tuple[list["Job | None"], list[JobOutcome | None]]:
+def _load_all(paths: Sequence[str | Path]) -> tuple[list[Job | None], list[JobOutcome | None]]:
     from .jobs import JobFileError, load_job
 
     jobs: list[Job | None] = []
@@ -275,12 +310,12 @@ def _load_all(paths: Sequence[str | Path]) -> tuple[list["Job | None"], list[Job
             job = load_job(p)
         except JobFileError as exc:
             jobs.append(None)
-            pre.append(JobOutcome(Path(p).name, str(p), "invalid", message=str(exc)))
+            pre.append(JobOutcome(Path(p).name, str(p), JobStatus.INVALID, message=str(exc)))
             continue
         other = names.get(job.name)
         if other is not None and other != job.content_hash:
             jobs.append(None)
-            pre.append(JobOutcome(job.name, str(p), "invalid", job.content_hash,
+            pre.append(JobOutcome(job.name, str(p), JobStatus.INVALID, job.content_hash,
                                   message=f"{p}: name '{job.name}' is already used by another job of this batch"))
             continue
         names[job.name] = job.content_hash
@@ -301,7 +336,7 @@ def run_batch(job_paths: Sequence[str | Path], out_dir: str | Path, *, workers: 
     job ends (progress). Returns the outcomes in the given order; also writes ``out_dir/batch.json``.
     """
     t0 = time.perf_counter()
-    from .pipeline import check_output_dir
+    from .outputs import check_output_dir
 
     out = check_output_dir(out_dir)      # absolute: the same folder for every worker, local or remote
     out.mkdir(parents=True, exist_ok=True)
@@ -319,7 +354,7 @@ def run_batch(job_paths: Sequence[str | Path], out_dir: str | Path, *, workers: 
             if on_outcome:
                 on_outcome(outcomes[i])
         elif any(jobs[k] is not None and jobs[k].name == job.name for k in todo):
-            outcomes[i] = JobOutcome(job.name, str(job.source or ""), "skipped", job.content_hash,
+            outcomes[i] = JobOutcome(job.name, str(job.source or ""), JobStatus.SKIPPED, job.content_hash,
                                      str(out / job.name), "duplicate of an earlier job in this batch")
             if on_outcome:
                 on_outcome(outcomes[i])
@@ -349,7 +384,7 @@ def run_batch(job_paths: Sequence[str | Path], out_dir: str | Path, *, workers: 
                 job = jobs[i]
                 assert job is not None
                 _clean_stage(out, job)
-                outcomes[i] = JobOutcome(job.name, str(job.source or ""), "interrupted", job.content_hash,
+                outcomes[i] = JobOutcome(job.name, str(job.source or ""), JobStatus.INTERRUPTED, job.content_hash,
                                          message="interrupted before it finished; the next run plans it")
     result = BatchResult([o for o in outcomes if o is not None], out, time.perf_counter() - t0)
     tmp = out / f".batch.json.{uuid.uuid4().hex[:8]}"
@@ -363,7 +398,7 @@ def run_batch(job_paths: Sequence[str | Path], out_dir: str | Path, *, workers: 
     return result
 
 
-def _run_local(n: int, items: list[tuple[int, "Job"]], out: Path, plan_fn: PlanFn | None,
+def _run_local(n: int, items: list[tuple[int, Job]], out: Path, plan_fn: PlanFn | None,
                finish: Callable[[int, JobOutcome], None]) -> None:
     """Local worker processes (spawned: safe with threads; thread pools limited to 1 per worker).
 
@@ -375,12 +410,12 @@ def _run_local(n: int, items: list[tuple[int, "Job"]], out: Path, plan_fn: PlanF
         again = _pool_round(1, [(i, job)], out, plan_fn, finish)
         if again:
             _clean_stage(out, job)
-            finish(i, JobOutcome(job.name, str(job.source or ""), "failed", job.content_hash,
+            finish(i, JobOutcome(job.name, str(job.source or ""), JobStatus.FAILED, job.content_hash,
                                  message="the worker process died while planning this job"))
 
 
-def _pool_round(n: int, items: list[tuple[int, "Job"]], out: Path, plan_fn: PlanFn | None,
-                finish: Callable[[int, JobOutcome], None]) -> list[tuple[int, "Job"]]:
+def _pool_round(n: int, items: list[tuple[int, Job]], out: Path, plan_fn: PlanFn | None,
+                finish: Callable[[int, JobOutcome], None]) -> list[tuple[int, Job]]:
     """Run ``items`` on a pool of ``n`` processes; returns the jobs lost to a broken pool."""
     import multiprocessing as mp
 
@@ -399,7 +434,7 @@ def _pool_round(n: int, items: list[tuple[int, "Job"]], out: Path, plan_fn: Plan
                 except BrokenProcessPool:
                     lost.append((i, job))
                 except Exception as exc:  # noqa: BLE001 - e.g. an unpicklable result
-                    finish(i, JobOutcome(job.name, str(job.source or ""), "failed", job.content_hash,
+                    finish(i, JobOutcome(job.name, str(job.source or ""), JobStatus.FAILED, job.content_hash,
                                          message=f"{type(exc).__name__}: {exc}"))
     except KeyboardInterrupt:
         _stop_pool(pool)
@@ -425,7 +460,7 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
             p.join(1.0)
 
 
-def _run_dask(address: str, items: list[tuple[int, "Job"]], out: Path, plan_fn: PlanFn | None,
+def _run_dask(address: str, items: list[tuple[int, Job]], out: Path, plan_fn: PlanFn | None,
               finish: Callable[[int, JobOutcome], None]) -> None:
     """The jobs as tasks on the Dask cluster at ``address``."""
     try:
@@ -442,7 +477,7 @@ def _run_dask(address: str, items: list[tuple[int, "Job"]], out: Path, plan_fn: 
                 try:
                     o = f.result()
                 except Exception as exc:  # noqa: BLE001 - a lost worker, a cancelled task...
-                    o = JobOutcome(job.name, str(job.source or ""), "failed", job.content_hash,
+                    o = JobOutcome(job.name, str(job.source or ""), JobStatus.FAILED, job.content_hash,
                                    message=f"{type(exc).__name__}: {exc}")
                 finish(i, _seen_here(o, out))
         except KeyboardInterrupt:
@@ -453,8 +488,8 @@ def _run_dask(address: str, items: list[tuple[int, "Job"]], out: Path, plan_fn: 
 def _seen_here(o: JobOutcome, out: Path) -> JobOutcome:
     """A worker's outcome, ``failed`` when the folder it reports is not visible from this process (the
     worker's file system is not this one: ``out_dir`` must be on a folder every worker shares)."""
-    if o.status in ("done", "infeasible") and o.out_dir and not (Path(o.out_dir) / DONE_MARKER).is_file():
-        return JobOutcome(o.job, o.source, "failed", o.content_hash, None,
+    if o.status in (JobStatus.DONE, JobStatus.INFEASIBLE) and o.out_dir and not (Path(o.out_dir) / DONE_MARKER).is_file():
+        return JobOutcome(o.job, o.source, JobStatus.FAILED, o.content_hash, None,
                           f"the worker wrote {o.out_dir}, which this machine cannot see: give -o a folder every "
                           f"Dask worker shares with this machine (a shared file system)", o.seconds, o.summary)
     return o

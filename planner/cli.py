@@ -137,7 +137,8 @@ def _plan_job(job_path: Path, out: Path, quiet: bool, as_json: bool, export_infe
     from kinematics.errors import CoafpError
 
     from .jobs import JobFileError
-    from .pipeline import OutputDirError, check_output_dir, run_job
+    from .outputs import OutputDirError, check_output_dir
+    from .pipeline import run_job
 
     job = _load_job_or_exit(job_path, quiet, as_json)
     try:
@@ -237,7 +238,7 @@ def batch(jobs: list[Path] = typer.Argument(..., help="job files"),
     from rich.markup import escape
 
     from .batch import BatchInterrupted, run_batch
-    from .pipeline import OutputDirError, check_output_dir
+    from .outputs import OutputDirError, check_output_dir
 
     try:
         check_output_dir(out)
@@ -420,7 +421,7 @@ def export(plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan file
     only) or a URDF of the cell (DH joints). Runnable formats of an infeasible plan need --export-infeasible
     (exit 1 without it: nothing is written for that plan)."""
     from .export import InfeasibleExportError, export_plan
-    from .pipeline import OutputDirError, check_output_dir
+    from .outputs import OutputDirError, check_output_dir
 
     from kinematics.errors import InvalidInputError
 
@@ -620,7 +621,7 @@ def view(plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan file o
     mandrel, placement = _mandrel_of(plans[0][1], plan_path)
     folder = plan_path if plan_path.is_dir() else plan_path.parent
     target = out or folder / "view.html"
-    from .pipeline import OutputDirError, check_output_dir
+    from .outputs import OutputDirError, check_output_dir
 
     try:
         check_output_dir(target.parent)
@@ -644,7 +645,7 @@ def _mandrel_of(plan, path: Path):
     for job_file in (folder / "job.toml", folder.parent / "job.toml"):
         if job_file.is_file():
             from .jobs import JobFileError, load_job
-            from .pipeline import build_mandrel
+            from .jobs.build import build_mandrel
 
             try:
                 job = load_job(job_file)

@@ -180,7 +180,7 @@ figures = {report}
 
 def test_plan_a_real_job_end_to_end(tmp_path):
     from planner.mandrels import YShape
-    from planner.pipeline import MANAGED
+    from planner.outputs import MANAGED
 
     job = tmp_path / "tiny.toml"
     job.write_text(TINY.format(name="tiny", first=1, report="true"))
@@ -315,7 +315,8 @@ def test_timed_samples_that_leave_the_safe_set_make_the_course_infeasible(monkey
         return d, dataclasses.replace(plan, check=plan.check.merged(PlanCheck.of([bad])))
 
     monkeypatch.setattr(pipeline, "plan_course", with_a_bad_sample)
-    planned, results = pipeline.plan_job(parse_job(TINY.format(name="s", first=1, report="false")))
+    pj = pipeline.plan_job(parse_job(TINY.format(name="s", first=1, report="false")))
+    planned, results = pj.courses, pj.results
     assert planned[0].decomposition.feasible                 # the waypoints themselves were fine
     assert results[0].status == "infeasible" and "outside_limits J5 at sample 7" in results[0].message
     assert planned[0].plan.feasible is False and planned[0].plan.check.first.joint == "J5"
@@ -545,7 +546,7 @@ def test_interrupt_during_an_nlp_solve_exits_130_and_records_nothing(tmp_path, s
 def test_stale_stages_of_killed_runs_are_removed_and_summary_paths_are_final(tmp_path):
     import socket
 
-    from planner.pipeline import STAGE_PREFIX, clean_stale_stages, install_outputs
+    from planner.outputs import STAGE_PREFIX, clean_stale_stages, install_outputs
 
     out = tmp_path / "out"
     out.mkdir()
@@ -567,7 +568,7 @@ def test_stale_stages_of_killed_runs_are_removed_and_summary_paths_are_final(tmp
     assert install_outputs(stage, out, ["plans/old.npz", "../outside.txt"]) == ["plans/a.npz"]
     assert (out / "plans" / "a.npz").read_text() == "new" and (out / "plans" / "mine.txt").exists()
     assert not (out / "plans" / "old.npz").exists()
-    from planner.pipeline import OutputDirError
+    from planner.outputs import OutputDirError
 
     (stage / "exports").mkdir()
     (stage / "exports" / "x.csv").write_text("x")

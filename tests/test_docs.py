@@ -18,11 +18,12 @@ def test_docs_build(tmp_path):
     index = build(tmp_path / "api")
     assert index.is_file()
     for page in ("kinematics.html", "constraints.html", "planner.html", "experiments.html",
-                 "planner/pipeline.html", "planner/view.html", "planner/check.html", "coafp_conventions.html",
+                 "planner/pipeline.html", "planner/outputs.html", "planner/view.html", "planner/check.html",
+                 "coafp_conventions.html",
                  "coafp_examples.html"):
         assert (tmp_path / "api" / page).is_file(), page
-    pipeline = (tmp_path / "api" / "planner" / "pipeline.html").read_text()
-    assert "check_output_dir" in pipeline and "Check, before any planning" in pipeline
+    outputs = (tmp_path / "api" / "planner" / "outputs.html").read_text()
+    assert "check_output_dir" in outputs and "Check, before any planning" in outputs
     conv = (tmp_path / "api" / "coafp_conventions.html").read_text()
     assert "Joint conventions of every output" in conv and "dh_from_controller" in conv
     examples = html.unescape(re.sub(r"<[^>]+>", "", (tmp_path / "api" / "coafp_examples.html").read_text()))

@@ -88,8 +88,8 @@ def test_every_demo_course_under_the_qp_has_under_one_percent_fallback_cycles():
     from planner.simulate import simulate
 
     job = load_job(Path(__file__).resolve().parents[1] / "examples/jobs/demo.toml")
-    cell = job.build_cell()
-    planned, _ = plan_job(job)
+    pj = plan_job(job)
+    cell, planned = pj.cell, pj.courses
     assert planned
     checked = 0
     for pc in planned:

@@ -11,7 +11,9 @@ from constraints.collision import CollisionModel
 from planner.jobs import JobFileError, parse_job
 from planner.jobs.schema import CLEARANCE_BODIES, PLATFORM_BODIES, ROBOT_BODIES
 from planner.mandrels import mandrel_from_dict
-from planner.pipeline import build_mandrel, clearance_model, mandrel_solid, placement_T, plan_job
+from planner.clearance import clearance_model
+from planner.jobs.build import build_mandrel, placement_T
+from planner.pipeline import plan_job
 
 # a short course (about 65 mm, 14 waypoints) near the chuck end of a cylinder, where the forearm comes close
 JOB = """name = "clr"
@@ -86,7 +88,7 @@ def test_pairs_without_a_clearance_and_a_negative_clearance_are_errors():
 def test_the_schema_body_names_are_the_collision_models():
     job = parse_job(job_text(extra="clearance = 20"))
     cell = job.build_cell()
-    model = CollisionModel.default(cell, mandrel=mandrel_solid(build_mandrel(job), placement_T(job)))
+    model = CollisionModel.default(cell, mandrel=build_mandrel(job).to_solid(placement_T(job)))
     assert set(model.bodies) == set(CLEARANCE_BODIES)
     robot_frames = {"link1", "link2", "link3", "link4", "link5", "link6", "flange", "roller"}
     assert {n for n, b in model.bodies.items() if b.frame in robot_frames} == set(ROBOT_BODIES)
@@ -112,8 +114,7 @@ def test_the_mandrel_solid_is_the_capped_placed_cylinder():
     assert model.pairs == (("forearm", "top"), ("forearm", "spindle"), ("forearm", "chuck"), ("forearm", "mandrel"))
     V = model.bodies["mandrel"].samples
     assert V[:, 2].min() == pytest.approx(0.02) and V[:, 2].max() == pytest.approx(0.32)   # placed 20 mm up
-    planned, _ = plan_job(job)
-    X0 = planned[0].decomposition.joints
+    X0 = plan_job(job).courses[0].decomposition.joints
     up = np.r_[np.zeros(8), 0.04, np.zeros(4)]                     # platform z
     X = np.vstack([X0, X0 - up, (X0 + up)[6::4]])                # (penetration is the slow case)
     got = model.check(X).distance[:, 3]
@@ -147,7 +148,7 @@ def test_the_mandrel_solid_is_the_capped_placed_cylinder():
 ])
 def test_which_mandrels_are_closed_solids(spec, closed):
     m = mandrel_from_dict(spec)
-    solid = mandrel_solid(m)
+    solid = m.to_solid()
     assert (solid is not None) is closed
     if closed:
         exact = {"cylinder": math.pi * 0.05 ** 2 * 0.3, "cone": math.pi * 0.1 ** 2 * 0.3 / 3,
@@ -170,7 +171,8 @@ def test_a_pair_with_a_mandrel_that_is_no_solid_is_a_job_error():
 
 # ------------------------------------------------------------------------------------------------ planning
 def _one(job):
-    planned, results = plan_job(job)
+    pj = plan_job(job)
+    planned, results = pj.courses, pj.results
     assert len(results) == 1
     return (planned[0] if planned else None), results[0]
 

@@ -18,7 +18,7 @@ from .schema import MANDREL_KINDS, MODELS_BY_TABLE, CellFileSpec, JobSpec, MeshS
 if TYPE_CHECKING:  # pragma: no cover
     from kinematics.cell import Cell
 
-__all__ = ["Job", "load_job", "parse_job", "load_cell_file", "build_cell", "PIPELINE_VERSION"]
+__all__ = ["PIPELINE_VERSION", "Job", "build_cell", "load_cell_file", "load_job", "parse_job"]
 
 #: bumped when the planning pipeline changes what it produces for the same job (part of the job hash)
 PIPELINE_VERSION = "1"
@@ -50,9 +50,19 @@ class Job:
             return self.spec.name
         return _safe_name(self.source.stem) if self.source is not None else "job"
 
-    def build_cell(self) -> "Cell":
+    def build_cell(self) -> Cell:
         """The cell this job runs on."""
         return build_cell(self.spec.cell.name, self.cell_file, Path(self.spec.cell.file or "cell").stem)
+
+    def error_at(self, field: str, message: str) -> JobFileError:
+        """A :class:`JobFileError` for ``field`` (a dotted path, ``plies[0].step``) of this job, with the line
+        of the job file where the field (or its table) is written when the job came from a file."""
+        line = None
+        if self.source is not None and self.source.is_file():
+            parts = tuple(int(p) if p.isdigit() else p for p in field.replace("[", ".").replace("]", "").split("."))
+            lines = key_lines(self.source.read_text())
+            line = lines.get(parts) or lines.get(parts[:1])
+        return JobFileError(self.source, [JobProblem(field, message, line)])
 
 
 def _safe_name(stem: str) -> str:
@@ -255,7 +265,7 @@ def _pose_T(v: list[float]) -> np.ndarray:
     return T_from_pose(np.concatenate([v[:3] * 1e-3, np.deg2rad(v[3:])]))
 
 
-def build_cell(name: str = "default", cell_file: CellFileSpec | None = None, file_stem: str = "cell") -> "Cell":
+def build_cell(name: str = "default", cell_file: CellFileSpec | None = None, file_stem: str = "cell") -> Cell:
     """The cell: ``cell_file`` when given (mm/deg -> SI), else the built-in layout ``name``."""
     from kinematics.cell import Cell
 

@@ -369,7 +369,7 @@ class DecompositionSpec(_Spec):
     clearance_pairs: Annotated[list[_ClearancePair], Field(min_length=1)] | None = None
     """The checked pairs ``[robot-side body, platform-side body]`` (:data:`ROBOT_BODIES`,
     :data:`PLATFORM_BODIES`); unset: the forearm against the top, spindle, chuck and (when it is a closed
-    solid: :func:`planner.pipeline.mandrel_solid`) the mandrel: the pairs the decomposition can change (the
+    solid: :meth:`planner.mandrels.Mandrel.to_solid`) the mandrel: the pairs the decomposition can change (the
     head, bracket and flange housing move rigidly with the roller, whose pose relative to the mandrel the
     course fixes)."""
 

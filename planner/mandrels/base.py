@@ -36,8 +36,12 @@ if TYPE_CHECKING:  # pragma: no cover
     import trimesh
 
 Array = NDArray[np.float64]
+#: [m] edge length of the mesh :meth:`Mandrel.to_solid` closes (inscribed: distances to it exceed those to the
+#: surface by at most the chord sagitta, edge^2 / (8 r): 0.25 mm on a 50 mm radius)
+SOLID_MESH_STEP = 0.01
 
 __all__ = [
+    "SOLID_MESH_STEP",
     "Array",
     "FixedReference",
     "Mandrel",
@@ -309,6 +313,43 @@ class Mandrel(abc.ABC):
         mesh = self.to_mesh(resolution or self._default_resolution())
         mesh.export(path)
         return path
+
+    def to_solid(self, T_mandrel_geometry: ArrayLike | None = None,
+                 step: float = SOLID_MESH_STEP) -> trimesh.Trimesh | None:
+        """The mandrel as a closed solid (for the collision model), in the mandrel (chuck) frame [m].
+
+        Its mesh (:meth:`to_mesh`, edges about ``step`` [m]) placed by ``T_mandrel_geometry (4, 4)`` (the
+        pose of this mandrel's frame in the chuck frame; identity when ``None``), with open boundary loops
+        (the ends of a cylinder, cone or Y-shape branch) capped by fans. ``None`` when that gives no closed
+        volume whose outside is the roller side (:meth:`normal`): a plane, a cap folded onto the surface
+        (the bowl's flat rim), an open or inside-out mesh file.
+        """
+        import trimesh
+
+        mesh = self.to_mesh(step)
+        mesh = trimesh.Trimesh(np.asarray(mesh.vertices, float), np.asarray(mesh.faces), process=True)
+        n_surface = len(mesh.faces)
+        centres, normals = mesh.triangles_center.copy(), mesh.face_normals.copy()
+        if not mesh.is_watertight and not trimesh.repair.fill_holes(mesh, use_fan=True):
+            return None
+        if mesh.is_winding_consistent and mesh.volume < 0:     # wound inwards: outward is the other way
+            mesh.invert()
+            normals = -normals
+        if not mesh.is_volume:
+            return None
+        if len(mesh.faces) > n_surface:   # caps: none may fold back onto the surface next to it
+            adj, ang = mesh.face_adjacency, mesh.face_adjacency_angles
+            across = (adj[:, 0] < n_surface) != (adj[:, 1] < n_surface)
+            if np.any(ang[across] > np.deg2rad(170.0)):
+                return None
+        # the solid's outside must be the roller side of the surface
+        if np.mean(np.einsum("ij,ij->i", normals, self.normal(centres)) > 0.0) < 0.99:
+            return None
+        if T_mandrel_geometry is not None:
+            T = np.asarray(T_mandrel_geometry, dtype=float)
+            if not np.allclose(T, np.eye(4)):
+                mesh.apply_transform(T)
+        return mesh
 
     def on_surface(self, points: ArrayLike, tol: float = 1e-6) -> NDArray[np.bool_]:
         """(N,) True where the point lies on the surface within ``tol`` [m] and inside the domain."""

@@ -3,11 +3,25 @@
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from .base import Array, Mandrel, PrincipalCurvatures, SurfacePoint, _Kernel, as_points, positive, register
+from .base import (
+    SOLID_MESH_STEP,
+    Array,
+    Mandrel,
+    PrincipalCurvatures,
+    SurfacePoint,
+    _Kernel,
+    as_points,
+    positive,
+    register,
+)
+
+if TYPE_CHECKING:  # pragma: no cover
+    import trimesh
 
 __all__ = ["Plane"]
 
@@ -36,6 +50,11 @@ class Plane(Mandrel):
         d1 = np.tile([1.0, 0.0, 0.0], (len(p), 1))
         d2 = np.tile([0.0, 1.0, 0.0], (len(p), 1))
         return PrincipalCurvatures(z, z.copy(), d1, d2)
+
+    def to_solid(self, T_mandrel_geometry: ArrayLike | None = None,
+                 step: float = SOLID_MESH_STEP) -> trimesh.Trimesh | None:
+        """``None``: a plane bounds no solid (no side of it is the inside)."""
+        return None
 
     def region(self, points: ArrayLike) -> NDArray[np.str_]:
         return np.full(len(as_points(points)), "surface")

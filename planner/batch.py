@@ -78,6 +78,9 @@ class JobStatus(StrEnum):
     INTERRUPTED = "interrupted"
     """stopped by SIGINT/SIGTERM; the next run plans it"""
 
+    def __repr__(self) -> str:     # printed in lists and dicts as the string it was before it was typed
+        return repr(self.value)
+
 
 STATUSES = tuple(JobStatus)
 EXIT_INTERRUPTED = 130

@@ -189,8 +189,8 @@ def withheld_formats(plan: Plan, formats: Sequence[str], cell: Cell,
     return out
 
 
-def write_outputs(planned: PlannedJob, stage: Path, progress: Progress | None = None,
-                  export_infeasible: bool = False) -> tuple[Path | None, dict[str, list[str]], dict[str, dict[str, str]]]:
+def write_outputs(planned: PlannedJob, stage: Path, progress: Progress | None = None, export_infeasible: bool = False,
+                  ) -> tuple[Path | None, dict[str, list[str]], dict[str, dict[str, str]]]:
     """Write the plans, exports and report of ``planned`` into ``stage`` (the job's ``[outputs]``).
 
     Returns the report page relative to ``stage`` (``report.html``, or ``None``), the written exports per
@@ -235,6 +235,7 @@ def write_outputs(planned: PlannedJob, stage: Path, progress: Progress | None = 
         rep = write_report(stage, [pc.plan for pc in courses], cell, title=f"coafp — {job.name}",
                            mandrel=planned.mandrel, placement=job.spec.mandrel.placement,
                            courses=[pc.course for pc in courses], summary=summary, html_page=out.report,
-                           figures=out.figures, seed=job.spec.seed, results=planned.results, withheld=withheld)
+                           figures=out.figures, seed=job.spec.seed, results=planned.results,
+                           withheld=withheld)
         report = Path("report.html") if rep.html else None
     return report, exports, withheld

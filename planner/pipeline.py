@@ -85,6 +85,9 @@ class CourseStatus(StrEnum):
     FAILED = "failed"
     """its planning raised: no plan"""
 
+    def __repr__(self) -> str:     # printed in lists and dicts as the string it was before it was typed
+        return repr(self.value)
+
 
 @dataclass(frozen=True)
 class CourseResult:
@@ -111,7 +114,7 @@ class CourseResult:
     plan: str | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "status", CourseStatus(self.status))   # ValueError naming a status that is none
+        object.__setattr__(self, "status", CourseStatus(self.status))   # ValueError naming a bad status
 
 
 def _job_status(results: list[CourseResult]) -> CourseStatus:
@@ -170,7 +173,8 @@ class JobRun:
 @dataclass(frozen=True, eq=False)
 class PlannedCourse:
     """One course planned in memory: its place in the job, the course (mandrel geometry frame), the task
-    (mandrel frame), the decomposition and the timed plan (its ``meta``: :func:`planner.jobs.meta.plan_meta`)."""
+    (mandrel frame), the decomposition and the timed plan (its ``meta``:
+    :func:`planner.jobs.meta.plan_meta`)."""
 
     name: str
     ply: int
@@ -294,7 +298,8 @@ def plan_job(job: Job, progress: Progress | None = None) -> PlannedJob:
             d, plan = plan_course(task, cell, job, clearance=model)
         except (CoafpError, ValueError) as exc:
             check_interrupt(name)            # an error an interrupt caused is the interrupt, not a failure
-            results.append(CourseResult(name, p, k, CourseStatus.FAILED, message=f"{type(exc).__name__}: {exc}"))
+            results.append(CourseResult(name, p, k, CourseStatus.FAILED,
+                                        message=f"{type(exc).__name__}: {exc}"))
             continue
         check_interrupt(name)
         # plan.check is the time law's verdict (waypoints and samples) merged with the clearance check's
@@ -303,8 +308,9 @@ def plan_job(job: Job, progress: Progress | None = None) -> PlannedJob:
         assert plan.check is not None
         ok = plan.feasible
         msg = "" if ok else plan.check.summary()
-        results.append(CourseResult(name, p, k, CourseStatus.OK if ok else CourseStatus.INFEASIBLE, plan.n,
-                                    plan.duration, float(task.length), len(d.issues), msg, f"plans/{name}.npz"))
+        status = CourseStatus.OK if ok else CourseStatus.INFEASIBLE
+        results.append(CourseResult(name, p, k, status, plan.n, plan.duration, float(task.length), len(d.issues),
+                                    msg, f"plans/{name}.npz"))
     if progress:
         progress("planned", len(todo), len(todo))
     return PlannedJob(job, cell, mandrel, T_pl, planned, results, model)

@@ -52,10 +52,11 @@ def test_a_job_builds_its_cell_and_mandrel_once(tmp_path, monkeypatch):
     counts = {"build_mandrel": 0, "mandrel_from_dict": 0, "cell": 0}
     _counting(monkeypatch, build, "build_mandrel", counts, "build_mandrel")
     _counting(monkeypatch, mandrels, "mandrel_from_dict", counts, "mandrel_from_dict")   # any other path too
-    _counting(monkeypatch, load, "build_cell", counts, "cell")                          # Job.build_cell's work
+    _counting(monkeypatch, load, "build_cell", counts, "cell")                   # what Job.build_cell runs
     run = run_job(job, tmp_path / "out")
     assert run.ok and run.report is not None
-    assert (tmp_path / "out" / "exports" / "mandrel.stl").is_file() and (tmp_path / "out" / "report.html").is_file()
+    out = tmp_path / "out"
+    assert (out / "exports" / "mandrel.stl").is_file() and (out / "report.html").is_file()
     assert counts == {"build_mandrel": 1, "mandrel_from_dict": 1, "cell": 1}
 
 
@@ -76,7 +77,8 @@ def test_plan_job_returns_what_the_writers_need(tmp_path):
     assert pc.plan.meta["course"] == "ply0_c00" and pc.plan.meta["job"] == "count"
     report, exports, withheld = write_outputs(pj, tmp_path)
     assert report is not None and withheld == {}
-    assert exports["json"] == ["exports/ply0_c00.plan.json"] and (tmp_path / "plans" / "ply0_c00.npz").is_file()
+    assert exports["json"] == ["exports/ply0_c00.plan.json"]
+    assert (tmp_path / "plans" / "ply0_c00.npz").is_file()
 
 
 def test_statuses_are_str_enums_whose_json_is_their_value():
@@ -84,7 +86,8 @@ def test_statuses_are_str_enums_whose_json_is_their_value():
     from planner.pipeline import CourseResult, CourseStatus, JobRun
 
     r = CourseResult("ply0_c00", 0, 0, "infeasible")         # a plain string is taken and typed
-    assert r.status is CourseStatus.INFEASIBLE and f"{r.status}" == "infeasible" and str(r.status) == "infeasible"
+    assert r.status is CourseStatus.INFEASIBLE and f"{r.status}" == str(r.status) == "infeasible"
+    assert repr([r.status]) == "['infeasible']"                # printed containers read as before, too
     with pytest.raises(ValueError, match="'bogus' is not a valid CourseStatus"):
         CourseResult("ply0_c00", 0, 0, "bogus")
     run = JobRun("j", "h", Path("o"), [CourseResult("a", 0, 0, CourseStatus.OK), r], None)
@@ -92,9 +95,10 @@ def test_statuses_are_str_enums_whose_json_is_their_value():
     text = json.dumps(run.to_dict())
     assert '"status": "infeasible"' in text and json.loads(text)["courses"][0]["status"] == "ok"
     assert JobRun("j", "h", Path("o"), [], None).status == "failed"   # no course: failed
-    assert [s.value for s in STATUSES] == ["done", "skipped", "infeasible", "failed", "invalid", "interrupted"]
+    assert [s.value for s in STATUSES] == ["done", "skipped", "infeasible", "failed", "invalid",
+                                           "interrupted"]
     o = JobOutcome("j", "j.toml", "done")
-    assert o.status is JobStatus.DONE
+    assert o.status is JobStatus.DONE and repr({"j": o.status}) == "{'j': 'done'}"
     with pytest.raises(ValueError, match="is not a valid JobStatus"):
         JobOutcome("j", "j.toml", "finished")
     d = BatchResult([o, JobOutcome("k", "k.toml", JobStatus.INVALID)], Path("o"), 0.0).to_dict()
@@ -112,4 +116,4 @@ def test_the_solid_is_placed_and_a_plane_has_none():
     here, placed = m.to_solid(), m.to_solid(T)
     V = np.c_[here.vertices, np.ones(len(here.vertices))] @ T.T
     assert np.allclose(placed.vertices, V[:, :3], atol=1e-12) and placed.is_volume
-    assert Plane().to_solid() is None and Mandrel.to_solid(Plane()) is None   # the override says what the mesh does
+    assert Plane().to_solid() is None and Mandrel.to_solid(Plane()) is None   # the override = the mesh's answer

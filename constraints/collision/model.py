@@ -1,5 +1,5 @@
-"""The collision model: bodies placed with the cell's frames, the pairs to check, signed distances with witness
-points and gradients over the 13 cell joints, and the check of a plan's waypoints.
+"""The collision model: bodies placed with the cell's frames, the pairs to check, signed distances with
+witness points and gradients over the 13 cell joints, and the check of a plan's waypoints.
 
 This module does not load CasADi: :meth:`CollisionModel.clearance_function` imports the bridge
 (:mod:`constraints.collision.casadi_bridge`) when called.

@@ -48,6 +48,7 @@ from kinematics.serial import SerialRobot
 from kinematics.transforms import as_array
 
 from .margin import Array, Margin
+from .safe_set import WRIST_TRIGGER
 
 __all__ = [
     "DEFAULT_ELBOW_THRESHOLD",
@@ -75,9 +76,15 @@ __all__ = [
     "wrist_trigger",
 ]
 
-DEFAULT_WRIST_THRESHOLD = math.radians(4.0)      # Δθ5min, thesis §7.3
-DEFAULT_ELBOW_THRESHOLD = math.radians(5.0)      # Δθ3min, assumption (the thesis gives no number)
-DEFAULT_SHOULDER_THRESHOLD = 0.10                # Δdmin [m], assumption (the thesis gives no number)
+DEFAULT_WRIST_THRESHOLD = WRIST_TRIGGER          # Δθ5min, thesis §7.3.2 (constraints.safe_set)
+# Δθ3min and Δdmin: defaults of the free-standing trigger functions only (the online rule passes its
+# RuleSettings). They are not the safe set's elbow / shoulder margins and do not read them: Δθ3min bounds
+# an angle (|J3 - 90°|, or the exact elbow angle) where safe_set.PLAN bounds the elbow *factor* [m] (the
+# wrist centre's distance from the stretched arm) and POLICY the exact angle as a keep-out margin; Δdmin
+# is the half-width of the thesis's box on the wrist centre's (x, y) (Eq. 6-32), where the margins bound
+# the signed distance from axis 1. Both are assumptions (the thesis gives no number).
+DEFAULT_ELBOW_THRESHOLD = math.radians(5.0)      # Δθ3min [rad], assumption
+DEFAULT_SHOULDER_THRESHOLD = 0.10                # Δdmin [m], assumption
 
 
 class SingularityFactors(NamedTuple):

@@ -5,6 +5,7 @@ The files speak mm and degrees (the thesis's units); everything here is SI (m, r
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass, field
 from functools import lru_cache
@@ -18,7 +19,7 @@ from .transforms import trans
 
 Array = np.ndarray
 
-__all__ = ["SerialParams", "JointBox", "load_data", "serial_params"]
+__all__ = ["JointBox", "SerialParams", "load_data", "safe_set_data", "serial_params"]
 
 
 @lru_cache(maxsize=None)
@@ -29,6 +30,40 @@ def load_data(name: str) -> dict[str, Any]:
     except FileNotFoundError:
         raise InvalidInputError(f"no machine data file 'kinematics/data/{name}.toml'") from None
     return tomllib.loads(text)
+
+
+_UNIT_SUFFIXES = {"_deg": math.pi / 180.0, "_mm": 1e-3, "_rad": 1.0, "_m": 1.0}
+
+
+def _si_table(raw: dict[str, Any], where: str) -> dict[str, Any]:
+    """Numbers of a data table in SI, keys without their unit suffix (``_deg`` -> rad, ``_mm`` -> m,
+    ``_rad`` / ``_m`` dropped; no suffix: dimensionless); sub-tables recursively; ``sources`` skipped."""
+    out: dict[str, Any] = {}
+    for k, v in raw.items():
+        if k == "sources":
+            continue
+        if isinstance(v, dict):
+            out[k] = _si_table(v, f"{where}.{k}")
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise InvalidInputError(f"{where}: '{k}' must be a number, got {v!r}")
+        for suffix, factor in _UNIT_SUFFIXES.items():
+            if k.endswith(suffix):
+                # x * (pi / 180) is math.radians(x) bit for bit
+                out[k[: -len(suffix)]] = float(v) * factor if factor != 1.0 else float(v)
+                break
+        else:
+            out[k] = float(v)
+    return out
+
+
+def safe_set_data(cell: str = "default") -> dict[str, Any]:
+    """The ``[<cell>.safe_set]`` table of ``kinematics/data/cells.toml`` in SI (rad, m): the thesis's stop
+    and triggers and the tiers ``plan`` / ``policy`` / ``supervisor`` (read by :mod:`constraints.safe_set`)."""
+    cells = load_data("cells")
+    if cell not in cells or "safe_set" not in cells[cell]:
+        raise InvalidInputError(f"cells.toml: no [{cell}.safe_set] table")
+    return _si_table(cells[cell]["safe_set"], f"cells.toml [{cell}.safe_set]")
 
 
 def _arr(x: Any, shape: tuple[int, ...], what: str) -> Array:

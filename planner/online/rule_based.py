@@ -46,6 +46,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from constraints.safe_set import LIMIT_TRIGGER, WRIST_TRIGGER
 from kinematics.transforms import T_from_pose, euler_zyx_from_matrix, inv_T, so3_exp
 
 from ._fast import ArmFactors
@@ -80,9 +81,9 @@ class RuleSettings:
         crank_margin: the offset is scaled down until every crank is this far inside its range.
     """
 
-    joint_threshold: float = math.radians(0.2)
+    joint_threshold: float = LIMIT_TRIGGER
     joint_offset: float = math.radians(4.0)
-    wrist_threshold: float = math.radians(4.0)
+    wrist_threshold: float = WRIST_TRIGGER
     wrist_offset: float = math.radians(4.0)
     elbow_threshold: float = math.radians(3.0)
     elbow_offset: float = 0.010

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike
 
+from constraints.safe_set import WRIST_STOP
 from kinematics.errors import InvalidInputError, UnreachableError
 from kinematics.serial import SerialRobot, wrap_angle
 
@@ -31,7 +32,7 @@ Array = np.ndarray
 
 __all__ = ["WRIST_ZONE", "Fault", "JointServo", "SerialController", "nearest_ik"]
 
-WRIST_ZONE = math.radians(3.5)
+WRIST_ZONE = WRIST_STOP
 """The Fanuc stops when |J5| <= 3.5 deg (wrist singularity zone, thesis §7.3.2) [rad]."""
 
 

@@ -35,7 +35,7 @@ def main() -> None:
         optimal(task, cell, NLP_OPTIONS, warm_start=g, global_start=False)
         nlp_t.append(time.perf_counter() - t0)
     print(f"hoop0 (65 mm, {task.n} waypoints): global start median {statistics.median(gs_t):.3f} s "
-          f"({g.stats['global_start']['candidates']} candidates); NLP from it median {statistics.median(nlp_t):.3f} s")
+          f"({g.stats.global_start.candidates} candidates); NLP from it median {statistics.median(nlp_t):.3f} s")
 
 
 if __name__ == "__main__":

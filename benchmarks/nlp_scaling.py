@@ -47,7 +47,7 @@ def length_sweep(cell, lengths=(0.25, 0.5, 1.0, 2.0), spacing: float = 5e-4) -> 
         t0 = time.perf_counter()
         d = optimal(task, cell, warm_start=ws)
         out[f"{length:g}"] = time.perf_counter() - t0
-        print(f"L={length:4.2f} m  N={task.n:5d}  {d.stats['grid']['nodes']:4d} nodes  NLP {out[f'{length:g}']:.3f} s "
+        print(f"L={length:4.2f} m  N={task.n:5d}  {d.stats.grid.nodes:4d} nodes  NLP {out[f'{length:g}']:.3f} s "
               f"(lay-up {length / 0.05:.0f} s)", flush=True)
     return out
 
@@ -91,8 +91,8 @@ def main() -> None:
             plan = time_parameterize(d, cell, layup_speed=0.05)
             t_plan = time.perf_counter() - t0
             layup = plan.meta["timing"]["duration_s"]
-            print(f"N={n:5d} {m:14s} NLP {seconds[m][str(n)]:7.3f} s ({d.stats['iterations']} it, "
-                  f"{d.stats['grid']['nodes']} nodes, {d.stats['grid']['rounds']} rounds)  objective {cost[m]:.5f}  "
+            print(f"N={n:5d} {m:14s} NLP {seconds[m][str(n)]:7.3f} s ({d.stats.iterations} it, "
+                  f"{d.stats.grid.nodes} nodes, {d.stats.grid.rounds} rounds)  objective {cost[m]:.5f}  "
                   f"toppra {1e3 * plan.meta['timing']['toppra_s']:6.1f} ms  time law {t_plan:.3f} s  "
                   f"lay-up {layup:.2f} s", flush=True)
             if n == 1000:

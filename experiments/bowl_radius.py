@@ -232,7 +232,7 @@ def feasible_detail(cell: Cell, radius: float, mode: str, setup: Setup | None = 
         except InfeasiblePlanError as e:
             i, c, a = e.violations[0] if e.violations else (-1, "nlp", float("nan"))
             return False, Violation(task.name, int(i), "nlp", str(c), float(a)), extra
-        extra["global_starts"] += int(dn.stats.get("start", {}).get("won") == "candidate")
+        extra["global_starts"] += int(dn.stats.start is not None and dn.stats.start.won == "candidate")
         vs = violations(cell, dn, "strict")
         extra["strict_violations"] += len(vs)
         if violations(cell, dn, setup.criterion):

@@ -130,13 +130,13 @@ def _cell(kind: str) -> Any:
 
 def starts_inside(kind: str, course: Any) -> bool:
     """True when the rule-based plan of ``course`` is inside reach and limits over its first 20 %."""
+    from constraints.safe_set import IssueKind
     from planner.decompose import rule_based, task_trajectory
 
     task = task_trajectory(course)
     rule = rule_based(task, _cell(kind))
     head = int(0.2 * task.n)
-    return not any(i.index <= head and i.kind in ("out_of_reach", "outside_limits", "wrist_zone", "crank_range")
-                   for i in rule.issues)
+    return not any(i.index <= head and IssueKind(i.kind).blocking for i in rule.issues)
 
 
 def diagnose(cell: Any, rule: Any) -> dict[str, Any]:
@@ -148,7 +148,7 @@ def diagnose(cell: Any, rule: Any) -> dict[str, Any]:
     offset is at most ``RuleSettings.joint_offset`` (4 deg) and a J5 offset only shifts q5, so a plan past a
     limit by more than that, or one whose J5 changes sign, is beyond what the thesis's rule can undo.
     """
-    from planner.decompose import Thresholds
+    from constraints.safe_set import IssueKind, Thresholds
     from planner.online import RuleSettings
 
     robot = cell.robot
@@ -159,8 +159,7 @@ def diagnose(cell: Any, rule: Any) -> dict[str, Any]:
     s5 = np.sign(J[:, 4])
     crossing = bool(np.any(s5[1:] * s5[:-1] < 0))
     oor = sum(i.kind == "out_of_reach" for i in rule.issues)
-    blocking = [i.index for i in rule.issues if i.kind in ("out_of_reach", "outside_limits", "wrist_zone",
-                                                           "crank_range")]
+    blocking = [i.index for i in rule.issues if IssueKind(i.kind).blocking]
     first = round(min(blocking) / max(rule.task.n - 1, 1), 3) if blocking else None
     off = math.degrees(RuleSettings().joint_offset)
     parts = []

@@ -41,11 +41,11 @@ from typing import Any
 import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator
 
+from constraints.safe_set import joint_issues
 from kinematics.errors import InvalidInputError, UnreachableError
 
 from .check import PlanCheck, Violation, ViolationKind
 from .decompose.result import Decomposition, InfeasiblePlanError
-from .decompose.rule_based import joint_issues
 from .plan import CONTROL_PERIOD, Plan
 
 __all__ = ["TimingOptions", "time_parameterize", "actuator_limits", "actuators_of", "check_limits",
@@ -455,7 +455,8 @@ def time_parameterize(decomp: Decomposition, cell, layup_speed: float = 0.05, dt
                        "fir_samples": m, "stretch": float(n_int * opts.dt / T_law) if T_law > 0 else 1.0,
                        "velocity_ratio": least["velocity_ratio"], "acceleration_ratio": least["acceleration_ratio"],
                        "jerk_ratio": least["jerk_ratio"], "max_layup_speed": float(sd.max()) if len(sd) else 0.0},
-            "decomposition": {k2: v for k2, v in decomp.stats.items() if isinstance(v, (int, float, str, bool))},
+            "decomposition": {k2: v for k2, v in (decomp.stats.to_json() if decomp.stats else {}).items()
+                              if isinstance(v, (int, float, str, bool))},
             "issues": [list(i) for i in decomp.issues[:50]], "n_issues": len(decomp.issues)}
     if not check.feasible:
         log.warning("%s: %s", decomp.task.name, check.summary())

@@ -3,8 +3,14 @@ import pytest
 
 from kinematics import Cell, InvalidInputError
 from kinematics.transforms import pose_error
-from planner.decompose import (InfeasiblePlanError, NlpOptions, optimal, rule_based, task_from_frames,
-                               task_trajectory)
+from planner.decompose import (
+    InfeasiblePlanError,
+    NlpOptions,
+    optimal,
+    rule_based,
+    task_from_frames,
+    task_trajectory,
+)
 
 CELL = Cell.default()
 
@@ -98,11 +104,11 @@ def test_nlp_keeps_every_margin_where_the_rule_based_plan_fails(profile):
     # the local NLP from the rule-based start (the global start, which may pick another branch or spindle
     # phase instead of moving the platform, is tested below)
     d = optimal(task, CELL, warm_start=ws, global_start=False)
-    assert d.feasible and d.stats["success"] and d.stats["start"]["won"] == "warm_start"
+    assert d.feasible and d.stats.success and d.stats.start.won == "warm_start"
     check_nlp_plan(task, d)
     assert np.abs(d.pose - CELL.pose_home).max() > 1e-3  # the platform did the work
     g = optimal(task, CELL, warm_start=ws)                # by default the global start is searched
-    assert g.feasible and g.stats["start"]["searched"]
+    assert g.feasible and g.stats.start.searched
     check_nlp_plan(task, g)
 
 
@@ -110,7 +116,7 @@ def test_nlp_on_a_feasible_course_is_exact_and_stays_near_home():
     task = helix_task(n=100)
     d = optimal(task, CELL, NlpOptions(grid_step=None))
     check_nlp_plan(task, d)
-    assert d.stats["n_variables"] == 13 * task.n and d.stats["grid"]["every_waypoint"]
+    assert d.stats.size.n_variables == 13 * task.n and d.stats.grid.every_waypoint
 
 
 def test_nlp_jacobian_nonzeros_grow_linearly():
@@ -133,8 +139,8 @@ def test_nlp_keeps_a_forearm_clearance_it_did_not_have(n):
     need = before + 0.03
     d = optimal(task, CELL, NlpOptions(clearance_min=need), clearance=model)
     report = model.check(d.joints, need - 1e-4)       # the collision model itself, not the NLP's rows
-    assert not report.colliding.any() and d.stats["clearance_rounds"] >= 1
-    assert d.stats["grid"]["every_waypoint"] is (n == 60)
+    assert not report.colliding.any() and d.stats.clearance.rounds >= 1
+    assert d.stats.grid.every_waypoint is (n == 60)
     check_nlp_plan(task, d)
 
 
@@ -170,7 +176,7 @@ def test_bad_task_input():
 
 
 def test_grid_nodes_are_an_even_spacing_with_both_ends():
-    from planner.decompose.multires import grid_nodes
+    from planner.decompose.nodes import grid_nodes
     s = np.linspace(0, 0.5, 1001)
     nodes = grid_nodes(s, 0.005)
     assert nodes[0] == 0 and nodes[-1] == 1000 and len(nodes) == 101
@@ -182,7 +188,7 @@ def test_node_nlp_matches_the_every_waypoint_nlp_and_holds_between_nodes():
     task = helix_task(n=400)                      # 0.63 mm spacing, nodes every 5 mm
     full = optimal(task, CELL, NlpOptions(grid_step=None))
     d = optimal(task, CELL)
-    assert not d.stats["grid"]["every_waypoint"] and d.stats["grid"]["nodes"] < task.n / 5
+    assert not d.stats.grid.every_waypoint and d.stats.grid.nodes < task.n / 5
     check_nlp_plan(task, d)                       # every waypoint, not only the nodes
     from planner.decompose.nlp import objective_value
     cost = [objective_value(task, CELL, x.joints) for x in (full, d)]
@@ -196,9 +202,9 @@ def test_a_violation_between_nodes_becomes_a_node():
     ws = rule_based(task, CELL, spindle="fixed")
     d = optimal(task, CELL, NlpOptions(grid_step=0.02, grid_tighten=0.0, grid_refine=np.inf), warm_start=ws,
                 global_start=False)   # the grid's refinement from this start (the global start would pick another)
-    from planner.decompose.multires import grid_nodes
-    g = d.stats["grid"]
-    assert g["rounds"] >= 1 and not g["every_waypoint"] and g["nodes"] > len(grid_nodes(task.s, 0.02))
+    from planner.decompose.nodes import grid_nodes
+    g = d.stats.grid
+    assert g.rounds >= 1 and not g.every_waypoint and g.nodes > len(grid_nodes(task.s, 0.02))
     check_nlp_plan(task, d)
 
 
@@ -208,13 +214,13 @@ def test_refinement_that_does_not_settle_hands_over_to_every_waypoint():
     ws = rule_based(task, CELL, spindle="fixed")
     d = optimal(task, CELL, NlpOptions(grid_step=0.02, grid_tighten=0.0, grid_refine=np.inf, grid_rounds=0),
                 warm_start=ws, global_start=False)
-    assert d.stats["grid"]["fallback"] and d.stats["grid"]["nodes"] == task.n
+    assert d.stats.grid.fallback and d.stats.grid.nodes == task.n
     check_nlp_plan(task, d)
 
 
 def test_an_unreachable_waypoint_between_nodes_is_named():
     task = helix_task(n=201)
-    from planner.decompose.multires import grid_nodes
+    from planner.decompose.nodes import grid_nodes
     k = 101
     assert k not in grid_nodes(task.s, NlpOptions().grid_step)
     T = task.T_mandrel_roller.copy()
@@ -232,7 +238,7 @@ def test_the_job_files_grid_step_reaches_the_nlp():
     task = helix_task(n=120)                         # 2.1 mm between waypoints
     for step, every in ((0, True), (10, False)):
         d, plan = plan_course(task, CELL, parse_job(text.format(step)))
-        assert d.stats["grid"]["every_waypoint"] is every and plan.feasible
+        assert d.stats.grid.every_waypoint is every and plan.feasible
 
 
 # ---------------------------------------------------------------------------------------------------------
@@ -285,24 +291,24 @@ def test_global_start_is_an_exact_feasible_start_on_another_branch_and_phase(bow
     from planner.decompose.global_start import global_start, start_score
     cell, task, ws = bowl65
     gs = global_start(task, cell, ws)
-    info = gs.stats["global_start"]
-    assert info["won"] == "candidate" and info["candidates"] >= 8
-    assert gs.feasible and info["score"]["bad_waypoints"] == 0
+    info = gs.stats.global_start
+    assert info.won == "candidate" and info.candidates >= 8
+    assert gs.feasible and info.score.bad_waypoints == 0
     assert start_score(cell, gs.q, gs.theta) < start_score(cell, ws.q, ws.theta)
     # the start still lays the course: the roller relative to the mandrel is the task (independent FK)
     e = pose_error(cell.roller_in_mandrel(gs.q, gs.pose, gs.phi), task.T_mandrel_roller)
     assert np.abs(e).max() < 1e-9
     # the spindle profile is the warm start's turned by the winning phase
-    np.testing.assert_allclose(gs.phi - ws.phi, info["phase_rad"], atol=1e-12)
+    np.testing.assert_allclose(gs.phi - ws.phi, info.phase_rad, atol=1e-12)
     with pytest.raises(InvalidInputError, match="waypoints"):
         global_start(task, cell, rule_based(helix_task(n=10), CELL))
 
 
 @pytest.mark.slow
 def test_the_nlp_from_the_bad_warm_start_is_solved_through_the_global_start(bowl65):
+    from constraints.safe_set import joint_issues
     from experiments.bowl_radius import NLP_OPTIONS
-    from planner.decompose import Decomposition
-    from planner.decompose.rule_based import joint_issues
+    from planner.decompose import Decomposition, RuleStats
     cell, task, _ = bowl65
     # the bad warm start of issue 14 (1): the former rule_based fallback, the branch nearest the controller's
     # zero whatever the limits, followed continuously (J2 about -148 deg)
@@ -313,13 +319,13 @@ def test_the_nlp_from_the_bad_warm_start_is_solved_through_the_global_start(bowl
         q[i] = near = cell.robot.ik(T[i], near=near, apply_limits=False)
     assert np.rad2deg(cell.robot.controller_from_dh(q[0]))[1] == pytest.approx(-147, abs=3)
     ws = Decomposition(task=task, q=q, pose=rb.pose, phi=rb.phi, theta=rb.theta, method="rule",
-                       issues=joint_issues(cell, q, rb.theta), stats={"spindle": "follow"})
+                       issues=joint_issues(cell, q, rb.theta), stats=RuleStats("follow", tuple(rb.pose[0])))
     assert not ws.feasible
     # without the global start the same NLP, same options, is infeasible from that start
     with pytest.raises(InfeasiblePlanError):
         optimal(task, cell, NLP_OPTIONS, warm_start=ws, global_start=False)
     d = optimal(task, cell, NLP_OPTIONS, warm_start=ws)
-    assert d.stats["start"]["won"] == "candidate" and d.stats["start"]["searched"]
+    assert d.stats.start.won == "candidate" and d.stats.start.searched
     assert d.feasible and not d.issues
     # re-checked independently: exact relative pose, joints and cranks inside their ranges
     e = pose_error(cell.roller_in_mandrel(d.q, d.pose, d.phi), task.T_mandrel_roller)

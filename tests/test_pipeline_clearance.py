@@ -188,7 +188,7 @@ def test_the_nlp_keeps_a_clearance_it_did_not_have():
     assert res.status == "ok", res.message
     rep = model.check(pc.decomposition.joints, need - 1e-4)       # the collision model, not the NLP's rows
     assert not rep.colliding.any()
-    assert pc.decomposition.stats["clearance_rounds"] >= 1
+    assert pc.decomposition.stats.clearance.rounds >= 1
     meta = pc.plan.meta["clearance"]
     i = int(np.argmin(rep.min_distance))
     assert meta["ok"] and pc.plan.feasible and meta["minimum_m"] == pytest.approx(need, abs=1e-9)

@@ -15,24 +15,27 @@ and ranks the candidates by their hard violations at every waypoint: waypoints o
 excess over the controller's joint limits [rad], the wrist zone's depth [rad], the cranks' excess [rad],
 and the waypoints on the minority side of a singularity factor (the NLP keeps one side, so a start that
 crosses one cannot become feasible locally). The best candidate is returned as a rule-based
-:class:`Decomposition` whose ``stats["global_start"]`` says which choice won and how many were tried.
+:class:`Decomposition` whose ``stats.global_start`` says which choice won and how many were tried.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-from typing import Any, Sequence
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
+from constraints.safe_set import IssueKind, Thresholds, WaypointIssue, joint_issues
 from constraints.singularity import singularity_factors
 from kinematics.errors import InvalidInputError, UnreachableError
 
-from .result import Decomposition, TaskTrajectory, WaypointIssue
-from .rule_based import Thresholds, follow_robot, joint_issues, limit_excess
+from .result import Decomposition, TaskTrajectory
+from .rule_based import follow_robot, limit_excess
+from .stats import GlobalStartInfo, RuleStats, StartScore
 
-__all__ = ["GlobalStartOptions", "StartScore", "start_score", "global_start"]
+__all__ = ["GlobalStartOptions", "StartScore", "global_start", "start_score"]
 
 OUT_OF_REACH_PENALTY = 10.0   # [rad] counted per unreachable waypoint in the summed violation
 
@@ -52,20 +55,6 @@ class GlobalStartOptions:
     branches: bool = True
     include_home: bool = True
     wrist_stop: float = Thresholds().wrist_stop
-
-
-@dataclass(frozen=True, order=True)
-class StartScore:
-    """Ranking of a start (lower is better): waypoints with a hard violation, then the summed violation
-    [rad], then minus the smallest joint-limit margin [rad] (a tie-break towards the middle of the box)."""
-
-    bad_waypoints: int
-    violation: float
-    neg_margin: float
-
-    def as_dict(self) -> dict[str, float]:
-        return {"bad_waypoints": self.bad_waypoints, "violation_rad": self.violation,
-                "min_joint_margin_rad": -self.neg_margin}
 
 
 def start_score(cell, q: np.ndarray, theta: np.ndarray, unreachable: Sequence[int] = (),
@@ -92,9 +81,10 @@ def start_score(cell, q: np.ndarray, theta: np.ndarray, unreachable: Sequence[in
     return StartScore(int(bad.sum()), round(float(per.sum()), 12), -float(margin))
 
 
-def _decomposition(task: TaskTrajectory, cell, q, pose, phi, unreachable, stats) -> Decomposition:
+def _decomposition(task: TaskTrajectory, cell, q, pose, phi, unreachable,  # type: ignore[no-untyped-def]
+                   stats: RuleStats) -> Decomposition:
     theta = np.broadcast_to(cell.platform.ik(pose), (task.n, 6)).copy()
-    issues = [WaypointIssue(i, "out_of_reach", None, None) for i in unreachable]
+    issues = [WaypointIssue(i, IssueKind.OUT_OF_REACH, None, None) for i in unreachable]
     issues += joint_issues(cell, q, theta)
     return Decomposition(task=task, q=q, pose=np.broadcast_to(pose, (task.n, 6)).copy(), phi=phi, theta=theta,
                          method="rule", issues=sorted(issues), margins={}, stats=stats)
@@ -125,7 +115,7 @@ def global_start(task: TaskTrajectory, cell, warm_start: Decomposition | None = 
     tried = 0
     if warm_start is not None:
         sc = start_score(cell, warm_start.q, warm_start.theta,
-                         [i.index for i in warm_start.issues if i.kind == "out_of_reach"], options.wrist_stop)
+                         [i.index for i in warm_start.issues if i.kind == IssueKind.OUT_OF_REACH], options.wrist_stop)
         best = (sc, ("warm_start", warm_start))
         tried += 1
     for k, pose in enumerate(poses):
@@ -155,15 +145,14 @@ def global_start(task: TaskTrajectory, cell, warm_start: Decomposition | None = 
     if best is None:
         raise InvalidInputError(f"global_start: no platform pose of {task.name!r} is reachable by the platform")
     sc, (kind, payload) = best
-    info: dict[str, Any] = {"candidates": tried, "score": sc.as_dict()}
     if kind == "warm_start":
         d = payload
-        info.update(won="warm_start")
+        info = GlobalStartInfo(candidates=tried, score=sc, won="warm_start")
+        base = d.stats if isinstance(d.stats, RuleStats) else RuleStats("warm_start", tuple(np.asarray(d.pose[0]).tolist()))
         return Decomposition(task=d.task, q=d.q, pose=d.pose, phi=d.phi, theta=d.theta, method=d.method,
-                             issues=d.issues, margins=d.margins, stats={**d.stats, "global_start": info})
+                             issues=d.issues, margins=d.margins, stats=replace(base, global_start=info))
     pose, phi, q, unreachable, k, dphi, b = payload
-    info.update(won="candidate", platform_pose=np.asarray(pose).tolist(), platform_pose_index=k,
-                phase_rad=dphi, first_branch=b)
-    stats = {"spindle": "warm_start_profile+phase", "platform_pose": np.asarray(pose).tolist(),
-             "global_start": info}
+    info = GlobalStartInfo(candidates=tried, score=sc, won="candidate", platform_pose=tuple(np.asarray(pose).tolist()),
+                           platform_pose_index=k, phase_rad=dphi, first_branch=b)
+    stats = RuleStats("warm_start_profile+phase", tuple(np.asarray(pose).tolist()), global_start=info)
     return _decomposition(task, cell, q, pose, phi, unreachable, stats)

@@ -17,36 +17,66 @@ Structure: one SX function of a single waypoint (expanded), ``map``-ped over the
 graph, so IPOPT sees a block-banded problem whose nonzeros grow linearly with N; the constraint Jacobian
 and the Lagrangian Hessian are assembled from mapped per-waypoint SX derivatives (block diagonal, plus
 the objective's constant banded Hessian). The differences are taken on the waypoints' own (possibly
-uneven) arclengths. This module puts a node at every waypoint it is given; :mod:`.multires` chooses the
-nodes of a course and fills in the waypoints between. Infeasibility: an elastic re-solve (slacks on every
-constraint) reports the worst
+uneven) arclengths.
+
+The per-waypoint rows are declared as :data:`BLOCKS` (:class:`ConstraintBlock`: name, row names, CasADi
+expression, bounds, scaling, the margins they report), mink style; :data:`CONSTRAINT_NAMES`,
+:func:`row_bounds`, :func:`margins_from_rows` and the infeasibility reports are derived from that list, and
+:class:`WaypointModel` compiles it once per cell. This module is the problem: it puts a node at every
+waypoint it is given; :mod:`.nodes` is the node strategy (which nodes, filling in the waypoints between,
+refinement). Infeasibility: an elastic re-solve (slacks on every constraint) reports the worst
 (waypoint, constraint) pairs in :class:`InfeasiblePlanError`.
 """
 
 from __future__ import annotations
 
-import math
+import itertools
 import time
+import weakref
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
-from functools import lru_cache
-from typing import Any
+from typing import TYPE_CHECKING, Any, ClassVar, NamedTuple
 
 import casadi as ca
 import numpy as np
 
 from constraints.platform_singularity import tangency_margins_sx
-from constraints.safe_set import PLAN as SAFE_PLAN
+from constraints.safe_set import PLAN as SAFE_PLAN  # the margins: one safe set
+from constraints.safe_set import WRIST_STOP, joint_issues
 from constraints.singularity import elbow_sx, shoulder_sx, singularity_factors
 from kinematics.platform_casadi import platform_ik_expressions
 from kinematics.serial_casadi import roller_in_mandrel_sx, rot_log_sx
 from kinematics.transforms import pose_error
 
 from .result import Decomposition, InfeasiblePlanError, TaskTrajectory
-from .rule_based import Thresholds, joint_issues
+from .stats import ClearanceStats, IpoptStats, ProblemSize, Residuals, SolveStats, SolveTiming
 
-__all__ = ["NlpOptions", "build_nlp", "NlpProblem", "optimal_at_waypoints", "singularity_sides",
-           "margins_from_rows", "waypoint_rows", "pose_residuals", "objective_value", "row_bounds", "step_rows",
-           "CONSTRAINT_NAMES", "SolverInterrupted", "INTERRUPT_STATUSES"]
+if TYPE_CHECKING:
+    from kinematics.cell import Cell
+
+__all__ = [
+    "BLOCKS",
+    "CLEARANCE_TOL",
+    "CONSTRAINT_NAMES",
+    "INTERRUPT_STATUSES",
+    "Closest",
+    "ConstraintBlock",
+    "NlpOptions",
+    "NlpProblem",
+    "SolverInterrupted",
+    "WaypointModel",
+    "WaypointSymbols",
+    "build_nlp",
+    "margins_from_rows",
+    "objective_value",
+    "optimal_at_waypoints",
+    "pose_residuals",
+    "row_bounds",
+    "singularity_sides",
+    "step_rows",
+]
+
+Sides = tuple[float, float, float]
 
 
 @dataclass(frozen=True)
@@ -111,53 +141,217 @@ class NlpOptions:
     print_level: int = 0
 
 
-CONSTRAINT_NAMES = (["pos_x", "pos_y", "pos_z", "rot_x", "rot_y", "rot_z"]
-                    + [f"J{k}" for k in range(1, 7)] + [f"crank{k}" for k in range(1, 7)]
-                    + [f"leg{k}_tangency" for k in range(1, 7)] + ["wrist", "elbow", "shoulder"])
-N_EQ = 6
+class WaypointSymbols(NamedTuple):
+    """The symbols one waypoint's rows are built from: ``x (13)`` = ``q (6)``, ``pose (6)``, ``phi``; the task
+    frame ``task (12)`` (R column-major 9, p 3); the singularity sides ``sides (3)`` (+1/−1)."""
+
+    x: ca.SX
+    q: ca.SX
+    pose: ca.SX
+    phi: ca.SX
+    task: ca.SX
+    sides: ca.SX
 
 
-def _waypoint_function(cell) -> ca.Function:
-    """SX function of one waypoint: g(x (13), T_task (12: R col-major 9 + p 3), s_w, s_e, s_s) -> (27,).
+Bounds = tuple[np.ndarray, np.ndarray]
 
-    Rows: position and rotation residuals (6), controller joints J = M q + c (6), crank angles (6), leg
-    tangency margins (6), wrist / elbow / shoulder margins (3) — the last two groups are the CasADi forms of
-    :mod:`constraints` (one definition of each singularity measure).
+
+@dataclass(frozen=True)
+class ConstraintBlock:
+    """One block of the per-waypoint constraint rows.
+
+    Attributes:
+        name: the block's name.
+        rows: the names of its rows (their count is the block's size).
+        expression: ``(cell, symbols) -> SX (len(rows),)``, the rows at one waypoint.
+        bounds: ``(cell, options) -> (lo, hi)``, each ``(len(rows),)`` in the rows' own unit.
+        margins: ``(G, lo, hi, options) -> {name: (M,)}``, the named margins [rad or m] the block reports,
+            from its rows ``G (M, len(rows))`` and their bounds; ``None``: it reports none.
+        scale: the rows enter the NLP multiplied by this (bounds alike); reported rows are unscaled.
+        equality: the rows are equalities (``lo == hi``).
     """
+
+    name: str
+    rows: tuple[str, ...]
+    expression: Callable[[Cell, WaypointSymbols], ca.SX]
+    bounds: Callable[[Cell, NlpOptions], Bounds]
+    margins: Callable[[np.ndarray, np.ndarray, np.ndarray, NlpOptions], dict[str, np.ndarray]] | None = None
+    scale: float = 1.0
+    equality: bool = False
+
+    @property
+    def size(self) -> int:
+        return len(self.rows)
+
+
+def _pose_rows(cell: Cell, w: WaypointSymbols) -> ca.SX:
+    T = roller_in_mandrel_sx(cell, w.q, w.pose, w.phi)
+    Rt = ca.reshape(w.task[:9], 3, 3)
+    return ca.vertcat(T[:3, 3] - w.task[9:12], rot_log_sx(ca.mtimes(Rt.T, T[:3, :3])))
+
+
+def _joint_rows(cell: Cell, w: WaypointSymbols) -> ca.SX:
+    p = cell.robot.params
+    return ca.mtimes(ca.DM(p.limits.M), w.q) + ca.DM(p.limits.c)
+
+
+def _crank_rows(cell: Cell, w: WaypointSymbols) -> ca.SX:
+    theta, _ = platform_ik_expressions(cell.platform.params, w.pose)
+    return theta
+
+
+def _tangency_rows(cell: Cell, w: WaypointSymbols) -> ca.SX:
+    return tangency_margins_sx(cell.platform, w.pose, 0.0)
+
+
+def _singularity_rows(cell: Cell, w: WaypointSymbols) -> ca.SX:
+    t5 = w.q[4] + cell.robot.params.theta_offset[4]
+    return ca.vertcat(w.sides[0] * t5, w.sides[1] * elbow_sx(cell.robot, w.q),
+                      w.sides[2] * shoulder_sx(cell.robot, w.q))
+
+
+def _joint_bounds(cell: Cell, o: NlpOptions) -> Bounds:
+    lim = cell.robot.limits
+    return lim.lower + o.joint_margin, lim.upper - o.joint_margin
+
+
+def _crank_bounds(cell: Cell, o: NlpOptions) -> Bounds:
+    th = cell.platform.params.theta_limit - o.crank_margin
+    return -th * np.ones(6), th * np.ones(6)
+
+
+def _min_slack(G: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    return np.minimum(G - lo, hi - G).min(axis=1)
+
+
+BLOCKS: tuple[ConstraintBlock, ...] = (
+    ConstraintBlock("pose", ("pos_x", "pos_y", "pos_z", "rot_x", "rot_y", "rot_z"), _pose_rows,
+                    lambda cell, o: (np.zeros(6), np.zeros(6)), equality=True),
+    ConstraintBlock("joints", tuple(f"J{k}" for k in range(1, 7)), _joint_rows, _joint_bounds,
+                    lambda G, lo, hi, o: {"joint_limit": _min_slack(G, lo, hi) + o.joint_margin}),
+    ConstraintBlock("cranks", tuple(f"crank{k}" for k in range(1, 7)), _crank_rows, _crank_bounds,
+                    lambda G, lo, hi, o: {"crank": _min_slack(G, lo, hi) + o.crank_margin}),
+    ConstraintBlock("tangency", tuple(f"leg{k}_tangency" for k in range(1, 7)), _tangency_rows,
+                    lambda cell, o: (o.min_tangency * np.ones(6), np.inf * np.ones(6)),
+                    lambda G, lo, hi, o: {"tangency": G.min(axis=1)}),
+    ConstraintBlock("singularity", ("wrist", "elbow", "shoulder"), _singularity_rows,
+                    lambda cell, o: (np.array([o.wrist_margin, o.elbow_margin, o.shoulder_margin]),
+                                     np.full(3, np.inf)),
+                    lambda G, lo, hi, o: {"wrist": G[:, 0] - WRIST_STOP, "elbow": G[:, 1], "shoulder": G[:, 2]}),
+)
+"""The per-waypoint rows of the NLP, in order: the roller pose relative to the mandrel equals the task's
+(position [m], rotation log [rad]); controller joints J = M q + c inside the limits with margins; cranks
+inside ±theta_limit with margins; every leg's tangency sqrt(D)/L above its minimum; the wrist (J5) /
+elbow / shoulder factors, each on its side, above their margins. The singularity and tangency rows are
+the CasADi forms of :mod:`constraints` (one definition of each measure)."""
+
+CONSTRAINT_NAMES: list[str] = [r for b in BLOCKS for r in b.rows]
+"""Names of the per-waypoint rows, in order (derived from :data:`BLOCKS`)."""
+
+
+def _offsets(blocks: tuple[ConstraintBlock, ...]) -> list[slice]:
+    ends = np.cumsum([0] + [b.size for b in blocks])
+    return [slice(int(a), int(b)) for a, b in itertools.pairwise(ends)]
+
+
+def _scales(blocks: tuple[ConstraintBlock, ...]) -> np.ndarray:
+    return np.concatenate([np.full(b.size, b.scale) for b in blocks])
+
+
+def _waypoint_function(cell: Cell, blocks: tuple[ConstraintBlock, ...] = BLOCKS) -> ca.Function:
+    """SX function of one waypoint: g(x (13), T_task (12: R col-major 9 + p 3), sides (3)) -> the rows of
+    ``blocks`` (each block's rows times its scale), expanded."""
     x = ca.SX.sym("x", 13)
     Pt = ca.SX.sym("Pt", 12)
     sides = ca.SX.sym("sides", 3)
-    q, pose, phi = x[:6], x[6:12], x[12]
-    T = roller_in_mandrel_sx(cell, q, pose, phi)
-    Rt = ca.reshape(Pt[:9], 3, 3)
-    pos = T[:3, 3] - Pt[9:12]
-    rot = rot_log_sx(ca.mtimes(Rt.T, T[:3, :3]))
-    p = cell.robot.params
-    Jc = ca.mtimes(ca.DM(p.limits.M), q) + ca.DM(p.limits.c)
-    theta, _ = platform_ik_expressions(cell.platform.params, pose)
-    tangency = tangency_margins_sx(cell.platform, pose, 0.0)
-    t5 = q[4] + p.theta_offset[4]
-    sing = ca.vertcat(sides[0] * t5, sides[1] * elbow_sx(cell.robot, q), sides[2] * shoulder_sx(cell.robot, q))
-    g = ca.vertcat(pos, rot, Jc, theta, tangency, sing)
-    return ca.Function("waypoint", [x, Pt, sides], [g]).expand()
+    w = WaypointSymbols(x, x[:6], x[6:12], x[12], Pt, sides)
+    parts = []
+    for b in blocks:
+        e = b.expression(cell, w)
+        if e.size1() != b.size:
+            raise ValueError(f"constraint block {b.name!r}: expression has {e.size1()} rows, declared {b.size}")
+        parts.append(e if b.scale == 1.0 else b.scale * e)
+    return ca.Function("waypoint", [x, Pt, sides], [ca.vertcat(*parts)]).expand()
 
 
-@lru_cache(maxsize=8)
-def _cached_waypoint_function(cell_key: int, cell) -> ca.Function:
-    return _waypoint_function(cell)
+def row_bounds(cell: Cell, opts: NlpOptions, n: int,
+               blocks: tuple[ConstraintBlock, ...] = BLOCKS) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds ``(lo, hi)`` of the rows of ``n`` waypoints, ``(n m,)`` each, waypoint-major (as scaled in the
+    NLP; every block of :data:`BLOCKS` has scale 1)."""
+    lo, hi = zip(*(b.bounds(cell, opts) for b in blocks))
+    s = _scales(blocks)
+    lo_, hi_ = np.concatenate(lo), np.concatenate(hi)
+    if np.any(s != 1.0):
+        lo_, hi_ = lo_ * s, hi_ * s
+    return np.tile(lo_, n), np.tile(hi_, n)
+
+
+def margins_from_rows(G: np.ndarray, lo: np.ndarray, hi: np.ndarray, opts: NlpOptions,
+                      blocks: tuple[ConstraintBlock, ...] = BLOCKS) -> dict[str, np.ndarray]:
+    """Named per-waypoint margins [rad or m] from the (unscaled) waypoint rows ``G (M, m)`` and their
+    bounds ``(M, m)``, each block reporting its own."""
+    out: dict[str, np.ndarray] = {}
+    for b, sl in zip(blocks, _offsets(blocks)):
+        if b.margins is not None:
+            out.update(b.margins(G[:, sl], lo[:, sl], hi[:, sl], opts))
+    return out
+
+
+class WaypointModel:
+    """The per-waypoint rows of a cell compiled once: the CasADi function of :data:`BLOCKS`, the row names
+    and the blocks' offsets. :meth:`of` gives the cell's model (built on first use, kept while the cell lives).
+
+    Attributes:
+        function: ``g(x (13), task (12), sides (3)) -> (m,)`` (scaled rows), expanded SX.
+        blocks: the declared blocks; ``names`` their rows' names; ``m`` the rows per waypoint.
+    """
+
+    _models: ClassVar[weakref.WeakKeyDictionary[Cell, WaypointModel]] = weakref.WeakKeyDictionary()
+
+    def __init__(self, cell: Cell, blocks: tuple[ConstraintBlock, ...] = BLOCKS):
+        self._cell = weakref.ref(cell)
+        self.blocks = blocks
+        self.names: list[str] = [r for b in blocks for r in b.rows]
+        self.m = len(self.names)
+        self.slices = dict(zip((b.name for b in blocks), _offsets(blocks)))
+        self.n_equalities = sum(b.size for b in blocks if b.equality)
+        self.scales = _scales(blocks)
+        self.function = _waypoint_function(cell, blocks)
+
+    @classmethod
+    def of(cls, cell: Cell) -> WaypointModel:
+        """The model of ``cell`` with the default :data:`BLOCKS` (compiled once per cell object)."""
+        model = cls._models.get(cell)
+        if model is None:
+            model = cls._models[cell] = cls(cell)
+        return model
+
+    @property
+    def cell(self) -> Cell:
+        cell = self._cell()
+        if cell is None:
+            raise ReferenceError("WaypointModel: its cell no longer exists")
+        return cell
+
+    def rows(self, task: TaskTrajectory, X: np.ndarray, sides: Sides) -> np.ndarray:
+        """The (unscaled) rows at the joints ``X (M, 13)`` of ``task``'s waypoints: ``(M, m)``."""
+        G = np.array(self.function.map(task.n, "serial")(np.asarray(X, float).T, task_parameters(task),
+                                                          ca.DM(list(sides)))).T
+        return G if np.all(self.scales == 1.0) else G / self.scales
+
+    def bounds(self, opts: NlpOptions, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """:func:`row_bounds` of this model's blocks."""
+        return row_bounds(self.cell, opts, n, self.blocks)
+
+    def margins(self, G: np.ndarray, lo: np.ndarray, hi: np.ndarray, opts: NlpOptions) -> dict[str, np.ndarray]:
+        """:func:`margins_from_rows` of this model's blocks (``G``, ``lo``, ``hi`` unscaled, ``(M, m)``)."""
+        return margins_from_rows(G, lo, hi, opts, self.blocks)
 
 
 def task_parameters(task: TaskTrajectory) -> np.ndarray:
     """``(12, M)`` the task frames as the waypoint function takes them: R column-major (9), p (3)."""
     T = task.T_mandrel_roller
     return np.concatenate([T[:, :3, :3].transpose(0, 2, 1).reshape(task.n, 9), T[:, :3, 3]], axis=1).T
-
-
-def waypoint_rows(task: TaskTrajectory, cell, X: np.ndarray, sides: tuple[float, float, float]) -> np.ndarray:
-    """The NLP's 27 waypoint rows (see :data:`CONSTRAINT_NAMES`) evaluated at ``X (M, 13)``: ``(M, 27)``."""
-    F = _cached_waypoint_function(id(cell), cell)
-    G = F.map(task.n, "serial")(np.asarray(X, float).T, task_parameters(task), ca.DM(list(sides)))
-    return np.array(G).T
 
 
 @dataclass
@@ -173,22 +367,15 @@ class NlpProblem:
     meta: dict[str, Any] = field(default_factory=dict)
 
 
-def row_bounds(cell, opts: NlpOptions, n: int) -> tuple[np.ndarray, np.ndarray]:
-    lim = cell.robot.limits
-    th = cell.platform.params.theta_limit - opts.crank_margin
-    lo = np.r_[np.zeros(6), lim.lower + opts.joint_margin, -th * np.ones(6), opts.min_tangency * np.ones(6),
-               opts.wrist_margin, opts.elbow_margin, opts.shoulder_margin]
-    hi = np.r_[np.zeros(6), lim.upper - opts.joint_margin, th * np.ones(6), np.inf * np.ones(6),
-               np.inf, np.inf, np.inf]
-    return np.tile(lo, n), np.tile(hi, n)
-
-
-def build_nlp(task: TaskTrajectory, cell, opts: NlpOptions, sides: tuple[float, float, float],
-              elastic: bool = False, extra_rows: tuple | None = None) -> NlpProblem:
-    """Assemble the NLP for ``task`` (see the module docstring). ``elastic`` adds slacks to every constraint."""
+def build_nlp(task: TaskTrajectory, cell: Cell, opts: NlpOptions, sides: Sides,
+              elastic: bool = False, extra_rows: tuple | None = None, model: WaypointModel | None = None) -> NlpProblem:
+    """Assemble the NLP for ``task`` (see the module docstring). ``elastic`` adds slacks to every constraint;
+    ``extra_rows`` = ``(A (r, 13 n) sparse, lo (r,))`` adds constant rows ``A x >= lo``; ``model`` defaults
+    to :meth:`WaypointModel.of` ``(cell)``."""
     n = task.n
-    F = _cached_waypoint_function(id(cell), cell)
-    m = F.size1_out(0)
+    model = model or WaypointModel.of(cell)
+    F = model.function
+    m = model.m
     X = ca.MX.sym("X", 13, n)
     P = ca.MX.sym("P", 12, n)
     G = F.map(n, "serial")(X, P, ca.DM(list(sides)))          # (m, n)
@@ -215,7 +402,7 @@ def build_nlp(task: TaskTrajectory, cell, opts: NlpOptions, sides: tuple[float, 
     Jc = ca.mtimes(ca.DM(lim.M), X[:6, :]) + ca.repmat(ca.DM(lim.c - mid), 1, n)
     f = f + opts.w_limits * ca.mtimes(ca.sum1((Jc / ca.repmat(ca.DM(half), 1, n)) ** 2), w)
     g = ca.vec(G)
-    lbg, ubg = row_bounds(cell, opts, n)
+    lbg, ubg = model.bounds(opts, n)
     x = ca.vec(X)
     D, d_hi = step_rows(cell, opts, task.s)
     d_lo = -d_hi
@@ -238,7 +425,7 @@ def build_nlp(task: TaskTrajectory, cell, opts: NlpOptions, sides: tuple[float, 
     if not elastic:
         derivatives["jac_g"] = _constraint_jacobian(F, nlp, X, P, n, m, sides, D)
     return NlpProblem(n=n, nlp=nlp, lbg=lbg, ubg=ubg, params=params,
-                      meta={"m_per_waypoint": m, "elastic": elastic, "derivatives": derivatives})
+                      meta={"m_per_waypoint": m, "elastic": elastic, "derivatives": derivatives, "model": model})
 
 
 def objective_value(task: TaskTrajectory, cell, X: np.ndarray, opts: NlpOptions | None = None) -> float:
@@ -284,7 +471,7 @@ def _lagrangian_hessian(F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m
                        ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
 
 
-def step_rows(cell, opts: "NlpOptions", s: np.ndarray):
+def step_rows(cell, opts: NlpOptions, s: np.ndarray):
     """Linear rows bounding the joint change between consecutive waypoints: ``|M (q_{i+1} − q_i)|`` and
     ``|φ_{i+1} − φ_i|`` at most the actuator speed times the time the step takes at the lay-up speed
     (times ``opts.step_speed_ratio``). Without them the wrist may swing around the singularity *between*
@@ -346,44 +533,49 @@ def singularity_sides(cell, q: np.ndarray) -> tuple[float, float, float]:
     return tuple(1.0 if np.sum(np.sign(v)) >= 0 else -1.0 for v in (f.wrist, f.elbow, f.shoulder))
 
 
-def margins_from_rows(G: np.ndarray, lo: np.ndarray, hi: np.ndarray, opts: NlpOptions) -> dict[str, np.ndarray]:
-    """Named per-waypoint margins [rad or m] from the waypoint rows ``G (M, 27)`` and their bounds."""
-    slack = np.minimum(G - lo, hi - G)
-    return {"joint_limit": slack[:, 6:12].min(axis=1) + opts.joint_margin,
-            "crank": slack[:, 12:18].min(axis=1) + opts.crank_margin,
-            "tangency": G[:, 18:24].min(axis=1),
-            "wrist": G[:, 24] - Thresholds().wrist_stop,
-            "elbow": G[:, 25], "shoulder": G[:, 26]}
+class Closest(NamedTuple):
+    """The closest collision pair found: distance [m], waypoint, pair of body names."""
+
+    distance: float
+    waypoint: int
+    pair: tuple[str, str]
 
 
-def optimal_at_waypoints(task: TaskTrajectory, cell, opts: NlpOptions, x0: np.ndarray,
-                         sides: tuple[float, float, float], clearance: Any = None) -> Decomposition:
+NO_CLOSEST = Closest(np.inf, -1, ("", ""))
+
+
+class ClearanceRow(NamedTuple):
+    """A linearised clearance row ``gradient · x_waypoint >= lower`` (``gradient (13,)``)."""
+
+    waypoint: int
+    gradient: np.ndarray
+    lower: float
+
+
+def optimal_at_waypoints(task: TaskTrajectory, cell: Cell, opts: NlpOptions, x0: np.ndarray,
+                         sides: Sides, clearance: Any = None, model: WaypointModel | None = None) -> Decomposition:
     """The NLP with a node at every waypoint of ``task``, started at ``x0 (13, M)``; see :func:`optimal`
-    (:mod:`.multires`) for the arguments and errors."""
+    (:mod:`.nodes`) for the arguments and errors. ``stats`` is a :class:`SolveStats` without grid or start."""
     t0 = time.perf_counter()
-    rows: list[tuple[int, np.ndarray, float]] = []   # (waypoint, gradient (13,), lower bound) A x >= lo
+    model = model or WaypointModel.of(cell)
+    rows: list[ClearanceRow] = []
     rounds = 0
-    worst = (np.inf, -1, ("", ""))
+    worst = NO_CLOSEST
     while True:
         extra = _clearance_rows(rows, task.n) if rows else None
-        problem, sol, st, t_build = _solve_once(task, cell, opts, sides, x0, extra, t0)
+        problem, sol, st, t_build = _solve_once(task, cell, opts, sides, x0, extra, t0, model)
         X = np.array(sol["x"]).reshape(13, task.n, order="F")
         q, pose, phi = X[:6].T, X[6:12].T, X[12]
         pos_err, rot_err = pose_residuals(cell, task, q, pose, phi)
         g = np.array(sol["g"]).ravel()
         viol = np.maximum(problem.lbg - g, g - problem.ubg).max()
-        stats = {"status": st["return_status"], "success": bool(st["success"]), "iterations": int(st["iter_count"]),
-                 "solve_time_s": time.perf_counter() - t0 - t_build, "build_time_s": t_build,
-                 "n_waypoints": task.n, "n_variables": int(problem.nlp["x"].size1()),
-                 "n_constraints": int(problem.nlp["g"].size1()), "max_constraint_violation": float(viol),
-                 "max_pos_err_m": pos_err, "max_rot_err_rad": rot_err, "sides": list(sides),
-                 "objective": float(sol["f"]), "clearance_rounds": rounds, "clearance_rows": len(rows)}
-        stats["jacobian_nnz"] = int(problem.meta["derivatives"]["jac_g"].sparsity_out(1).nnz())
         # IPOPT sometimes ends a converged run with a failed final step (dual residual at round-off):
         # the point is kept when it is feasible and re-checks on the numeric model, and the status says so.
         stalled = st["return_status"] in ("Error_In_Step_Computation", "Restoration_Failed")
         ok = (st["success"] or stalled) and viol < 1e-7 and pos_err < 1e-6 and rot_err < 1e-6
-        stats["accepted_stalled"] = bool(ok and not st["success"])
+
+        stats = _solve_stats(task, problem, sol, st, ok, viol, (pos_err, rot_err), sides, (t0, t_build),
+                             ClearanceStats(rounds, len(rows)))
         if not ok and rows:  # the clearance rows made it infeasible: name the pair that asked for them
             d, i, pair = worst
             raise InfeasiblePlanError(f"{task.name}: no decomposition keeps clearance {pair[0]}–{pair[1]} "
@@ -391,18 +583,18 @@ def optimal_at_waypoints(task: TaskTrajectory, cell, opts: NlpOptions, x0: np.nd
                                       f"IPOPT: {st['return_status']})",
                                       [(i, f"clearance_{pair[0]}_{pair[1]}", opts.clearance_min - d)], stats)
         if not ok:
-            violations = _elastic_report(task, cell, opts, sides, x0)
+            violations = _elastic_report(task, cell, opts, sides, x0, model)
             where = ", ".join(f"waypoint {i}: {c} by {v:.3g}" for i, c, v in violations[:5])
             raise InfeasiblePlanError(f"{task.name}: no decomposition satisfies every constraint "
                                       f"(IPOPT: {st['return_status']}); worst: {where}", violations, stats)
         if clearance is None:
             break
         new_rows, worst = _clearance_cuts(clearance, X.T, opts.clearance_min)
-        stats["min_clearance_m"] = worst[0]
+        stats = replace(stats, clearance=stats.clearance._replace(min_clearance_m=worst.distance))
         if not new_rows:
             break
         if rounds >= opts.clearance_rounds:
-            i, pair, d = worst[1], worst[2], worst[0]
+            d, i, pair = worst
             raise InfeasiblePlanError(f"{task.name}: clearance {pair[0]}–{pair[1]} at waypoint {i} is {d * 1e3:.1f} mm "
                                       f"< {opts.clearance_min * 1e3:.1f} mm after {rounds} rounds",
                                       [(i, f"clearance_{pair[0]}_{pair[1]}", opts.clearance_min - d)], stats)
@@ -410,13 +602,28 @@ def optimal_at_waypoints(task: TaskTrajectory, cell, opts: NlpOptions, x0: np.nd
         rounds += 1
         x0 = X
     theta = cell.platform.ik(pose)
-    issues = joint_issues(cell, q, theta, Thresholds())
-    m = problem.meta["m_per_waypoint"]
+    issues = joint_issues(cell, q, theta)
+    m = model.m
     G = g[: m * task.n].reshape(task.n, -1)
     lo = problem.lbg[: m * task.n].reshape(task.n, -1)
     hi = problem.ubg[: m * task.n].reshape(task.n, -1)
+    if np.any(model.scales != 1.0):
+        G, lo, hi = G / model.scales, lo / model.scales, hi / model.scales
     return Decomposition(task=task, q=q, pose=pose, phi=phi, theta=theta, method="nlp", issues=issues,
-                         margins=margins_from_rows(G, lo, hi, opts), stats=stats)
+                         margins=model.margins(G, lo, hi, opts), stats=stats)
+
+
+def _solve_stats(task: TaskTrajectory, problem: NlpProblem, sol: Any, st: dict, ok: bool, viol: float,
+                 pose_err: tuple[float, float], sides: Sides, times: tuple[float, float],
+                 clearance: ClearanceStats) -> SolveStats:
+    t0, t_build = times
+    return SolveStats(
+        ipopt=IpoptStats(st["return_status"], bool(st["success"]), int(st["iter_count"]), bool(ok and not st["success"])),
+        timing=SolveTiming(time.perf_counter() - t0 - t_build, t_build),
+        size=ProblemSize(task.n, int(problem.nlp["x"].size1()), int(problem.nlp["g"].size1()),
+                         int(problem.meta["derivatives"]["jac_g"].sparsity_out(1).nnz())),
+        residuals=Residuals(float(viol), *pose_err), objective=float(sol["f"]),
+        sides=(float(sides[0]), float(sides[1]), float(sides[2])), clearance=clearance)
 
 
 #: IPOPT statuses that mean the solve was stopped from outside: IPOPT swallows SIGINT (CasADi catches the
@@ -437,8 +644,9 @@ def _raise_if_interrupted(stats: dict, task_name: str) -> None:
         raise SolverInterrupted(f"{task_name}: the NLP solve was interrupted (IPOPT: {status})")
 
 
-def _solve_once(task, cell, opts, sides, x0, extra, t0):  # type: ignore[no-untyped-def]
-    problem = build_nlp(task, cell, opts, sides, extra_rows=extra)
+def _solve_once(task: TaskTrajectory, cell: Cell, opts: NlpOptions, sides: Sides, x0: np.ndarray,
+                extra: tuple | None, t0: float, model: WaypointModel) -> tuple[NlpProblem, Any, dict, float]:
+    problem = build_nlp(task, cell, opts, sides, extra_rows=extra, model=model)
     solver, _ = _solver(problem, opts, elastic=False)
     t_build = time.perf_counter() - t0
     sol = solver(x0=x0.reshape(-1, order="F"), lbg=problem.lbg, ubg=problem.ubg, p=problem.params)
@@ -450,41 +658,44 @@ CLEARANCE_BAND = 2e-3  # [m] pairs closer than minimum + band get a row (keeps t
 CLEARANCE_TOL = 1e-4   # [m] accepted violation of the minimum (the rows are linearisations)
 
 
-def _clearance_cuts(model: Any, X: np.ndarray, minimum: float):  # type: ignore[no-untyped-def]
+def _clearance_cuts(model: Any, X: np.ndarray, minimum: float) -> tuple[list[ClearanceRow], Closest]:
     """Linearised rows ``∇d·x >= ∇d·x_i − (d − minimum)`` at waypoints where a pair is within the band, and
-    the worst (distance, waypoint, pair); no rows when every pair keeps ``minimum − CLEARANCE_TOL``."""
-    rows, worst = [], (np.inf, -1, ("", ""))
+    the closest pair; no rows when every pair keeps ``minimum − CLEARANCE_TOL``."""
+    rows: list[ClearanceRow] = []
+    worst = NO_CLOSEST
     violated = False
     for i, x in enumerate(X):
         mg = model.clearance_margins(x, minimum)
         k = int(np.argmin(mg.value))
-        if mg.value[k] + minimum < worst[0]:
-            worst = (float(mg.value[k] + minimum), i, model.pairs[k])
+        if mg.value[k] + minimum < worst.distance:
+            worst = Closest(float(mg.value[k] + minimum), i, model.pairs[k])
         violated |= bool(mg.value.min() < -CLEARANCE_TOL)
         for v, grad in zip(mg.value, mg.gradient):
             if v < CLEARANCE_BAND:
-                rows.append((i, grad.copy(), float(grad @ x - v)))
+                rows.append(ClearanceRow(i, grad.copy(), float(grad @ x - v)))
     return (rows if violated else []), worst
 
 
-def _clearance_rows(rows: list, n: int) -> tuple:
+def _clearance_rows(rows: list[ClearanceRow], n: int) -> tuple:
     from scipy.sparse import csc_matrix
 
     data, ri, ci, lo = [], [], [], []
-    for r, (i, grad, b) in enumerate(rows):
-        nz = np.nonzero(grad)[0]
-        data += grad[nz].tolist()
+    for r, row in enumerate(rows):
+        nz = np.nonzero(row.gradient)[0]
+        data += row.gradient[nz].tolist()
         ri += [r] * len(nz)
-        ci += (13 * i + nz).tolist()
-        lo.append(b)
+        ci += (13 * row.waypoint + nz).tolist()
+        lo.append(row.lower)
     return csc_matrix((data, (ri, ci)), shape=(len(rows), 13 * n)), np.array(lo)
 
 
-def _elastic_report(task, cell, opts, sides, x0) -> list[tuple[int, str, float]]:
-    """Solve with slacks on every constraint; the (waypoint, constraint, slack) triples, largest first."""
-    problem = build_nlp(task, cell, replace(opts, max_iter=200), sides, elastic=True)
-    solver, nx = _solver(problem, opts, elastic=True)
-    m = problem.meta["m_per_waypoint"]
+def _elastic_report(task: TaskTrajectory, cell: Cell, opts: NlpOptions, sides: Sides, x0: np.ndarray,
+                    model: WaypointModel) -> list[tuple[int, str, float]]:
+    """Solve with slacks on every constraint; the (waypoint, constraint, slack) triples, largest first (the
+    slacks in each row's unscaled unit)."""
+    problem = build_nlp(task, cell, replace(opts, max_iter=200), sides, elastic=True, model=model)
+    solver, _ = _solver(problem, opts, elastic=True)
+    m = model.m
     n = task.n
     z0 = np.r_[x0.reshape(-1, order="F"), np.zeros(2 * m * n)]
     lbx = np.r_[-np.inf * np.ones(13 * n), np.zeros(2 * m * n)]
@@ -492,11 +703,13 @@ def _elastic_report(task, cell, opts, sides, x0) -> list[tuple[int, str, float]]
     _raise_if_interrupted(solver.stats(), task.name)
     z = np.array(sol["x"]).ravel()
     s = (z[13 * n:13 * n + m * n] + z[13 * n + m * n:]).reshape(n, m)
+    if np.any(model.scales != 1.0):
+        s = s / model.scales
     order = np.argsort(s, axis=None)[::-1]
     out = []
     for k in order[:20]:
         i, c = divmod(int(k), m)
         if s[i, c] < 1e-6:
             break
-        out.append((i, CONSTRAINT_NAMES[c], float(s[i, c])))
+        out.append((i, model.names[c], float(s[i, c])))
     return out

@@ -3,15 +3,18 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 
+from constraints.safe_set import IssueKind, WaypointIssue
 from kinematics.errors import CoafpError
+
+from .stats import RuleStats, SolveStats
 
 Array = np.ndarray
 
-__all__ = ["TaskTrajectory", "WaypointIssue", "Decomposition", "InfeasiblePlanError"]
+__all__ = ["Decomposition", "InfeasiblePlanError", "IssueKind", "TaskTrajectory", "WaypointIssue"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -44,20 +47,6 @@ class TaskTrajectory:
         return float(self.s[-1] - self.s[0])
 
 
-class WaypointIssue(NamedTuple):
-    """A place where a decomposition leaves the machines' safe set.
-
-    ``kind``: ``out_of_reach`` | ``outside_limits`` | ``near_limit`` | ``wrist_zone`` | ``crank_range``.
-    ``joint``: the joint's name (``"J5"``, ``"crank3"``…) or ``None``; ``value``: the joint's value there
-    [deg for serial joints, rad for cranks].
-    """
-
-    index: int
-    kind: str
-    joint: str | None
-    value: float | None
-
-
 @dataclass(frozen=True, eq=False)
 class Decomposition:
     """The 13 cell joints at every waypoint of a task trajectory (untimed).
@@ -71,7 +60,7 @@ class Decomposition:
         method: ``"rule"`` or ``"nlp"``.
         issues: waypoints outside the safe set (empty for a feasible plan).
         margins: named ``(M,)`` margins (positive = safe) [rad or m].
-        stats: solver statistics (status, iterations, time, nonzeros...).
+        stats: how it was made: :class:`~.stats.SolveStats` (the NLP) or :class:`~.stats.RuleStats`.
     """
 
     task: TaskTrajectory
@@ -82,7 +71,7 @@ class Decomposition:
     method: str
     issues: list[WaypointIssue] = field(default_factory=list)
     margins: dict[str, Array] = field(default_factory=dict)
-    stats: dict[str, Any] = field(default_factory=dict)
+    stats: SolveStats | RuleStats | None = None
 
     @property
     def s(self) -> Array:
@@ -91,8 +80,8 @@ class Decomposition:
 
     @property
     def feasible(self) -> bool:
-        """True when no waypoint leaves the reach, the limits or the wrist zone."""
-        return not any(i.kind in ("out_of_reach", "outside_limits", "wrist_zone", "crank_range") for i in self.issues)
+        """True when no issue is blocking (:attr:`IssueKind.blocking`: reach, limits, wrist zone, cranks)."""
+        return not any(IssueKind(i.kind).blocking for i in self.issues)
 
     @property
     def joints(self) -> Array:

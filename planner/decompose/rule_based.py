@@ -15,48 +15,16 @@ enters the wrist zone, or a crank leaves its range is reported with the joint's 
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
+from constraints.safe_set import IssueKind, Thresholds, WaypointIssue, joint_issues
 from kinematics.errors import InvalidInputError, UnreachableError
 from kinematics.transforms import T_from_pose, as_array, inv_T
-from constraints.safe_set import LIMIT_TRIGGER, WRIST_STOP, WRIST_TRIGGER
 
-from .result import Decomposition, TaskTrajectory, WaypointIssue
+from .result import Decomposition, TaskTrajectory
+from .stats import RuleStats
 
-__all__ = ["Thresholds", "rule_based", "joint_issues", "spindle_follow", "follow_robot", "least_violating_branch",
-           "limit_excess"]
-
-
-@dataclass(frozen=True)
-class Thresholds:
-    """Zones of §7.3 [rad]: the Fanuc stops for |J5| ≤ ``wrist_stop``; triggers sit ``limit_trigger`` before
-    a joint limit and at |J5| ≤ ``wrist_trigger``."""
-
-    wrist_stop: float = WRIST_STOP          # constraints.safe_set (one safe set)
-    wrist_trigger: float = WRIST_TRIGGER
-    limit_trigger: float = LIMIT_TRIGGER
-
-
-def joint_issues(cell, q: np.ndarray, theta: np.ndarray, thr: Thresholds = Thresholds()) -> list[WaypointIssue]:
-    """Issues of joint vectors ``q (M, 6)`` and cranks ``theta (M, 6)`` (limits, triggers, wrist zone)."""
-    robot = cell.robot
-    J = robot.controller_from_dh(q)
-    lo, hi = robot.limits.lower, robot.limits.upper
-    out: list[WaypointIssue] = []
-    beyond = (J < lo) | (J > hi)
-    near = ~beyond & ((J < lo + thr.limit_trigger) | (J > hi - thr.limit_trigger))
-    for i, j in zip(*np.nonzero(beyond)):
-        out.append(WaypointIssue(int(i), "outside_limits", f"J{j + 1}", float(np.rad2deg(J[i, j]))))
-    for i, j in zip(*np.nonzero(near)):
-        out.append(WaypointIssue(int(i), "near_limit", f"J{j + 1}", float(np.rad2deg(J[i, j]))))
-    for i in np.nonzero(np.abs(J[:, 4]) <= thr.wrist_stop)[0]:
-        out.append(WaypointIssue(int(i), "wrist_zone", "J5", float(np.rad2deg(J[i, 4]))))
-    lim = cell.platform.params.theta_limit
-    for i, j in zip(*np.nonzero(np.abs(theta) > lim)):
-        out.append(WaypointIssue(int(i), "crank_range", f"crank{j + 1}", float(theta[i, j])))
-    return sorted(out)
+__all__ = ["follow_robot", "least_violating_branch", "limit_excess", "rule_based", "spindle_follow"]
 
 
 def limit_excess(robot, q: np.ndarray) -> np.ndarray:
@@ -150,7 +118,7 @@ def _spindle_split(cell, task: TaskTrajectory, phi0: float, split: float) -> np.
 
 def rule_based(task: TaskTrajectory, cell, platform_pose: np.ndarray | None = None, spindle: str = "follow",
                phi0: float | None = None, split: float = 0.5, q0: np.ndarray | None = None,
-               thresholds: Thresholds = Thresholds(), contact_azimuth: float = 0.0) -> Decomposition:
+               thresholds: Thresholds | None = None, contact_azimuth: float = 0.0) -> Decomposition:
     """Decompose ``task`` the thesis's way; returns the decomposition with its ``issues`` (never raises for
     an unreachable waypoint: there ``q`` repeats the previous waypoint and an ``out_of_reach`` issue is set).
 
@@ -175,8 +143,9 @@ def rule_based(task: TaskTrajectory, cell, platform_pose: np.ndarray | None = No
     # a mid-course branch switch (a 180° wrist flip) cannot be executed while laying, so a limit crossing is
     # reported instead.
     q, unreachable = follow_robot(cell, T_flange, robot.home if q0 is None else as_array(q0, "q0", (6,)))
-    issues: list[WaypointIssue] = [WaypointIssue(i, "out_of_reach", None, None) for i in unreachable]
+    issues: list[WaypointIssue] = [WaypointIssue(i, IssueKind.OUT_OF_REACH, None, None) for i in unreachable]
     theta = np.broadcast_to(theta0, (task.n, 6)).copy()
+    thresholds = thresholds or Thresholds()
     issues += joint_issues(cell, q, theta, thresholds)
     J = robot.controller_from_dh(q)
     margins = {
@@ -186,5 +155,4 @@ def rule_based(task: TaskTrajectory, cell, platform_pose: np.ndarray | None = No
     }
     return Decomposition(task=task, q=q, pose=np.broadcast_to(pose, (task.n, 6)).copy(), phi=phi, theta=theta,
                          method="rule", issues=sorted(issues), margins=margins,
-                         stats={"spindle": spindle, "platform_pose": pose.tolist(),
-                                "contact_azimuth": float(contact_azimuth)})
+                         stats=RuleStats(spindle, tuple(pose.tolist()), float(contact_azimuth)))

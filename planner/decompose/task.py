@@ -11,7 +11,7 @@ from kinematics.transforms import as_array
 
 from .result import TaskTrajectory
 
-__all__ = ["task_trajectory", "task_from_frames"]
+__all__ = ["task_from_frames", "task_trajectory"]
 
 
 def task_from_frames(s: Any, T_mandrel_roller: Any, name: str = "course", branch: Any = None) -> TaskTrajectory:

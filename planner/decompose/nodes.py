@@ -1,7 +1,8 @@
-r"""The optimal decomposition on a grid of nodes, re-checked at every waypoint.
+r"""The node strategy of the optimal decomposition: the NLP on a grid of nodes, re-checked at every waypoint.
 
 The 7 redundant coordinates (platform pose, spindle angle) vary slowly along a course, while the serial
-joints follow from them and the task by closed-form IK. So the NLP of :mod:`.nlp` runs on *nodes* spaced
+joints follow from them and the task by closed-form IK. So the NLP of :mod:`.nlp` (the problem) runs on
+*nodes* spaced
 ``NlpOptions.grid_step`` along the course (plus every waypoint refinement adds), and each waypoint in
 between gets
 
@@ -23,20 +24,33 @@ import math
 import re
 import time
 from dataclasses import replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from constraints.safe_set import joint_issues
 from kinematics.errors import UnreachableError
 
-from .global_start import GlobalStartOptions, global_start as _global_start
-from .nlp import (CLEARANCE_TOL, NlpOptions, margins_from_rows, optimal_at_waypoints, pose_residuals,
-                  row_bounds, singularity_sides, step_rows, waypoint_rows)
+from .global_start import GlobalStartOptions
+from .global_start import global_start as _global_start
+from .nlp import (
+    CLEARANCE_TOL,
+    NlpOptions,
+    WaypointModel,
+    optimal_at_waypoints,
+    pose_residuals,
+    singularity_sides,
+    step_rows,
+)
 from .result import Decomposition, InfeasiblePlanError, TaskTrajectory
-from .rule_based import Thresholds, joint_issues, rule_based
+from .rule_based import rule_based
+from .stats import GridStats, Residuals, RuleStats, SolveStats, SolveTiming, StartStats
 
-__all__ = ["optimal", "grid_nodes", "fill_between_nodes"]
+if TYPE_CHECKING:
+    from kinematics.cell import Cell
+
+__all__ = ["fill_between_nodes", "grid_nodes", "optimal"]
 
 CHECK_TOL = 1e-8   # accepted violation of a nominal bound at a waypoint between nodes [row units]
 MIN_NODES = 5
@@ -108,11 +122,13 @@ def _under_resolved(s: np.ndarray, nodes: np.ndarray, X: np.ndarray, opts: NlpOp
     return mid[(worst > opts.grid_refine) & (np.diff(nodes) > 1)]
 
 
-def _violations(task, cell, X, unreachable, opts, sides, clearance):  # type: ignore[no-untyped-def]
-    """Per-waypoint worst violation of the nominal bounds, the rows ``G (M, 27)``, their bounds."""
+def _violations(task: TaskTrajectory, cell: Cell, model: WaypointModel, X: np.ndarray, unreachable: np.ndarray,
+                opts: NlpOptions, sides: tuple[float, float, float],
+                clearance: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per-waypoint worst violation of the nominal bounds, the rows ``G (M, m)``, their bounds."""
     n = task.n
-    G = waypoint_rows(task, cell, X, sides)
-    lo, hi = (b.reshape(n, -1) for b in row_bounds(cell, opts, n))
+    G = model.rows(task, X, sides)
+    lo, hi = (b.reshape(n, -1) / model.scales for b in model.bounds(opts, n))
     v = np.maximum(lo - G, G - hi).max(axis=1)
     D, bound = step_rows(cell, opts, task.s)
     step = (np.abs(D @ X.reshape(-1)) - bound).reshape(n - 1, -1).max(axis=1)
@@ -125,13 +141,13 @@ def _violations(task, cell, X, unreachable, opts, sides, clearance):  # type: ig
     return v, G, lo, hi
 
 
-def optimal(task: TaskTrajectory, cell, options: NlpOptions | None = None,
+def optimal(task: TaskTrajectory, cell: Cell, options: NlpOptions | None = None,
             warm_start: Decomposition | None = None, clearance: Any = None,
             global_start: bool | GlobalStartOptions = True) -> Decomposition:
     """Optimal 13-joint decomposition of ``task``: the CasADi/IPOPT NLP of :mod:`.nlp` on the nodes of
     ``options.grid_step`` (every waypoint when ``None``), filled in and re-checked at every waypoint as the
     module docstring says. Returns the decomposition at every waypoint of ``task``, with its margins and
-    ``stats["grid"]`` (nodes, rounds). Raises :class:`InfeasiblePlanError` naming the worst waypoints and
+    ``stats`` (:class:`~.stats.SolveStats`; ``stats.grid``: nodes, rounds). Raises :class:`InfeasiblePlanError` naming the worst waypoints and
     constraints when no plan satisfies every constraint.
 
     ``warm_start``: a decomposition of the same task (default: :func:`rule_based`). ``clearance``: a
@@ -143,61 +159,65 @@ def optimal(task: TaskTrajectory, cell, options: NlpOptions | None = None,
 
     ``global_start``: when the warm start is infeasible (:attr:`Decomposition.feasible`), the start is
     :func:`.global_start.global_start`'s best over platform pose, spindle phase and serial branch (the warm
-    start itself among them; ``False`` keeps the warm start). ``stats["start"]`` says which start won; the
+    start itself among them; ``False`` keeps the warm start). ``stats.start`` says which start won; the
     singularity sides are those of the start used.
     """
     opts = options or NlpOptions()
     t0 = time.perf_counter()
+    model = WaypointModel.of(cell)
     ws = warm_start if warm_start is not None else rule_based(task, cell)
-    start: dict[str, Any] = {"won": "warm_start", "searched": False}
+    search = None
     if global_start is not False and not ws.feasible:
         gopts = global_start if isinstance(global_start, GlobalStartOptions) else GlobalStartOptions()
         ws = _global_start(task, cell, ws, gopts)
-        start = {**ws.stats["global_start"], "searched": True}
+        assert isinstance(ws.stats, RuleStats) and ws.stats.global_start is not None
+        search = ws.stats.global_start
     sides = singularity_sides(cell, ws.q)
-    start["sides"] = list(sides)
+    start = StartStats(won="warm_start" if search is None else search.won, searched=search is not None,
+                       sides=sides, search=search)
     nodes = grid_nodes(task.s, opts.grid_step)
     if nodes is None:
-        d = optimal_at_waypoints(task, cell, opts, ws.joints.T.copy(), sides, clearance)
-        d.stats["grid"] = {"nodes": task.n, "rounds": 0, "every_waypoint": True}
-        d.stats["start"] = start
-        return d
+        d = optimal_at_waypoints(task, cell, opts, ws.joints.T.copy(), sides, clearance, model)
+        assert isinstance(d.stats, SolveStats)
+        return replace(d, stats=replace(d.stats, grid=GridStats(task.n, 0, True), start=start))
     tight = _tightened(opts)
     X = ws.joints
     nlp_time, iterations = 0.0, 0
     for rounds in range(opts.grid_rounds + 1):
         try:
-            dn = optimal_at_waypoints(_subtask(task, nodes), cell, tight, X[nodes].T.copy(), sides, clearance)
+            dn = optimal_at_waypoints(_subtask(task, nodes), cell, tight, X[nodes].T.copy(), sides, clearance,
+                                      model)
         except InfeasiblePlanError as e:
             raise _on_waypoints(e, nodes) from None
-        nlp_time += dn.stats["solve_time_s"] + dn.stats["build_time_s"]
-        iterations += dn.stats["iterations"]
+        assert isinstance(dn.stats, SolveStats)
+        nlp_time += dn.stats.timing.solve_s + dn.stats.timing.build_s
+        iterations += dn.stats.ipopt.iterations
         X, unreachable = fill_between_nodes(task, cell, nodes, dn.joints)
-        v, G, lo, hi = _violations(task, cell, X, unreachable, opts, sides, clearance)
+        v, G, lo, hi = _violations(task, cell, model, X, unreachable, opts, sides, clearance)
         bad = np.nonzero(v > CHECK_TOL)[0]
         coarse = _under_resolved(task.s, nodes, X, opts) if rounds < opts.grid_rounds else []
         if not len(bad) and not len(coarse):
             break
         nodes = np.union1d(nodes, np.r_[bad, coarse]).astype(int)
     else:  # refinement did not settle: a node at every waypoint, from the filled-in plan
-        d = optimal_at_waypoints(task, cell, opts, X.T.copy(), sides, clearance)
-        d.stats["grid"] = {"nodes": task.n, "rounds": rounds + 1, "every_waypoint": True, "fallback": True}
-        d.stats["solve_time_s"] = time.perf_counter() - t0
-        d.stats["start"] = start
-        return d
+        d = optimal_at_waypoints(task, cell, opts, X.T.copy(), sides, clearance, model)
+        assert isinstance(d.stats, SolveStats)
+        timing = d.stats.timing._replace(solve_s=time.perf_counter() - t0)
+        return replace(d, stats=replace(d.stats, timing=timing, start=start,
+                                        grid=GridStats(task.n, rounds + 1, True, fallback=True)))
     q, pose, phi = X[:, :6], X[:, 6:12], X[:, 12]
     theta = cell.platform.ik(pose)
-    stats = dict(dn.stats)
-    stats.update(n_waypoints=task.n, iterations=iterations, solve_time_s=time.perf_counter() - t0,
-                 nlp_time_s=nlp_time, max_constraint_violation=float(max(v.max(), 0.0)),
-                 grid={"nodes": int(len(nodes)), "rounds": rounds, "step_m": opts.grid_step,
-                       "every_waypoint": False}, start=start)
-    stats["max_pos_err_m"], stats["max_rot_err_rad"] = pose_residuals(cell, task, q, pose, phi)
+    last = dn.stats
+    clear = last.clearance
     if clearance is not None:
-        stats["min_clearance_m"] = float(clearance.check(X).min_distance.min())
+        clear = clear._replace(min_clearance_m=float(clearance.check(X).min_distance.min()))
+    stats = replace(last, ipopt=last.ipopt._replace(iterations=iterations),
+                    timing=SolveTiming(time.perf_counter() - t0, last.timing.build_s, nlp_time),
+                    size=last.size._replace(n_waypoints=task.n),
+                    residuals=Residuals(float(max(v.max(), 0.0)), *pose_residuals(cell, task, q, pose, phi)),
+                    clearance=clear, grid=GridStats(len(nodes), rounds, False, opts.grid_step), start=start)
     return Decomposition(task=task, q=q, pose=pose, phi=phi, theta=theta, method="nlp",
-                         issues=joint_issues(cell, q, theta, Thresholds()),
-                         margins=margins_from_rows(G, lo, hi, opts), stats=stats)
+                         issues=joint_issues(cell, q, theta), margins=model.margins(G, lo, hi, opts), stats=stats)
 
 
 def _on_waypoints(e: InfeasiblePlanError, nodes: np.ndarray) -> InfeasiblePlanError:

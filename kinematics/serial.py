@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from functools import cached_property, lru_cache
 from itertools import product
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -104,6 +104,30 @@ def _turn_grid(counts: tuple[int, ...]) -> Array:
     return grid
 
 
+
+class _IkConstants(NamedTuple):
+    """Constants of the scalar IK and branch selection (Python floats, read once): link lengths [m] d6, a1,
+    a2, a3, d1, d4; l2 = a2² + a3² + d4², two_a2 = 2 a2, R3 = |(a3, d4)|, phi = atan2(d4, a3); sines/cosines
+    of the twists sg1 = sin α1, s4, ca1, ca3, sa3; the DH angle offsets ``offset (6,)`` [rad]."""
+
+    d6: float
+    a1: float
+    a2: float
+    a3: float
+    d1: float
+    d4: float
+    l2: float
+    two_a2: float
+    R3: float
+    phi: float
+    sg1: float
+    s4: float
+    ca1: float
+    ca3: float
+    sa3: float
+    offset: tuple[float, ...]
+
+
 class SerialRobot:
     """A 6R wrist-partitioned arm (both machines of the thesis), built from one :class:`SerialParams`."""
 
@@ -125,9 +149,9 @@ class SerialRobot:
         self._ca, self._sa = np.cos(p.alpha), np.sin(p.alpha)
         # constants of the scalar IK and branch selection (Python floats, read once)
         a1, a2, a3, d1, d4 = (float(v) for v in (p.a[1], p.a[2], p.a[3], p.d[0], p.d[3]))
-        self._ik_const = (float(p.d[5]), a1, a2, a3, d1, d4, a2 * a2 + a3 * a3 + d4 * d4, 2.0 * a2,
-                          math.hypot(a3, d4), math.atan2(d4, a3), self._s1, s4, math.cos(p.alpha[1]),
-                          math.cos(p.alpha[3]), math.sin(p.alpha[3]), tuple(p.theta_offset.tolist()))
+        self._ik_const = _IkConstants(float(p.d[5]), a1, a2, a3, d1, d4, a2 * a2 + a3 * a3 + d4 * d4, 2.0 * a2,
+                                      math.hypot(a3, d4), math.atan2(d4, a3), self._s1, s4, math.cos(p.alpha[1]),
+                                      math.cos(p.alpha[3]), math.sin(p.alpha[3]), tuple(p.theta_offset.tolist()))
         M = p.limits.M
         self._ctrl_all = tuple(  # per controller joint: (i, c_i, ((k, M_ik) for the nonzero M_ik))
             (i, float(p.limits.c[i]), tuple((k, float(M[i, k])) for k in range(6) if M[i, k] != 0.0))
@@ -255,7 +279,7 @@ class SerialRobot:
 
         Axes of ``Q``: shoulder, elbow, wrist, joint. :meth:`_ik_one` is the same computation for one pose.
         """
-        d6, a1, a2, a3, d1, d4, l2, two_a2, R3, phi, sg1, s4, ca1, ca3, sa3 = self._ik_const[:15]
+        d6, a1, a2, a3, d1, d4, l2, two_a2, R3, phi, sg1, s4, ca1, ca3, sa3, _ = self._ik_const
         T06 = self._T_0_base @ T_base_flange @ self._T_flange_6
         R = T06[:, :3, :3]
         r = [[R[:, k, j, None, None] for j in range(3)] for k in range(3)]  # r[k][j] = R_kj (n, 1, 1)
@@ -308,7 +332,8 @@ class SerialRobot:
     def _ik_shoulders(self, T06: list[list[float]]) -> tuple[float, float, float]:
         """``(θ1, ρ, w)`` of the wrist centre of frame 6 in frame 0 (rows of the 4x4): the first shoulder
         group's θ1 (the second's is θ1 + π, radius −ρ) and the wrist centre's height term ``w``."""
-        d6, d1, sg1 = self._ik_const[0], self._ik_const[4], self._ik_const[10]
+        c = self._ik_const
+        d6, d1, sg1 = c.d6, c.d1, c.sg1
         px, py, pz = T06[0][3] - d6 * T06[0][2], T06[1][3] - d6 * T06[1][2], T06[2][3] - d6 * T06[2][2]
         return math.atan2(py, px), math.hypot(px, py), (d1 - pz) * -sg1
 
@@ -501,7 +526,7 @@ class SerialRobot:
         """Steps (1)-(2) of :meth:`_select_one` on ``rows`` (branch indices from ``b0``; ``None`` skipped, the
         rows modified in place): ``[(Σ|q − near|, branch, unwrapped q)]``."""
         n4 = near[3]
-        off5 = self._ik_const[-1][4]
+        off5 = self._ik_const.offset[4]
         base = []
         for b, q in enumerate(rows, b0):
             if q is None:
@@ -531,7 +556,7 @@ class SerialRobot:
             return self.ik(T, near=near, apply_limits=False)
         T06 = self._T06_rows(T)
         th1a, _, _ = self._ik_shoulders(T06)
-        o1, n1 = self._ik_const[-1][0], nl[0]
+        o1, n1 = self._ik_const.offset[0], nl[0]
         d1 = []
         for t1 in (th1a, th1a + math.pi):  # θ1 of each group as _ik_one has it, unwrapped as step (2) does
             d = math.remainder(t1 - o1, TWO_PI) - n1

@@ -106,7 +106,7 @@ class NlpOptions:
             to ``clearance_rounds`` re-solves.
         grid_step: the NLP's node spacing along the course [m]; the waypoints between nodes get the platform
             and spindle by cubic spline and the serial joints by closed-form IK, every constraint is
-            re-checked at every waypoint and violators become nodes (see :mod:`.multires`). ``None`` (or a
+            re-checked at every waypoint and violators become nodes (see :mod:`.nodes`). ``None`` (or a
             spacing no coarser than the waypoints') puts a node at every waypoint.
         grid_tighten: the node constraints' extra margin [rad, m or tangency units, in each row's own unit]
             that absorbs the dip of an active constraint between nodes.

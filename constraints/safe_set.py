@@ -138,7 +138,7 @@ class WaypointIssue(NamedTuple):
     ``value``: the joint's value there [deg for serial joints, rad for cranks].
     """
 
-    index: int
+    index: int  # type: ignore[assignment]  # the waypoint's index (shadows tuple.index, as it always has)
     kind: IssueKind
     joint: str | None
     value: float | None

@@ -526,11 +526,12 @@ def pose_residuals(cell, task: TaskTrajectory, q, pose, phi) -> tuple[float, flo
     return float(np.linalg.norm(e[:, :3], axis=1).max()), float(np.linalg.norm(e[:, 3:], axis=1).max())
 
 
-def singularity_sides(cell, q: np.ndarray) -> tuple[float, float, float]:
+def singularity_sides(cell: Cell, q: np.ndarray) -> Sides:
     """The side (+1/−1) of the wrist, elbow and shoulder factors that most of ``q (M, 6)`` is on: each
     singularity margin keeps that side."""
     f = singularity_factors(cell.robot, q)
-    return tuple(1.0 if np.sum(np.sign(v)) >= 0 else -1.0 for v in (f.wrist, f.elbow, f.shoulder))
+    w, e, s = (1.0 if np.sum(np.sign(v)) >= 0 else -1.0 for v in (f.wrist, f.elbow, f.shoulder))
+    return w, e, s
 
 
 class Closest(NamedTuple):

@@ -195,7 +195,7 @@ def optimal(task: TaskTrajectory, cell: Cell, options: NlpOptions | None = None,
         X, unreachable = fill_between_nodes(task, cell, nodes, dn.joints)
         v, G, lo, hi = _violations(task, cell, model, X, unreachable, opts, sides, clearance)
         bad = np.nonzero(v > CHECK_TOL)[0]
-        coarse = _under_resolved(task.s, nodes, X, opts) if rounds < opts.grid_rounds else []
+        coarse = _under_resolved(task.s, nodes, X, opts) if rounds < opts.grid_rounds else np.zeros(0, int)
         if not len(bad) and not len(coarse):
             break
         nodes = np.union1d(nodes, np.r_[bad, coarse]).astype(int)

@@ -41,7 +41,8 @@ def least_violating_branch(robot, T_flange: np.ndarray, near: np.ndarray) -> np.
     Q, ok = robot.ik_all(T_flange)
     if not ok.any():
         raise UnreachableError("flange pose out of reach", reason="out_of_reach")
-    best, key = None, None
+    best: np.ndarray | None = None
+    key: tuple[float, float] | None = None
     for q in Q[ok]:
         q = q.copy()
         for j in range(6):                       # each joint's 2π turn that lowers the excess
@@ -50,9 +51,10 @@ def least_violating_branch(robot, T_flange: np.ndarray, near: np.ndarray) -> np.
                 t[j] += 2 * np.pi * k
             ex = [float(limit_excess(robot, t).sum()) for t in trial]
             q = trial[int(np.argmin(ex))]
-        k = (round(float(limit_excess(robot, q).sum()), 12), float(np.abs(q - near).sum()))
-        if key is None or k < key:
-            best, key = q, k
+        score = (round(float(limit_excess(robot, q).sum()), 12), float(np.abs(q - near).sum()))
+        if key is None or score < key:
+            best, key = q, score
+    assert best is not None
     return best
 
 

@@ -75,6 +75,8 @@ def test_plan_job_returns_what_the_writers_need(tmp_path):
     assert pj.status is CourseStatus.OK and pj.results[0].status is CourseStatus.OK
     pc = pj.courses[0]
     assert pc.plan.meta["course"] == "ply0_c00" and pc.plan.meta["job"] == "count"
+    # the decomposition's typed stats are written as their JSON view (a dict of the rule's keys), not a repr
+    assert pc.plan.meta["decomposition_stats"] == json.loads(json.dumps(pc.decomposition.stats.to_json()))
     report, exports, withheld = write_outputs(pj, tmp_path)
     assert report is not None and withheld == {}
     assert exports["json"] == ["exports/ply0_c00.plan.json"]

@@ -58,5 +58,5 @@ def plan_meta(job: Job, cell: Cell, mandrel: Mandrel, name: str, ply: int, index
         "layup_speed_m_s": spec.timing.layup_speed, "ply_angle_rad": ply_spec.angle, "path": ply_spec.path,
         "issues": [{"index": int(i.index), "kind": i.kind, "joint": i.joint,
                     "value": None if i.value is None else float(i.value)} for i in d.issues],
-        "decomposition_stats": jsonable(d.stats),
+        "decomposition_stats": jsonable(d.stats.to_json() if d.stats is not None else {}),
     }

@@ -21,16 +21,25 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+from kinematics.tracking import VOLUMETRIC_ACCURACY
 
 SPEEDS_MM_S = (15, 30, 50, 80)
 POLICIES = ("none", "rule", "qp")
 TRUTHS = ("calibrated", "uncalibrated")
 JOBS = ("examples/jobs/demo.toml", "examples/jobs/yshape_three_routes.toml")
 ROOT = Path(__file__).resolve().parents[1]
+SETTLE_S = 0.5
+"""[s] the cell stands at each course's start this long, sensor and corrector running, before the lay-up
+starts (:attr:`planner.simulate.SimOptions.settle_s`; ASSUMPTION: the end of the approach move)."""
+NOISE_FLOOR_MM = VOLUMETRIC_ACCURACY * 1e3
+"""The sensor's noise floor [mm]: the C-Track 780's volumetric accuracy, 0.085 mm (thesis §5.4,
+:data:`kinematics.tracking.VOLUMETRIC_ACCURACY`), the error of one measured frame."""
 
 
 def _policy(name: str):
@@ -69,9 +78,9 @@ def thesis_plans(speeds=SPEEDS_MM_S):
 
 def run_case(course: str, speed: float, cell, plan, policy: str, truth: str, seed: int) -> dict:
     """One simulation: the case's record (see the module docstring)."""
-    from planner.simulate import simulate
+    from planner.simulate import SimOptions, simulate
 
-    r = simulate(cell, plan, _policy(policy), seed=seed, truth=truth)
+    r = simulate(cell, plan, _policy(policy), seed=seed, truth=truth, options=SimOptions(settle_s=SETTLE_S))
     L = r.log
     rel = np.linalg.norm(L.rel_err[:L.length, :3], axis=1) * 1e3
     holds = r.corrector.holds
@@ -94,9 +103,14 @@ def run(out_dir=None, seed: int = 0, quick: bool = False) -> dict:
     else:
         plans = job_plans() + thesis_plans()
         policies, truths = POLICIES, TRUTHS
-    cases = [run_case(c, v, cell, plan, pol, tr, seed) for c, v, cell, plan in plans for pol in policies
-             for tr in truths]
-    res = {"cases": cases, "seed": seed, "quick": quick, "run_time_s": round(time.time() - t0, 1)}
+    cases = []
+    for c, v, cell, plan in plans:
+        for pol in policies:
+            for tr in truths:
+                cases.append(run_case(c, v, cell, plan, pol, tr, seed))
+                print(json.dumps(cases[-1]), file=sys.stderr, flush=True)      # progress of a long grid
+    res = {"cases": cases, "seed": seed, "quick": quick, "noise_floor_mm": NOISE_FLOOR_MM, "settle_s": SETTLE_S,
+           "run_time_s": round(time.time() - t0, 1)}
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)

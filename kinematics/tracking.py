@@ -269,9 +269,16 @@ def default_targets(n: int = 8, radius: float = 0.15, height: float = 0.02) -> A
     return np.stack([radius * np.cos(a), radius * np.sin(a), z], axis=1)
 
 
+SERIAL_TOOL_TARGETS = dict(n=6, radius=0.06, height=0.015)
+"""The reflectors on the serial robot's tool (the roller holder, F_t^S) for :meth:`PhotogrammetrySensor.
+measure_pair`: 6 on a 60 mm circle (ASSUMPTION: a tool is smaller than the platform's 0.15 m top; the thesis
+gives no layout)."""
+
+
 class _Pending(NamedTuple):
     release: int
     meas: Measurement | None
+    meas2: Measurement | None = None
 
 
 class PhotogrammetrySensor:
@@ -295,6 +302,8 @@ class PhotogrammetrySensor:
             ``outlier_size`` [m] (random direction); such targets are rejected at 5 sigma.
         blackouts: ``((t0, t1), ...)`` [s] intervals in which nothing is captured (long occlusions).
         seed: random seed.
+        targets_body2: ``(m, 3)`` the second body's targets for :meth:`measure_pair` [m] (default
+            :data:`SERIAL_TOOL_TARGETS`).
     """
 
     def __init__(
@@ -311,11 +320,18 @@ class PhotogrammetrySensor:
         outlier_size: float = 2e-3,
         blackouts: tuple[tuple[float, float], ...] = (),
         seed: int | None = None,
+        targets_body2: ArrayLike | None = None,
     ) -> None:
         tb = default_targets() if targets_body is None else as_array(targets_body, "targets_body", (3,))
         if tb.ndim != 2 or tb.shape[0] < 3:
             raise InvalidInputError(f"targets_body: expected (n >= 3, 3), got {tb.shape}")
         _check_geometry(tb)
+        tb2 = default_targets(**SERIAL_TOOL_TARGETS) if targets_body2 is None else \
+            as_array(targets_body2, "targets_body2", (3,))
+        if tb2.ndim != 2 or tb2.shape[0] < min_targets:
+            raise InvalidInputError(f"targets_body2: expected (m >= min_targets, 3), got {tb2.shape}")
+        _check_geometry(tb2)
+        self.targets_body2 = tb2
         if not (rate_hz > 0):
             raise InvalidInputError(f"rate_hz: must be > 0, got {rate_hz}")
         if not (noise_std >= 0):
@@ -365,18 +381,23 @@ class PhotogrammetrySensor:
     def _blacked_out(self, t: float) -> bool:
         return any(a <= t < b for a, b in self.blackouts)
 
-    def capture(self, t: float, T_world_body: ArrayLike) -> Measurement | None:
-        """Measure ``T_world_body`` now, without frame clock or latency (``None`` if the frame is lost)."""
+    def capture(self, t: float, T_world_body: ArrayLike, targets: Array | None = None,
+                whole_frame: bool = True) -> Measurement | None:
+        """Measure ``T_world_body`` now, without frame clock or latency (``None`` if the frame is lost).
+
+        ``targets``: the body's targets (default :attr:`targets_body`); ``whole_frame``: this capture draws the
+        frame's dropout (False for the second body of a frame already drawn)."""
         T = check_transform(T_world_body, "T_world_body")
         rng = self._rng
-        n = self.targets_body.shape[0]
-        if self._blacked_out(t) or rng.random() < self.dropout_prob:
+        tb = self.targets_body if targets is None else targets
+        n = tb.shape[0]
+        if self._blacked_out(t) or (whole_frame and rng.random() < self.dropout_prob):
             return None
         vis = rng.random(n) < self.target_visibility if self.target_visibility < 1.0 else np.ones(n, bool)
         k = int(vis.sum())
         if k < self.min_targets:
             return None
-        b = self.targets_body[vis]
+        b = tb[vis]
         p = b @ T[:3, :3].T + T[:3, 3] + self.noise_std * rng.standard_normal((k, 3))
         if self.outlier_prob > 0:
             bad = rng.random(k) < self.outlier_prob
@@ -397,22 +418,36 @@ class PhotogrammetrySensor:
         A frame fires at every multiple of ``1/rate_hz``; the call at or after that instant captures the
         pose passed in (stamped with ``t``). A frame's result is delivered ``latency_frames`` frames later.
         """
+        return self.measure_pair(t, T_world_body, None)[0]
+
+    def measure_pair(self, t: float, T_world_body: ArrayLike, T_world_body2: ArrayLike | None
+                     ) -> tuple[Measurement | None, Measurement | None]:
+        """:meth:`measure` of two bodies seen in the same frames (the platform tool frame and the serial tool
+        frame, thesis §6.6): both captured at the same instant with their own targets (:attr:`targets_body`,
+        :attr:`targets_body2`) and occlusions, a dropped frame or a blackout loses both, both delivered
+        ``latency_frames`` frames later. ``T_world_body2 = None``: the first body only (the same random
+        stream as :meth:`measure`)."""
         if not math.isfinite(t):
             raise InvalidInputError(f"t: must be finite, got {t}")
         k = math.floor(t * self.rate_hz + 1e-9)
         if self._next_frame is None:
             self._next_frame = k
         if k < self._next_frame:
-            return None
+            return None, None
         self._next_frame = k + 1
         self.frames += 1
-        m = self.capture(t, T_world_body)
+        dropped = self._blacked_out(t) or self._rng.random() < self.dropout_prob
+        m = None if dropped else self.capture(t, T_world_body, whole_frame=False)
+        m2 = None
+        if T_world_body2 is not None and not dropped:
+            m2 = self.capture(t, T_world_body2, self.targets_body2, whole_frame=False)
         if m is None:
             self.lost += 1
-        self._queue.append(_Pending(k + self.latency_frames, m))
+        self._queue.append(_Pending(k + self.latency_frames, m, m2))
         out: Measurement | None = None
+        out2: Measurement | None = None
         while self._queue and self._queue[0].release <= k:
             item = self._queue.popleft()
-            if item.meas is not None:
-                out = item.meas
-        return out
+            if item.meas is not None or item.meas2 is not None:
+                out, out2 = item.meas, item.meas2
+        return out, out2

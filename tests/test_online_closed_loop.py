@@ -16,7 +16,7 @@ from planner.simulate import SimOptions, Truth, nearest_ik, simulate
 
 POLICIES = [NoCorrection, RuleBasedOffsets, QpOffsets]
 EXACT = SimOptions(serial_tau=1e-9, platform_tau=1e-9, spindle_tau=1e-9, platform_feedforward=True,
-                   noise_std=1e-9, dropout_prob=0.0, target_visibility=1.0)
+                   serial_feedforward=1.0, noise_std=1e-9, dropout_prob=0.0, target_visibility=1.0)
 """A plant that reaches every set-point one cycle later, and a perfect sensor."""
 
 

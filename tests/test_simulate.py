@@ -12,7 +12,8 @@ from kinematics.transforms import pose_error
 from planner.online import NoCorrection, PolicyOutput, RuleBasedOffsets
 from planner.simulate import SimOptions, simulate
 
-EXACT = SimOptions(noise_std=0.0, dropout_prob=0.0, target_visibility=1.0, platform_feedforward=True)
+EXACT = SimOptions(noise_std=0.0, dropout_prob=0.0, target_visibility=1.0, platform_feedforward=True,
+                   serial_feedforward=1.0)
 
 
 class KnownOffset:

@@ -34,7 +34,8 @@ from .policy import PlanData
 
 Array = np.ndarray
 
-__all__ = ["CompensationPose", "PlatformPoseEstimator", "compensation_constant", "compensation_planned"]
+__all__ = ["PLATFORM_MODEL_ERROR_GRADIENT", "SERIAL_MODEL_ERROR_GRADIENT", "CompensationPose", "PlatformPoseEstimator",
+           "ToolFrameEstimator", "compensation_constant", "compensation_planned"]
 
 
 def compensation_constant(T_b_po: ArrayLike, T_b_p_prev: ArrayLike, T_b_s_prev: ArrayLike) -> Array:
@@ -54,42 +55,67 @@ def compensation_planned(T_b_po: ArrayLike, T_b_p_prev: ArrayLike, T_b_s_prev: A
     return compensation_constant(T_b_po, T_b_p_prev, T_b_s_prev) @ np.asarray(dT, float)
 
 
-class PlatformPoseEstimator:
-    """``T_world_top`` every cycle from the commands (feed-forward) and the sensor frames (a learnt bias).
+def _pose_error_lists(m: list, tm: list, Rd: list) -> list[float]:
+    """``pose_error(Tm, T)`` of a model frame ``m`` and a measured frame ``tm`` (nested lists of the 4x4),
+    with ``Rd = R_meas R_model^T`` (nested lists)."""
+    r = Rd
+    v0, v1, v2 = r[2][1] - r[1][2], r[0][2] - r[2][0], r[1][0] - r[0][1]
+    sn = 0.5 * math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    cs = 0.5 * (r[0][0] + r[1][1] + r[2][2] - 1.0)
+    ang = math.atan2(sn, max(-1.0, min(1.0, cs)))
+    f = 0.5 if ang < 1e-9 else ang / (2.0 * math.sin(ang))
+    return [tm[0][3] - m[0][3], tm[1][3] - m[1][3], tm[2][3] - m[2][3], f * v0, f * v1, f * v2]
 
-    The command issued at cycle ``k`` is reached at ``k + delay`` (the platform link and servo). The bias
-    ``b = [dp; dw]`` (world frame) maps the modelled pose onto the measured one, ``T = (exp(dw) R, p + dp)``:
-    a random walk (process noise ``process_std`` per cycle: servo lag, model error drifting with the pose)
-    seen through the frames (their own covariance ``frame.cov``, floored at ``frame_std``). Each frame:
+
+def _angle_between(m: list, R9: list) -> float:
+    """The rotation angle between the rotation of ``m`` (nested lists of a 4x4) and ``R9`` (its 9 entries
+    row by row) [rad] (from the trace of ``R_m^T R``)."""
+    a0, a1, a2 = m[0], m[1], m[2]
+    tr = (a0[0] * R9[0] + a0[1] * R9[1] + a0[2] * R9[2] + a1[0] * R9[3] + a1[1] * R9[4] + a1[2] * R9[5]
+          + a2[0] * R9[6] + a2[1] * R9[7] + a2[2] * R9[8])
+    return math.acos(max(-1.0, min(1.0, 0.5 * (tr - 1.0))))
+
+
+class ToolFrameEstimator:
+    """One tool frame ``T_world_tool`` every cycle from its commands (feed-forward) and sensor frames (a bias).
+
+    The command issued at cycle ``k`` is reached at ``k + delay`` (the machine's link and servo). The bias
+    ``b = [dp; dw]`` (world frame) maps the modelled frame onto the measured one, ``T = (exp(dw) R, p + dp)``:
+    the machine's model error at the tool (kinematic parameters, servo lag) seen through the frames (their own
+    covariance ``frame.cov``, floored at ``frame_std``). It is a random walk whose variance grows with time
+    (``process_std`` per cycle) and with the commanded frame's motion (``model_error_gradient``: a
+    pose-dependent model error changes as the pose moves, so the bias may change by ``gradient x travel``
+    between two frames). Every covariance involved is diagonal (diagonal prior, process noise and floored
+    frame variances), so the filter is six independent scalar Kalman filters: no matrix is allocated per frame.
+    Each frame:
 
     - is rejected if non-finite, stamped in the future, older than the history, or not later than the last
       frame used (duplicate / non-monotonic stamps);
     - its innovation ``nu = pose_error(T_model(stamp), T_meas) - b`` is gated on the Mahalanobis distance
-      ``nu^T (P + R)^-1 nu <= gate`` (chi-square, 6 dof); accepted frames update ``b`` and its covariance
-      ``P`` by the Kalman gain;
+      ``sum nu_i^2 / (P_i + R_i) <= gate`` (chi-square, 6 dof); accepted frames update ``b`` and ``P``;
     - when ``reacquire`` consecutive frames are rejected but agree with each other (each one's innovation
-      within the gate of their mean), the bias is re-acquired: ``b`` = their mean, ``P`` = the prior. So a
-      model error larger than the prior allows (a platform that is not its model) is learnt, not locked out.
+      within the gate of their mean), the bias is re-acquired: ``b`` = their mean, ``P`` = their spread. So a
+      model error larger than the prior allows (a machine that is not its model) is learnt, not locked out.
 
     ``T_model(k)`` is the command recorded for cycle ``k - delay`` or, when that cycle has none (a missed or
     bad cycle), the nearest older one.
 
     Args:
-        T_world_platform: ``(4, 4)`` platform base in the world.
         dt: cycle [s]; delay: command-to-pose delay [cycles]; history: commands kept [cycles].
-        prior_std: ``(position [m], rotation [rad])`` prior std of the bias (default 5 mm / 0.01 rad: above the
-            platform's stated accuracy 1 mm / 0.004 rad and the uncalibrated 3.3 mm; assumption).
-        process_std: bias random-walk std per cycle (default 3 um / 6 urad: a steady-state gain near 0.2 at 29 Hz; assumption).
-        frame_std: floor of a frame's per-axis std (default 30 um / 60 urad: the sensor's 0.085 mm volumetric
-            accuracy spread over 3 axes, about; assumption).
+        prior_std: ``(position [m], rotation [rad])`` prior std of the bias.
+        process_std: bias random-walk std per cycle ``(position [m], rotation [rad])``.
+        model_error_gradient: ``(position [m], rotation [rad])`` std of the bias change per metre of the
+            commanded tool frame's travel (travel = translation + ``lever`` x rotation).
+        lever: ``[m]`` the length that turns a rotation of the tool frame into travel.
+        frame_std: floor of a frame's per-axis std ``(position [m], rotation [rad])``.
         gate: chi-square gate on the innovation (default 22.46: 6 dof, p = 0.999).
         reacquire: consecutive agreeing rejected frames that re-acquire the bias.
-        bias_rate: the applied bias follows the learnt one at most this fast per cycle (default 0.05 mm /
-            0.1 mrad: 6 mm/s, within what the DPM correction may change; assumption).
+        bias_rate: the applied bias follows the learnt one at most this fast per cycle ``(m, rad)``.
     """
 
-    def __init__(self, T_world_platform: ArrayLike, dt: float, *, delay: int = 1, history: int = 64,
+    def __init__(self, dt: float, *, delay: int = 1, history: int = 64,
                  prior_std: tuple[float, float] = (5e-3, 0.01), process_std: tuple[float, float] = (3e-6, 6e-6),
+                 model_error_gradient: tuple[float, float] = (0.0, 0.0), lever: float = 0.1,
                  frame_std: tuple[float, float] = (3e-5, 6e-5), gate: float = 22.46, reacquire: int = 3,
                  bias_rate: tuple[float, float] = (5e-5, 1e-4)):
         if delay < 0 or history < delay + 8:
@@ -98,149 +124,177 @@ class PlatformPoseEstimator:
                       ("bias_rate", bias_rate)):
             if len(v) != 2 or not all(math.isfinite(x) and x > 0 for x in v):
                 raise InvalidInputError(f"{nm}: expected two positive finite stds (position [m], rotation [rad]), got {v}")
+        if len(model_error_gradient) != 2 or not all(math.isfinite(x) and x >= 0 for x in model_error_gradient):
+            raise InvalidInputError(f"model_error_gradient: expected two non-negative finite values (position [m/m], "
+                                    f"rotation [rad/m]), got {model_error_gradient}")
+        if not (math.isfinite(lever) and lever >= 0):
+            raise InvalidInputError(f"lever: expected a non-negative length [m], got {lever}")
         if not gate > 0 or reacquire < 2:
             raise InvalidInputError(f"gate/reacquire: need gate > 0 and reacquire >= 2, got {gate}, {reacquire}")
-        self.T_wp = np.asarray(T_world_platform, float)
         self.dt = float(dt)
         self.delay = int(delay)
-        self._P0 = np.diag(np.r_[[prior_std[0] ** 2] * 3, [prior_std[1] ** 2] * 3])
-        self._Q = np.r_[[process_std[0] ** 2] * 3, [process_std[1] ** 2] * 3]
-        self._R0 = np.r_[[frame_std[0] ** 2] * 3, [frame_std[1] ** 2] * 3]
+        self._P0 = [prior_std[0] ** 2] * 3 + [prior_std[1] ** 2] * 3
+        self._Q = [process_std[0] ** 2] * 3 + [process_std[1] ** 2] * 3
+        self._G = [model_error_gradient[0] ** 2] * 3 + [model_error_gradient[1] ** 2] * 3
+        self._lever = float(lever)
+        self._R0 = [frame_std[0] ** 2] * 3 + [frame_std[1] ** 2] * 3
         self.gate = float(gate)
         self.n_reacquire = int(reacquire)
         self._hist = np.zeros((int(history), 4, 4))
         self._hist_k = np.full(int(history), -10**9, dtype=np.int64)
+        self._H = int(history)
         self.bias = np.zeros(6)
         self.applied = np.zeros(6)
-        self._step = np.zeros(6)
-        self._rate = np.r_[[bias_rate[0]] * 3, [bias_rate[1]] * 3]
-        self._k_applied = 0
-        self.P = self._P0.copy()
+        self._rate = [bias_rate[0]] * 3 + [bias_rate[1]] * 3
         self._Rb = np.eye(3)
         self._bias_rot = False
-        self._e = np.zeros(6)
-        self.accepted = 0
-        self.rejected = 0
-        self.reacquired = 0
+        self._Pd = list(self._P0)
+        self.reset_frames(np.eye(4), 0)
 
-    def reset(self, pose0: ArrayLike, k0: int = 0) -> None:
-        """Forget the history; the platform is at ``pose0 (6,)`` at cycle ``k0``; zero bias, prior covariance."""
-        T = self.T_wp @ T_from_pose(np.asarray(pose0, float))
-        self._hist[:] = T
+    # ------------------------------------------------------------------ state
+    @property
+    def P(self) -> Array:
+        """``(6, 6)`` covariance of the bias (diagonal; a new array)."""
+        return np.diag(self._Pd)
+
+    def reset_frames(self, T0: Array, k0: int = 0) -> None:
+        """Forget the history; the tool is at ``T0 (4, 4)`` (world) at cycle ``k0``; zero bias, the prior."""
+        self._hist[:] = T0
         self._hist_k[:] = -10**9
         for j in range(self.delay + 1):
-            self._record(k0 - j, T)
+            self._record(k0 - j, T0)
         self.bias[:] = 0.0
         self.applied[:] = 0.0
         self._k_applied = k0
-        self.P[:] = self._P0
+        self._Pd = list(self._P0)
         self._Rb[:] = np.eye(3)
         self._bias_rot = False
         self._k_update = k0
+        self._p_update = T0[:3, 3].tolist()
+        self._R_update = T0[:3, :3].ravel().tolist()
         self._last_stamp = -math.inf
-        self._pending: list[tuple[Array, Array]] = []
+        self._pending: list[tuple[list[float], list[float]]] = []
         self.accepted = self.rejected = self.reacquired = 0
 
     def _record(self, k: int, T: Array) -> None:
-        i = k % len(self._hist_k)
+        i = k % self._H
         self._hist[i] = T
         self._hist_k[i] = k
 
-    def push_command(self, k: int, T_world_top_cmd: Array) -> None:
-        """Record the platform frame commanded at cycle ``k`` (``(4, 4)``, world)."""
-        self._record(k, T_world_top_cmd)
+    def push_command(self, k: int, T_world_tool_cmd: Array) -> None:
+        """Record the tool frame commanded at cycle ``k`` (``(4, 4)``, world)."""
+        self._record(k, T_world_tool_cmd)
 
     def push_command_product(self, k: int, T_a: Array, T_b: Array) -> None:
         """Record ``T_a @ T_b`` as the frame commanded at cycle ``k`` (no temporary)."""
-        i = k % len(self._hist_k)
+        i = k % self._H
         np.matmul(T_a, T_b, out=self._hist[i])
         self._hist_k[i] = k
 
     def model(self, k: int) -> Array:
-        """Modelled (bias-free) ``T_world_top`` at cycle ``k``: the command of ``k - delay``, or of the nearest
+        """Modelled (bias-free) ``T_world_tool`` at cycle ``k``: the command of ``k - delay``, or of the nearest
         older cycle that has one (a view)."""
         j = k - self.delay
         hk = self._hist_k
-        i = j % len(hk)
+        i = j % self._H
         if hk[i] != j:
-            older = np.where(hk <= j, hk, -10**18)
-            i = int(np.argmax(older))
-            if older[i] == -10**18:            # everything kept is newer: the oldest kept
-                i = int(np.argmin(np.where(hk > -10**9, hk, 10**18)))
+            best, bi, oldest, oi = -10**18, -1, 10**18, 0
+            for ii, v in enumerate(hk.tolist()):
+                if v <= j and v > best:
+                    best, bi = v, ii
+                if -10**9 < v < oldest:
+                    oldest, oi = v, ii
+            i = bi if bi >= 0 else oi            # everything kept is newer: the oldest kept
         return self._hist[i]
 
-    def _error(self, T_meas: Array, Tm: Array) -> Array:
-        e = self._e
-        e[:3] = T_meas[:3, 3] - Tm[:3, 3]
-        Rd = T_meas[:3, :3] @ Tm[:3, :3].T
-        v = np.array([Rd[2, 1] - Rd[1, 2], Rd[0, 2] - Rd[2, 0], Rd[1, 0] - Rd[0, 1]])
-        sn = 0.5 * math.sqrt(float(v @ v))
-        cs = 0.5 * (Rd[0, 0] + Rd[1, 1] + Rd[2, 2] - 1.0)
-        ang = math.atan2(sn, max(-1.0, min(1.0, cs)))
-        e[3:] = v * (0.5 if ang < 1e-9 else ang / (2.0 * math.sin(ang)))
-        return e
-
+    # ------------------------------------------------------------------ frames
     def feed(self, T_meas: Array, stamp: float, k_now: int, cov: Array | None = None) -> bool:
-        """Use one sensor frame ``T_meas (4, 4)`` captured at ``stamp`` [s] with covariance ``cov (6, 6)`` of
-        ``[dp; dtheta]`` (or ``None``: the floor); False if rejected (see the class docstring)."""
+        """Use one sensor frame ``T_meas (4, 4)`` (world) captured at ``stamp`` [s] with covariance ``cov (6, 6)``
+        of ``[dp; dtheta]`` (or ``None``: the floor); False if rejected (see the class docstring)."""
         if not math.isfinite(stamp) or stamp <= self._last_stamp:
             self.rejected += 1
             return False
         k = round(stamp / self.dt)
-        if k > k_now or k_now - k >= len(self._hist_k) - self.delay - 1 or not np.all(np.isfinite(T_meas)):
+        if k > k_now or k_now - k >= self._H - self.delay - 1:
             self.rejected += 1
             return False
-        e = self._error(T_meas, self.model(k))
+        tm = T_meas.tolist()
+        if not math.isfinite(sum(tm[0]) + sum(tm[1]) + sum(tm[2])):
+            self.rejected += 1
+            return False
+        Tm = self.model(k)
+        m = Tm.tolist()
+        e = _pose_error_lists(m, tm, np.dot(T_meas[:3, :3], Tm[:3, :3].T).tolist())
         R = self._R0
         if cov is not None:
-            c = np.asarray(cov, float)
-            if c.shape == (6, 6) and np.all(np.isfinite(c)):
-                R = np.maximum(np.diag(c), self._R0)
-        # predict: the bias wanders between updates
+            c = cov.diagonal().tolist() if isinstance(cov, np.ndarray) and cov.shape == (6, 6) else None
+            if c is not None and math.isfinite(sum(c)):
+                R = [a if a > b else b for a, b in zip(c, R)]
+        # predict: the bias wanders with time and with the tool's travel since the last update
         steps = max(k - self._k_update, 0)
-        if steps:
-            self.P[np.diag_indices(6)] += self._Q * steps
-        S = self.P + np.diag(R)
-        nu = e - self.bias
-        try:
-            Sinv_nu = np.linalg.solve(S, nu)
-        except np.linalg.LinAlgError:
-            self.rejected += 1
-            return False
+        pu = self._p_update
+        p = [m[0][3], m[1][3], m[2][3]]
+        dpx, dpy, dpz = p[0] - pu[0], p[1] - pu[1], p[2] - pu[2]
+        ang = _angle_between(m, self._R_update)
+        travel = math.sqrt(dpx * dpx + dpy * dpy + dpz * dpz) + self._lever * ang
+        t2 = travel * travel
+        Pd = [pi + qi * steps + gi * t2 for pi, qi, gi in zip(self._Pd, self._Q, self._G)]
+        b = self.bias.tolist()
+        nu = [ei - bi for ei, bi in zip(e, b)]
+        S = [pi + ri for pi, ri in zip(Pd, R)]
+        d2 = sum(n * n / s for n, s in zip(nu, S))
         self._last_stamp = float(stamp)
         self._k_update = max(self._k_update, k)
-        if float(nu @ Sinv_nu) <= self.gate:
-            K = np.linalg.solve(S, self.P).T                 # P S^-1 (both symmetric)
-            self.bias += K @ nu
-            self.P = self.P - K @ self.P
-            self.P = 0.5 * (self.P + self.P.T)
+        self._p_update = p
+        self._R_update = m[0][:3] + m[1][:3] + m[2][:3]
+        if d2 <= self.gate:
+            Kg = [pi / s for pi, s in zip(Pd, S)]
+            self.bias[:] = [bi + g * n for bi, g, n in zip(b, Kg, nu)]
+            self._Pd = [(1.0 - g) * pi for g, pi in zip(Kg, Pd)]
             self._pending.clear()
-            self._set_rotation()
             self.accepted += 1
             return True
+        self._Pd = Pd
         self.rejected += 1
         # re-acquire when consecutive rejected frames agree with each other
-        self._pending.append((e.copy(), R))
-        if len(self._pending) > self.n_reacquire:
-            self._pending.pop(0)
-        if len(self._pending) == self.n_reacquire:
-            E = np.array([p[0] for p in self._pending])
-            mean = E.mean(axis=0)
-            Rm = np.array([p[1] for p in self._pending]).max(axis=0) + self._Q * 4.0
-            if all(float(((x - mean) ** 2 / Rm).sum()) <= self.gate for x in E):
+        pend = self._pending
+        pend.append((e, R))
+        if len(pend) > self.n_reacquire:
+            pend.pop(0)
+        if len(pend) == self.n_reacquire:
+            n = self.n_reacquire
+            mean = [sum(x[0][i] for x in pend) / n for i in range(6)]
+            Rm = [max(x[1][i] for x in pend) + self._Q[i] * 4.0 for i in range(6)]
+            if all(sum((x[0][i] - mean[i]) ** 2 / Rm[i] for i in range(6)) <= self.gate for x in pend):
                 self.bias[:] = mean
-                self.P[:] = np.diag(Rm / self.n_reacquire)
-                self._pending.clear()
-                self._set_rotation()
+                self._Pd = [r / n for r in Rm]
+                pend.clear()
                 self.reacquired += 1
                 self.accepted += 1
                 return True
         return False
 
+    # ------------------------------------------------------------------ the estimate
     def _set_rotation(self) -> None:
         w0, w1, w2 = self.applied[3:].tolist()
         rot_exp_into(w0, w1, w2, self._Rb)
         self._bias_rot = w0 * w0 + w1 * w1 + w2 * w2 > 1e-24      # below 1e-12 rad: no rotation
+
+    def advance(self, k: int) -> None:
+        """Move the applied bias (:attr:`applied`) towards the learnt one (:attr:`bias`) up to cycle ``k``, at
+        most ``bias_rate`` per cycle (a newly learnt or re-acquired error enters as a ramp, not a step)."""
+        if k > self._k_applied:
+            a, b = self.applied.tolist(), self.bias.tolist()
+            if a != b:
+                n = k - self._k_applied
+                out = []
+                for ai, bi, r in zip(a, b, self._rate):
+                    lim = r * n
+                    d = bi - ai
+                    out.append(ai + (lim if d > lim else (-lim if d < -lim else d)))
+                self.applied[:] = out
+                self._set_rotation()
+            self._k_applied = k
 
     def apply_bias(self, T_model: Array, out: Array) -> Array:
         """``out (4, 4)`` = the applied bias (:attr:`applied`) on ``T_model``; returns ``out``."""
@@ -254,19 +308,94 @@ class PlatformPoseEstimator:
             out[3] = (0.0, 0.0, 0.0, 1.0)
         return out
 
+    def remove_bias(self, T_target: Array, out: Array) -> Array:
+        """``out (4, 4)``: the frame to command so that the applied bias lands the tool on ``T_target``
+        (the inverse of :meth:`apply_bias`: ``R = exp(-dw) R_target``, ``p = p_target - dp``); returns ``out``."""
+        b = self.applied
+        if not self._bias_rot:
+            out[:] = T_target
+            out[:3, 3] -= b[:3]
+        else:
+            np.matmul(self._Rb.T, T_target[:3, :3], out=out[:3, :3])
+            np.subtract(T_target[:3, 3], b[:3], out=out[:3, 3])
+            out[3] = (0.0, 0.0, 0.0, 1.0)
+        return out
+
     def estimate(self, k: int, out: Array) -> Array:
-        """``T_world_top`` estimated at cycle ``k`` into ``out (4, 4)``; returns ``out``. The bias applied
-        (:attr:`applied`) follows the learnt one (:attr:`bias`) at most ``bias_rate`` per cycle, so a newly
-        learnt (or re-acquired) error enters the serial correction as a ramp, not as a step."""
-        if k > self._k_applied:
-            a, b = self.applied, self.bias
-            if not np.array_equal(a, b):
-                n = k - self._k_applied
-                np.clip(b - a, -self._rate * n, self._rate * n, out=self._step)
-                a += self._step
-                self._set_rotation()
-            self._k_applied = k
+        """``T_world_tool`` estimated at cycle ``k`` into ``out (4, 4)`` (the model with the applied bias, see
+        :meth:`advance`); returns ``out``."""
+        self.advance(k)
         return self.apply_bias(self.model(k), out)
+
+
+PLATFORM_MODEL_ERROR_GRADIENT = (0.05, 0.2)
+"""How fast the platform's model error may change with its motion: std of the bias change per metre of the
+top's travel (translation + 0.1 m x rotation), (position [m/m], rotation [rad/m]). ASSUMPTION: the stated
+accuracy (about 1 mm / 0.0045 rad, docs/DESIGN.md) changing over ~20 mm of travel gives 0.05 m/m and
+0.2 rad/m (the Tables 5-1/5-2 platform's error changes by 0.036 m/m and 0.16 rad/m, p95 over random moves of
+5 mm / 0.02 rad at Test One's pose)."""
+
+SERIAL_MODEL_ERROR_GRADIENT = (0.002, 0.002)
+"""The same for the serial robot's tool frame (position [m/m], rotation [rad/m]). ASSUMPTION: DH errors of an
+uncalibrated arm, ~1 mm / 1 mrad at the tool, change over ~0.5 m of the tool's travel (the perturbed arm of
+:func:`planner.simulate.perturbed_robot`: 0.0011 m/m, 0.0013 rad/m, p95 of random joint moves of 0.02 rad)."""
+
+
+class PlatformPoseEstimator(ToolFrameEstimator):
+    """``T_world_top`` every cycle from the commands and the sensor frames (a :class:`ToolFrameEstimator` of the
+    platform tool frame F_t^P, world frame), and, in :attr:`serial`, the serial tool frame F_t^S in the robot
+    base when the sensor sees it too (thesis §6.6, Eq. 6-40/6-41): the bias of the serial robot's tool, learnt
+    the same way, that the compensation pose removes from the flange target.
+
+    Args:
+        T_world_platform: ``(4, 4)`` platform base in the world.
+        dt, delay, history, gate, reacquire: as :class:`ToolFrameEstimator` (both frames).
+        prior_std: ``(position [m], rotation [rad])`` prior std of the bias (default 5 mm / 0.01 rad: above the
+            platform's stated accuracy 1 mm / 0.004 rad and the uncalibrated 3.3 mm; assumption).
+        process_std: bias random-walk std per cycle (default 3 um / 6 urad: a steady-state gain near 0.2 at 29 Hz; assumption).
+        model_error_gradient: :data:`PLATFORM_MODEL_ERROR_GRADIENT` (assumption).
+        frame_std: floor of a frame's per-axis std (default 30 um / 60 urad: the sensor's 0.085 mm volumetric
+            accuracy spread over 3 axes, about; assumption).
+        bias_rate: the applied bias follows the learnt one at most this fast per cycle (default 0.05 mm /
+            0.1 mrad: 6 mm/s, within what the DPM correction may change; assumption).
+        T_world_robot: ``(4, 4)`` the serial robot's base in the world (turns the serial frames into its base).
+        serial: the serial tool frame's estimator (default: the same settings with
+            :data:`SERIAL_MODEL_ERROR_GRADIENT`, a 0.1 m lever).
+    """
+
+    def __init__(self, T_world_platform: ArrayLike, dt: float, *, delay: int = 1, history: int = 64,
+                 prior_std: tuple[float, float] = (5e-3, 0.01), process_std: tuple[float, float] = (3e-6, 6e-6),
+                 model_error_gradient: tuple[float, float] = PLATFORM_MODEL_ERROR_GRADIENT,
+                 frame_std: tuple[float, float] = (3e-5, 6e-5), gate: float = 22.46, reacquire: int = 3,
+                 bias_rate: tuple[float, float] = (2.5e-4, 5e-4), T_world_robot: ArrayLike | None = None,
+                 serial: ToolFrameEstimator | None = None):
+        super().__init__(dt, delay=delay, history=history, prior_std=prior_std, process_std=process_std,
+                         model_error_gradient=model_error_gradient, lever=0.1, frame_std=frame_std, gate=gate,
+                         reacquire=reacquire, bias_rate=bias_rate)
+        self.T_wp = np.asarray(T_world_platform, float)
+        self.T_robot_world = inv_T(np.eye(4) if T_world_robot is None else np.asarray(T_world_robot, float))
+        self.serial = serial if serial is not None else ToolFrameEstimator(
+            dt, delay=delay, history=history, prior_std=prior_std, process_std=process_std,
+            model_error_gradient=SERIAL_MODEL_ERROR_GRADIENT, lever=0.1, frame_std=frame_std, gate=gate,
+            reacquire=reacquire, bias_rate=bias_rate)
+        self._T_rs = np.eye(4)
+
+    def reset(self, pose0: ArrayLike, k0: int = 0) -> None:
+        """Forget the history; the platform is at ``pose0 (6,)`` at cycle ``k0``; zero bias, prior covariance
+        (the serial frame's too: give it its first command with ``serial.reset_frames``)."""
+        self.reset_frames(self.T_wp @ T_from_pose(np.asarray(pose0, float)), k0)
+        self.serial.reset_frames(self.serial.model(k0).copy(), k0)
+
+    def feed_serial(self, T_world_tool: Array, stamp: float, k_now: int, cov: Array | None = None) -> bool:
+        """Use one frame of the serial tool frame F_t^S (``(4, 4)``, world; ``cov`` of ``[dp; dtheta]`` in the
+        world) in :attr:`serial` (in the robot base); False if rejected."""
+        T = np.dot(self.T_robot_world, T_world_tool, out=self._T_rs)
+        if cov is not None and isinstance(cov, np.ndarray) and cov.shape == (6, 6):
+            R = self.T_robot_world[:3, :3]
+            d = np.diagonal(cov)
+            # the diagonal of R C R^T, per block, for the floored diagonal model
+            cov = np.diag(np.r_[(R * R) @ d[:3], (R * R) @ d[3:]])
+        return self.serial.feed(T, stamp, k_now, cov)
 
 
 class CompensationPose:
@@ -288,10 +417,13 @@ class CompensationPose:
         self._RzT = np.array(self.T_top_mandrel)        # Rz(phi) @ T_top_mandrel, cached for _phi
         self._phi = 0.0
         self._A = np.eye(4)
+        self._B = np.eye(4)
 
-    def flange_target(self, k: int, T_world_top: Array, phi: float) -> Array:
+    def flange_target(self, k: int, T_world_top: Array, phi: float, serial: ToolFrameEstimator | None = None) -> Array:
         """``T_robot_flange (4, 4)`` that keeps the roller at ``psi(k)`` on the mandrel at ``T_world_top``
-        (world) and spindle angle ``phi`` [rad]."""
+        (world) and spindle angle ``phi`` [rad]; with ``serial`` (the serial tool frame's estimator, robot base,
+        tool = roller) the target is corrected by the serial tool's learnt bias (its applied bias at cycle
+        ``k``): the flange is commanded where the real robot puts the roller on ``psi(k)``."""
         if phi != self._phi:
             c, s = math.cos(phi), math.sin(phi)
             Rz = self._Rz
@@ -302,4 +434,9 @@ class CompensationPose:
             np.matmul(Rz, self.T_top_mandrel, out=self._RzT)
             self._phi = phi
         A = np.matmul(self.T_robot_world, T_world_top, out=self._A)
+        if serial is not None:
+            serial.advance(k)
+            if serial.applied.any():
+                T_rr = serial.remove_bias((A @ self._RzT) @ self.psi[k], self._B)
+                return T_rr @ self.T_roller_flange
         return (A @ self._RzT) @ self._psi_rf[k]

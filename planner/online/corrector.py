@@ -13,7 +13,7 @@ policy object serves no other corrector. Then, each 8 ms cycle, ``step(measureme
    correction unchanged) and ``info["reason"]``; the estimator records that the held command stayed in
    force (no hole in its history). Never an exception in the loop: an internal error holds too.
 2. a delivered sensor frame goes to the :class:`PlatformPoseEstimator` (gated there) and the platform pose
-   is estimated now;
+   is estimated now; a frame of the serial tool (``Measurement.serial_frame``) goes to its serial estimator;
 3. the policy gives the platform's target **offset relative to the plan** (a relative transform composed on
    the plan's pose of the next sample; zero = the plan); a failed policy cycle uses its fallback
    (:attr:`Status.FALLBACK`);
@@ -93,7 +93,9 @@ class OnlineCorrector:
         policy.bind(cell, self.data, self.dt)
         policy._coafp_corrector = weakref.ref(self)
         self.mover = PlatformMover(cell.platform, self.dt)
-        self.estimator = estimator or PlatformPoseEstimator(cell.T_world_platform, self.dt, delay=platform_delay)
+        self.estimator = estimator or PlatformPoseEstimator(cell.T_world_platform, self.dt, delay=platform_delay,
+                                                            T_world_robot=cell.T_world_robot)
+        self._T_fr = np.asarray(cell.T_flange_roller, float)      # the serial tool frame F_t^S = the roller
         self.supervisor = supervisor or SafetySupervisor(cell, self.dt)
         self.comp = CompensationPose(cell, self.data)
         self.T_world_platform = np.asarray(cell.T_world_platform, float)
@@ -161,6 +163,7 @@ class OnlineCorrector:
                                                   st.phi) if self.policy.compensate else \
             self.data.T_robot_flange[0].copy()
         self._T_wt_cmd[:] = self.T_world_platform @ T_from_pose_into(pose, self._T_top)
+        self.estimator.serial.reset_frames(self._safe_T_rf @ self._T_fr, 0)
         self.policy.reset(st)
         # plausibility: the last good read and when it was
         self._t_good = -self.dt               # the first step is expected at t = 0
@@ -241,6 +244,7 @@ class OnlineCorrector:
         """The last safe command again (its correction unchanged), the held platform recorded for this cycle."""
         self._since += 1
         self.estimator.push_command(self._k_good + self._since, self._T_wt_cmd)
+        self.estimator.serial.push_command_product(self._k_good + self._since, self.last.T_robot_flange, self._T_fr)
         self._counts[status] += 1
         last = self.last
         return Command(last.t, last.k, last.platform_pose.copy(), last.platform_theta.copy(),
@@ -277,6 +281,14 @@ class OnlineCorrector:
                 T = np.asarray(fr.T, float)
                 if T.shape == (4, 4):
                     est.feed(T, float(fr.stamp), k, getattr(fr, "cov", None))
+            except (TypeError, ValueError, AttributeError):
+                pass
+        sf = m.serial_frame
+        if sf is not None:
+            try:
+                T = np.asarray(sf.T, float)
+                if T.shape == (4, 4):
+                    est.feed_serial(T, float(sf.stamp), k, getattr(sf, "cov", None))
             except (TypeError, ValueError, AttributeError):
                 pass
         if self._uses_estimate:
@@ -354,6 +366,7 @@ class OnlineCorrector:
         else:
             sup.accept(q_cmd, self._safe_pose, self._safe_theta)
             self._safe_T_rf = T_rf
+        est.serial.push_command_product(k, T_rf, self._T_fr)
         self._t_good, self._k_good, self._since = t, k, 0
         self._set_q_good(st.q)
         self._phi_good = st.phi
@@ -374,7 +387,7 @@ class OnlineCorrector:
         if self.policy.compensate:
             T_wt = self.estimator.estimate(k + 1, self._T_wt)
             phi = st.phi + (self._phi_step[k] if kn > k else 0.0)
-            return self.comp.flange_target(kn, T_wt, phi)
+            return self.comp.flange_target(kn, T_wt, phi, self.estimator.serial)
         return self.data.T_robot_flange[kn].copy()
 
     def _emit(self, status: Status, kn: int, t: float, trigger: str, info, T_rf: Array) -> Command:

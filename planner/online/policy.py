@@ -60,6 +60,10 @@ class Measurement:
         frame: the platform tool frame F_t^P's pose delivered by the photogrammetry sensor this cycle
             (:class:`kinematics.tracking.Measurement`, ``T`` = ``T_world_top``, stamped at capture), or
             ``None`` when no frame arrived (between frames, dropout, fewer than 4 targets).
+        serial_frame: the serial tool frame F_t^S (the roller) seen by the same sensor in the same frame
+            (thesis §6.6, Eq. 6-40/6-41; ``T`` = ``T_world_roller``, stamped at capture), or ``None`` (not
+            seen, or a sensor that tracks the platform only): the corrector learns the serial robot's tool
+            error from it and corrects the flange target.
     """
 
     t: float
@@ -67,6 +71,7 @@ class Measurement:
     phi: float
     theta: Array | None = None
     frame: SensorFrame | None = None
+    serial_frame: SensorFrame | None = None
 
 
 @dataclass(frozen=True, eq=False)

@@ -2,9 +2,12 @@
 
 from .log import Metrics, SimLog
 from .servo import WRIST_ZONE, Fault, JointServo, SerialController, nearest_ik
-from .simulator import SimOptions, SimResult, Truth, default_sensor, simulate
+from .simulator import (DPM_MAX_CORRECTION, DPM_MAX_STEP, SimOptions, SimResult, Truth, default_sensor, perturbed_robot,
+                        simulate)
 
 __all__ = [
+           "DPM_MAX_CORRECTION",
+           "DPM_MAX_STEP",
            "WRIST_ZONE",
            "Fault",
            "JointServo",
@@ -16,5 +19,6 @@ __all__ = [
            "Truth",
            "default_sensor",
            "nearest_ik",
+           "perturbed_robot",
            "simulate",
 ]

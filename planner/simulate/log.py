@@ -3,7 +3,8 @@
 Signals (``N`` cycles): ``t``; serial joints commanded/actual (controller convention) ``J_cmd``, ``J``;
 platform pose commanded/actual ``pose_cmd``, ``pose``; cranks ``theta``; spindle ``phi``; relative pose
 error of the roller on the mandrel against the plan ``rel_err (N, 6)`` ([m, rad], Eq. 6-7's
-synchronisation error); the DPM path correction ``correction (N, 6)``; corrector ``status``, policy
+synchronisation error, of the real poses of both machines); the DPM path correction asked for ``correction (N,
+6)``, the one the DPM applied ``correction_applied (N, 6)`` and whether it clipped it ``dpm_clipped``; corrector ``status``, policy
 ``trigger``; ``sensor_ok`` (a frame arrived); ``step_us`` / ``step_cpu_us`` (the corrector's wall / thread
 CPU time per cycle, for profiling; the CPU time leaves out the time the thread waited for a core).
 """
@@ -78,6 +79,8 @@ class SimLog:
     phi: Array = field(init=False)
     rel_err: Array = field(init=False)
     correction: Array = field(init=False)
+    correction_applied: Array = field(init=False)
+    dpm_clipped: Array = field(init=False)
     status: Array = field(init=False)
     trigger: list = field(init=False)
     sensor_ok: Array = field(init=False)
@@ -99,11 +102,26 @@ class SimLog:
         self.phi = np.zeros(n)
         self.rel_err = np.zeros((n, 6))
         self.correction = np.zeros((n, 6))
+        self.correction_applied = np.zeros((n, 6))
+        self.dpm_clipped = np.zeros(n, dtype=bool)
         self.status = np.zeros(n, dtype=np.int8)
         self.trigger = [""] * n
         self.sensor_ok = np.zeros(n, dtype=bool)
         self.step_us = np.zeros(n)
         self.step_cpu_us = np.zeros(n)
+
+    def tail(self, start: int) -> SimLog:
+        """A log of the cycles from ``start`` on (times shifted so that cycle ``start`` is ``t = 0``)."""
+        L = max(self.length - start, 0)
+        out = SimLog(max(self.n - start, 1))
+        for name in self.__dataclass_fields__:
+            v = getattr(self, name)
+            if isinstance(v, np.ndarray):
+                getattr(out, name)[:L] = v[start:start + L]
+        out.trigger = list(self.trigger[start:start + L]) + [""] * (out.n - L)
+        out.t[:L] -= self.t[start] if L else 0.0
+        out.length = L
+        return out
 
     def trimmed(self, name: str) -> Array:
         """The signal ``name`` up to :attr:`length`."""
@@ -130,6 +148,7 @@ class SimLog:
         np.savez_compressed(path, t=self.t[:L], J_cmd=self.J_cmd[:L], J=self.J[:L], J_plan=self.J_plan[:L],
                             pose_cmd=self.pose_cmd[:L], pose=self.pose[:L], pose_plan=self.pose_plan[:L],
                             theta=self.theta[:L], phi=self.phi[:L], rel_err=self.rel_err[:L],
-                            correction=self.correction[:L], status=self.status[:L], sensor_ok=self.sensor_ok[:L],
+                            correction=self.correction[:L], correction_applied=self.correction_applied[:L],
+                            dpm_clipped=self.dpm_clipped[:L], status=self.status[:L], sensor_ok=self.sensor_ok[:L],
                             trigger=np.array(self.trigger[:L]), step_us=self.step_us[:L],
                             step_cpu_us=self.step_cpu_us[:L])

@@ -59,9 +59,12 @@ class JointServo:
         dt: period [s].
         feedforward: with the velocity feed-forward (default); without it the servo is a plain first-order
             lag (``v_des = (1 - exp(-dt/tau)) (c_k - x_k) / dt``): a moving command is followed ``v tau`` behind.
+            A number in (0, 1] is the feed-forward's gain ``g`` (``v_des = g (c_k - c_{k-1}) / dt + ...``: a
+            non-ideal feed-forward, a moving command is followed about ``(1 - g) v tau`` behind).
     """
 
-    def __init__(self, tau: ArrayLike, v_max: ArrayLike, a_max: ArrayLike, dt: float, feedforward: bool = True):
+    def __init__(self, tau: ArrayLike, v_max: ArrayLike, a_max: ArrayLike, dt: float,
+                 feedforward: bool | float = True):
         v = np.atleast_1d(np.asarray(v_max, float))
         n = v.shape[0]
         self.tau = np.broadcast_to(np.asarray(tau, float), (n,)).copy()
@@ -74,7 +77,10 @@ class JointServo:
             raise InvalidInputError(f"JointServo.dt: must be > 0, got {dt}")
         self.dt = float(dt)
         self.n = n
-        self.feedforward = bool(feedforward)
+        ff = float(feedforward)
+        if not 0.0 <= ff <= 1.0:
+            raise InvalidInputError(f"JointServo.feedforward: expected a bool or a gain in [0, 1], got {feedforward}")
+        self.feedforward = ff
         self._alpha = 1.0 - np.exp(-self.dt / self.tau)
         self.reset(np.zeros(n))
 
@@ -89,7 +95,7 @@ class JointServo:
         c = np.asarray(cmd, float)
         dt = self.dt
         if self.feedforward:
-            v_des = (c - self._c_prev) / dt + self._alpha * (self._c_prev - self.x) / dt
+            v_des = self.feedforward * (c - self._c_prev) / dt + self._alpha * (self._c_prev - self.x) / dt
         else:
             v_des = self._alpha * (c - self.x) / dt
         v = np.clip(v_des, self.v - self.a_max * dt, self.v + self.a_max * dt)
@@ -124,13 +130,15 @@ class SerialController:
     """The serial robot's controller: Cartesian target -> nearest IK -> joint servo, with the Fanuc's stops.
 
     The servo runs in the controller convention ``J = M q + c`` (limits and speeds of Table 4-1 and the
-    datasheet). ``tau`` is the per-joint lag [s].
+    datasheet). ``tau`` is the per-joint lag [s]; ``feedforward`` the servo's feed-forward (:class:`JointServo`).
+    ``robot`` is the controller's (nominal) model: its IK is what the controller computes, whatever the real arm.
     """
 
-    def __init__(self, robot: SerialRobot, dt: float, tau: ArrayLike = 0.012, wrist_zone: float = WRIST_ZONE):
+    def __init__(self, robot: SerialRobot, dt: float, tau: ArrayLike = 0.012, wrist_zone: float = WRIST_ZONE,
+                 feedforward: bool | float = True):
         self.robot = robot
         lim = robot.limits
-        self.servo = JointServo(tau, lim.velocity, lim.acceleration, dt)
+        self.servo = JointServo(tau, lim.velocity, lim.acceleration, dt, feedforward=feedforward)
         self.lower, self.upper = lim.lower.copy(), lim.upper.copy()
         self.wrist_zone = float(wrist_zone)
         self.fault: Fault | None = None

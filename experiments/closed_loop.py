@@ -94,15 +94,16 @@ def run_case(course: str, speed: float, cell, plan, policy: str, truth: str, see
             "fallback_cycles": int(r.corrector.counts["FALLBACK"]), "cycles": int(L.length)}
 
 
-def run(out_dir=None, seed: int = 0, quick: bool = False) -> dict:
-    """The grid (``quick``: the demo's last course and Test Two, 50 mm/s, none / qp, uncalibrated)."""
+def run(out_dir=None, seed: int = 0, quick: bool = False, policies=None, truths=None) -> dict:
+    """The grid (``quick``: the demo's last course and Test Two, 50 mm/s, none / qp, uncalibrated);
+    ``policies`` / ``truths`` restrict it."""
     t0 = time.time()
     if quick:
         plans = job_plans(jobs=JOBS[:1], speeds=(50,))[-1:] + [p for p in thesis_plans((50,)) if "wrist" in p[0]]
         policies, truths = ("none", "qp"), ("uncalibrated",)
     else:
         plans = job_plans() + thesis_plans()
-        policies, truths = POLICIES, TRUTHS
+        policies, truths = policies or POLICIES, truths or TRUTHS
     cases = []
     for c, v, cell, plan in plans:
         for pol in policies:
@@ -140,8 +141,16 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", default=None, help="output folder (default results/closed_loop)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="a reduced grid (minutes -> seconds)")
+    ap.add_argument("--policies", default=None, help="comma-separated subset of none,rule,qp")
+    ap.add_argument("--truths", default=None, help="comma-separated subset of calibrated,uncalibrated")
     a = ap.parse_args(argv)
-    res = run(out_dir=a.out or "results/closed_loop", seed=a.seed, quick=a.quick)
+    pick = {"policies": (a.policies, POLICIES), "truths": (a.truths, TRUTHS)}
+    sel = {}
+    for k, (v, allowed) in pick.items():
+        sel[k] = None if v is None else tuple(v.split(","))
+        if sel[k] is not None and not set(sel[k]) <= set(allowed):
+            ap.error(f"--{k}: expected a subset of {','.join(allowed)}, got {v!r}")
+    res = run(out_dir=a.out or "results/closed_loop", seed=a.seed, quick=a.quick, **sel)
     print(table(res["cases"]), end="")
     if a.json:
         keys = ("course", "policy", "truth", "speed_mm_s", "completed", "rel_err_p95_mm", "rel_err_max_mm",

@@ -459,9 +459,11 @@ def export(plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan file
 def simulate(plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan file or a job's output folder"),
              policy: Policy = typer.Option(Policy.qp, "--policy", help="online correction: none | rule | qp"),
              seed: int = typer.Option(0, "--seed", help="random seed of the simulated disturbances"),
-             truth: str = typer.Option("calibrated", "--truth",
-                                       help="the simulated world: calibrated (the platform is its model) | "
-                                            "uncalibrated (the per-leg lengths of thesis Tables 5-1/5-2)"),
+             truth: str | None = typer.Option(None, "--truth",
+                                              help="the simulated world: calibrated (the machines are their "
+                                                   "models) | uncalibrated (the per-leg lengths of thesis Tables "
+                                                   "5-1/5-2 and a perturbed serial arm); default: the job's "
+                                                   "`truth` (a job output folder), else calibrated"),
              quiet: bool = typer.Option(False, "--quiet", "-q"),
              as_json: bool = typer.Option(False, "--json")) -> None:
     """Run the plans through the online simulator (sensor, servos, the Fanuc's stops, the safety supervisor)
@@ -472,6 +474,8 @@ def simulate(plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan fi
     except ImportError as exc:  # pragma: no cover - the simulator is part of the package
         _fail(f"the simulator is not available: {exc}", EXIT_FAILED, quiet, as_json)
     make = {"none": NoCorrection, "rule": RuleBasedOffsets, "qp": QpOffsets}[policy.value]
+    if truth is None:
+        truth = _job_truth(plan_path, quiet, as_json)
     if truth not in ("calibrated", "uncalibrated"):
         _fail(f"--truth: expected 'calibrated' or 'uncalibrated', got {truth!r}", EXIT_BAD_INPUT, quiet, as_json)
     plans = _read_plans(plan_path, quiet, as_json)
@@ -503,6 +507,19 @@ def simulate(plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan fi
         _emit_json({"ok": ok, "exit_code": EXIT_OK if ok else EXIT_FAILED, "policy": policy.value, "seed": seed,
                     "truth": truth, "results": results})
     raise typer.Exit(EXIT_OK if ok else EXIT_FAILED)
+
+
+def _job_truth(path: Path, quiet: bool, as_json: bool) -> str:
+    """The ``truth`` of the job whose output folder ``path`` is (its ``job.toml``), else ``"calibrated"``."""
+    job_file = path / "job.toml"
+    if not (path.is_dir() and job_file.is_file()):
+        return "calibrated"
+    from .jobs import JobFileError, load_job
+
+    try:
+        return load_job(job_file).spec.truth
+    except JobFileError as exc:
+        _fail(str(exc), EXIT_BAD_INPUT, quiet, as_json)
 
 
 def _sim_verdict(plan, r) -> dict[str, Any]:

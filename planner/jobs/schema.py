@@ -14,6 +14,7 @@ Layout (every table but ``[mandrel]`` and ``[[plies]]`` may be left out)::
                  [decomposition.weights] smooth, excursion, limits
     [timing]     layup_speed, dt
     [outputs]    formats = ["csv", "json", "fanuc-ls", "urdf"], report = true, figures = true
+    truth = "calibrated" | "uncalibrated"   # the world `coafp simulate` runs the job's plans in (top level)
 
 Validation context (``model_validate(data, context=...)``): ``length_scale`` [m per file unit] and
 ``base_dir`` (the job file's folder, for relative paths).
@@ -420,6 +421,10 @@ class JobSpec(_Spec):
     decomposition: DecompositionSpec = DecompositionSpec()
     timing: TimingSpec = TimingSpec()
     outputs: OutputsSpec = OutputsSpec()
+    #: the simulated world ``coafp simulate`` runs this job's plans in (:meth:`planner.simulate.Truth.named`):
+    #: ``"calibrated"`` (the machines are their models) or ``"uncalibrated"`` (Tables 5-1/5-2 platform and a
+    #: perturbed serial arm)
+    truth: Literal["calibrated", "uncalibrated"] = "calibrated"
 
 
 #: the model behind each table path (list indices dropped, mandrel kind kept) — for "allowed keys" messages

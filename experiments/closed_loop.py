@@ -21,16 +21,25 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+from kinematics.tracking import VOLUMETRIC_ACCURACY
 
 SPEEDS_MM_S = (15, 30, 50, 80)
 POLICIES = ("none", "rule", "qp")
 TRUTHS = ("calibrated", "uncalibrated")
 JOBS = ("examples/jobs/demo.toml", "examples/jobs/yshape_three_routes.toml")
 ROOT = Path(__file__).resolve().parents[1]
+SETTLE_S = 0.5
+"""[s] the cell stands at each course's start this long, sensor and corrector running, before the lay-up
+starts (:attr:`planner.simulate.SimOptions.settle_s`; ASSUMPTION: the end of the approach move)."""
+NOISE_FLOOR_MM = VOLUMETRIC_ACCURACY * 1e3
+"""The sensor's noise floor [mm]: the C-Track 780's volumetric accuracy, 0.085 mm (thesis §5.4,
+:data:`kinematics.tracking.VOLUMETRIC_ACCURACY`), the error of one measured frame."""
 
 
 def _policy(name: str):
@@ -69,9 +78,9 @@ def thesis_plans(speeds=SPEEDS_MM_S):
 
 def run_case(course: str, speed: float, cell, plan, policy: str, truth: str, seed: int) -> dict:
     """One simulation: the case's record (see the module docstring)."""
-    from planner.simulate import simulate
+    from planner.simulate import SimOptions, simulate
 
-    r = simulate(cell, plan, _policy(policy), seed=seed, truth=truth)
+    r = simulate(cell, plan, _policy(policy), seed=seed, truth=truth, options=SimOptions(settle_s=SETTLE_S))
     L = r.log
     rel = np.linalg.norm(L.rel_err[:L.length, :3], axis=1) * 1e3
     holds = r.corrector.holds
@@ -85,18 +94,24 @@ def run_case(course: str, speed: float, cell, plan, policy: str, truth: str, see
             "fallback_cycles": int(r.corrector.counts["FALLBACK"]), "cycles": int(L.length)}
 
 
-def run(out_dir=None, seed: int = 0, quick: bool = False) -> dict:
-    """The grid (``quick``: the demo's last course and Test Two, 50 mm/s, none / qp, uncalibrated)."""
+def run(out_dir=None, seed: int = 0, quick: bool = False, policies=None, truths=None) -> dict:
+    """The grid (``quick``: the demo's last course and Test Two, 50 mm/s, none / qp, uncalibrated);
+    ``policies`` / ``truths`` restrict it."""
     t0 = time.time()
     if quick:
         plans = job_plans(jobs=JOBS[:1], speeds=(50,))[-1:] + [p for p in thesis_plans((50,)) if "wrist" in p[0]]
         policies, truths = ("none", "qp"), ("uncalibrated",)
     else:
         plans = job_plans() + thesis_plans()
-        policies, truths = POLICIES, TRUTHS
-    cases = [run_case(c, v, cell, plan, pol, tr, seed) for c, v, cell, plan in plans for pol in policies
-             for tr in truths]
-    res = {"cases": cases, "seed": seed, "quick": quick, "run_time_s": round(time.time() - t0, 1)}
+        policies, truths = policies or POLICIES, truths or TRUTHS
+    cases = []
+    for c, v, cell, plan in plans:
+        for pol in policies:
+            for tr in truths:
+                cases.append(run_case(c, v, cell, plan, pol, tr, seed))
+                print(json.dumps(cases[-1]), file=sys.stderr, flush=True)      # progress of a long grid
+    res = {"cases": cases, "seed": seed, "quick": quick, "noise_floor_mm": NOISE_FLOOR_MM, "settle_s": SETTLE_S,
+           "run_time_s": round(time.time() - t0, 1)}
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -126,8 +141,16 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--out", default=None, help="output folder (default results/closed_loop)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--quick", action="store_true", help="a reduced grid (minutes -> seconds)")
+    ap.add_argument("--policies", default=None, help="comma-separated subset of none,rule,qp")
+    ap.add_argument("--truths", default=None, help="comma-separated subset of calibrated,uncalibrated")
     a = ap.parse_args(argv)
-    res = run(out_dir=a.out or "results/closed_loop", seed=a.seed, quick=a.quick)
+    pick = {"policies": (a.policies, POLICIES), "truths": (a.truths, TRUTHS)}
+    sel = {}
+    for k, (v, allowed) in pick.items():
+        sel[k] = None if v is None else tuple(v.split(","))
+        if sel[k] is not None and not set(sel[k]) <= set(allowed):
+            ap.error(f"--{k}: expected a subset of {','.join(allowed)}, got {v!r}")
+    res = run(out_dir=a.out or "results/closed_loop", seed=a.seed, quick=a.quick, **sel)
     print(table(res["cases"]), end="")
     if a.json:
         keys = ("course", "policy", "truth", "speed_mm_s", "completed", "rel_err_p95_mm", "rel_err_max_mm",

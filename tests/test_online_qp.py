@@ -66,7 +66,7 @@ def test_solution_keeps_the_equality_and_every_row(cell, dip):
     A = prob.A.copy()
     A.data[:] = prob._Ax
     v = np.r_[prob.x, prob.slack] / pol.dt
-    net = prob.slack[0::2] - prob.slack[1::2]
+    net = prob.sigma * prob.slack
     assert np.abs(net).max() < 1e-3 * pol.dt   # inside every margin no row is relaxed (to the rows' tolerance below)
     Av = A @ v
     assert np.all(Av >= prob.l - 1e-3) and np.all(Av <= prob.u + 1e-3)        # rates: eps 1e-4

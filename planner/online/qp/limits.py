@@ -28,6 +28,14 @@ class Limit(Protocol):
 
     def bounds(self, ctx: QpContext, l: Array, u: Array) -> None: ...
 
+    # soft limits also have ``within_reach(ctx, l, u, views, tol) -> bool``: whether a row could become active
+    # this cycle, given ``views[name] = (l, u)`` of the hard limits' rows (all rows scaled alike)
+
+
+def _outside(l: Array, u: Array, lo, hi, tol: float) -> bool:
+    """Whether some row's attainable range ``[lo, hi]`` is not strictly (by ``tol``) inside its ``[l, u]``."""
+    return bool(np.any(l >= lo - tol) or np.any(u <= hi + tol))
+
 
 class RelativePoseLimit:
     """Eq. 6-6 linearised: ``Jrel x = e`` (6 rows, dense, state-dependent)."""
@@ -78,6 +86,12 @@ class SerialBoxLimit:
         else:
             u[4] = min(u[4], -self.wrist - ctx.controller_joints[4])
 
+    def within_reach(self, ctx: QpContext, l: Array, u: Array, views: dict, tol: float) -> bool:
+        """The rows ``M dq`` are :class:`SerialRateLimit`'s (same coefficients, hard): a row whose margin is
+        farther than this cycle's rate bound cannot be active."""
+        lr, ur = views["serial_rate"]
+        return _outside(l, u, lr, ur, tol)
+
 
 class SerialRateLimit:
     """Hard: the controller joints' rates ``|M dq| <= v dt`` (physical)."""
@@ -119,6 +133,14 @@ class ElbowLimit:
         self.phi = ArmFactors.from_robot(robot).phase
         self.lo, self.hi = branch_lo + margin, branch_hi - margin
         self.cols = [[2]]
+        self._Minv3 = np.linalg.inv(robot.limits.M)[2]       # dq3 = Minv[2] (M dq)
+
+    def within_reach(self, ctx: QpContext, l: Array, u: Array, views: dict, tol: float) -> bool:
+        """``dq3 = Minv[2] · (M dq)`` over :class:`SerialRateLimit`'s hard box of ``M dq``: its exact range
+        is ``sum_j Minv[2, j] [l_j, u_j]``; the margin is out of reach when that lies inside ``[l, u]``."""
+        lr, ur = views["serial_rate"]
+        a, b = self._Minv3 * lr, self._Minv3 * ur
+        return _outside(l, u, np.minimum(a, b).sum(), np.maximum(a, b).sum(), tol)
 
     def values(self, ctx: QpContext) -> Array:
         return np.ones(1)
@@ -138,9 +160,20 @@ class ShoulderLimit:
     constant = False
     soft = True
 
-    def __init__(self, margin: float):
+    def __init__(self, margin: float, robot=None):
         self.margin = margin
         self.cols = [[1, 2]]
+        self._Minv12 = None if robot is None else np.linalg.inv(robot.limits.M)[1:3]
+
+    def within_reach(self, ctx: QpContext, l: Array, u: Array, views: dict, tol: float) -> bool:
+        """``dr . dq = (dr[1:3] Minv[1:3]) · (M dq)`` over :class:`SerialRateLimit`'s hard box of ``M dq``
+        (its exact range, as :meth:`ElbowLimit.within_reach`); without the robot: always within reach."""
+        if self._Minv12 is None:
+            return True
+        c = ctx.shoulder_gradient[1:3] @ self._Minv12
+        lr, ur = views["serial_rate"]
+        a, b = c * lr, c * ur
+        return _outside(l, u, np.minimum(a, b).sum(), np.maximum(a, b).sum(), tol)
 
     def values(self, ctx: QpContext) -> Array:
         return ctx.shoulder_gradient[1:3]
@@ -169,6 +202,11 @@ class CrankRangeLimit:
     def bounds(self, ctx: QpContext, l: Array, u: Array) -> None:
         np.subtract(-self.lim, ctx.crank_angles_cmd, out=l)
         np.subtract(self.lim, ctx.crank_angles_cmd, out=u)
+
+    def within_reach(self, ctx: QpContext, l: Array, u: Array, views: dict, tol: float) -> bool:
+        """The rows ``Theta dp`` are :class:`CrankRateLimit`'s (same coefficients, hard)."""
+        lr, ur = views["crank_rate"]
+        return _outside(l, u, lr, ur, tol)
 
 
 class CrankRateLimit:
@@ -221,6 +259,14 @@ class TangencyLimit:
     def bounds(self, ctx: QpContext, l: Array, u: Array) -> None:
         np.negative(ctx.leg_tangency, out=l)
         u[:] = 1e30
+
+    def within_reach(self, ctx: QpContext, l: Array, u: Array, views: dict, tol: float) -> bool:
+        """``grad · dp`` over :class:`PlatformBoxLimit`'s hard per-axis box of ``dp``: its exact least value is
+        ``sum_j min(g_j l_j, g_j u_j)`` (one-sided rows: only the lower bound matters)."""
+        lb, ub = views["platform_box"]
+        G = ctx.leg_tangency_gradient
+        lo = np.minimum(G * lb, G * ub).sum(axis=1)
+        return bool(np.any(l >= lo - tol))
 
 
 class PlatformBoxLimit:

@@ -154,3 +154,42 @@ def test_reference_of_a_dip_only_lifts_j5(cell):
     assert np.allclose(J_ref[:, [0, 1, 2, 3, 5]], J_plan[:, [0, 1, 2, 3, 5]], atol=1e-9)
     far = np.abs(J_plan[:, 4]) > S.wrist_detour + math.radians(8.0)
     assert np.allclose(J_ref[far, 4], J_plan[far, 4], atol=1e-4)
+
+
+def test_hard_twin_has_the_full_problems_optimum_when_no_soft_row_is_within_reach(cell):
+    """Oracle: the full problem (every soft row with its L1 slack) solved beside its hard twin. Where the
+    policy finds no soft row within reach, the two optima agree (to OSQP's tolerance) and the hard optimum
+    keeps every soft row; states near the wrist margin are found within reach."""
+    plan = default_course_plan(WRIST_DIP)
+    pol = QpOffsets()
+    corr = OnlineCorrector(cell, plan, pol)
+    full, hard = pol.problem, pol.problem_hard
+    rng = np.random.default_rng(11)
+    J5 = cell.robot.controller_from_dh(plan.q)[:, 4]
+    n_reach = n_free = 0
+    for k in list(range(20, plan.n - 2, 97)) + [int(np.argmin(np.abs(J5[:-2])))]:
+        q = plan.q[k] + rng.normal(scale=2e-4, size=6)
+        st = _state(cell, corr, q, plan.pose[k].copy(), float(plan.phi[k]), k)
+        pol.reset(st)
+        ctx = pol.linearise(st)
+        full.fill(ctx)
+        reach = full.soft_rows_within_reach(ctx)
+        hard.gather(full)
+        full.push()
+        ok_f, _ = full.solve()
+        hard.push()
+        ok_h, _ = hard.solve()
+        if reach:
+            n_reach += 1
+            continue
+        assert ok_f == ok_h
+        if not ok_f:
+            continue
+        n_free += 1
+        assert np.abs(full.x - hard.x).max() < 1e-4 * pol.dt * 10
+        assert np.abs(full.slack).max() < 1e-4 * pol.dt * 10
+        A = full.A.copy()
+        A.data[:] = full._Ax
+        Av = A @ np.r_[hard.x / pol.dt, np.zeros(full.n_slack)]
+        assert np.all(Av >= full.l - 1e-3) and np.all(Av <= full.u + 1e-3)
+    assert n_reach >= 1 and n_free >= 5

@@ -32,9 +32,27 @@ class Limit(Protocol):
     # this cycle, given ``views[name] = (l, u)`` of the hard limits' rows (all rows scaled alike)
 
 
-def _outside(l: Array, u: Array, lo, hi, tol: float) -> bool:
-    """Whether some row's attainable range ``[lo, hi]`` is not strictly (by ``tol``) inside its ``[l, u]``."""
-    return bool(np.any(l >= lo - tol) or np.any(u <= hi + tol))
+def _outside(l: Array, u: Array, lo: Array, hi: Array, tol: float) -> bool:
+    """Whether some row's attainable range ``[lo_i, hi_i]`` is not strictly (by ``tol``) inside its ``[l_i, u_i]``
+    (scalar: these are 6-vectors)."""
+    for a, b, c, d in zip(l.tolist(), u.tolist(), lo.tolist(), hi.tolist()):
+        if a >= c - tol or b <= d + tol:
+            return True
+    return False
+
+
+def _range(c: list, lo: list, hi: list) -> tuple[float, float]:
+    """The exact range ``[min, max]`` of ``c · r`` over the box ``lo <= r <= hi``."""
+    a = b = 0.0
+    for ci, li, hi_ in zip(c, lo, hi):
+        x, y = ci * li, ci * hi_
+        if x <= y:
+            a += x
+            b += y
+        else:
+            a += y
+            b += x
+    return a, b
 
 
 class RelativePoseLimit:
@@ -133,14 +151,14 @@ class ElbowLimit:
         self.phi = ArmFactors.from_robot(robot).phase
         self.lo, self.hi = branch_lo + margin, branch_hi - margin
         self.cols = [[2]]
-        self._Minv3 = np.linalg.inv(robot.limits.M)[2]       # dq3 = Minv[2] (M dq)
+        self._Minv3 = np.linalg.inv(robot.limits.M)[2].tolist()       # dq3 = Minv[2] (M dq)
 
     def within_reach(self, ctx: QpContext, l: Array, u: Array, views: dict, tol: float) -> bool:
         """``dq3 = Minv[2] · (M dq)`` over :class:`SerialRateLimit`'s hard box of ``M dq``: its exact range
         is ``sum_j Minv[2, j] [l_j, u_j]``; the margin is out of reach when that lies inside ``[l, u]``."""
         lr, ur = views["serial_rate"]
-        a, b = self._Minv3 * lr, self._Minv3 * ur
-        return _outside(l, u, np.minimum(a, b).sum(), np.maximum(a, b).sum(), tol)
+        lo, hi = _range(self._Minv3, lr.tolist(), ur.tolist())
+        return float(l[0]) >= lo - tol or float(u[0]) <= hi + tol
 
     def values(self, ctx: QpContext) -> Array:
         return np.ones(1)
@@ -163,17 +181,18 @@ class ShoulderLimit:
     def __init__(self, margin: float, robot=None):
         self.margin = margin
         self.cols = [[1, 2]]
-        self._Minv12 = None if robot is None else np.linalg.inv(robot.limits.M)[1:3]
+        self._Minv12 = None if robot is None else np.linalg.inv(robot.limits.M)[1:3].tolist()
 
     def within_reach(self, ctx: QpContext, l: Array, u: Array, views: dict, tol: float) -> bool:
         """``dr . dq = (dr[1:3] Minv[1:3]) · (M dq)`` over :class:`SerialRateLimit`'s hard box of ``M dq``
         (its exact range, as :meth:`ElbowLimit.within_reach`); without the robot: always within reach."""
         if self._Minv12 is None:
             return True
-        c = ctx.shoulder_gradient[1:3] @ self._Minv12
+        g1, g2 = ctx.shoulder_gradient.tolist()[1:3]
+        c = [g1 * m1 + g2 * m2 for m1, m2 in zip(*self._Minv12)]
         lr, ur = views["serial_rate"]
-        a, b = c * lr, c * ur
-        return _outside(l, u, np.minimum(a, b).sum(), np.maximum(a, b).sum(), tol)
+        lo, _ = _range(c, lr.tolist(), ur.tolist())
+        return float(l[0]) >= lo - tol                 # one-sided (u is OSQP's infinity)
 
     def values(self, ctx: QpContext) -> Array:
         return ctx.shoulder_gradient[1:3]
@@ -264,9 +283,11 @@ class TangencyLimit:
         """``grad · dp`` over :class:`PlatformBoxLimit`'s hard per-axis box of ``dp``: its exact least value is
         ``sum_j min(g_j l_j, g_j u_j)`` (one-sided rows: only the lower bound matters)."""
         lb, ub = views["platform_box"]
-        G = ctx.leg_tangency_gradient
-        lo = np.minimum(G * lb, G * ub).sum(axis=1)
-        return bool(np.any(l >= lo - tol))
+        lbl, ubl = lb.tolist(), ub.tolist()
+        for li, g in zip(l.tolist(), ctx.leg_tangency_gradient.tolist()):
+            if li >= _range(g, lbl, ubl)[0] - tol:
+                return True
+        return False
 
 
 class PlatformBoxLimit:

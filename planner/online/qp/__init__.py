@@ -29,10 +29,12 @@ margin), :class:`PlatformBoxLimit` (pose-axis rates and rate changes of the move
 
 The sparsity is fixed: :func:`build_qp` lays out the rows once, OSQP is set up once, and each cycle only
 ``q``, ``l``, ``u`` and the values of the state-dependent blocks (``Ax``) are updated, warm-started from the
-previous solution. Settings are fixed (no adaptive rho, no polishing, an iteration budget ``max_iter``) so
-the run time cannot drift and the result is deterministic. A failed solve (infeasible, or not solved within
-the budget, or "solved inaccurate" with a row violated) is reported (``ok=False``) and the policy falls back
-to its last platform rate, decaying; the corrector still shapes and checks that command.
+previous solution. Margin rows are soft, one exact L1 slack each (its side chosen per cycle, see
+:class:`QpProblem`: 32 columns and 64 rows; with a slack pair per soft row it was 52 and 84); physical rate
+rows are hard. Settings are fixed (no adaptive rho, no polishing, an iteration budget ``max_iter``) so the run
+time cannot drift and the result is deterministic. A failed solve (infeasible, or not solved within the
+budget, or "solved inaccurate" with a row violated) is reported (``ok=False``) and the policy falls back to
+its last platform rate, decaying; the corrector still shapes and checks that command.
 
 **Reference (set up once).** Where the plan passes a joint's box the reference is the plan softly clamped
 inside it. Where the plan's wrist comes near the J5 = 0 pole the reference goes *around* it: in the plane

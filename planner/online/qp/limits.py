@@ -28,32 +28,6 @@ class Limit(Protocol):
 
     def bounds(self, ctx: QpContext, l: Array, u: Array) -> None: ...
 
-    # soft limits also have ``within_reach(ctx, l, u, views, tol) -> bool``: whether a row could become active
-    # this cycle, given ``views[name] = (l, u)`` of the hard limits' rows (all rows scaled alike)
-
-
-def _outside(l: Array, u: Array, lo: Array, hi: Array, tol: float) -> bool:
-    """Whether some row's attainable range ``[lo_i, hi_i]`` is not strictly (by ``tol``) inside its ``[l_i, u_i]``
-    (scalar: these are 6-vectors)."""
-    for a, b, c, d in zip(l.tolist(), u.tolist(), lo.tolist(), hi.tolist()):
-        if a >= c - tol or b <= d + tol:
-            return True
-    return False
-
-
-def _range(c: list, lo: list, hi: list) -> tuple[float, float]:
-    """The exact range ``[min, max]`` of ``c · r`` over the box ``lo <= r <= hi``."""
-    a = b = 0.0
-    for ci, li, hi_ in zip(c, lo, hi):
-        x, y = ci * li, ci * hi_
-        if x <= y:
-            a += x
-            b += y
-        else:
-            a += y
-            b += x
-    return a, b
-
 
 class RelativePoseLimit:
     """Eq. 6-6 linearised: ``Jrel x = e`` (6 rows, dense, state-dependent)."""
@@ -104,12 +78,6 @@ class SerialBoxLimit:
         else:
             u[4] = min(u[4], -self.wrist - ctx.controller_joints[4])
 
-    def within_reach(self, ctx: QpContext, l: Array, u: Array, views: dict, tol: float) -> bool:
-        """The rows ``M dq`` are :class:`SerialRateLimit`'s (same coefficients, hard): a row whose margin is
-        farther than this cycle's rate bound cannot be active."""
-        lr, ur = views["serial_rate"]
-        return _outside(l, u, lr, ur, tol)
-
 
 class SerialRateLimit:
     """Hard: the controller joints' rates ``|M dq| <= v dt`` (physical)."""
@@ -151,14 +119,6 @@ class ElbowLimit:
         self.phi = ArmFactors.from_robot(robot).phase
         self.lo, self.hi = branch_lo + margin, branch_hi - margin
         self.cols = [[2]]
-        self._Minv3 = np.linalg.inv(robot.limits.M)[2].tolist()       # dq3 = Minv[2] (M dq)
-
-    def within_reach(self, ctx: QpContext, l: Array, u: Array, views: dict, tol: float) -> bool:
-        """``dq3 = Minv[2] · (M dq)`` over :class:`SerialRateLimit`'s hard box of ``M dq``: its exact range
-        is ``sum_j Minv[2, j] [l_j, u_j]``; the margin is out of reach when that lies inside ``[l, u]``."""
-        lr, ur = views["serial_rate"]
-        lo, hi = _range(self._Minv3, lr.tolist(), ur.tolist())
-        return float(l[0]) >= lo - tol or float(u[0]) <= hi + tol
 
     def values(self, ctx: QpContext) -> Array:
         return np.ones(1)
@@ -178,21 +138,9 @@ class ShoulderLimit:
     constant = False
     soft = True
 
-    def __init__(self, margin: float, robot=None):
+    def __init__(self, margin: float):
         self.margin = margin
         self.cols = [[1, 2]]
-        self._Minv12 = None if robot is None else np.linalg.inv(robot.limits.M)[1:3].tolist()
-
-    def within_reach(self, ctx: QpContext, l: Array, u: Array, views: dict, tol: float) -> bool:
-        """``dr . dq = (dr[1:3] Minv[1:3]) · (M dq)`` over :class:`SerialRateLimit`'s hard box of ``M dq``
-        (its exact range, as :meth:`ElbowLimit.within_reach`); without the robot: always within reach."""
-        if self._Minv12 is None:
-            return True
-        g1, g2 = ctx.shoulder_gradient.tolist()[1:3]
-        c = [g1 * m1 + g2 * m2 for m1, m2 in zip(*self._Minv12)]
-        lr, ur = views["serial_rate"]
-        lo, _ = _range(c, lr.tolist(), ur.tolist())
-        return float(l[0]) >= lo - tol                 # one-sided (u is OSQP's infinity)
 
     def values(self, ctx: QpContext) -> Array:
         return ctx.shoulder_gradient[1:3]
@@ -221,11 +169,6 @@ class CrankRangeLimit:
     def bounds(self, ctx: QpContext, l: Array, u: Array) -> None:
         np.subtract(-self.lim, ctx.crank_angles_cmd, out=l)
         np.subtract(self.lim, ctx.crank_angles_cmd, out=u)
-
-    def within_reach(self, ctx: QpContext, l: Array, u: Array, views: dict, tol: float) -> bool:
-        """The rows ``Theta dp`` are :class:`CrankRateLimit`'s (same coefficients, hard)."""
-        lr, ur = views["crank_rate"]
-        return _outside(l, u, lr, ur, tol)
 
 
 class CrankRateLimit:
@@ -278,16 +221,6 @@ class TangencyLimit:
     def bounds(self, ctx: QpContext, l: Array, u: Array) -> None:
         np.negative(ctx.leg_tangency, out=l)
         u[:] = 1e30
-
-    def within_reach(self, ctx: QpContext, l: Array, u: Array, views: dict, tol: float) -> bool:
-        """``grad · dp`` over :class:`PlatformBoxLimit`'s hard per-axis box of ``dp``: its exact least value is
-        ``sum_j min(g_j l_j, g_j u_j)`` (one-sided rows: only the lower bound matters)."""
-        lb, ub = views["platform_box"]
-        lbl, ubl = lb.tolist(), ub.tolist()
-        for li, g in zip(l.tolist(), ctx.leg_tangency_gradient.tolist()):
-            if li >= _range(g, lbl, ubl)[0] - tol:
-                return True
-        return False
 
 
 class PlatformBoxLimit:

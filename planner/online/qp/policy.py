@@ -104,7 +104,6 @@ class QpOffsets:
         w[3:] = S.w_track_wrist
         self.mover_box = PlatformMover(cell.platform, dt).box
         self.problem = build_qp(robot, cell.platform, dt, S, self.mover_box, interval, w)
-        self.problem_hard = build_qp(robot, cell.platform, dt, S, self.mover_box, interval, w, soft=False)
         # kinematics
         self._pin = pin
         self._model = robot.pinocchio_model()
@@ -155,7 +154,6 @@ class QpOffsets:
                        pose_cmd=data.plan.pose[0].copy(), theta=data.plan.theta[0].copy(), phi=float(data.plan.phi[0]),
                        theta_cmd=data.plan.theta[0].copy())
         self.problem.setup(self.linearise(st))
-        self.problem_hard.setup(self.ctx)
         self.reset(None)
 
     def reset(self, state: CellState | None) -> None:
@@ -164,8 +162,7 @@ class QpOffsets:
         self.ctx.dp_prev2[:] = 0.0
         self._vel_prev[:] = 0.0
         self._Theta_list = [math.inf] * 6
-        for prob in (self.problem, self.problem_hard):
-            prob.solver.warm_start(x=np.zeros(prob.nx), y=np.zeros(prob.m))
+        self.problem.solver.warm_start(x=np.zeros(self.problem.nx), y=np.zeros(self.problem.m))
         self.last_info: dict[str, Any] = {}
 
     # ------------------------------------------------------------------ linearisation
@@ -263,29 +260,13 @@ class QpOffsets:
     # ------------------------------------------------------------------ the cycle
     def decide(self, state: CellState) -> PolicyOutput:
         """Linearise, update, solve; the target is the commanded pose plus ``dp``. Never raises: a failed
-        linearisation or solve is reported with ``ok=False`` (and the last rate, decaying).
-
-        When no soft row can become active this cycle (:meth:`QpProblem.soft_rows_within_reach`) the hard
-        twin (the same QP without the soft rows and their slacks: 12 columns instead of 44) is solved: its
-        optimum is the full problem's (to OSQP's tolerance), ``info["soft"]`` says which one ran."""
+        linearisation or solve is reported with ``ok=False`` (and the last rate, decaying)."""
         ctx = self.ctx
         prob = self.problem
         try:
             self.linearise(state)
-            prob.fill(ctx)
-            soft = prob.soft_rows_within_reach(ctx)
-            if soft:
-                prob.push()
-                ok, info = prob.solve()
-            else:
-                hard = self.problem_hard
-                hard.gather(prob)
-                hard.push()
-                ok, info = hard.solve()
-                if ok:
-                    prob.x[:] = hard.x
-                    prob.slack[:] = 0.0
-            info["soft"] = soft
+            prob.update(ctx)
+            ok, info = prob.solve()
         except Exception as exc:          # noqa: BLE001 - the control loop must go on
             ok, info = False, {"status": f"error: {type(exc).__name__}", "iter": 0, "run_time": 0.0}
         self.last_info = info

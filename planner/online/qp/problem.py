@@ -28,21 +28,16 @@ class QpProblem:
     are in [rad/s, m/s]; :attr:`x` holds the increments.
 
     Soft rows (``lim.soft``) get one exact L1 slack each: ``a x + sigma s in [l, u]``, ``s >= 0``, cost
-    ``slack_weight · s``; the side ``sigma`` (+1 relaxes the lower bound, -1 the upper) is chosen per cycle as
-    the bound nearer the row's current value (``x = 0``): a row cannot be beyond both of its bounds, and the
-    far side stays far (it only tightens by ``s``, a fraction of one cycle's step, against a range of a joint
-    box or crank range). One-sided rows (``u`` = OSQP's infinity) always relax ``l``. Only the value
-    ``sigma`` changes in ``A``; the pattern is fixed.
+    ``slack_weight · s``; the side ``sigma`` (+1 relaxes the lower bound, -1 the upper) is chosen per cycle
+    as the bound nearer the row's current value (``x = 0``): a row cannot be beyond both of its bounds, and
+    the far side stays far (it only tightens by ``s``, a fraction of one cycle's step, against the range of a
+    joint box or of a crank). One-sided rows (``u`` = OSQP's infinity) always relax ``l``. Only the value
+    ``sigma`` changes in ``A``; the pattern is fixed."""
 
-    ``soft=False`` builds the hard twin: the limits' hard rows only, no slacks (:meth:`QpOffsets.decide`
-    solves it when no soft row can become active this cycle, see :meth:`soft_rows_within_reach`)."""
-
-    def __init__(self, tasks: list, limits: list, settings: QpSettings, dt: float, soft: bool = True):
+    def __init__(self, tasks: list, limits: list, settings: QpSettings, dt: float):
         import osqp
 
         self.dt = float(dt)
-        if not soft:
-            limits = [lim for lim in limits if not getattr(lim, "soft", False)]
         self.tasks, self.limits, self.settings = tasks, limits, settings
         wsum = sum(t.weights() for t in tasks) + 1e-9
         rows, cols = [], []
@@ -114,12 +109,9 @@ class QpProblem:
         self.slack = np.zeros(self.n_slack)
         # per limit: the positions of its values in Ax (state-dependent ones) and views of its l/u rows
         self._plan = []
-        self._views = {}
         for lim, (a, b), (r0, r1) in zip(limits, self._offsets, self._row0):
             idx = None if lim.constant else self._pos[a:b].copy()
             self._plan.append((lim, idx, self.l[r0:r1], self.u[r0:r1]))
-            self._views[lim.name] = (self.l[r0:r1], self.u[r0:r1])
-        self._soft = [(lim, lv, uv) for lim, _, lv, uv in self._plan if getattr(lim, "soft", False)]
         self._osqp = osqp
         self.solver = None
 
@@ -138,7 +130,6 @@ class QpProblem:
             ls, us = self.l[self._soft_rows], self.u[self._soft_rows]
             sg = self.sigma
             np.copysign(1.0, us + ls, out=sg)           # +1 (relax l) when -l <= u: l is the nearer bound
-            sg[us + ls == 0.0] = 1.0
             Ax[self._sigma_pos] = sg
         # solve for rates v = x / dt (well-scaled for the tolerances): A v in [l, u] / dt, cost q / dt
         inv = 1.0 / self.dt
@@ -147,41 +138,11 @@ class QpProblem:
         self.l[:m] *= inv
         self.u[:m] *= inv
 
-    def soft_rows_within_reach(self, ctx: QpContext) -> bool:
-        """After :meth:`fill`: whether any soft row could become active this cycle. A soft row whose every
-        value over the box the *hard* rows allow (:meth:`Limit.reach` of each soft limit, an enclosure of
-        that set) lies inside its bounds cannot be active: it holds for every hard-feasible ``x``, so its slack
-        is zero at the optimum and dropping it changes neither the optimum nor the multipliers of the other
-        rows. When no soft row is within reach the hard twin's solution is this problem's."""
-        tol = 10.0 * self.settings.eps                 # OSQP holds the hard rows to ~eps (rates, scaled rows)
-        views = self._views
-        for lim, lv, uv in self._soft:
-            if lim.within_reach(ctx, lv, uv, views, tol):
-                return True
-        return False
-
     def fill(self, ctx: QpContext) -> None:
-        """Fill ``q``, ``l``, ``u`` and the state-dependent ``Ax`` values (and the slacks' sides) from ``ctx``."""
+        """Fill ``q``, ``l``, ``u``, the state-dependent ``Ax`` values and the slacks' sides from ``ctx``."""
         self._fill(ctx)
         np.clip(self.l, -1e30, 1e30, out=self.l)
         np.clip(self.u, -1e30, 1e30, out=self.u)
-
-    def gather(self, full: QpProblem) -> None:
-        """Fill this hard twin from the filled problem ``full`` (the same tasks, its hard limits' rows)."""
-        if not hasattr(self, "_g_rows"):
-            rows, ents = [], []
-            for lim, (a, b), (r0, r1) in zip(full.limits, full._offsets, full._row0):
-                if not getattr(lim, "soft", False):
-                    rows += range(r0, r1)
-                    ents += list(full._pos[a:b])
-            self._g_rows = np.array(rows, dtype=np.int64)
-            ents_mine = np.concatenate([self._pos[a:b] for a, b in self._offsets])
-            self._g_src = np.array(ents, dtype=np.int64)
-            self._g_dst = ents_mine
-        np.take(full.l, self._g_rows, out=self.l)
-        np.take(full.u, self._g_rows, out=self.u)
-        self.qv[:] = full.qv[:NX]
-        self._Ax[self._g_dst] = full._Ax[self._g_src]
 
     def setup(self, ctx: QpContext) -> None:
         """Set OSQP up once, with the values of a representative linearisation ``ctx`` (for its scaling)."""
@@ -236,12 +197,12 @@ class QpProblem:
 
 
 def build_qp(robot, platform, dt: float, settings: QpSettings, box: Array, elbow_interval: tuple[float, float],
-             w_track: Array, soft: bool = True) -> QpProblem:
+             w_track: Array) -> QpProblem:
     """Assemble the tasks and limits of the module docstring into a :class:`QpProblem` (set up once)."""
     S = settings
     limits = [RelativePoseLimit(), SerialBoxLimit(robot, dt, S.joint_margin, S.wrist_margin),
               SerialRateLimit(robot, dt), ElbowLimit(robot, elbow_interval[0], elbow_interval[1], S.elbow_margin),
-              ShoulderLimit(S.shoulder_margin, robot), CrankRangeLimit(platform, S.crank_margin),
+              ShoulderLimit(S.shoulder_margin), CrankRangeLimit(platform, S.crank_margin),
               CrankRateLimit(platform, dt), TangencyLimit(), PlatformBoxLimit(box, dt)]
     tasks = [PlanTrackingTask(w_track), PlatformHomeTask(S.w_home), PlatformRateTask(S.w_rate, S.w_smooth)]
-    return QpProblem(tasks, limits, S, dt, soft=soft)
+    return QpProblem(tasks, limits, S, dt)

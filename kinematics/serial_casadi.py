@@ -37,7 +37,7 @@ def dh_link_sx(alpha: float, a: float, d: float, theta: ca.SX) -> ca.SX:
 
 def serial_fk_sx(p: SerialParams, q: ca.SX) -> ca.SX:
     """``T_base_flange`` (4x4 SX) of DH joint variables ``q`` (6x1 SX)."""
-    T = ca.DM(p.T_base_0)
+    T: ca.SX = ca.SX(ca.DM(p.T_base_0))
     for i in range(6):
         T = ca.mtimes(T, dh_link_sx(p.alpha[i], p.a[i], p.d[i], q[i] + p.theta_offset[i]))
     return ca.mtimes(T, ca.DM(p.T_6_flange))
@@ -52,9 +52,10 @@ def serial_fk_function(p: SerialParams) -> ca.Function:
 def pose_T_sx(pose: ca.SX) -> ca.SX:
     """4x4 SX transform of a pose vector (x, y, z, α, β, γ), R = Rz(α)Ry(β)Rx(γ) (Eq. 5-3)."""
     a, b, g = pose[3], pose[4], pose[5]
-    Rz = ca.vertcat(ca.horzcat(ca.cos(a), -ca.sin(a), 0), ca.horzcat(ca.sin(a), ca.cos(a), 0), ca.horzcat(0, 0, 1))
-    Ry = ca.vertcat(ca.horzcat(ca.cos(b), 0, ca.sin(b)), ca.horzcat(0, 1, 0), ca.horzcat(-ca.sin(b), 0, ca.cos(b)))
-    Rx = ca.vertcat(ca.horzcat(1, 0, 0), ca.horzcat(0, ca.cos(g), -ca.sin(g)), ca.horzcat(0, ca.sin(g), ca.cos(g)))
+    ca_, sa, cb, sb, cg, sg = ca.cos(a), ca.sin(a), ca.cos(b), ca.sin(b), ca.cos(g), ca.sin(g)
+    Rz = ca.vertcat(ca.horzcat(ca_, -sa, 0), ca.horzcat(sa, ca_, 0), ca.horzcat(0, 0, 1))
+    Ry = ca.vertcat(ca.horzcat(cb, 0, sb), ca.horzcat(0, 1, 0), ca.horzcat(-sb, 0, cb))
+    Rx = ca.vertcat(ca.horzcat(1, 0, 0), ca.horzcat(0, cg, -sg), ca.horzcat(0, sg, cg))
     R = ca.mtimes([Rz, Ry, Rx])
     return ca.vertcat(ca.horzcat(R, pose[:3]), ca.horzcat(0, 0, 0, 1))
 
@@ -64,17 +65,18 @@ def _inv_sx(T: ca.SX) -> ca.SX:
     return ca.vertcat(ca.horzcat(R.T, -ca.mtimes(R.T, p)), ca.horzcat(0, 0, 0, 1))
 
 
-def roller_in_mandrel_sx(cell: "Cell", q: ca.SX, pose: ca.SX, phi: ca.SX) -> ca.SX:
+def roller_in_mandrel_sx(cell: Cell, q: ca.SX, pose: ca.SX, phi: ca.SX) -> ca.SX:
     """``T_mandrel_roller`` (4x4 SX) of the 13 cell joints; twin of :meth:`Cell.roller_in_mandrel`."""
     c, s = ca.cos(phi), ca.sin(phi)
-    Rz = ca.vertcat(ca.horzcat(c, -s, 0, 0), ca.horzcat(s, c, 0, 0), ca.horzcat(0, 0, 1, 0), ca.horzcat(0, 0, 0, 1))
+    Rz = ca.vertcat(ca.horzcat(c, -s, 0, 0), ca.horzcat(s, c, 0, 0), ca.horzcat(0, 0, 1, 0),
+                    ca.horzcat(0, 0, 0, 1))
     T_pm = ca.mtimes([pose_T_sx(pose), Rz, ca.DM(cell.T_top_mandrel)])
     T_pr = ca.DM(cell._T_platform_robot)
     T_rr = ca.mtimes(serial_fk_sx(cell.robot.params, q), ca.DM(cell.T_flange_roller))
     return ca.mtimes([_inv_sx(T_pm), T_pr, T_rr])
 
 
-def roller_in_mandrel_function(cell: "Cell") -> ca.Function:
+def roller_in_mandrel_function(cell: Cell) -> ca.Function:
     """CasADi Function ``roller_in_mandrel(q[6], pose[6], phi) -> T[4x4]``."""
     q, pose, phi = ca.SX.sym("q", 6), ca.SX.sym("pose", 6), ca.SX.sym("phi")
     return ca.Function("roller_in_mandrel", [q, pose, phi], [roller_in_mandrel_sx(cell, q, pose, phi)],

@@ -112,18 +112,20 @@ def check_nested(outer: SafeSet = PLAN, middle: SafeSet = POLICY, inner: SafeSet
         if not a >= b >= c:
             raise ValueError(f"safe set: {name} not nested (plan {a} >= policy {b} >= supervisor {c})")
     if inner.wrist_margin <= WRIST_STOP:
-        raise ValueError(f"safe set: supervisor wrist_margin {inner.wrist_margin} must exceed the stop {WRIST_STOP}")
+        raise ValueError(
+            f"safe set: supervisor wrist_margin {inner.wrist_margin} must exceed the stop {WRIST_STOP}"
+        )
 
 
 class IssueKind(enum.StrEnum):
     """Why a waypoint leaves the safe set. :attr:`blocking` is the one rule of what makes a plan
     infeasible (:attr:`planner.decompose.Decomposition.feasible`)."""
 
-    OUT_OF_REACH = "out_of_reach"          # no IK for the roller pose
-    OUTSIDE_LIMITS = "outside_limits"      # a serial joint outside its range
-    NEAR_LIMIT = "near_limit"              # inside the range, within the limit trigger of it (a warning)
-    WRIST_ZONE = "wrist_zone"              # |J5| inside the controller's wrist stop zone
-    CRANK_RANGE = "crank_range"            # a platform crank outside its actuator range
+    OUT_OF_REACH = "out_of_reach"  # no IK for the roller pose
+    OUTSIDE_LIMITS = "outside_limits"  # a serial joint outside its range
+    NEAR_LIMIT = "near_limit"  # inside the range, within the limit trigger of it (a warning)
+    WRIST_ZONE = "wrist_zone"  # |J5| inside the controller's wrist stop zone
+    CRANK_RANGE = "crank_range"  # a platform crank outside its actuator range
 
     @property
     def blocking(self) -> bool:
@@ -154,7 +156,9 @@ class Thresholds:
     limit_trigger: float = LIMIT_TRIGGER
 
 
-def joint_issues(cell: Cell, q: np.ndarray, theta: np.ndarray, thr: Thresholds = Thresholds()) -> list[WaypointIssue]:
+def joint_issues(
+    cell: Cell, q: np.ndarray, theta: np.ndarray, thr: Thresholds = Thresholds()
+) -> list[WaypointIssue]:
     """Issues of DH joint vectors ``q (M, 6)`` [rad] and cranks ``theta (M, 6)`` [rad] (limits, triggers,
     wrist zone, crank range), sorted by waypoint."""
     robot = cell.robot

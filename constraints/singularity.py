@@ -76,15 +76,15 @@ __all__ = [
     "wrist_trigger",
 ]
 
-DEFAULT_WRIST_THRESHOLD = WRIST_TRIGGER          # Δθ5min, thesis §7.3.2 (constraints.safe_set)
+DEFAULT_WRIST_THRESHOLD = WRIST_TRIGGER  # Δθ5min, thesis §7.3.2 (constraints.safe_set)
 # Δθ3min and Δdmin: defaults of the free-standing trigger functions only (the online rule passes its
 # RuleSettings). They are not the safe set's elbow / shoulder margins and do not read them: Δθ3min bounds
 # an angle (|J3 - 90°|, or the exact elbow angle) where safe_set.PLAN bounds the elbow *factor* [m] (the
 # wrist centre's distance from the stretched arm) and POLICY the exact angle as a keep-out margin; Δdmin
 # is the half-width of the thesis's box on the wrist centre's (x, y) (Eq. 6-32), where the margins bound
 # the signed distance from axis 1. Both are assumptions (the thesis gives no number).
-DEFAULT_ELBOW_THRESHOLD = math.radians(5.0)      # Δθ3min [rad], assumption
-DEFAULT_SHOULDER_THRESHOLD = 0.10                # Δdmin [m], assumption
+DEFAULT_ELBOW_THRESHOLD = math.radians(5.0)  # Δθ3min [rad], assumption
+DEFAULT_SHOULDER_THRESHOLD = 0.10  # Δdmin [m], assumption
 
 
 class SingularityFactors(NamedTuple):
@@ -146,7 +146,7 @@ def singularity_constant(robot: SerialRobot) -> float:
 
 def _fold(t: Array) -> Array:
     """Angle folded into [-π/2, π/2] with the same sine."""
-    t = np.remainder(t + np.pi, 2.0 * np.pi) - np.pi          # [-π, π)
+    t = np.remainder(t + np.pi, 2.0 * np.pi) - np.pi  # [-π, π)
     return np.where(t > 0.5 * np.pi, np.pi - t, np.where(t < -0.5 * np.pi, -np.pi - t, t))[()]
 
 
@@ -184,7 +184,7 @@ def factor_gradients(robot: SerialRobot, q: ArrayLike) -> Array:
         raise InvalidInputError(f"q: expected shape (6,), got {q.shape}")
     _, _, a3, w, _ = _geometry(robot)
     c2, s2, u, v, c3, s3 = _arm(robot, q)
-    dv3 = a3 * c3 - w * s3          # d elbow / d q3 (= u - a2)
+    dv3 = a3 * c3 - w * s3  # d elbow / d q3 (= u - a2)
     G = np.zeros((3, 6))
     G[0, 2] = dv3
     G[1, 1] = -s2 * u - c2 * v
@@ -201,8 +201,12 @@ def wrist_trigger(robot: SerialRobot, q: ArrayLike, threshold: float = DEFAULT_W
     return Trigger(np.abs(J[..., 4]) <= threshold, J[..., 4], float(threshold))
 
 
-def elbow_trigger(robot: SerialRobot, q: ArrayLike, threshold: float = DEFAULT_ELBOW_THRESHOLD,
-                  mode: Literal["thesis", "exact"] = "thesis") -> Trigger:
+def elbow_trigger(
+    robot: SerialRobot,
+    q: ArrayLike,
+    threshold: float = DEFAULT_ELBOW_THRESHOLD,
+    mode: Literal["thesis", "exact"] = "thesis",
+) -> Trigger:
     """Eq. 6-25 ``|θ3 - 90°| <= Δθ3min``.
 
     ``mode="thesis"``: value ``J3 - π/2`` with J3 the controller's joint 3 [rad] (the thesis's index).
@@ -223,8 +227,12 @@ def elbow_trigger(robot: SerialRobot, q: ArrayLike, threshold: float = DEFAULT_E
     return Trigger(np.abs(val) <= threshold, val, float(threshold))
 
 
-def shoulder_trigger(robot: SerialRobot, q: ArrayLike, threshold: float = DEFAULT_SHOULDER_THRESHOLD,
-                     mode: Literal["thesis", "exact"] = "thesis") -> Trigger:
+def shoulder_trigger(
+    robot: SerialRobot,
+    q: ArrayLike,
+    threshold: float = DEFAULT_SHOULDER_THRESHOLD,
+    mode: Literal["thesis", "exact"] = "thesis",
+) -> Trigger:
     """Eq. 6-32 ``|x6| <= Δdmin and |y6| <= Δdmin``.
 
     ``mode="thesis"``: value ``(..., 2)`` = (x, y) [m] of the wrist centre in DH frame 0 (= frame 1 at
@@ -270,8 +278,9 @@ def _margin_row(value: float, grad6: Array, name: str) -> Margin:
     return Margin(np.array([value]), g, (name,))
 
 
-def wrist_margin(robot: SerialRobot, q: ArrayLike, minimum: float = DEFAULT_WRIST_THRESHOLD,
-                 side: float | None = None) -> Margin:
+def wrist_margin(
+    robot: SerialRobot, q: ArrayLike, minimum: float = DEFAULT_WRIST_THRESHOLD, side: float | None = None
+) -> Margin:
     """``side · θ5' - minimum`` [rad] (θ5' = q5 + offset, unfolded); ``side=None`` takes the current side."""
     q = _one(q)
     t5 = float(q[4] + robot.params.theta_offset[4])
@@ -281,7 +290,9 @@ def wrist_margin(robot: SerialRobot, q: ArrayLike, minimum: float = DEFAULT_WRIS
     return _margin_row(s * t5 - minimum, g, "wrist")
 
 
-def elbow_margin(robot: SerialRobot, q: ArrayLike, minimum: float = 0.05, side: float | None = None) -> Margin:
+def elbow_margin(
+    robot: SerialRobot, q: ArrayLike, minimum: float = 0.05, side: float | None = None
+) -> Margin:
     """``side · elbow - minimum`` [m]; ``side=None`` takes the current side (elbow up/down branch)."""
     q = _one(q)
     e = float(singularity_factors(robot, q).elbow)
@@ -289,7 +300,9 @@ def elbow_margin(robot: SerialRobot, q: ArrayLike, minimum: float = 0.05, side: 
     return _margin_row(s * e - minimum, s * factor_gradients(robot, q)[0], "elbow")
 
 
-def shoulder_margin(robot: SerialRobot, q: ArrayLike, minimum: float = 0.10, side: float | None = None) -> Margin:
+def shoulder_margin(
+    robot: SerialRobot, q: ArrayLike, minimum: float = 0.10, side: float | None = None
+) -> Margin:
     """``side · shoulder - minimum`` [m]; ``side=None`` takes the current side (wrist centre in front/behind)."""
     q = _one(q)
     sh = float(singularity_factors(robot, q).shoulder)
@@ -297,14 +310,22 @@ def shoulder_margin(robot: SerialRobot, q: ArrayLike, minimum: float = 0.10, sid
     return _margin_row(s * sh - minimum, s * factor_gradients(robot, q)[1], "shoulder")
 
 
-def singularity_margins(robot: SerialRobot, q: ArrayLike, minimums: tuple[float, float, float] = (
-        DEFAULT_WRIST_THRESHOLD, 0.05, 0.10), sides: tuple[float | None, float | None, float | None] = (
-        None, None, None)) -> Margin:
+def singularity_margins(
+    robot: SerialRobot,
+    q: ArrayLike,
+    minimums: tuple[float, float, float] = (DEFAULT_WRIST_THRESHOLD, 0.05, 0.10),
+    sides: tuple[float | None, float | None, float | None] = (None, None, None),
+) -> Margin:
     """Rows ``wrist`` [rad], ``elbow`` [m], ``shoulder`` [m] (see the single-row functions)."""
     from .margin import stack_margins
 
-    return stack_margins([wrist_margin(robot, q, minimums[0], sides[0]), elbow_margin(robot, q, minimums[1], sides[1]),
-                          shoulder_margin(robot, q, minimums[2], sides[2])])
+    return stack_margins(
+        [
+            wrist_margin(robot, q, minimums[0], sides[0]),
+            elbow_margin(robot, q, minimums[1], sides[1]),
+            shoulder_margin(robot, q, minimums[2], sides[2]),
+        ]
+    )
 
 
 # ---------------------------------------------------------------------------------------------- CasADi twins
@@ -327,7 +348,9 @@ def shoulder_sx(robot: SerialRobot, q: ca.SX) -> ca.SX:
 
 def _fixed_side(side: float, what: str) -> float:
     if side not in (1, -1, 1.0, -1.0):
-        raise InvalidInputError(f"{what}: side must be +1 or -1 in the NLP (fix it from the warm start), got {side!r}")
+        raise InvalidInputError(
+            f"{what}: side must be +1 or -1 in the NLP (fix it from the warm start), got {side!r}"
+        )
     return float(side)
 
 
@@ -346,8 +369,12 @@ def shoulder_margin_sx(robot: SerialRobot, q: ca.SX, minimum: float, side: float
     return _fixed_side(side, "shoulder_margin_sx") * shoulder_sx(robot, q) - minimum
 
 
-def singularity_margins_sx(robot: SerialRobot, q: ca.SX, minimums: tuple[float, float, float],
-                           sides: tuple[float, float, float]) -> ca.SX:
+def singularity_margins_sx(
+    robot: SerialRobot, q: ca.SX, minimums: tuple[float, float, float], sides: tuple[float, float, float]
+) -> ca.SX:
     """SX ``(3, 1)`` twin of :func:`singularity_margins` (rows wrist, elbow, shoulder; sides fixed)."""
-    return ca.vertcat(wrist_margin_sx(robot, q, minimums[0], sides[0]), elbow_margin_sx(robot, q, minimums[1], sides[1]),
-                      shoulder_margin_sx(robot, q, minimums[2], sides[2]))
+    return ca.vertcat(
+        wrist_margin_sx(robot, q, minimums[0], sides[0]),
+        elbow_margin_sx(robot, q, minimums[1], sides[1]),
+        shoulder_margin_sx(robot, q, minimums[2], sides[2]),
+    )

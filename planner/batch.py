@@ -187,8 +187,16 @@ def _skipped(job: Job, final: Path) -> JobOutcome:
     if d.get("status") == JobStatus.INFEASIBLE:
         return JobOutcome(job.name, src, JobStatus.INFEASIBLE, job.content_hash, str(final),
                           "already planned with the same content: " + _infeasible_note(summary), 0.0, summary)
-    return JobOutcome(job.name, src, JobStatus.SKIPPED, job.content_hash, str(final), "already done (same content hash)",
-                      0.0, summary)
+    return JobOutcome(
+        job.name,
+        src,
+        JobStatus.SKIPPED,
+        job.content_hash,
+        str(final),
+        "already done (same content hash)",
+        0.0,
+        summary,
+    )
 
 
 def _infeasible_note(summary: dict[str, Any]) -> str:
@@ -217,7 +225,10 @@ def run_one(job: Job, out_root: str | Path, plan_fn: PlanFn | None = None) -> Jo
     staging = out_root / ".staging"
     staging.mkdir(parents=True, exist_ok=True)
     _clean_stage(out_root, job)  # left by a killed run of this job
-    stage = staging / f"{job.name}-{job.content_hash[:12]}-{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    stage = (
+        staging
+        / f"{job.name}-{job.content_hash[:12]}-{socket.gethostname()}-{os.getpid()}-{uuid.uuid4().hex[:8]}"
+    )
     stage.mkdir()
     t0 = time.perf_counter()
     try:
@@ -227,21 +238,37 @@ def run_one(job: Job, out_root: str | Path, plan_fn: PlanFn | None = None) -> Jo
         if isinstance(exc, (KeyboardInterrupt, SystemExit)):
             raise
         tb = traceback.format_exception_only(type(exc), exc)
-        return JobOutcome(job.name, src, JobStatus.FAILED, job.content_hash, None, "".join(tb).strip(),
-                          time.perf_counter() - t0)
+        return JobOutcome(
+            job.name,
+            src,
+            JobStatus.FAILED,
+            job.content_hash,
+            None,
+            "".join(tb).strip(),
+            time.perf_counter() - t0,
+        )
     seconds = time.perf_counter() - t0
     if isinstance(summary, dict) and "out_dir" in summary:
-        summary = {**summary, "out_dir": str(final)}     # where the outputs are, not the stage they were made in
-    status = (JobStatus.INFEASIBLE if isinstance(summary, dict) and summary.get("ok") is False
-              else JobStatus.DONE)
+        summary = {**summary, "out_dir": str(final)}  # where the outputs are, not the stage they were made in
+    status = (
+        JobStatus.INFEASIBLE if isinstance(summary, dict) and summary.get("ok") is False else JobStatus.DONE
+    )
     try:
         files = _commit(stage, final, staging, job, status, seconds, summary)
     except BaseException:
         shutil.rmtree(stage, ignore_errors=True)
         raise
     msg = _infeasible_note(summary) if status == JobStatus.INFEASIBLE else ""
-    return JobOutcome(job.name, src, status, job.content_hash, str(final), msg, seconds,
-                      {**summary, "files": files} if isinstance(summary, dict) else summary)
+    return JobOutcome(
+        job.name,
+        src,
+        status,
+        job.content_hash,
+        str(final),
+        msg,
+        seconds,
+        {**summary, "files": files} if isinstance(summary, dict) else summary,
+    )
 
 
 def _clean_stale_stages(out_root: Path) -> None:
@@ -251,7 +278,12 @@ def _clean_stale_stages(out_root: Path) -> None:
     host = socket.gethostname()
     for d in (out_root / ".staging").glob("*"):
         rest, pid, _ = (d.name.rsplit("-", 2) + ["", ""])[:3]
-        if rest.endswith(f"-{host}") and pid.isdigit() and int(pid) != os.getpid() and not pid_alive(int(pid)):
+        if (
+            rest.endswith(f"-{host}")
+            and pid.isdigit()
+            and int(pid) != os.getpid()
+            and not pid_alive(int(pid))
+        ):
             shutil.rmtree(d, ignore_errors=True)
 
 
@@ -261,8 +293,9 @@ def _clean_stage(out_root: Path, job: Job) -> None:
         shutil.rmtree(stale, ignore_errors=True)
 
 
-def _commit(stage: Path, final: Path, staging: Path, job: Job, status: str, seconds: float,
-            summary: Any) -> list[str]:
+def _commit(
+    stage: Path, final: Path, staging: Path, job: Job, status: str, seconds: float, summary: Any
+) -> list[str]:
     """Put the completed ``stage`` at ``final`` with its ``job.json`` marker (written last); returns the
     job's files.
 
@@ -274,8 +307,15 @@ def _commit(stage: Path, final: Path, staging: Path, job: Job, status: str, seco
     from .outputs import files_under, install_outputs
 
     files = sorted(set(files_under(stage)) | {DONE_MARKER})
-    marker = {"status": status, "job": job.name, "source": str(job.source or ""), "content_hash": job.content_hash,
-              "seconds": seconds, "summary": summary, "files": files}
+    marker = {
+        "status": status,
+        "job": job.name,
+        "source": str(job.source or ""),
+        "content_hash": job.content_hash,
+        "seconds": seconds,
+        "summary": summary,
+        "files": files,
+    }
     text = json.dumps(marker, indent=2, default=str)
     if not final.exists():
         (stage / DONE_MARKER).write_text(text)
@@ -318,8 +358,15 @@ def _load_all(paths: Sequence[str | Path]) -> tuple[list[Job | None], list[JobOu
         other = names.get(job.name)
         if other is not None and other != job.content_hash:
             jobs.append(None)
-            pre.append(JobOutcome(job.name, str(p), JobStatus.INVALID, job.content_hash,
-                                  message=f"{p}: name '{job.name}' is already used by another job of this batch"))
+            pre.append(
+                JobOutcome(
+                    job.name,
+                    str(p),
+                    JobStatus.INVALID,
+                    job.content_hash,
+                    message=f"{p}: name '{job.name}' is already used by another job of this batch",
+                )
+            )
             continue
         names[job.name] = job.content_hash
         jobs.append(job)
@@ -327,9 +374,15 @@ def _load_all(paths: Sequence[str | Path]) -> tuple[list[Job | None], list[JobOu
     return jobs, pre
 
 
-def run_batch(job_paths: Sequence[str | Path], out_dir: str | Path, *, workers: int | None = None,
-              scheduler: str | None = None, plan_fn: PlanFn | None = None,
-              on_outcome: Callable[[JobOutcome], None] | None = None) -> BatchResult:
+def run_batch(
+    job_paths: Sequence[str | Path],
+    out_dir: str | Path,
+    *,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    plan_fn: PlanFn | None = None,
+    on_outcome: Callable[[JobOutcome], None] | None = None,
+) -> BatchResult:
     """Plan every job of ``job_paths`` into ``out_dir/<job name>/``.
 
     ``workers``: local worker processes (default: min(#jobs, #cores)); 0 runs in this process.
@@ -341,7 +394,7 @@ def run_batch(job_paths: Sequence[str | Path], out_dir: str | Path, *, workers: 
     t0 = time.perf_counter()
     from .outputs import check_output_dir
 
-    out = check_output_dir(out_dir)      # absolute: the same folder for every worker, local or remote
+    out = check_output_dir(out_dir)  # absolute: the same folder for every worker, local or remote
     out.mkdir(parents=True, exist_ok=True)
     _clean_stale_stages(out)
     jobs, outcomes = _load_all(job_paths)
@@ -357,8 +410,14 @@ def run_batch(job_paths: Sequence[str | Path], out_dir: str | Path, *, workers: 
             if on_outcome:
                 on_outcome(outcomes[i])
         elif any(jobs[k] is not None and jobs[k].name == job.name for k in todo):
-            outcomes[i] = JobOutcome(job.name, str(job.source or ""), JobStatus.SKIPPED, job.content_hash,
-                                     str(out / job.name), "duplicate of an earlier job in this batch")
+            outcomes[i] = JobOutcome(
+                job.name,
+                str(job.source or ""),
+                JobStatus.SKIPPED,
+                job.content_hash,
+                str(out / job.name),
+                "duplicate of an earlier job in this batch",
+            )
             if on_outcome:
                 on_outcome(outcomes[i])
         else:
@@ -387,8 +446,13 @@ def run_batch(job_paths: Sequence[str | Path], out_dir: str | Path, *, workers: 
                 job = jobs[i]
                 assert job is not None
                 _clean_stage(out, job)
-                outcomes[i] = JobOutcome(job.name, str(job.source or ""), JobStatus.INTERRUPTED, job.content_hash,
-                                         message="interrupted before it finished; the next run plans it")
+                outcomes[i] = JobOutcome(
+                    job.name,
+                    str(job.source or ""),
+                    JobStatus.INTERRUPTED,
+                    job.content_hash,
+                    message="interrupted before it finished; the next run plans it",
+                )
     result = BatchResult([o for o in outcomes if o is not None], out, time.perf_counter() - t0)
     tmp = out / f".batch.json.{uuid.uuid4().hex[:8]}"
     tmp.write_text(json.dumps(result.to_dict(), indent=2, default=str))
@@ -401,8 +465,13 @@ def run_batch(job_paths: Sequence[str | Path], out_dir: str | Path, *, workers: 
     return result
 
 
-def _run_local(n: int, items: list[tuple[int, Job]], out: Path, plan_fn: PlanFn | None,
-               finish: Callable[[int, JobOutcome], None]) -> None:
+def _run_local(
+    n: int,
+    items: list[tuple[int, Job]],
+    out: Path,
+    plan_fn: PlanFn | None,
+    finish: Callable[[int, JobOutcome], None],
+) -> None:
     """Local worker processes (spawned: safe with threads; thread pools limited to 1 per worker).
 
     If a worker process dies (killed, segfault, out of memory) the pool breaks and every job not yet
@@ -413,20 +482,34 @@ def _run_local(n: int, items: list[tuple[int, Job]], out: Path, plan_fn: PlanFn 
         again = _pool_round(1, [(i, job)], out, plan_fn, finish)
         if again:
             _clean_stage(out, job)
-            finish(i, JobOutcome(job.name, str(job.source or ""), JobStatus.FAILED, job.content_hash,
-                                 message="the worker process died while planning this job"))
+            finish(
+                i,
+                JobOutcome(
+                    job.name,
+                    str(job.source or ""),
+                    JobStatus.FAILED,
+                    job.content_hash,
+                    message="the worker process died while planning this job",
+                ),
+            )
 
 
-def _pool_round(n: int, items: list[tuple[int, Job]], out: Path, plan_fn: PlanFn | None,
-                finish: Callable[[int, JobOutcome], None]) -> list[tuple[int, Job]]:
+def _pool_round(
+    n: int,
+    items: list[tuple[int, Job]],
+    out: Path,
+    plan_fn: PlanFn | None,
+    finish: Callable[[int, JobOutcome], None],
+) -> list[tuple[int, Job]]:
     """Run ``items`` on a pool of ``n`` processes; returns the jobs lost to a broken pool."""
     import multiprocessing as mp
 
     lost: list[tuple[int, Job]] = []
     pool = ProcessPoolExecutor(max_workers=n, mp_context=mp.get_context("spawn"), initializer=_init_worker)
     try:
-        futs: dict[Future, tuple[int, Job]] = {pool.submit(_worker_entry, job, str(out), plan_fn): (i, job)
-                                               for i, job in items}
+        futs: dict[Future, tuple[int, Job]] = {
+            pool.submit(_worker_entry, job, str(out), plan_fn): (i, job) for i, job in items
+        }
         remaining = set(futs)
         while remaining:
             done, remaining = wait(remaining, return_when=FIRST_COMPLETED)
@@ -437,8 +520,16 @@ def _pool_round(n: int, items: list[tuple[int, Job]], out: Path, plan_fn: PlanFn
                 except BrokenProcessPool:
                     lost.append((i, job))
                 except Exception as exc:  # noqa: BLE001 - e.g. an unpicklable result
-                    finish(i, JobOutcome(job.name, str(job.source or ""), JobStatus.FAILED, job.content_hash,
-                                         message=f"{type(exc).__name__}: {exc}"))
+                    finish(
+                        i,
+                        JobOutcome(
+                            job.name,
+                            str(job.source or ""),
+                            JobStatus.FAILED,
+                            job.content_hash,
+                            message=f"{type(exc).__name__}: {exc}",
+                        ),
+                    )
     except KeyboardInterrupt:
         _stop_pool(pool)
         raise
@@ -463,25 +554,45 @@ def _stop_pool(pool: ProcessPoolExecutor) -> None:
             p.join(1.0)
 
 
-def _run_dask(address: str, items: list[tuple[int, Job]], out: Path, plan_fn: PlanFn | None,
-              finish: Callable[[int, JobOutcome], None]) -> None:
+def _run_dask(
+    address: str,
+    items: list[tuple[int, Job]],
+    out: Path,
+    plan_fn: PlanFn | None,
+    finish: Callable[[int, JobOutcome], None],
+) -> None:
     """The jobs as tasks on the Dask cluster at ``address``."""
     try:
         from distributed import Client, as_completed
     except ImportError as exc:  # pragma: no cover - dask is an optional extra
         raise RuntimeError("--scheduler needs dask.distributed (pip install 'coafp[dask]')") from exc
-    out = Path(os.path.abspath(out))     # the workers get this path, whatever their working directory
+    out = Path(os.path.abspath(out))  # the workers get this path, whatever their working directory
     with Client(address, timeout=30) as client:
-        futs = {client.submit(_worker_entry, job, str(out), plan_fn, key=f"coafp-{job.name}-{job.content_hash[:12]}",
-                              pure=False, retries=1): (i, job) for i, job in items}
+        futs = {
+            client.submit(
+                _worker_entry,
+                job,
+                str(out),
+                plan_fn,
+                key=f"coafp-{job.name}-{job.content_hash[:12]}",
+                pure=False,
+                retries=1,
+            ): (i, job)
+            for i, job in items
+        }
         try:
             for f in as_completed(futs):
                 i, job = futs[f]
                 try:
                     o = f.result()
                 except Exception as exc:  # noqa: BLE001 - a lost worker, a cancelled task...
-                    o = JobOutcome(job.name, str(job.source or ""), JobStatus.FAILED, job.content_hash,
-                                   message=f"{type(exc).__name__}: {exc}")
+                    o = JobOutcome(
+                        job.name,
+                        str(job.source or ""),
+                        JobStatus.FAILED,
+                        job.content_hash,
+                        message=f"{type(exc).__name__}: {exc}",
+                    )
                 finish(i, _seen_here(o, out))
         except KeyboardInterrupt:
             client.cancel(list(futs), force=True)
@@ -491,8 +602,20 @@ def _run_dask(address: str, items: list[tuple[int, Job]], out: Path, plan_fn: Pl
 def _seen_here(o: JobOutcome, out: Path) -> JobOutcome:
     """A worker's outcome, ``failed`` when the folder it reports is not visible from this process (the
     worker's file system is not this one: ``out_dir`` must be on a folder every worker shares)."""
-    if o.status in (JobStatus.DONE, JobStatus.INFEASIBLE) and o.out_dir and not (Path(o.out_dir) / DONE_MARKER).is_file():
-        return JobOutcome(o.job, o.source, JobStatus.FAILED, o.content_hash, None,
-                          f"the worker wrote {o.out_dir}, which this machine cannot see: give -o a folder every "
-                          f"Dask worker shares with this machine (a shared file system)", o.seconds, o.summary)
+    if (
+        o.status in (JobStatus.DONE, JobStatus.INFEASIBLE)
+        and o.out_dir
+        and not (Path(o.out_dir) / DONE_MARKER).is_file()
+    ):
+        return JobOutcome(
+            o.job,
+            o.source,
+            JobStatus.FAILED,
+            o.content_hash,
+            None,
+            f"the worker wrote {o.out_dir}, which this machine cannot see: give -o a folder every "
+            f"Dask worker shares with this machine (a shared file system)",
+            o.seconds,
+            o.summary,
+        )
     return o

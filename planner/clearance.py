@@ -58,26 +58,39 @@ class ClearanceCheck:
         if self.ok:
             return ""
         n = len(self.colliding)
-        return (f"clearance {self.pair[0]}–{self.pair[1]} at waypoint {self.waypoint} is "
-                f"{self.min_distance * 1e3:.1f} mm < {self.minimum * 1e3:.1f} mm ({n} waypoint{'s' * (n != 1)} "
-                f"below, first {self.colliding[0]})")
+        return (
+            f"clearance {self.pair[0]}–{self.pair[1]} at waypoint {self.waypoint} is "
+            f"{self.min_distance * 1e3:.1f} mm < {self.minimum * 1e3:.1f} mm ({n} waypoint{'s' * (n != 1)} "
+            f"below, first {self.colliding[0]})"
+        )
 
     def to_check(self) -> PlanCheck:
         """The clearance verdict as a :class:`PlanCheck` (one violation for the worst pair, with the count)."""
         least = {"clearance_mm": self.min_distance * 1e3}
         if self.ok:
             return PlanCheck(least=least)
-        v = Violation(ViolationKind.CLEARANCE, f"{self.pair[0]}/{self.pair[1]}", waypoint=self.waypoint,
-                      value=self.min_distance * 1e3, detail=self.message())
+        v = Violation(
+            ViolationKind.CLEARANCE,
+            f"{self.pair[0]}/{self.pair[1]}",
+            waypoint=self.waypoint,
+            value=self.min_distance * 1e3,
+            detail=self.message(),
+        )
         return PlanCheck((v,), len(self.colliding), least)
 
     def to_meta(self) -> dict[str, Any]:
         """JSON-ready: the plan metadata's ``clearance`` entry (SI)."""
-        return {"minimum_m": self.minimum, "min_distance_m": self.min_distance, "pair": list(self.pair),
-                "waypoint": self.waypoint, "ok": self.ok, "message": self.message(),
-                "colliding_waypoints": list(self.colliding[:200]),
-                "n_colliding": len(self.colliding),
-                "pairs": {f"{a}-{b}": v for (a, b), v in zip(self.pairs, self.pair_min)}}
+        return {
+            "minimum_m": self.minimum,
+            "min_distance_m": self.min_distance,
+            "pair": list(self.pair),
+            "waypoint": self.waypoint,
+            "ok": self.ok,
+            "message": self.message(),
+            "colliding_waypoints": list(self.colliding[:200]),
+            "n_colliding": len(self.colliding),
+            "pairs": {f"{a}-{b}": v for (a, b), v in zip(self.pairs, self.pair_min)},
+        }
 
 
 def check_clearance(model: CollisionModel, d: Decomposition, minimum: float) -> ClearanceCheck:
@@ -86,13 +99,20 @@ def check_clearance(model: CollisionModel, d: Decomposition, minimum: float) -> 
 
     rep = model.check(d.joints, minimum - CLEARANCE_TOL)
     i = int(np.argmin(rep.min_distance))
-    return ClearanceCheck(float(minimum), tuple(rep.pairs), tuple(float(v) for v in rep.distance.min(axis=0)),
-                          float(rep.min_distance[i]), rep.pairs[int(rep.worst_pair[i])], i,
-                          tuple(int(k) for k in np.nonzero(rep.colliding)[0]))
+    return ClearanceCheck(
+        float(minimum),
+        tuple(rep.pairs),
+        tuple(float(v) for v in rep.distance.min(axis=0)),
+        float(rep.min_distance[i]),
+        rep.pairs[int(rep.worst_pair[i])],
+        i,
+        tuple(int(k) for k in np.nonzero(rep.colliding)[0]),
+    )
 
 
-def clearance_model(job: Job, cell: Cell, mandrel: Mandrel | None = None,
-                    T_mandrel_geometry: np.ndarray | None = None) -> CollisionModel | None:
+def clearance_model(
+    job: Job, cell: Cell, mandrel: Mandrel | None = None, T_mandrel_geometry: np.ndarray | None = None
+) -> CollisionModel | None:
     """The job's collision model, or ``None`` when ``[decomposition] clearance`` is unset.
 
     :meth:`CollisionModel.default` bodies, the job's mandrel (``mandrel``, default
@@ -113,12 +133,16 @@ def clearance_model(job: Job, cell: Cell, mandrel: Mandrel | None = None,
     mandrel = build_mandrel(job) if mandrel is None else mandrel
     solid = mandrel.to_solid(placement_T(job) if T_mandrel_geometry is None else T_mandrel_geometry)
     if dec.clearance_pairs is None:
-        pairs = [("forearm", b) for b in ("top", "spindle", "chuck") + (("mandrel",) if solid is not None else ())]
+        pairs = [
+            ("forearm", b) for b in ("top", "spindle", "chuck") + (("mandrel",) if solid is not None else ())
+        ]
     else:
         pairs = [(str(a), str(b)) for a, b in dec.clearance_pairs]
         if solid is None and any(b == "mandrel" for _, b in pairs):
-            raise job.error_at("decomposition.clearance_pairs",
-                               f"the {mandrel.kind} mandrel is not a closed solid (its mesh cannot be closed by "
-                               f"capping its open ends), so no distance to it can be checked; drop the pairs "
-                               f"with 'mandrel'")
+            raise job.error_at(
+                "decomposition.clearance_pairs",
+                f"the {mandrel.kind} mandrel is not a closed solid (its mesh cannot be closed by "
+                f"capping its open ends), so no distance to it can be checked; drop the pairs "
+                f"with 'mandrel'",
+            )
     return CollisionModel.default(cell, mandrel=solid, pairs=pairs)

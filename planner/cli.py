@@ -15,7 +15,7 @@ import json
 import sys
 from enum import Enum
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import typer
 
@@ -24,8 +24,12 @@ __all__ = ["app", "main", "demo_job_path", "EXIT_OK", "EXIT_FAILED", "EXIT_BAD_I
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
-                  help="coafp: trajectory planner for a cooperative AFP cell (robot + 6-RSS platform + spindle).")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="coafp: trajectory planner for a cooperative AFP cell (robot + 6-RSS platform + spindle).",
+)
 
 
 def _version(value: bool) -> None:
@@ -41,8 +45,11 @@ def _version(value: bool) -> None:
 
 
 @app.callback()
-def _root(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
-                                       help="print the version and exit")) -> None:
+def _root(
+    version: bool = typer.Option(
+        False, "--version", callback=_version, is_eager=True, help="print the version and exit"
+    ),
+) -> None:
     """coafp: trajectory planner for a cooperative AFP cell (robot + 6-RSS platform + spindle)."""
 
 
@@ -57,7 +64,11 @@ def _interrupted(what: str, as_json: bool, **extra: Any) -> None:
     """Say that ``what`` was interrupted (nothing recorded as infeasible) and exit 130."""
     print(f"interrupted: {what}", file=sys.stderr)
     if as_json:
-        print(json.dumps({"ok": False, "exit_code": EXIT_INTERRUPTED, "interrupted": True, **extra}, default=str))
+        print(
+            json.dumps(
+                {"ok": False, "exit_code": EXIT_INTERRUPTED, "interrupted": True, **extra}, default=str
+            )
+        )
     raise typer.Exit(EXIT_INTERRUPTED)
 
 
@@ -71,8 +82,15 @@ def plan_status(plan) -> tuple[str, str]:
     return "infeasible", plan.check.summary()
 
 
-_STATUS_COLOUR = {"ok": "green", "done": "green", "skipped": "cyan", "infeasible": "red", "failed": "red",
-                  "invalid": "red", "interrupted": "yellow"}
+_STATUS_COLOUR = {
+    "ok": "green",
+    "done": "green",
+    "skipped": "cyan",
+    "infeasible": "red",
+    "failed": "red",
+    "invalid": "red",
+    "interrupted": "yellow",
+}
 
 
 def _status_markup(status: str) -> str:
@@ -129,8 +147,14 @@ def _load_job_or_exit(path: Path, quiet: bool, as_json: bool):
     try:
         return load_job(path)
     except JobFileError as exc:
-        _fail(str(exc), EXIT_BAD_INPUT, quiet, as_json, job=str(path),
-              problems=[{"field": p.field, "line": p.line, "message": p.message} for p in exc.problems])
+        _fail(
+            str(exc),
+            EXIT_BAD_INPUT,
+            quiet,
+            as_json,
+            job=str(path),
+            problems=[{"field": p.field, "line": p.line, "message": p.message} for p in exc.problems],
+        )
 
 
 def _plan_job(job_path: Path, out: Path, quiet: bool, as_json: bool, export_infeasible: bool = False) -> None:
@@ -148,8 +172,15 @@ def _plan_job(job_path: Path, out: Path, quiet: bool, as_json: bool, export_infe
     con = _console(quiet)
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
-    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("{task.completed}/{task.total}"),
-                  TimeElapsedColumn(), console=con, transient=True, disable=quiet) as prog:
+    with Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        TextColumn("{task.completed}/{task.total}"),
+        TimeElapsedColumn(),
+        console=con,
+        transient=True,
+        disable=quiet,
+    ) as prog:
         task = prog.add_task(f"planning {job.name}", total=None)
 
         def progress(stage: str, done: int, total: int) -> None:
@@ -157,13 +188,21 @@ def _plan_job(job_path: Path, out: Path, quiet: bool, as_json: bool, export_infe
 
         try:
             with _interruptible():
-                result = run_job(job, out, progress=progress, quiet=quiet, export_infeasible=export_infeasible)
+                result = run_job(
+                    job, out, progress=progress, quiet=quiet, export_infeasible=export_infeasible
+                )
         except KeyboardInterrupt:
             prog.stop()
             _interrupted(f"{job.name}: planning stopped; nothing was written to {out}", as_json, job=job.name)
         except JobFileError as exc:  # the job is valid TOML but its geometry or plies cannot be used
-            _fail(str(exc), EXIT_BAD_INPUT, quiet, as_json, job=job.name,
-                  problems=[{"field": p.field, "line": p.line, "message": p.message} for p in exc.problems])
+            _fail(
+                str(exc),
+                EXIT_BAD_INPUT,
+                quiet,
+                as_json,
+                job=job.name,
+                problems=[{"field": p.field, "line": p.line, "message": p.message} for p in exc.problems],
+            )
         except OutputDirError as exc:
             _fail(str(exc), EXIT_BAD_INPUT, quiet, as_json, job=job.name, path=str(exc.path))
         except CoafpError as exc:
@@ -180,57 +219,88 @@ def _print_run(con, result) -> None:
     from rich.markup import escape
     from rich.table import Table
 
-    t = Table(title=escape(f"{result.job}: {len(result.courses)} course(s) -> {result.out_dir}"),
-              title_justify="left")
-    for h in ("course", "status", "samples", "duration [s]", "length [mm]", "issues", "first violation / error"):
+    t = Table(
+        title=escape(f"{result.job}: {len(result.courses)} course(s) -> {result.out_dir}"),
+        title_justify="left",
+    )
+    for h in (
+        "course",
+        "status",
+        "samples",
+        "duration [s]",
+        "length [mm]",
+        "issues",
+        "first violation / error",
+    ):
         t.add_column(escape(h), overflow="fold")
     for c in result.courses:
-        t.add_row(escape(c.name), _status_markup(c.status), str(c.samples), f"{c.duration:.2f}",
-                  f"{c.length * 1e3:.1f}", str(c.issues), escape(c.message[:200]))
+        t.add_row(
+            escape(c.name),
+            _status_markup(c.status),
+            str(c.samples),
+            f"{c.duration:.2f}",
+            f"{c.length * 1e3:.1f}",
+            str(c.issues),
+            escape(c.message[:200]),
+        )
     con.print(t)
     for name, formats in result.withheld.items():
         for f, why in formats.items():
-            con.print(f"{name}: {f} {why}" if not why.startswith(f) else f"{name}: {why}", markup=False,
-                      soft_wrap=True)
+            con.print(
+                f"{name}: {f} {why}" if not why.startswith(f) else f"{name}: {why}",
+                markup=False,
+                soft_wrap=True,
+            )
     bad = [c for c in result.courses if c.status != "ok"]
     if bad:
-        con.print(f"[red]{len(bad)} of {len(result.courses)} course(s) not ok[/]: "
-                  + escape(", ".join(f"{c.name} ({c.status})" for c in bad)))
+        con.print(
+            f"[red]{len(bad)} of {len(result.courses)} course(s) not ok[/]: "
+            + escape(", ".join(f"{c.name} ({c.status})" for c in bad))
+        )
     if result.report:
         con.print(f"report: {result.out_dir / result.report}", markup=False)
 
 
 # --------------------------------------------------------------------------------------------- commands
-_EXPORT_INFEASIBLE_HELP = ("also write the runnable exports (CSV, .LS) of infeasible courses, each with a header "
-                            "saying why it is infeasible")
+_EXPORT_INFEASIBLE_HELP = (
+    "also write the runnable exports (CSV, .LS) of infeasible courses, each with a header "
+    "saying why it is infeasible"
+)
 
 
 @app.command()
-def plan(job: Path = typer.Argument(..., help="job file (TOML)"),
-         out: Path = typer.Option(..., "-o", "--out", help="output folder (your own files in it are kept)"),
-         export_infeasible: bool = typer.Option(False, "--export-infeasible", help=_EXPORT_INFEASIBLE_HELP),
-         quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress or tables"),
-         as_json: bool = typer.Option(False, "--json", help="print a JSON summary as the last line")) -> None:
+def plan(
+    job: Path = typer.Argument(..., help="job file (TOML)"),
+    out: Path = typer.Option(..., "-o", "--out", help="output folder (your own files in it are kept)"),
+    export_infeasible: bool = typer.Option(False, "--export-infeasible", help=_EXPORT_INFEASIBLE_HELP),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="no progress or tables"),
+    as_json: bool = typer.Option(False, "--json", help="print a JSON summary as the last line"),
+) -> None:
     """Plan one job: courses -> decomposition -> time law -> plans, exports, report in OUT."""
     _plan_job(job, out, quiet, as_json, export_infeasible)
 
 
 @app.command()
-def demo(out: Path = typer.Option(Path("out/demo"), "-o", "--out", help="output folder"),
-         quiet: bool = typer.Option(False, "--quiet", "-q"),
-         as_json: bool = typer.Option(False, "--json")) -> None:
+def demo(
+    out: Path = typer.Option(Path("out/demo"), "-o", "--out", help="output folder"),
+    quiet: bool = typer.Option(False, "--quiet", "-q"),
+    as_json: bool = typer.Option(False, "--json"),
+) -> None:
     """Plan the demo job (examples/jobs/demo.toml: a Y-shape ply on the default cell) into OUT."""
     _plan_job(demo_job_path(), out, quiet, as_json)
 
 
 @app.command()
-def batch(jobs: list[Path] = typer.Argument(..., help="job files"),
-          out: Path = typer.Option(..., "-o", "--out", help="output folder (one sub-folder per job)"),
-          workers: Optional[int] = typer.Option(None, "--workers", "-w", min=0,
-                                                help="local worker processes (default: #cores; 0 = in process)"),
-          scheduler: Optional[str] = typer.Option(None, "--scheduler", help="Dask scheduler address tcp://host:port"),
-          quiet: bool = typer.Option(False, "--quiet", "-q"),
-          as_json: bool = typer.Option(False, "--json")) -> None:
+def batch(
+    jobs: list[Path] = typer.Argument(..., help="job files"),
+    out: Path = typer.Option(..., "-o", "--out", help="output folder (one sub-folder per job)"),
+    workers: int | None = typer.Option(
+        None, "--workers", "-w", min=0, help="local worker processes (default: #cores; 0 = in process)"
+    ),
+    scheduler: str | None = typer.Option(None, "--scheduler", help="Dask scheduler address tcp://host:port"),
+    quiet: bool = typer.Option(False, "--quiet", "-q"),
+    as_json: bool = typer.Option(False, "--json"),
+) -> None:
     """Plan many jobs; failed jobs do not stop the others; jobs already done (same content) are skipped.
 
     A job is ``done`` only when every course is ok; ``infeasible`` (exit 1) when some course is not.
@@ -248,8 +318,16 @@ def batch(jobs: list[Path] = typer.Argument(..., help="job files"),
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     interrupted = False
-    with Progress(TextColumn("batch"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  TextColumn("{task.description}"), console=con, transient=True, disable=quiet) as prog:
+    with Progress(
+        TextColumn("batch"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        TextColumn("{task.description}"),
+        console=con,
+        transient=True,
+        disable=quiet,
+    ) as prog:
         task = prog.add_task("", total=len(jobs))
 
         def on_outcome(o) -> None:
@@ -270,25 +348,46 @@ def batch(jobs: list[Path] = typer.Argument(..., help="job files"),
     if not quiet:
         from rich.table import Table
 
-        t = Table(title=escape(f"batch: {len(result.outcomes)} job(s) in {result.seconds:.1f} s -> {result.out_dir}"),
-                  title_justify="left")
+        t = Table(
+            title=escape(
+                f"batch: {len(result.outcomes)} job(s) in {result.seconds:.1f} s -> {result.out_dir}"
+            ),
+            title_justify="left",
+        )
         for h in ("job", "status", "time [s]", "plans", "message"):
             t.add_column(escape(h), overflow="fold")
         for o in result.outcomes:
             n = o.summary.get("n_plans", "") if o.summary else ""
-            t.add_row(escape(o.job), _status_markup(o.status), f"{o.seconds:.1f}", str(n),
-                      escape(o.message.splitlines()[0][:160]) if o.message else "")
+            t.add_row(
+                escape(o.job),
+                _status_markup(o.status),
+                f"{o.seconds:.1f}",
+                str(n),
+                escape(o.message.splitlines()[0][:160]) if o.message else "",
+            )
         con.print(t)
         for o in result.outcomes:
             if o.status in ("failed", "invalid", "infeasible"):
                 con.print(f"[red]{escape(o.job)}[/]: {escape(o.message)}", soft_wrap=True)
     if interrupted:
-        print(f"interrupted: batch stopped; {sum(o.status == 'interrupted' for o in result.outcomes)} job(s) not "
-              f"finished; run the same command again to resume", file=sys.stderr)
+        print(
+            f"interrupted: batch stopped; {sum(o.status == 'interrupted' for o in result.outcomes)} job(s) not "
+            f"finished; run the same command again to resume",
+            file=sys.stderr,
+        )
     if as_json:
         d = result.to_dict()
-        _emit_json({"ok": result.ok, "exit_code": result.exit_code, "counts": d["counts"], "seconds": d["seconds"],
-                    "jobs": [{k: j[k] for k in ("job", "status", "out_dir", "message", "seconds")} for j in d["jobs"]]})
+        _emit_json(
+            {
+                "ok": result.ok,
+                "exit_code": result.exit_code,
+                "counts": d["counts"],
+                "seconds": d["seconds"],
+                "jobs": [
+                    {k: j[k] for k in ("job", "status", "out_dir", "message", "seconds")} for j in d["jobs"]
+                ],
+            }
+        )
     raise typer.Exit(result.exit_code)
 
 
@@ -314,8 +413,12 @@ def _read_plans(path: Path, quiet: bool, as_json: bool):
 
     stems = _plans_in(path)
     if not stems:
-        _fail(f"{path}: no plan found (give a plan .npz/.json, a .plan.json export or a job output folder)",
-              EXIT_BAD_INPUT, quiet, as_json)
+        _fail(
+            f"{path}: no plan found (give a plan .npz/.json, a .plan.json export or a job output folder)",
+            EXIT_BAD_INPUT,
+            quiet,
+            as_json,
+        )
     plans = []
     for s in stems:
         try:
@@ -351,32 +454,50 @@ def _margin_row(name: str, p, cell) -> dict[str, Any]:
     m = plan_margins(p, cell)
     i = int(np.argmin(m.joint_limit_deg))
     status, first = plan_status(p)
-    return {"plan": name, "status": status, "first_violation": first,
-            "n_violations": 0 if p.check is None else p.check.n_violations,
-            "course": p.meta.get("course"), "method": p.meta.get("method"), "samples": p.n,
-            "dt_s": p.dt, "duration_s": round(p.duration, 4), "length_mm": round(float(p.s[-1] - p.s[0]) * 1e3, 3),
-            "min_joint_limit_margin_deg": round(float(m.joint_limit_deg[i]), 3),
-            "closest_joint": f"J{int(m.closest_joint[i])}",
-            "min_wrist_margin_deg": round(float(m.wrist_deg.min()), 3),
-            "min_crank_margin_deg": round(float(m.crank_deg.min()), 3),
-            "max_joint_speed_pct": round(float(m.speed_pct.max()), 2),
-            "max_platform_offset_mm": round(float(np.abs(p.pose - cell.pose_home)[:, :3].max()) * 1e3, 3),
-            "issues": len(p.meta.get("issues") or [])}
+    return {
+        "plan": name,
+        "status": status,
+        "first_violation": first,
+        "n_violations": 0 if p.check is None else p.check.n_violations,
+        "course": p.meta.get("course"),
+        "method": p.meta.get("method"),
+        "samples": p.n,
+        "dt_s": p.dt,
+        "duration_s": round(p.duration, 4),
+        "length_mm": round(float(p.s[-1] - p.s[0]) * 1e3, 3),
+        "min_joint_limit_margin_deg": round(float(m.joint_limit_deg[i]), 3),
+        "closest_joint": f"J{int(m.closest_joint[i])}",
+        "min_wrist_margin_deg": round(float(m.wrist_deg.min()), 3),
+        "min_crank_margin_deg": round(float(m.crank_deg.min()), 3),
+        "max_joint_speed_pct": round(float(m.speed_pct.max()), 2),
+        "max_platform_offset_mm": round(float(np.abs(p.pose - cell.pose_home)[:, :3].max()) * 1e3, 3),
+        "issues": len(p.meta.get("issues") or []),
+    }
 
 
 #: the columns ``inspect`` prints (short headers, so the table fits 80 columns); the rest is in --json
-_INSPECT_COLUMNS = (("plan", "plan"), ("status", "status"), ("duration_s", "dur [s]"),
-                    ("min_joint_limit_margin_deg", "limit [°]"), ("closest_joint", "J"),
-                    ("min_wrist_margin_deg", "J5 [°]"), ("min_crank_margin_deg", "crank [°]"),
-                    ("max_joint_speed_pct", "v [%]"))
-_INSPECT_CAPTION = ("least over each plan: limit = joint-limit margin (J: that joint), J5 = |J5| − 3.5°, crank = "
-                    "crank range left; v = fastest joint speed, % of its limit. --json has every field.")
+_INSPECT_COLUMNS = (
+    ("plan", "plan"),
+    ("status", "status"),
+    ("duration_s", "dur [s]"),
+    ("min_joint_limit_margin_deg", "limit [°]"),
+    ("closest_joint", "J"),
+    ("min_wrist_margin_deg", "J5 [°]"),
+    ("min_crank_margin_deg", "crank [°]"),
+    ("max_joint_speed_pct", "v [%]"),
+)
+_INSPECT_CAPTION = (
+    "least over each plan: limit = joint-limit margin (J: that joint), J5 = |J5| − 3.5°, crank = "
+    "crank range left; v = fastest joint speed, % of its limit. --json has every field."
+)
 
 
 @app.command()
-def inspect(plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan file or a job's output folder"),
-            quiet: bool = typer.Option(False, "--quiet", "-q"),
-            as_json: bool = typer.Option(False, "--json")) -> None:
+def inspect(
+    plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan file or a job's output folder"),
+    quiet: bool = typer.Option(False, "--quiet", "-q"),
+    as_json: bool = typer.Option(False, "--json"),
+) -> None:
     """Summarise plans: status (from each plan's check) and first violation, duration, the tightest margins.
 
     Exits 1 when some plan is infeasible (or was never checked)."""
@@ -388,11 +509,18 @@ def inspect(plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan fil
         from rich.table import Table
 
         con = _console(False)
-        t = Table(title=escape(str(plan_path)), title_justify="left", caption=escape(_INSPECT_CAPTION),
-                  caption_justify="left")
+        t = Table(
+            title=escape(str(plan_path)),
+            title_justify="left",
+            caption=escape(_INSPECT_CAPTION),
+            caption_justify="left",
+        )
         for k, h in _INSPECT_COLUMNS:
-            t.add_column(escape(h), no_wrap=k in ("plan", "status"), justify="left" if k in ("plan", "status",
-                         "closest_joint") else "right")
+            t.add_column(
+                escape(h),
+                no_wrap=k in ("plan", "status"),
+                justify="left" if k in ("plan", "status", "closest_joint") else "right",
+            )
 
         def cell_text(k: str, v: Any) -> str:
             if k == "status":
@@ -404,26 +532,30 @@ def inspect(plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan fil
         con.print(t)
         for r in rows:
             if r["status"] != "ok":
-                con.print(f"[red]{escape(r['plan'])} infeasible[/]: {escape(r['first_violation'])}", soft_wrap=True)
+                con.print(
+                    f"[red]{escape(r['plan'])} infeasible[/]: {escape(r['first_violation'])}", soft_wrap=True
+                )
     if as_json:
         _emit_json({"ok": ok, "exit_code": EXIT_OK if ok else EXIT_FAILED, "plans": rows})
     raise typer.Exit(EXIT_OK if ok else EXIT_FAILED)
 
 
 @app.command()
-def export(plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan file or a job's output folder"),
-           fmt: list[Format] = typer.Option(..., "--format", "-f", help="csv | json | fanuc-ls | urdf (repeatable)"),
-           out: Optional[Path] = typer.Option(None, "-o", "--out", help="output folder (default: next to the plan)"),
-           export_infeasible: bool = typer.Option(False, "--export-infeasible", help=_EXPORT_INFEASIBLE_HELP),
-           quiet: bool = typer.Option(False, "--quiet", "-q"),
-           as_json: bool = typer.Option(False, "--json")) -> None:
+def export(
+    plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan file or a job's output folder"),
+    fmt: list[Format] = typer.Option(..., "--format", "-f", help="csv | json | fanuc-ls | urdf (repeatable)"),
+    out: Path | None = typer.Option(None, "-o", "--out", help="output folder (default: next to the plan)"),
+    export_infeasible: bool = typer.Option(False, "--export-infeasible", help=_EXPORT_INFEASIBLE_HELP),
+    quiet: bool = typer.Option(False, "--quiet", "-q"),
+    as_json: bool = typer.Option(False, "--json"),
+) -> None:
     """Export plans as per-device CSV (8 ms, controller joints), JSON, a Fanuc TP program (.LS, Fanuc cells
     only) or a URDF of the cell (DH joints). Runnable formats of an infeasible plan need --export-infeasible
     (exit 1 without it: nothing is written for that plan)."""
+    from kinematics.errors import InvalidInputError
+
     from .export import InfeasibleExportError, export_plan
     from .outputs import OutputDirError, check_output_dir
-
-    from kinematics.errors import InvalidInputError
 
     plans = _read_plans(plan_path, quiet, as_json)
     written: dict[str, list[str]] = {}
@@ -434,14 +566,16 @@ def export(plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan file
         target = out or (base / "exports" if plan_path.is_dir() else base)
         try:
             check_output_dir(target)
-            w = export_plan(p, cell, target, [f.value for f in fmt], stem=name, allow_infeasible=export_infeasible)
+            w = export_plan(
+                p, cell, target, [f.value for f in fmt], stem=name, allow_infeasible=export_infeasible
+            )
         except OutputDirError as exc:
             _fail(str(exc), EXIT_BAD_INPUT, quiet, as_json, path=str(exc.path))
         except InfeasibleExportError as exc:
             refused.append(str(exc))
             print(f"error: {exc}", file=sys.stderr)
             continue
-        except InvalidInputError as exc:   # a robot program the cell's robot does not run
+        except InvalidInputError as exc:  # a robot program the cell's robot does not run
             _fail(f"{name}: {exc}", EXIT_BAD_INPUT, quiet, as_json)
         for k, v in w.items():
             written.setdefault(k, []).extend(str(x) for x in v)
@@ -451,22 +585,33 @@ def export(plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan file
             con.print(f"{k}: {', '.join(sorted(set(v)))}", soft_wrap=True, markup=False)
     code = EXIT_FAILED if refused else EXIT_OK
     if as_json:
-        _emit_json({"ok": not refused, "exit_code": code, "written": {k: sorted(set(v)) for k, v in written.items()},
-                    "refused": refused})
+        _emit_json(
+            {
+                "ok": not refused,
+                "exit_code": code,
+                "written": {k: sorted(set(v)) for k, v in written.items()},
+                "refused": refused,
+            }
+        )
     raise typer.Exit(code)
 
 
 @app.command()
-def simulate(plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan file or a job's output folder"),
-             policy: Policy = typer.Option(Policy.qp, "--policy", help="online correction: none | rule | qp"),
-             seed: int = typer.Option(0, "--seed", help="random seed of the simulated disturbances"),
-             truth: str | None = typer.Option(None, "--truth",
-                                              help="the simulated world: calibrated (the machines are their "
-                                                   "models) | uncalibrated (the per-leg lengths of thesis Tables "
-                                                   "5-1/5-2 and a perturbed serial arm); default: the job's "
-                                                   "`truth` (a job output folder), else calibrated"),
-             quiet: bool = typer.Option(False, "--quiet", "-q"),
-             as_json: bool = typer.Option(False, "--json")) -> None:
+def simulate(
+    plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan file or a job's output folder"),
+    policy: Policy = typer.Option(Policy.qp, "--policy", help="online correction: none | rule | qp"),
+    seed: int = typer.Option(0, "--seed", help="random seed of the simulated disturbances"),
+    truth: str | None = typer.Option(
+        None,
+        "--truth",
+        help="the simulated world: calibrated (the machines are their "
+        "models) | uncalibrated (the per-leg lengths of thesis Tables "
+        "5-1/5-2 and a perturbed serial arm); default: the job's "
+        "`truth` (a job output folder), else calibrated",
+    ),
+    quiet: bool = typer.Option(False, "--quiet", "-q"),
+    as_json: bool = typer.Option(False, "--json"),
+) -> None:
     """Run the plans through the online simulator (sensor, servos, the Fanuc's stops, the safety supervisor)
     with a correction policy, in a calibrated or an uncalibrated world."""
     try:
@@ -478,7 +623,9 @@ def simulate(plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan fi
     if truth is None:
         truth = _job_truth(plan_path, quiet, as_json)
     if truth not in ("calibrated", "uncalibrated"):
-        _fail(f"--truth: expected 'calibrated' or 'uncalibrated', got {truth!r}", EXIT_BAD_INPUT, quiet, as_json)
+        _fail(
+            f"--truth: expected 'calibrated' or 'uncalibrated', got {truth!r}", EXIT_BAD_INPUT, quiet, as_json
+        )
     plans = _read_plans(plan_path, quiet, as_json)
     results = []
     ok = True
@@ -486,27 +633,55 @@ def simulate(plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan fi
 
     con = _console(quiet)
     try:
-        with _interruptible(), Progress(TextColumn("simulate"), BarColumn(), MofNCompleteColumn(),
-                                        TimeElapsedColumn(), TextColumn("{task.description}"), console=con,
-                                        transient=True, disable=quiet) as prog:
+        with (
+            _interruptible(),
+            Progress(
+                TextColumn("simulate"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeElapsedColumn(),
+                TextColumn("{task.description}"),
+                console=con,
+                transient=True,
+                disable=quiet,
+            ) as prog,
+        ):
             task = prog.add_task("", total=len(plans))
             for name, p in plans:
                 prog.update(task, description=name)
                 cell = _cell_of(p, plan_path)
                 r = run(cell, p, make(), seed=seed, truth=truth)
-                d = {"plan": name, "truth": truth, **_sim_verdict(p, r), **r.metrics.to_json(),
-                     "supervisor_holds": int(sum(r.corrector.holds.values()))}
+                d = {
+                    "plan": name,
+                    "truth": truth,
+                    **_sim_verdict(p, r),
+                    **r.metrics.to_json(),
+                    "supervisor_holds": int(sum(r.corrector.holds.values())),
+                }
                 ok = ok and d["status"] == "ok"
                 results.append(d)
                 prog.advance(task)
                 if not quiet:
-                    con.print(f"{name}: " + ", ".join(f"{k}={v}" for k, v in d.items() if k != "plan"),
-                              soft_wrap=True, markup=False)
+                    con.print(
+                        f"{name}: " + ", ".join(f"{k}={v}" for k, v in d.items() if k != "plan"),
+                        soft_wrap=True,
+                        markup=False,
+                    )
     except KeyboardInterrupt:
-        _interrupted(f"simulate stopped after {len(results)} of {len(plans)} plan(s)", as_json, results=results)
+        _interrupted(
+            f"simulate stopped after {len(results)} of {len(plans)} plan(s)", as_json, results=results
+        )
     if as_json:
-        _emit_json({"ok": ok, "exit_code": EXIT_OK if ok else EXIT_FAILED, "policy": policy.value, "seed": seed,
-                    "truth": truth, "results": results})
+        _emit_json(
+            {
+                "ok": ok,
+                "exit_code": EXIT_OK if ok else EXIT_FAILED,
+                "policy": policy.value,
+                "seed": seed,
+                "truth": truth,
+                "results": results,
+            }
+        )
     raise typer.Exit(EXIT_OK if ok else EXIT_FAILED)
 
 
@@ -532,8 +707,12 @@ def _sim_verdict(plan, r) -> dict[str, Any]:
     from .online import Status
 
     st = np.asarray(r.log.trimmed("status"))
-    n = {"cycles": int(len(st)), "fallback_cycles": int(np.sum(st == Status.FALLBACK)),
-         "held_cycles": int(np.sum(st == Status.HOLD)), "bad_input_cycles": int(np.sum(st == Status.BAD_INPUT))}
+    n = {
+        "cycles": int(len(st)),
+        "fallback_cycles": int(np.sum(st == Status.FALLBACK)),
+        "held_cycles": int(np.sum(st == Status.HOLD)),
+        "bad_input_cycles": int(np.sum(st == Status.BAD_INPUT)),
+    }
     plan_st, first = plan_status(plan)
     if not r.metrics.completed:
         status = "stopped"
@@ -564,9 +743,11 @@ def experiment_names() -> list[str]:
 
 
 @app.command(context_settings={"allow_extra_args": True, "ignore_unknown_options": True})
-def experiment(ctx: typer.Context,
-               name: str = typer.Argument(..., help="experiment name, or 'all'"),
-               as_json: bool = typer.Option(False, "--json", help="passed to the experiment")) -> None:
+def experiment(
+    ctx: typer.Context,
+    name: str = typer.Argument(..., help="experiment name, or 'all'"),
+    as_json: bool = typer.Option(False, "--json", help="passed to the experiment"),
+) -> None:
     """Run a comparison experiment (``python -m experiments.<name>``); extra options are passed through."""
     names = experiment_names()
     todo = names if name == "all" else [name]
@@ -576,8 +757,15 @@ def experiment(ctx: typer.Context,
     code = EXIT_OK
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-    prog = Progress(SpinnerColumn(), TextColumn("{task.description}"), TimeElapsedColumn(),
-                    console=_console(False), transient=True, redirect_stdout=False, redirect_stderr=False)
+    prog = Progress(
+        SpinnerColumn(),
+        TextColumn("{task.description}"),
+        TimeElapsedColumn(),
+        console=_console(False),
+        transient=True,
+        redirect_stdout=False,
+        redirect_stderr=False,
+    )
     task = prog.add_task("", total=len(todo))
     prog.start()
     try:
@@ -623,12 +811,15 @@ def _run_experiments(todo: list[str], name: str, argv: list[str], prog, task) ->
 
 
 @app.command()
-def view(plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan file or a job's output folder"),
-         out: Optional[Path] = typer.Option(None, "-o", "--out",
-                                            help="HTML file (default: view.html in the folder / next to the plan)"),
-         frames: int = typer.Option(40, "--frames", min=2, max=2000, help="animation frames over all plans"),
-         quiet: bool = typer.Option(False, "--quiet", "-q"),
-         as_json: bool = typer.Option(False, "--json")) -> None:
+def view(
+    plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan file or a job's output folder"),
+    out: Path | None = typer.Option(
+        None, "-o", "--out", help="HTML file (default: view.html in the folder / next to the plan)"
+    ),
+    frames: int = typer.Option(40, "--frames", min=2, max=2000, help="animation frames over all plans"),
+    quiet: bool = typer.Option(False, "--quiet", "-q"),
+    as_json: bool = typer.Option(False, "--json"),
+) -> None:
     """Write an interactive 3D view of the cell along the plans (robot, platform, spindle, mandrel, courses,
     roller; time slider): one self-contained HTML file, no network needed."""
     from .view import write_view
@@ -644,8 +835,15 @@ def view(plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan file o
         check_output_dir(target.parent)
     except OutputDirError as exc:
         _fail(str(exc), EXIT_BAD_INPUT, quiet, as_json, path=str(exc.path))
-    path = write_view(target, [p for _, p in plans], cell, mandrel=mandrel, placement=placement, frames=frames,
-                      title=f"coafp — {plan_path.name}")
+    path = write_view(
+        target,
+        [p for _, p in plans],
+        cell,
+        mandrel=mandrel,
+        placement=placement,
+        frames=frames,
+        title=f"coafp — {plan_path.name}",
+    )
     if not quiet:
         _console(False).print(f"view: {path}", markup=False)
     if as_json:
@@ -677,7 +875,11 @@ def _mandrel_of(plan, path: Path):
 
         try:
             placement = plan.meta.get("placement")
-            ok = isinstance(placement, list) and len(placement) == 6 and all(math.isfinite(x) for x in placement)
+            ok = (
+                isinstance(placement, list)
+                and len(placement) == 6
+                and all(math.isfinite(x) for x in placement)
+            )
             return mandrel_from_dict(meta), placement if ok else None
         except (CoafpError, ValueError, TypeError, KeyError):
             pass

@@ -82,7 +82,9 @@ def check_output_dir(out_dir: str | Path) -> Path:
             raise OutputDirError(probe_dir, "is a dangling symbolic link")
         probe_dir = probe_dir.parent
     if not probe_dir.is_dir():
-        what = "is a file, not a folder" if probe_dir.is_file() else "is not a folder (a device or special file)"
+        what = (
+            "is a file, not a folder" if probe_dir.is_file() else "is not a folder (a device or special file)"
+        )
         raise OutputDirError(probe_dir, what)
     try:
         fd, tmp = tempfile.mkstemp(prefix=".coafp-probe-", dir=probe_dir)
@@ -112,7 +114,7 @@ def clean_stale_stages(out: Path) -> list[Path]:
     if not out.is_dir():
         return removed
     for d in out.glob(f"{STAGE_PREFIX}*"):
-        parts = d.name[len(STAGE_PREFIX):].rsplit("-", 2)
+        parts = d.name[len(STAGE_PREFIX) :].rsplit("-", 2)
         if len(parts) != 3 or parts[0] != host or not parts[1].isdigit():
             continue
         if int(parts[1]) != os.getpid() and not pid_alive(int(parts[1])):
@@ -164,14 +166,15 @@ def install_outputs(stage: Path, out: Path, previous: list[str] | tuple[str, ...
         old = out / rel
         if old.is_file() and root in old.resolve().parents:
             old.unlink()
-            with contextlib.suppress(OSError):   # an emptied managed folder goes too
+            with contextlib.suppress(OSError):  # an emptied managed folder goes too
                 if old.parent != out and not any(old.parent.iterdir()):
                     old.parent.rmdir()
     return files
 
 
-def withheld_formats(plan: Plan, formats: Sequence[str], cell: Cell,
-                     export_infeasible: bool = False) -> dict[str, str]:
+def withheld_formats(
+    plan: Plan, formats: Sequence[str], cell: Cell, export_infeasible: bool = False
+) -> dict[str, str]:
     """The formats of ``formats`` not to write for ``plan``, each with why: runnable formats
     (:data:`RUNNABLE_FORMATS`) of an infeasible plan (unless ``export_infeasible``), and robot programs the
     cell's robot does not run (:func:`planner.export.program_refusal`)."""
@@ -184,13 +187,19 @@ def withheld_formats(plan: Plan, formats: Sequence[str], cell: Cell,
             out[f] = why
         elif f in RUNNABLE_FORMATS and not plan.feasible and not export_infeasible:
             first = plan.check.summary() if plan.check is not None else "the plan was never checked"
-            out[f] = (f"not written: the plan is infeasible ({first}); --export-infeasible writes it with a "
-                      f"header saying so")
+            out[f] = (
+                f"not written: the plan is infeasible ({first}); --export-infeasible writes it with a "
+                f"header saying so"
+            )
     return out
 
 
-def write_outputs(planned: PlannedJob, stage: Path, progress: Progress | None = None, export_infeasible: bool = False,
-                  ) -> tuple[Path | None, dict[str, list[str]], dict[str, dict[str, str]]]:
+def write_outputs(
+    planned: PlannedJob,
+    stage: Path,
+    progress: Progress | None = None,
+    export_infeasible: bool = False,
+) -> tuple[Path | None, dict[str, list[str]], dict[str, dict[str, str]]]:
     """Write the plans, exports and report of ``planned`` into ``stage`` (the job's ``[outputs]``).
 
     Returns the report page relative to ``stage`` (``report.html``, or ``None``), the written exports per
@@ -219,8 +228,16 @@ def write_outputs(planned: PlannedJob, stage: Path, progress: Progress | None = 
         if skip:
             withheld[pc.name] = skip
         fmts = [f for f in out.formats if f not in skip]
-        w = export_plan(pc.plan, cell, stage / "exports", fmts, stem=pc.name, mandrel_mesh=mesh_name,
-                        T_mandrel_mesh=T_mesh, allow_infeasible=export_infeasible)
+        w = export_plan(
+            pc.plan,
+            cell,
+            stage / "exports",
+            fmts,
+            stem=pc.name,
+            mandrel_mesh=mesh_name,
+            T_mandrel_mesh=T_mesh,
+            allow_infeasible=export_infeasible,
+        )
         for k, v in w.items():
             exports.setdefault(k, []).extend(p.relative_to(stage).as_posix() for p in v)
     exports = {k: sorted(set(v)) for k, v in exports.items()}
@@ -228,14 +245,29 @@ def write_outputs(planned: PlannedJob, stage: Path, progress: Progress | None = 
     if courses and (out.report or out.figures):
         if progress:
             progress("report", 0, 1)
-        summary = {"job": job.name, "description": job.spec.description, "cell": cell.name,
-                   "mandrel": job.spec.mandrel.kind, "method": job.spec.decomposition.method,
-                   "lay-up speed [mm/s]": round(job.spec.timing.layup_speed * 1e3, 3),
-                   "content hash": job.content_hash[:16]}
-        rep = write_report(stage, [pc.plan for pc in courses], cell, title=f"coafp — {job.name}",
-                           mandrel=planned.mandrel, placement=job.spec.mandrel.placement,
-                           courses=[pc.course for pc in courses], summary=summary, html_page=out.report,
-                           figures=out.figures, seed=job.spec.seed, results=planned.results,
-                           withheld=withheld)
+        summary = {
+            "job": job.name,
+            "description": job.spec.description,
+            "cell": cell.name,
+            "mandrel": job.spec.mandrel.kind,
+            "method": job.spec.decomposition.method,
+            "lay-up speed [mm/s]": round(job.spec.timing.layup_speed * 1e3, 3),
+            "content hash": job.content_hash[:16],
+        }
+        rep = write_report(
+            stage,
+            [pc.plan for pc in courses],
+            cell,
+            title=f"coafp — {job.name}",
+            mandrel=planned.mandrel,
+            placement=job.spec.mandrel.placement,
+            courses=[pc.course for pc in courses],
+            summary=summary,
+            html_page=out.report,
+            figures=out.figures,
+            seed=job.spec.seed,
+            results=planned.results,
+            withheld=withheld,
+        )
         report = Path("report.html") if rep.html else None
     return report, exports, withheld

@@ -160,14 +160,21 @@ class JobRun:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary (also written to ``summary.json``; paths relative to ``out_dir``)."""
-        return {"job": self.job, "content_hash": self.content_hash, "out_dir": str(self.out_dir), "ok": self.ok,
-                "status": self.status,
-                "n_plans": sum(c.plan is not None for c in self.courses),
-                "n_courses": len(self.courses), "seconds": round(self.seconds, 3),
-                "duration_s": round(sum(c.duration for c in self.courses), 4),
-                "report": self.report.as_posix() if self.report else None,
-                "courses": [dataclasses.asdict(c) for c in self.courses], "exports": self.exports,
-                "withheld": self.withheld}
+        return {
+            "job": self.job,
+            "content_hash": self.content_hash,
+            "out_dir": str(self.out_dir),
+            "ok": self.ok,
+            "status": self.status,
+            "n_plans": sum(c.plan is not None for c in self.courses),
+            "n_courses": len(self.courses),
+            "seconds": round(self.seconds, 3),
+            "duration_s": round(sum(c.duration for c in self.courses), 4),
+            "report": self.report.as_posix() if self.report else None,
+            "courses": [dataclasses.asdict(c) for c in self.courses],
+            "exports": self.exports,
+            "withheld": self.withheld,
+        }
 
 
 @dataclass(frozen=True, eq=False)
@@ -225,16 +232,21 @@ def nlp_options(job: Job) -> NlpOptions:
     base = NlpOptions()
     w = dec.weights
     return dataclasses.replace(
-        base, w_velocity=tuple(w.smooth * x for x in base.w_velocity),
+        base,
+        w_velocity=tuple(w.smooth * x for x in base.w_velocity),
         w_accel=tuple(w.smooth * x for x in base.w_accel),
-        w_platform=tuple(w.excursion * x for x in base.w_platform), w_limits=w.limits * base.w_limits,
-        max_iter=dec.max_iter, layup_speed=job.spec.timing.layup_speed,  # step bounds at the job's speed
+        w_platform=tuple(w.excursion * x for x in base.w_platform),
+        w_limits=w.limits * base.w_limits,
+        max_iter=dec.max_iter,
+        layup_speed=job.spec.timing.layup_speed,  # step bounds at the job's speed
         grid_step=base.grid_step if dec.grid_step is None else (dec.grid_step or None),
-        clearance_min=base.clearance_min if dec.clearance is None else dec.clearance)
+        clearance_min=base.clearance_min if dec.clearance is None else dec.clearance,
+    )
 
 
-def plan_course(task: TaskTrajectory, cell: Cell, job: Job,
-                clearance: CollisionModel | None = None) -> tuple[Decomposition, Plan]:
+def plan_course(
+    task: TaskTrajectory, cell: Cell, job: Job, clearance: CollisionModel | None = None
+) -> tuple[Decomposition, Plan]:
     """Decompose ``task`` with the job's method and time it (lay-up speed, sample period).
 
     With ``[decomposition] clearance`` set, ``clearance`` is the job's collision model
@@ -254,14 +266,20 @@ def plan_course(task: TaskTrajectory, cell: Cell, job: Job,
     if dec.method == "rule":
         d = rule
     else:
-        d = optimal(task, cell, options=nlp_options(job), warm_start=rule,
-                    clearance=clearance if dec.clearance is not None else None)
+        d = optimal(
+            task,
+            cell,
+            options=nlp_options(job),
+            warm_start=rule,
+            clearance=clearance if dec.clearance is not None else None,
+        )
     plan = time_parameterize(d, cell, layup_speed=job.spec.timing.layup_speed, dt=job.spec.timing.dt)
     if dec.clearance is not None and clearance is not None:
         chk = check_clearance(clearance, d, dec.clearance)
         assert plan.check is not None
-        plan = dataclasses.replace(plan, meta={**plan.meta, "clearance": chk.to_meta()},
-                                   check=plan.check.merged(chk.to_check()))
+        plan = dataclasses.replace(
+            plan, meta={**plan.meta, "clearance": chk.to_meta()}, check=plan.check.merged(chk.to_check())
+        )
     return d, plan
 
 
@@ -297,9 +315,10 @@ def plan_job(job: Job, progress: Progress | None = None) -> PlannedJob:
             task = geometry.placed_task(course, T_pl, job.spec.plies[p].direction, name)
             d, plan = plan_course(task, cell, job, clearance=model)
         except (CoafpError, ValueError) as exc:
-            check_interrupt(name)            # an error an interrupt caused is the interrupt, not a failure
-            results.append(CourseResult(name, p, k, CourseStatus.FAILED,
-                                        message=f"{type(exc).__name__}: {exc}"))
+            check_interrupt(name)  # an error an interrupt caused is the interrupt, not a failure
+            results.append(
+                CourseResult(name, p, k, CourseStatus.FAILED, message=f"{type(exc).__name__}: {exc}")
+            )
             continue
         check_interrupt(name)
         # plan.check is the time law's verdict (waypoints and samples) merged with the clearance check's
@@ -309,15 +328,33 @@ def plan_job(job: Job, progress: Progress | None = None) -> PlannedJob:
         ok = plan.feasible
         msg = "" if ok else plan.check.summary()
         status = CourseStatus.OK if ok else CourseStatus.INFEASIBLE
-        results.append(CourseResult(name, p, k, status, plan.n, plan.duration, float(task.length), len(d.issues),
-                                    msg, f"plans/{name}.npz"))
+        results.append(
+            CourseResult(
+                name,
+                p,
+                k,
+                status,
+                plan.n,
+                plan.duration,
+                float(task.length),
+                len(d.issues),
+                msg,
+                f"plans/{name}.npz",
+            )
+        )
     if progress:
         progress("planned", len(todo), len(todo))
     return PlannedJob(job, cell, mandrel, T_pl, planned, results, model)
 
 
-def run_job(job: Job, out_dir: str | Path, *, progress: Progress | None = None, quiet: bool = False,
-            export_infeasible: bool = False) -> JobRun:
+def run_job(
+    job: Job,
+    out_dir: str | Path,
+    *,
+    progress: Progress | None = None,
+    quiet: bool = False,
+    export_infeasible: bool = False,
+) -> JobRun:
     """Plan ``job`` and write its plans, exports, report and ``summary.json`` into ``out_dir``.
 
     The output folder is checked first (:func:`planner.outputs.check_output_dir`;
@@ -342,8 +379,16 @@ def run_job(job: Job, out_dir: str | Path, *, progress: Progress | None = None, 
         report, exports, withheld = write_outputs(planned, stage, progress, export_infeasible)
         if job.source is not None and job.source.is_file():
             shutil.copyfile(job.source, stage / "job.toml")
-        run = JobRun(job.name, job.content_hash, Path(out_dir), planned.results, report, exports,
-                     time.perf_counter() - t0, withheld)
+        run = JobRun(
+            job.name,
+            job.content_hash,
+            Path(out_dir),
+            planned.results,
+            report,
+            exports,
+            time.perf_counter() - t0,
+            withheld,
+        )
         previous = previous_files(out)
         files = install_outputs(stage, out, previous)
         on_disk = {k: v for k, v in run.to_dict().items() if k != "out_dir"}

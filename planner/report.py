@@ -11,9 +11,10 @@ from __future__ import annotations
 import base64
 import html
 import io
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NamedTuple, Sequence
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
@@ -52,7 +53,7 @@ class PlanMargins(NamedTuple):
     closest_joint: np.ndarray
 
 
-def plan_margins(plan: Plan, cell: "Cell") -> PlanMargins:
+def plan_margins(plan: Plan, cell: Cell) -> PlanMargins:
     """The :class:`PlanMargins` of ``plan`` on ``cell``."""
     J = cell.robot.controller_from_dh(plan.q)
     lim = cell.robot.limits
@@ -94,8 +95,9 @@ class Coverage(NamedTuple):
     overlap_fraction: float
 
 
-def spanned_region(points: np.ndarray, count: np.ndarray, centre_lines: Sequence[np.ndarray],
-                   width: float) -> np.ndarray:
+def spanned_region(
+    points: np.ndarray, count: np.ndarray, centre_lines: Sequence[np.ndarray], width: float
+) -> np.ndarray:
     """``(K,)`` bool: covered, or between the two nearest courses (see :attr:`Coverage.in_region`)."""
     from scipy.spatial import cKDTree
 
@@ -108,8 +110,13 @@ def spanned_region(points: np.ndarray, count: np.ndarray, centre_lines: Sequence
         c = np.asarray(c, dtype=float)
         seg = np.linalg.norm(np.diff(c, axis=0), axis=1)
         k = np.maximum(1, np.ceil(seg / (width / 32)).astype(int))
-        dense = np.vstack([c[i] + np.linspace(0, 1, k[i], endpoint=False)[:, None] * (c[i + 1] - c[i])
-                           for i in range(len(c) - 1)] + [c[-1:]])
+        dense = np.vstack(
+            [
+                c[i] + np.linspace(0, 1, k[i], endpoint=False)[:, None] * (c[i + 1] - c[i])
+                for i in range(len(c) - 1)
+            ]
+            + [c[-1:]]
+        )
         d, j = cKDTree(dense).query(P)
         D.append(d)
         F.append(dense[j])
@@ -120,8 +127,13 @@ def spanned_region(points: np.ndarray, count: np.ndarray, centre_lines: Sequence
     return in_region | ((np.einsum("ij,ij->i", v1, v2) < 0) & (D[order[1], cols] <= 1.5 * width))
 
 
-def coverage(mandrel: Any, courses: Sequence[Any], width: float, placement: Sequence[float] | None = None,
-             resolution: float = 0.004) -> Coverage:
+def coverage(
+    mandrel: Any,
+    courses: Sequence[Any],
+    width: float,
+    placement: Sequence[float] | None = None,
+    resolution: float = 0.004,
+) -> Coverage:
     """Coverage of ``mandrel`` by ``courses`` (:class:`planner.paths.Course`, mandrel geometry frame) of
     ``width`` [m], on a mesh of edge ~``resolution`` [m]; ``placement`` (x, y, z [m], α, β, γ [rad]) puts
     the geometry in the mandrel frame for the returned points. Band counts by
@@ -143,8 +155,15 @@ def coverage(mandrel: Any, courses: Sequence[Any], width: float, placement: Sequ
         T = T_from_pose(np.asarray(placement, dtype=float))
         C = C @ T[:3, :3].T + T[:3, 3]
     a_in = max(float(area[region].sum()), 1e-300)
-    return Coverage(C, count, region, area, float(width), float(area[region & (count >= 1)].sum() / a_in),
-                    float(area[region & (count >= 2)].sum() / a_in))
+    return Coverage(
+        C,
+        count,
+        region,
+        area,
+        float(width),
+        float(area[region & (count >= 1)].sum() / a_in),
+        float(area[region & (count >= 2)].sum() / a_in),
+    )
 
 
 @dataclass(frozen=True)
@@ -162,7 +181,9 @@ def _png(fig: Any) -> bytes:
     return buf.getvalue()
 
 
-def _surface_in_mandrel_frame(mandrel: Any, placement: Sequence[float] | None, n: int, seed: int) -> np.ndarray:
+def _surface_in_mandrel_frame(
+    mandrel: Any, placement: Sequence[float] | None, n: int, seed: int
+) -> np.ndarray:
     from kinematics.transforms import T_from_pose
 
     pts = mandrel.sample(n, seed=seed).points
@@ -178,11 +199,24 @@ def _fmt(x: Any, nd: int = 3) -> str:
     return html.escape(str(x))
 
 
-def write_report(out_dir: str | Path, plans: Sequence[Plan], cell: "Cell", *, title: str = "coafp plan",
-                 mandrel: Any = None, placement: Sequence[float] | None = None, courses: Sequence[Any] | None = None,
-                 summary: dict[str, Any] | None = None, html_page: bool = True, figures: bool = True,
-                 surface_samples: int = 6000, seed: int = 0, results: Sequence[Any] | None = None,
-                 withheld: dict[str, dict[str, str]] | None = None, view: bool = True) -> Report:
+def write_report(
+    out_dir: str | Path,
+    plans: Sequence[Plan],
+    cell: Cell,
+    *,
+    title: str = "coafp plan",
+    mandrel: Any = None,
+    placement: Sequence[float] | None = None,
+    courses: Sequence[Any] | None = None,
+    summary: dict[str, Any] | None = None,
+    html_page: bool = True,
+    figures: bool = True,
+    surface_samples: int = 6000,
+    seed: int = 0,
+    results: Sequence[Any] | None = None,
+    withheld: dict[str, dict[str, str]] | None = None,
+    view: bool = True,
+) -> Report:
     """Write the PNGs of :data:`FIGURES` and ``report.html`` for the plans of one job into ``out_dir``.
 
     ``mandrel`` (a :class:`planner.mandrels.Mandrel`, with ``placement`` = its pose in the mandrel frame,
@@ -225,8 +259,12 @@ def write_report(out_dir: str | Path, plans: Sequence[Plan], cell: "Cell", *, ti
             from .view import view_div
 
             scene = view_div(plans, cell, mandrel=mandrel, placement=placement)
-        page = atomic_write_text(out_dir / "report.html", _html(title, plans, cell, margins, figs, cov, summary,
-                                                                status_rows(plans, results, withheld), scene))
+        page = atomic_write_text(
+            out_dir / "report.html",
+            _html(
+                title, plans, cell, margins, figs, cov, summary, status_rows(plans, results, withheld), scene
+            ),
+        )
     return Report(page, pngs, cov)
 
 
@@ -234,14 +272,17 @@ class StatusRow(NamedTuple):
     """One course's line of the report's status table."""
 
     course: str
-    status: str              # ok | infeasible | failed
-    first: str               # the first violation (or the failure), "" when ok
+    status: str  # ok | infeasible | failed
+    first: str  # the first violation (or the failure), "" when ok
     n_violations: int
-    withheld: str            # the exports not written and why, "" when none
+    withheld: str  # the exports not written and why, "" when none
 
 
-def status_rows(plans: Sequence[Plan], results: Sequence[Any] | None = None,
-                withheld: dict[str, dict[str, str]] | None = None) -> list[StatusRow]:
+def status_rows(
+    plans: Sequence[Plan],
+    results: Sequence[Any] | None = None,
+    withheld: dict[str, dict[str, str]] | None = None,
+) -> list[StatusRow]:
     """The status of every course, from the typed checks (:attr:`Plan.check`): one row per result when the
     pipeline's ``results`` are given (failed courses, without a plan, too), else one per plan."""
     withheld = withheld or {}
@@ -254,7 +295,11 @@ def status_rows(plans: Sequence[Plan], results: Sequence[Any] | None = None,
         chk = plan.check
         if plan.feasible:
             return StatusRow(name, "ok", "", 0, w)
-        first = chk.first.describe() if chk is not None and chk.first is not None else "the plan was never checked"
+        first = (
+            chk.first.describe()
+            if chk is not None and chk.first is not None
+            else "the plan was never checked"
+        )
         return StatusRow(name, "infeasible", first, chk.n_violations if chk is not None else 0, w)
 
     if results is None:
@@ -262,8 +307,11 @@ def status_rows(plans: Sequence[Plan], results: Sequence[Any] | None = None,
     return [row(r.name, by_name.get(r.name), r.message if r.status == "failed" else "") for r in results]
 
 
-_STATUS_STYLE = {"ok": "background:#d7f5d7", "infeasible": "background:#ffd9cc;font-weight:bold",
-                 "failed": "background:#ffb3b3;font-weight:bold"}
+_STATUS_STYLE = {
+    "ok": "background:#d7f5d7",
+    "infeasible": "background:#ffd9cc;font-weight:bold",
+    "failed": "background:#ffb3b3;font-weight:bold",
+}
 
 
 def _status_table(rows: Sequence[StatusRow]) -> str:
@@ -272,54 +320,122 @@ def _status_table(rows: Sequence[StatusRow]) -> str:
     body = "".join(
         f'<tr class="status-{r.status}"><td>{_fmt(r.course)}</td><td style="{_STATUS_STYLE[r.status]}">'
         f"{_fmt(r.status)}</td><td>{_fmt(r.first)}</td><td>{r.n_violations}</td><td>{_fmt(r.withheld)}</td></tr>"
-        for r in rows)
-    verdict = (f'<p class="verdict" style="{_STATUS_STYLE["infeasible"]};padding:6px">{n_bad} of {len(rows)} '
-               f"course(s) not ok: no runnable program is written for them.</p>" if n_bad else
-               f'<p class="verdict" style="{_STATUS_STYLE["ok"]};padding:6px">all {len(rows)} course(s) ok.</p>')
-    return (f'<h2>Status</h2>{verdict}<table id="status"><tr>' + "".join(f"<th>{h}</th>" for h in head) + "</tr>"
-            + body + "</table>")
+        for r in rows
+    )
+    verdict = (
+        f'<p class="verdict" style="{_STATUS_STYLE["infeasible"]};padding:6px">{n_bad} of {len(rows)} '
+        f"course(s) not ok: no runnable program is written for them.</p>"
+        if n_bad
+        else f'<p class="verdict" style="{_STATUS_STYLE["ok"]};padding:6px">all {len(rows)} course(s) ok.</p>'
+    )
+    return (
+        f'<h2>Status</h2>{verdict}<table id="status"><tr>'
+        + "".join(f"<th>{h}</th>" for h in head)
+        + "</tr>"
+        + body
+        + "</table>"
+    )
 
 
-def _html(title: str, plans: Sequence[Plan], cell: "Cell", margins: Sequence[PlanMargins], figs: dict[str, bytes],
-          cov: Coverage | None, summary: dict[str, Any] | None, status: Sequence[StatusRow] = (),
-          scene: str | None = None) -> str:
+def _html(
+    title: str,
+    plans: Sequence[Plan],
+    cell: Cell,
+    margins: Sequence[PlanMargins],
+    figs: dict[str, bytes],
+    cov: Coverage | None,
+    summary: dict[str, Any] | None,
+    status: Sequence[StatusRow] = (),
+    scene: str | None = None,
+) -> str:
     rows = []
     for p, m in zip(plans, margins):
         issues = p.meta.get("issues") or []
-        rows.append("<tr>" + "".join(f"<td>{c}</td>" for c in (
-            _fmt(p.meta.get("course", "-")), _fmt(p.meta.get("method", "-")), p.n, _fmt(p.duration, 2),
-            _fmt((p.s[-1] - p.s[0]) * 1e3, 1), _fmt(float(m.joint_limit_deg.min()), 2),
-            f"J{int(m.closest_joint[int(np.argmin(m.joint_limit_deg))])}", _fmt(float(m.wrist_deg.min()), 2),
-            _fmt(float(m.crank_deg.min()), 2), _fmt(float(m.speed_pct.max()), 1),
-            _fmt(float(np.abs(p.pose - cell.pose_home)[:, :3].max() * 1e3), 2), len(issues))) + "</tr>")
-    head = ("course", "method", "samples", "duration [s]", "length [mm]", "min joint-limit margin [deg]",
-            "closest joint", "min |J5| − 3.5° [deg]", "min crank margin [deg]", "max joint speed [%]",
-            "max platform offset [mm]", "issues")
-    table = ("<table><tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>" + "".join(rows) + "</table>")
+        rows.append(
+            "<tr>"
+            + "".join(
+                f"<td>{c}</td>"
+                for c in (
+                    _fmt(p.meta.get("course", "-")),
+                    _fmt(p.meta.get("method", "-")),
+                    p.n,
+                    _fmt(p.duration, 2),
+                    _fmt((p.s[-1] - p.s[0]) * 1e3, 1),
+                    _fmt(float(m.joint_limit_deg.min()), 2),
+                    f"J{int(m.closest_joint[int(np.argmin(m.joint_limit_deg))])}",
+                    _fmt(float(m.wrist_deg.min()), 2),
+                    _fmt(float(m.crank_deg.min()), 2),
+                    _fmt(float(m.speed_pct.max()), 1),
+                    _fmt(float(np.abs(p.pose - cell.pose_home)[:, :3].max() * 1e3), 2),
+                    len(issues),
+                )
+            )
+            + "</tr>"
+        )
+    head = (
+        "course",
+        "method",
+        "samples",
+        "duration [s]",
+        "length [mm]",
+        "min joint-limit margin [deg]",
+        "closest joint",
+        "min |J5| − 3.5° [deg]",
+        "min crank margin [deg]",
+        "max joint speed [%]",
+        "max platform offset [mm]",
+        "issues",
+    )
+    table = "<table><tr>" + "".join(f"<th>{h}</th>" for h in head) + "</tr>" + "".join(rows) + "</table>"
     kv = dict(summary or {})
     kv.setdefault("cell", cell.name)
     kv.setdefault("plans", len(plans))
     kv.setdefault("total duration [s]", round(sum(p.duration for p in plans), 3))
     if cov is not None:
-        kv["coverage of the ply region"] = f"{100 * cov.covered_fraction:.1f} % (overlap {100 * cov.overlap_fraction:.1f} %)"
-    kvt = "<table>" + "".join(f"<tr><th>{html.escape(str(k))}</th><td>{_fmt(v)}</td></tr>" for k, v in kv.items()) \
+        kv["coverage of the ply region"] = (
+            f"{100 * cov.covered_fraction:.1f} % (overlap {100 * cov.overlap_fraction:.1f} %)"
+        )
+    kvt = (
+        "<table>"
+        + "".join(f"<tr><th>{html.escape(str(k))}</th><td>{_fmt(v)}</td></tr>" for k, v in kv.items())
         + "</table>"
+    )
     issue_rows = []
     for p in plans:
         for it in (p.meta.get("issues") or [])[:50]:
-            issue_rows.append(f"<tr><td>{_fmt(p.meta.get('course', '-'))}</td>" + "".join(
-                f"<td>{_fmt(it.get(k, '-'))}</td>" for k in ("index", "kind", "joint", "value")) + "</tr>")
-    issues = ("<h2>Issues</h2><table><tr><th>course</th><th>waypoint</th><th>kind</th><th>joint</th><th>value</th>"
-              "</tr>" + "".join(issue_rows) + "</table>") if issue_rows else "<p>No waypoint issues.</p>"
-    captions = {"courses": "Courses on the mandrel", "joints": "Joint trajectories, limits shaded",
-                "margins": "Margins along the courses", "platform": "Platform offsets", "coverage": "Coverage map"}
+            issue_rows.append(
+                f"<tr><td>{_fmt(p.meta.get('course', '-'))}</td>"
+                + "".join(f"<td>{_fmt(it.get(k, '-'))}</td>" for k in ("index", "kind", "joint", "value"))
+                + "</tr>"
+            )
+    issues = (
+        (
+            "<h2>Issues</h2><table><tr><th>course</th><th>waypoint</th><th>kind</th><th>joint</th><th>value</th>"
+            "</tr>" + "".join(issue_rows) + "</table>"
+        )
+        if issue_rows
+        else "<p>No waypoint issues.</p>"
+    )
+    captions = {
+        "courses": "Courses on the mandrel",
+        "joints": "Joint trajectories, limits shaded",
+        "margins": "Margins along the courses",
+        "platform": "Platform offsets",
+        "coverage": "Coverage map",
+    }
     imgs = "".join(
         f'<figure><img alt="{captions[k]}" src="data:image/png;base64,{base64.b64encode(v).decode()}"/>'
-        f"<figcaption>{captions[k]}</figcaption></figure>" for k, v in figs.items())
-    style = ("body{font-family:sans-serif;margin:2em;max-width:1300px}table{border-collapse:collapse;margin:1em 0}"
-             "td,th{border:1px solid #bbb;padding:3px 8px;font-size:13px;text-align:left}th{background:#eee}"
-             "img{max-width:100%}figure{margin:1.5em 0}figcaption{color:#555}")
+        f"<figcaption>{captions[k]}</figcaption></figure>"
+        for k, v in figs.items()
+    )
+    style = (
+        "body{font-family:sans-serif;margin:2em;max-width:1300px}table{border-collapse:collapse;margin:1em 0}"
+        "td,th{border:1px solid #bbb;padding:3px 8px;font-size:13px;text-align:left}th{background:#eee}"
+        "img{max-width:100%}figure{margin:1.5em 0}figcaption{color:#555}"
+    )
     view = f"<h2>3D cell view</h2>{scene}" if scene else ""
-    return (f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-            f"<style>{style}</style></head><body><h1>{html.escape(title)}</h1>{_status_table(status)}{kvt}"
-            f"<h2>Plans</h2>{table}{issues}{view}<h2>Figures</h2>{imgs}</body></html>\n")
+    return (
+        f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+        f"<style>{style}</style></head><body><h1>{html.escape(title)}</h1>{_status_table(status)}{kvt}"
+        f"<h2>Plans</h2>{table}{issues}{view}<h2>Figures</h2>{imgs}</body></html>\n"
+    )

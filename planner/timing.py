@@ -151,9 +151,9 @@ class _Path:
     task: TaskSpline
     pose: PchipInterpolator
     phi: CubicSpline
-    q_ref: CubicSpline           # DH joints through the waypoints: the IK branch to stay on
-    s: np.ndarray                # dense arclength grid [m]
-    X: np.ndarray                # (K, 14) actuators (controller joints, cranks, spindle) and s
+    q_ref: CubicSpline  # DH joints through the waypoints: the IK branch to stay on
+    s: np.ndarray  # dense arclength grid [m]
+    X: np.ndarray  # (K, 14) actuators (controller joints, cranks, spindle) and s
 
 
 def _ik_near(cell, T_flange: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -179,17 +179,29 @@ def _evaluate(cell, path: _Path, s: np.ndarray) -> dict[str, np.ndarray]:
     T_task = path.task(s)
     q, ok = _ik_near(cell, cell.flange_target(T_task, pose, phi), path.q_ref(s))
     theta = cell.platform.ik(pose)
-    return {"q": q, "pose": pose, "phi": phi, "theta": theta, "T": T_task, "reached": ok,
-            "X": actuators_of(cell, q, theta, phi)}
+    return {
+        "q": q,
+        "pose": pose,
+        "phi": phi,
+        "theta": theta,
+        "T": T_task,
+        "reached": ok,
+        "X": actuators_of(cell, q, theta, phi),
+    }
 
 
 def _build_path(decomp: Decomposition, cell, opts: TimingOptions) -> _Path:
     s_w = decomp.s
     L = float(s_w[-1] - s_w[0])
     kind = {} if len(s_w) >= 4 else {"bc_type": "natural"}
-    path = _Path(TaskSpline(s_w, decomp.task.T_mandrel_roller), PchipInterpolator(s_w, decomp.pose, axis=0),
-                 CubicSpline(s_w, decomp.phi, **kind), CubicSpline(s_w, decomp.q, axis=0, **kind),
-                 np.empty(0), np.empty((0, 14)))
+    path = _Path(
+        TaskSpline(s_w, decomp.task.T_mandrel_roller),
+        PchipInterpolator(s_w, decomp.pose, axis=0),
+        CubicSpline(s_w, decomp.phi, **kind),
+        CubicSpline(s_w, decomp.q, axis=0, **kind),
+        np.empty(0),
+        np.empty((0, 14)),
+    )
     k = max(int(math.ceil(L / opts.path_step)) + 1, 2 * len(s_w), 50)
     path.s = np.linspace(s_w[0], s_w[-1], k)
     ev = _evaluate(cell, path, path.s)
@@ -211,19 +223,41 @@ def _rates(X: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray
     return v, a, j
 
 
-def _ratio_violations(kind: ViolationKind, r: np.ndarray, val: np.ndarray, sample_of: np.ndarray,
-                      t: np.ndarray, names: tuple[str, ...], unit_scale: np.ndarray) -> list[Violation]:
+def _ratio_violations(
+    kind: ViolationKind,
+    r: np.ndarray,
+    val: np.ndarray,
+    sample_of: np.ndarray,
+    t: np.ndarray,
+    names: tuple[str, ...],
+    unit_scale: np.ndarray,
+) -> list[Violation]:
     out = []
     for i, k in zip(*np.nonzero(r > 1.0)):
         smp = int(sample_of[i])
-        out.append(Violation(kind, names[k], sample=smp, time=float(t[smp]), value=float(val[i, k] * unit_scale[k]),
-                             ratio=float(r[i, k])))
+        out.append(
+            Violation(
+                kind,
+                names[k],
+                sample=smp,
+                time=float(t[smp]),
+                value=float(val[i, k] * unit_scale[k]),
+                ratio=float(r[i, k]),
+            )
+        )
     return out
 
 
-def _check(cell, t: np.ndarray, X: np.ndarray, s: np.ndarray, q: np.ndarray, theta: np.ndarray,
-           reached: np.ndarray | None, layup_speed: float | None) -> tuple[list[Violation], dict[str, float],
-                                                                        dict[str, np.ndarray]]:
+def _check(
+    cell,
+    t: np.ndarray,
+    X: np.ndarray,
+    s: np.ndarray,
+    q: np.ndarray,
+    theta: np.ndarray,
+    reached: np.ndarray | None,
+    layup_speed: float | None,
+) -> tuple[list[Violation], dict[str, float], dict[str, np.ndarray]]:
     """Violations, least margins and per-sample worst ratios ``{"velocity", "acceleration", "jerk",
     "layup"}`` (each ``(N,)``) of samples ``X (N, 13)`` on the uniform grid ``t``."""
     n = len(t)
@@ -247,25 +281,47 @@ def _check(cell, t: np.ndarray, X: np.ndarray, s: np.ndarray, q: np.ndarray, the
         per["velocity"][1:] = rv.max(axis=1)
     per["acceleration"][:] = ra.max(axis=1)
     np.maximum.at(per["jerk"], idx_j, rj.max(axis=1))
-    least: dict[str, float] = {"velocity_ratio": float(rv.max()) if len(rv) else 0.0,
-                               "acceleration_ratio": float(ra.max()), "jerk_ratio": float(rj.max())}
+    least: dict[str, float] = {
+        "velocity_ratio": float(rv.max()) if len(rv) else 0.0,
+        "acceleration_ratio": float(ra.max()),
+        "jerk_ratio": float(rj.max()),
+    }
     if layup_speed is not None and n > 1:
         sd = np.diff(s) / dt
         rl = sd / layup_speed
         per["layup"][1:] = rl
         least["layup_speed_ratio"] = float(rl.max())
         for i in np.nonzero(rl > 1.0)[0]:
-            viol.append(Violation(ViolationKind.LAYUP_SPEED, "roller", sample=int(i + 1), time=float(t[i + 1]),
-                                  value=float(sd[i] * 1e3), ratio=float(rl[i]), detail="mm/s along the course"))
+            viol.append(
+                Violation(
+                    ViolationKind.LAYUP_SPEED,
+                    "roller",
+                    sample=int(i + 1),
+                    time=float(t[i + 1]),
+                    value=float(sd[i] * 1e3),
+                    ratio=float(rl[i]),
+                    detail="mm/s along the course",
+                )
+            )
     if reached is not None:
         for i in np.nonzero(~reached)[0]:
-            viol.append(Violation(ViolationKind.OUT_OF_REACH, None, sample=int(i), time=float(t[i]),
-                                  detail="no IK for the roller pose of this sample"))
+            viol.append(
+                Violation(
+                    ViolationKind.OUT_OF_REACH,
+                    None,
+                    sample=int(i),
+                    time=float(t[i]),
+                    detail="no IK for the roller pose of this sample",
+                )
+            )
     for i in joint_issues(cell, q, theta):
         if i.kind == "near_limit":
             continue
-        viol.append(Violation(ViolationKind(i.kind), i.joint, sample=int(i.index), time=float(t[i.index]),
-                              value=i.value))
+        viol.append(
+            Violation(
+                ViolationKind(i.kind), i.joint, sample=int(i.index), time=float(t[i.index]), value=i.value
+            )
+        )
     J = cell.robot.controller_from_dh(q)
     lo, hi = cell.robot.limits.lower, cell.robot.limits.upper
     least["joint_limit_margin_deg"] = float(np.rad2deg(np.minimum(J - lo, hi - J).min()))
@@ -284,8 +340,16 @@ def sample_check(cell, plan: Plan, layup_speed: float | None = None) -> PlanChec
     """
     if layup_speed is None:
         layup_speed = plan.meta.get("timing", {}).get("layup_speed_m_s")
-    viol, least, _ = _check(cell, plan.t, actuators_of(cell, plan.q, plan.theta, plan.phi), plan.s, plan.q,
-                            plan.theta, None, layup_speed)
+    viol, least, _ = _check(
+        cell,
+        plan.t,
+        actuators_of(cell, plan.q, plan.theta, plan.phi),
+        plan.s,
+        plan.q,
+        plan.theta,
+        None,
+        layup_speed,
+    )
     viol += _grid_violations(plan.t, plan.dt)
     return PlanCheck.of(viol, least)
 
@@ -295,9 +359,20 @@ def _grid_violations(t: np.ndarray, dt: float) -> list[Violation]:
         return []
     err = np.abs(np.diff(t) - dt)
     bad = np.nonzero(err > 1e-12)[0]
-    return [Violation(ViolationKind.GRID, None, sample=int(bad[0] + 1), time=float(t[bad[0] + 1]),
-                      value=float(np.diff(t)[bad[0]]), detail=f"interval differs from dt = {dt} s "
-                      f"({len(bad)} such intervals)")] if len(bad) else []
+    return (
+        [
+            Violation(
+                ViolationKind.GRID,
+                None,
+                sample=int(bad[0] + 1),
+                time=float(t[bad[0] + 1]),
+                value=float(np.diff(t)[bad[0]]),
+                detail=f"interval differs from dt = {dt} s ({len(bad)} such intervals)",
+            )
+        ]
+        if len(bad)
+        else []
+    )
 
 
 def check_limits(cell, plan: Plan) -> dict[str, float]:
@@ -306,8 +381,12 @@ def check_limits(cell, plan: Plan) -> dict[str, float]:
     :func:`sample_check`'s ``least``."""
     least = sample_check(cell, plan).least
     sd = np.diff(plan.s) / plan.dt if plan.n > 1 else np.zeros(1)
-    return {"velocity_ratio": least["velocity_ratio"], "acceleration_ratio": least["acceleration_ratio"],
-            "jerk_ratio": least["jerk_ratio"], "max_layup_speed": float(sd.max())}
+    return {
+        "velocity_ratio": least["velocity_ratio"],
+        "acceleration_ratio": least["acceleration_ratio"],
+        "jerk_ratio": least["jerk_ratio"],
+        "max_layup_speed": float(sd.max()),
+    }
 
 
 # ------------------------------------------------------------------------------------------- the law
@@ -326,8 +405,9 @@ def _toppra(path: _Path, grid: np.ndarray, vlim: np.ndarray, alim: np.ndarray, c
         return out
 
     pc_vel = constraint.JointVelocityConstraintVarying(vfun)
-    pc_acc = constraint.JointAccelerationConstraint(np.column_stack([-alim, alim]),
-                                                    discretization_scheme=constraint.DiscretizationType.Interpolation)
+    pc_acc = constraint.JointAccelerationConstraint(
+        np.column_stack([-alim, alim]), discretization_scheme=constraint.DiscretizationType.Interpolation
+    )
     inst = algo.TOPPRA([pc_vel, pc_acc], spline, gridpoints=grid, parametrizer="ParametrizeConstAccel")
     return inst.compute_trajectory(0.0, 0.0)
 
@@ -354,8 +434,13 @@ def _fir_length(cell, X: np.ndarray, dt: float, scale: float) -> int:
     return max(1, int(math.ceil(float(np.max(spread / (scale * j_lim[lim] * dt))))))
 
 
-def time_parameterize(decomp: Decomposition, cell, layup_speed: float = 0.05, dt: float = CONTROL_PERIOD,
-                      options: TimingOptions | None = None) -> Plan:
+def time_parameterize(
+    decomp: Decomposition,
+    cell,
+    layup_speed: float = 0.05,
+    dt: float = CONTROL_PERIOD,
+    options: TimingOptions | None = None,
+) -> Plan:
     """Time ``decomp`` under the machines' limits and the lay-up speed, sampled every ``dt`` [s] (module doc).
 
     Returns a :class:`Plan` on the uniform grid ``t_i = i·dt`` ending at rest on the course's end, with its
@@ -378,7 +463,7 @@ def time_parameterize(decomp: Decomposition, cell, layup_speed: float = 0.05, dt
     alim = np.r_[a_lim * scale, opts.path_acceleration]
     n_grid = int(min(max(math.ceil((s_end - path.s[0]) / opts.grid_step) + 1, 50), opts.max_gridpoints))
     grid = np.linspace(path.s[0], s_end, n_grid)
-    cap = np.full(len(path.s), vlim[13])     # the path-speed limit along the dense path [m/s]
+    cap = np.full(len(path.s), vlim[13])  # the path-speed limit along the dense path [m/s]
     m = 1
     rounds = 0
     t_toppra = 0.0
@@ -389,12 +474,17 @@ def time_parameterize(decomp: Decomposition, cell, layup_speed: float = 0.05, dt
         traj = _toppra(path, grid, vlim, alim, cap)
         t_toppra += time.perf_counter() - t1
         if traj is None:
-            if state is not None:      # the slowed law has no solution: keep the last one (and its verdict)
-                log.warning("%s: toppra found no law after slowing down (round %d); the previous one is kept",
-                            decomp.task.name, rounds)
+            if state is not None:  # the slowed law has no solution: keep the last one (and its verdict)
+                log.warning(
+                    "%s: toppra found no law after slowing down (round %d); the previous one is kept",
+                    decomp.task.name,
+                    rounds,
+                )
                 break
-            raise InfeasiblePlanError(f"{decomp.task.name}: toppra found no feasible time law (the path demands "
-                                      "more than the velocity/acceleration limits allow)")
+            raise InfeasiblePlanError(
+                f"{decomp.task.name}: toppra found no feasible time law (the path demands "
+                "more than the velocity/acceleration limits allow)"
+            )
         T_law = float(traj.duration)
         n_int = max(1, int(math.ceil(T_law / opts.dt - 1e-9)))
         s_raw = np.clip(traj(np.linspace(0.0, T_law, n_int + 1))[:, 13], path.s[0], s_end)
@@ -406,7 +496,9 @@ def time_parameterize(decomp: Decomposition, cell, layup_speed: float = 0.05, dt
         s_t = _fir(s_raw, m)
         t = opts.dt * np.arange(len(s_t))
         ev = _evaluate(cell, path, s_t)
-        viol, least, per = _check(cell, t, ev["X"], s_t, ev["q"], ev["theta"], ev["reached"], opts.layup_speed)
+        viol, least, per = _check(
+            cell, t, ev["X"], s_t, ev["q"], ev["theta"], ev["reached"], opts.layup_speed
+        )
         state = (t, s_t, ev, viol, least, n_int, T_law, m)
         rate_kinds = (ViolationKind.VELOCITY, ViolationKind.ACCELERATION, ViolationKind.JERK)
         over = [v for v in viol if v.kind in rate_kinds]
@@ -428,7 +520,7 @@ def time_parameterize(decomp: Decomposition, cell, layup_speed: float = 0.05, dt
         for kind, power in (("velocity", 1.0), ("acceleration", 2.0), ("jerk", 3.0)):
             r = per[kind]
             for i in np.nonzero(r > 1.0)[0]:
-                if kind == "jerk" and sd[i] < 0.5 * opts.layup_speed:   # a ramp's jerk: a longer filter
+                if kind == "jerk" and sd[i] < 0.5 * opts.layup_speed:  # a ramp's jerk: a longer filter
                     worst_jerk_low = max(worst_jerk_low, float(r[i]))
                     continue
                 c = 0.95 * max(sd[i], 1e-4 * opts.layup_speed) / r[i] ** (1.0 / power)
@@ -439,8 +531,11 @@ def time_parameterize(decomp: Decomposition, cell, layup_speed: float = 0.05, dt
     t, s_t, ev, viol, least, n_int, T_law, m = state
     t_law = time.perf_counter() - t0
     # the waypoints were checked by the decomposition; the samples are checked above
-    viol = [Violation(ViolationKind(i.kind), i.joint, waypoint=int(i.index), value=i.value)
-            for i in decomp.issues if i.kind != "near_limit"] + viol
+    viol = [
+        Violation(ViolationKind(i.kind), i.joint, waypoint=int(i.index), value=i.value)
+        for i in decomp.issues
+        if i.kind != "near_limit"
+    ] + viol
     viol += _grid_violations(t, opts.dt)
     check = PlanCheck.of(viol, least)
     ds = np.diff(s_t)
@@ -448,17 +543,45 @@ def time_parameterize(decomp: Decomposition, cell, layup_speed: float = 0.05, dt
     L = max(s_end - float(path.s[0]), 1e-12)
     nominal = float(np.sum(ds[sd >= 0.99 * opts.layup_speed]) / L)
     slowed = float(np.sum(cap < vlim[13]) / max(len(cap) - 1, 1) * L)
-    meta = {"course": decomp.task.name, "method": decomp.method,
-            "timing": {"duration_s": float(t[-1]), "layup_speed_m_s": opts.layup_speed, "nominal_fraction": nominal,
-                       "time_law_s": t_law, "toppra_s": t_toppra, "gridpoints": n_grid, "path_points": len(path.s),
-                       "limit_scale": opts.limit_scale, "rounds": rounds, "slowed_length_m": slowed,
-                       "fir_samples": m, "stretch": float(n_int * opts.dt / T_law) if T_law > 0 else 1.0,
-                       "velocity_ratio": least["velocity_ratio"], "acceleration_ratio": least["acceleration_ratio"],
-                       "jerk_ratio": least["jerk_ratio"], "max_layup_speed": float(sd.max()) if len(sd) else 0.0},
-            "decomposition": {k2: v for k2, v in (decomp.stats.to_json() if decomp.stats else {}).items()
-                              if isinstance(v, (int, float, str, bool))},
-            "issues": [list(i) for i in decomp.issues[:50]], "n_issues": len(decomp.issues)}
+    meta = {
+        "course": decomp.task.name,
+        "method": decomp.method,
+        "timing": {
+            "duration_s": float(t[-1]),
+            "layup_speed_m_s": opts.layup_speed,
+            "nominal_fraction": nominal,
+            "time_law_s": t_law,
+            "toppra_s": t_toppra,
+            "gridpoints": n_grid,
+            "path_points": len(path.s),
+            "limit_scale": opts.limit_scale,
+            "rounds": rounds,
+            "slowed_length_m": slowed,
+            "fir_samples": m,
+            "stretch": float(n_int * opts.dt / T_law) if T_law > 0 else 1.0,
+            "velocity_ratio": least["velocity_ratio"],
+            "acceleration_ratio": least["acceleration_ratio"],
+            "jerk_ratio": least["jerk_ratio"],
+            "max_layup_speed": float(sd.max()) if len(sd) else 0.0,
+        },
+        "decomposition": {
+            k2: v
+            for k2, v in (decomp.stats.to_json() if decomp.stats else {}).items()
+            if isinstance(v, (int, float, str, bool))
+        },
+        "issues": [list(i) for i in decomp.issues[:50]],
+        "n_issues": len(decomp.issues),
+    }
     if not check.feasible:
         log.warning("%s: %s", decomp.task.name, check.summary())
-    return Plan(t=t, s=s_t, q=ev["q"], pose=ev["pose"], phi=ev["phi"], theta=ev["theta"], T_mandrel_roller=ev["T"],
-                meta=meta, check=check)
+    return Plan(
+        t=t,
+        s=s_t,
+        q=ev["q"],
+        pose=ev["pose"],
+        phi=ev["phi"],
+        theta=ev["theta"],
+        T_mandrel_roller=ev["T"],
+        meta=meta,
+        check=check,
+    )

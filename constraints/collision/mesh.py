@@ -82,7 +82,7 @@ def _closest_on_triangles_many(p: Array, A: Array, B: Array, C: Array) -> Array:
     with np.errstate(divide="ignore", invalid="ignore"):
         den = 1.0 / (va + vb + vc)
         v, w = vb * den, vc * den
-        out = A + v[:, None] * ab + w[:, None] * ac                              # face region
+        out = A + v[:, None] * ab + w[:, None] * ac  # face region
         t_ab = d1 / (d1 - d3)
         t_ac = d2 / (d2 - d6)
         t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
@@ -169,7 +169,12 @@ class _MeshSolid:
             res = coal.DistanceResult()
             d = coal.distance(self._geoms[i], ident, geometry, tf, req, res)
             if d < best:
-                best, pm, pc, tri = d, res.getNearestPoint1(), res.getNearestPoint2(), int(self._ids[i][res.b1])
+                best, pm, pc, tri = (
+                    d,
+                    res.getNearestPoint1(),
+                    res.getNearestPoint2(),
+                    int(self._ids[i][res.b1]),
+                )
         return float(best), np.array(pm), np.array(pc), tri
 
     def pseudo_normal(self, tri: int, p: Array) -> Array:

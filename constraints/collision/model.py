@@ -104,24 +104,34 @@ class CollisionModel:
                 raise InvalidInputError(f"CollisionModel: a pair is two body names, got {pr!r}")
             for n in pr:
                 if n not in self.bodies:
-                    raise InvalidInputError(f"CollisionModel: unknown body {n!r} in pair {tuple(pr)}; bodies are {known}")
+                    raise InvalidInputError(
+                        f"CollisionModel: unknown body {n!r} in pair {tuple(pr)}; bodies are {known}"
+                    )
             a, b = (self.bodies[n] for n in pr)
             if a.kind == "mesh" and b.kind == "mesh":
-                raise InvalidInputError(f"CollisionModel: pair {tuple(pr)}: mesh-mesh distances are not supported")
+                raise InvalidInputError(
+                    f"CollisionModel: pair {tuple(pr)}: mesh-mesh distances are not supported"
+                )
             if pr[0] == pr[1]:
                 raise InvalidInputError(f"CollisionModel: pair {tuple(pr)} names one body twice")
             checked.append((str(pr[0]), str(pr[1])))
         self.pairs: tuple[tuple[str, str], ...] = tuple(checked)
         self._req = coal.DistanceRequest()
         self._req.enable_signed_distance = True
-        self._req.gjk_tolerance = 1e-9       # tight: the gradients are taken at the witness points
+        self._req.gjk_tolerance = 1e-9  # tight: the gradients are taken at the witness points
         self._req.epa_tolerance = 1e-9
         self._frames_used = {b.frame for b in self.bodies.values()}
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def default(cls, cell: Cell, mandrel: Any = None, pairs: Sequence[tuple[str, str]] | None = None,
-                head_clearance: float = 0.03, sample_spacing: float = 2e-2) -> CollisionModel:
+    def default(
+        cls,
+        cell: Cell,
+        mandrel: Any = None,
+        pairs: Sequence[tuple[str, str]] | None = None,
+        head_clearance: float = 0.03,
+        sample_spacing: float = 2e-2,
+    ) -> CollisionModel:
         """The default bodies (dimensions are assumptions) and pairs.
 
         Robot side: ``head`` (a 120 x 100 x 170 mm box in the roller frame whose front face is
@@ -141,25 +151,49 @@ class CollisionModel:
         hx, hy, hz = 0.12, 0.10, 0.17
         T_fr = cell.T_flange_roller
         T_head = T_fr @ T_from_pose([0, 0, -head_clearance - 0.5 * hz, 0, 0, 0])
-        back = np.array([[sx * hx / 2, sy * hy / 2, -head_clearance - hz, 1.0] for sx in (-1, 1) for sy in (-1, 1)])
+        back = np.array(
+            [[sx * hx / 2, sy * hy / 2, -head_clearance - hz, 1.0] for sx in (-1, 1) for sy in (-1, 1)]
+        )
         back_f = (T_fr @ back.T).T[:, :3]
         plate = np.array([[sx * 0.06, sy * 0.06, 0.0] for sx in (-1, 1) for sy in (-1, 1)])
-        bodies = [CollisionBody.box("head", "flange", (hx, hy, hz), T_head, sample_spacing),
-                  CollisionBody.convex("bracket", "flange", np.vstack([plate, back_f]), sample_spacing=sample_spacing),
-                  CollisionBody.cylinder("flange", "flange", 0.07, 0.10, T_from_pose([0, 0, -0.05, 0, 0, 0]),
-                                         sample_spacing)]
+        bodies = [
+            CollisionBody.box("head", "flange", (hx, hy, hz), T_head, sample_spacing),
+            CollisionBody.convex(
+                "bracket", "flange", np.vstack([plate, back_f]), sample_spacing=sample_spacing
+            ),
+            CollisionBody.cylinder(
+                "flange", "flange", 0.07, 0.10, T_from_pose([0, 0, -0.05, 0, 0, 0]), sample_spacing
+            ),
+        ]
         d4 = float(p.d[3])
         z0, z1 = -0.85 * d4, -0.25 * d4
-        bodies.append(CollisionBody.capsule("forearm", "link4", 0.1 * d4 + 0.005, z1 - z0,
-                                            T_from_pose([0, 0, 0.5 * (z0 + z1), 0, 0, 0]), sample_spacing))
+        bodies.append(
+            CollisionBody.capsule(
+                "forearm",
+                "link4",
+                0.1 * d4 + 0.005,
+                z1 - z0,
+                T_from_pose([0, 0, 0.5 * (z0 + z1), 0, 0, 0]),
+                sample_spacing,
+            )
+        )
         r_top = float(np.max(np.linalg.norm(plat.params.T[:, :2], axis=1))) + 0.02
         h = float(cell.T_top_mandrel[2, 3])
         bodies += [
-            CollisionBody.cylinder("top", "top", r_top, 0.02, T_from_pose([0, 0, -0.01, 0, 0, 0]), sample_spacing),
-            CollisionBody.cylinder("spindle", "top", 0.10, h - 0.04, T_from_pose([0, 0, 0.5 * (h - 0.04), 0, 0, 0]),
-                                   sample_spacing),
-            CollisionBody.cylinder("chuck", "spindle", 0.08, 0.04, T_from_pose([0, 0, h - 0.02, 0, 0, 0]),
-                                   sample_spacing),
+            CollisionBody.cylinder(
+                "top", "top", r_top, 0.02, T_from_pose([0, 0, -0.01, 0, 0, 0]), sample_spacing
+            ),
+            CollisionBody.cylinder(
+                "spindle",
+                "top",
+                0.10,
+                h - 0.04,
+                T_from_pose([0, 0, 0.5 * (h - 0.04), 0, 0, 0]),
+                sample_spacing,
+            ),
+            CollisionBody.cylinder(
+                "chuck", "spindle", 0.08, 0.04, T_from_pose([0, 0, h - 0.02, 0, 0, 0]), sample_spacing
+            ),
         ]
         robot_side, plat_side = ["head", "bracket", "flange", "forearm"], ["top", "spindle", "chuck"]
         if mandrel is not None:
@@ -176,7 +210,7 @@ class CollisionModel:
         q, pose, phi = x[:6], x[6:12], float(x[12])
         st: dict[str, Any] = {"x": x}
         if self._frames_used & set(_LINK):
-            F = cell.robot.frames(q)                                  # (7, 4, 4) in the robot base
+            F = cell.robot.frames(q)  # (7, 4, 4) in the robot base
             Fw = cell.T_world_robot @ F
             st["robot"] = Fw
         T_top = cell.T_world_platform @ T_from_pose(pose)
@@ -217,8 +251,9 @@ class CollisionModel:
         return J
 
     # ------------------------------------------------------------------ distances
-    def _mesh_pair(self, mesh: CollisionBody, T_m: Array, conv: CollisionBody,
-                   T_c: Array) -> tuple[float, Array, Array, Array]:
+    def _mesh_pair(
+        self, mesh: CollisionBody, T_m: Array, conv: CollisionBody, T_c: Array
+    ) -> tuple[float, Array, Array, Array]:
         """Signed distance mesh -> convex: ``(d, p_mesh, p_convex, n)`` (world) with ``d = n · (p_convex - p_mesh)``
         and ``n`` the unit normal from the mesh to the convex body (outward at the mesh)."""
         solid = mesh._solid
@@ -226,7 +261,7 @@ class CollisionModel:
         R_m, t_m = T_m[:3, :3], T_m[:3, 3]
         T_mc = np.eye(4)
         T_mc[:3, :3] = R_m.T @ T_c[:3, :3]
-        T_mc[:3, 3] = R_m.T @ (T_c[:3, 3] - t_m)                  # the convex body in the mesh frame
+        T_mc[:3, 3] = R_m.T @ (T_c[:3, 3] - t_m)  # the convex body in the mesh frame
         d, pm, pc, tri = solid.query_convex(conv, T_mc)
         n_out = solid.pseudo_normal(tri, pm)
         if d > 0.0 and n_out @ (pc - pm) >= 0.0:
@@ -235,13 +270,18 @@ class CollisionModel:
         S = conv.samples @ T_mc[:3, :3].T + T_mc[:3, 3]
         depth, surf = solid.depths(S)
         k = int(np.argmax(depth))
-        if depth[k] <= 0.0:                                        # crossing between the samples
+        if depth[k] <= 0.0:  # crossing between the samples
             return min(d, 0.0), R_m @ pm + t_m, R_m @ pc + t_m, R_m @ n_out
         n = (surf[k] - S[k]) / depth[k]
         return -float(depth[k]), R_m @ surf[k] + t_m, R_m @ S[k] + t_m, R_m @ n
 
-    def pair_distance(self, x: ArrayLike, pair: tuple[str, str] | int, gradient: bool = True,
-                      _st: dict[str, Any] | None = None) -> PairDistance:
+    def pair_distance(
+        self,
+        x: ArrayLike,
+        pair: tuple[str, str] | int,
+        gradient: bool = True,
+        _st: dict[str, Any] | None = None,
+    ) -> PairDistance:
         """Signed distance of one pair (by names or index in :attr:`pairs`) at ``x (13,)``."""
         x = _check_x(x)
         if isinstance(pair, (int, np.integer)):
@@ -264,7 +304,11 @@ class CollisionModel:
         else:
             res = coal.DistanceResult()
             d = float(coal.distance(A.geometry, _tf(T_a), B.geometry, _tf(T_b), self._req, res))
-            pa, pb, n = np.array(res.getNearestPoint1()), np.array(res.getNearestPoint2()), np.array(res.normal)
+            pa, pb, n = (
+                np.array(res.getNearestPoint1()),
+                np.array(res.getNearestPoint2()),
+                np.array(res.normal),
+            )
         g = None
         if gradient:
             g = n @ (self._point_jacobian(st, B.frame, pb) - self._point_jacobian(st, A.frame, pa))
@@ -277,9 +321,14 @@ class CollisionModel:
         out = [self.pair_distance(x, pr, gradient, st) for pr in self.pairs]
         P = len(out)
         grad = np.stack([o.gradient for o in out]) if gradient and P else np.zeros((P, N_JOINTS))
-        return Clearance(self.pairs, np.array([o.distance for o in out]), np.array([o.point_a for o in out]).reshape(P, 3),
-                         np.array([o.point_b for o in out]).reshape(P, 3), np.array([o.normal for o in out]).reshape(P, 3),
-                         grad)
+        return Clearance(
+            self.pairs,
+            np.array([o.distance for o in out]),
+            np.array([o.point_a for o in out]).reshape(P, 3),
+            np.array([o.point_b for o in out]).reshape(P, 3),
+            np.array([o.normal for o in out]).reshape(P, 3),
+            grad,
+        )
 
     def clearance_margins(self, x: ArrayLike, minimum: float = 0.01) -> Margin:
         """Rows ``clearance_<a>_<b>`` = signed distance - ``minimum`` [m] with gradients (the NLP/QP form)."""

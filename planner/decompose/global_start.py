@@ -114,8 +114,13 @@ def global_start(task: TaskTrajectory, cell, warm_start: Decomposition | None = 
     best: tuple[StartScore, Any] | None = None
     tried = 0
     if warm_start is not None:
-        sc = start_score(cell, warm_start.q, warm_start.theta,
-                         [i.index for i in warm_start.issues if i.kind == IssueKind.OUT_OF_REACH], options.wrist_stop)
+        sc = start_score(
+            cell,
+            warm_start.q,
+            warm_start.theta,
+            [i.index for i in warm_start.issues if i.kind == IssueKind.OUT_OF_REACH],
+            options.wrist_stop,
+        )
         best = (sc, ("warm_start", warm_start))
         tried += 1
     for k, pose in enumerate(poses):
@@ -136,23 +141,47 @@ def global_start(task: TaskTrajectory, cell, warm_start: Decomposition | None = 
             for b, q0 in zip(labels, starts):
                 q, unreachable = follow_robot(cell, T_flange, q0)
                 if any(np.allclose(q[0], s, atol=1e-9) for s in seen):
-                    continue                     # two branches mapped to the same start
+                    continue  # two branches mapped to the same start
                 seen.append(q[0])
                 tried += 1
-                sc = start_score(cell, q, np.broadcast_to(theta, (task.n, 6)), unreachable, options.wrist_stop)
+                sc = start_score(
+                    cell, q, np.broadcast_to(theta, (task.n, 6)), unreachable, options.wrist_stop
+                )
                 if best is None or sc < best[0]:
                     best = (sc, ("candidate", (pose, phi, q, unreachable, k, float(dphi), b)))
     if best is None:
-        raise InvalidInputError(f"global_start: no platform pose of {task.name!r} is reachable by the platform")
+        raise InvalidInputError(
+            f"global_start: no platform pose of {task.name!r} is reachable by the platform"
+        )
     sc, (kind, payload) = best
     if kind == "warm_start":
         d = payload
         info = GlobalStartInfo(candidates=tried, score=sc, won="warm_start")
-        base = d.stats if isinstance(d.stats, RuleStats) else RuleStats("warm_start", tuple(np.asarray(d.pose[0]).tolist()))
-        return Decomposition(task=d.task, q=d.q, pose=d.pose, phi=d.phi, theta=d.theta, method=d.method,
-                             issues=d.issues, margins=d.margins, stats=replace(base, global_start=info))
+        base = (
+            d.stats
+            if isinstance(d.stats, RuleStats)
+            else RuleStats("warm_start", tuple(np.asarray(d.pose[0]).tolist()))
+        )
+        return Decomposition(
+            task=d.task,
+            q=d.q,
+            pose=d.pose,
+            phi=d.phi,
+            theta=d.theta,
+            method=d.method,
+            issues=d.issues,
+            margins=d.margins,
+            stats=replace(base, global_start=info),
+        )
     pose, phi, q, unreachable, k, dphi, b = payload
-    info = GlobalStartInfo(candidates=tried, score=sc, won="candidate", platform_pose=tuple(np.asarray(pose).tolist()),
-                           platform_pose_index=k, phase_rad=dphi, first_branch=b)
+    info = GlobalStartInfo(
+        candidates=tried,
+        score=sc,
+        won="candidate",
+        platform_pose=tuple(np.asarray(pose).tolist()),
+        platform_pose_index=k,
+        phase_rad=dphi,
+        first_branch=b,
+    )
     stats = RuleStats("warm_start_profile+phase", tuple(np.asarray(pose).tolist()), global_start=info)
     return _decomposition(task, cell, q, pose, phi, unreachable, stats)

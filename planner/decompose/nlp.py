@@ -122,7 +122,7 @@ class NlpOptions:
     w_accel: tuple[float, ...] = (1e-4,) * 13
     w_platform: tuple[float, ...] = (1.0,) * 6
     w_limits: float = 1e-3
-    joint_margin: float = SAFE_PLAN.joint_margin      # the margins: constraints.safe_set.PLAN (one safe set)
+    joint_margin: float = SAFE_PLAN.joint_margin  # the margins: constraints.safe_set.PLAN (one safe set)
     crank_margin: float = SAFE_PLAN.crank_margin
     wrist_margin: float = SAFE_PLAN.wrist_margin
     elbow_margin: float = SAFE_PLAN.elbow_margin
@@ -206,8 +206,9 @@ def _tangency_rows(cell: Cell, w: WaypointSymbols) -> ca.SX:
 
 def _singularity_rows(cell: Cell, w: WaypointSymbols) -> ca.SX:
     t5 = w.q[4] + cell.robot.params.theta_offset[4]
-    return ca.vertcat(w.sides[0] * t5, w.sides[1] * elbow_sx(cell.robot, w.q),
-                      w.sides[2] * shoulder_sx(cell.robot, w.q))
+    return ca.vertcat(
+        w.sides[0] * t5, w.sides[1] * elbow_sx(cell.robot, w.q), w.sides[2] * shoulder_sx(cell.robot, w.q)
+    )
 
 
 def _joint_bounds(cell: Cell, o: NlpOptions) -> Bounds:
@@ -225,19 +226,41 @@ def _min_slack(G: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 
 
 BLOCKS: tuple[ConstraintBlock, ...] = (
-    ConstraintBlock("pose", ("pos_x", "pos_y", "pos_z", "rot_x", "rot_y", "rot_z"), _pose_rows,
-                    lambda cell, o: (np.zeros(6), np.zeros(6)), equality=True),
-    ConstraintBlock("joints", tuple(f"J{k}" for k in range(1, 7)), _joint_rows, _joint_bounds,
-                    lambda G, lo, hi, o: {"joint_limit": _min_slack(G, lo, hi) + o.joint_margin}),
-    ConstraintBlock("cranks", tuple(f"crank{k}" for k in range(1, 7)), _crank_rows, _crank_bounds,
-                    lambda G, lo, hi, o: {"crank": _min_slack(G, lo, hi) + o.crank_margin}),
-    ConstraintBlock("tangency", tuple(f"leg{k}_tangency" for k in range(1, 7)), _tangency_rows,
-                    lambda cell, o: (o.min_tangency * np.ones(6), np.inf * np.ones(6)),
-                    lambda G, lo, hi, o: {"tangency": G.min(axis=1)}),
-    ConstraintBlock("singularity", ("wrist", "elbow", "shoulder"), _singularity_rows,
-                    lambda cell, o: (np.array([o.wrist_margin, o.elbow_margin, o.shoulder_margin]),
-                                     np.full(3, np.inf)),
-                    lambda G, lo, hi, o: {"wrist": G[:, 0] - WRIST_STOP, "elbow": G[:, 1], "shoulder": G[:, 2]}),
+    ConstraintBlock(
+        "pose",
+        ("pos_x", "pos_y", "pos_z", "rot_x", "rot_y", "rot_z"),
+        _pose_rows,
+        lambda cell, o: (np.zeros(6), np.zeros(6)),
+        equality=True,
+    ),
+    ConstraintBlock(
+        "joints",
+        tuple(f"J{k}" for k in range(1, 7)),
+        _joint_rows,
+        _joint_bounds,
+        lambda G, lo, hi, o: {"joint_limit": _min_slack(G, lo, hi) + o.joint_margin},
+    ),
+    ConstraintBlock(
+        "cranks",
+        tuple(f"crank{k}" for k in range(1, 7)),
+        _crank_rows,
+        _crank_bounds,
+        lambda G, lo, hi, o: {"crank": _min_slack(G, lo, hi) + o.crank_margin},
+    ),
+    ConstraintBlock(
+        "tangency",
+        tuple(f"leg{k}_tangency" for k in range(1, 7)),
+        _tangency_rows,
+        lambda cell, o: (o.min_tangency * np.ones(6), np.inf * np.ones(6)),
+        lambda G, lo, hi, o: {"tangency": G.min(axis=1)},
+    ),
+    ConstraintBlock(
+        "singularity",
+        ("wrist", "elbow", "shoulder"),
+        _singularity_rows,
+        lambda cell, o: (np.array([o.wrist_margin, o.elbow_margin, o.shoulder_margin]), np.full(3, np.inf)),
+        lambda G, lo, hi, o: {"wrist": G[:, 0] - WRIST_STOP, "elbow": G[:, 1], "shoulder": G[:, 2]},
+    ),
 )
 """The per-waypoint rows of the NLP, in order: the roller pose relative to the mandrel equals the task's
 (position [m], rotation log [rad]); controller joints J = M q + c inside the limits with margins; cranks
@@ -269,13 +292,16 @@ def _waypoint_function(cell: Cell, blocks: tuple[ConstraintBlock, ...] = BLOCKS)
     for b in blocks:
         e = b.expression(cell, w)
         if e.size1() != b.size:
-            raise ValueError(f"constraint block {b.name!r}: expression has {e.size1()} rows, declared {b.size}")
+            raise ValueError(
+                f"constraint block {b.name!r}: expression has {e.size1()} rows, declared {b.size}"
+            )
         parts.append(e if b.scale == 1.0 else b.scale * e)
     return ca.Function("waypoint", [x, Pt, sides], [ca.vertcat(*parts)]).expand()
 
 
-def row_bounds(cell: Cell, opts: NlpOptions, n: int,
-               blocks: tuple[ConstraintBlock, ...] = BLOCKS) -> tuple[np.ndarray, np.ndarray]:
+def row_bounds(
+    cell: Cell, opts: NlpOptions, n: int, blocks: tuple[ConstraintBlock, ...] = BLOCKS
+) -> tuple[np.ndarray, np.ndarray]:
     """Bounds ``(lo, hi)`` of the rows of ``n`` waypoints, ``(n m,)`` each, waypoint-major (as scaled in the
     NLP; every block of :data:`BLOCKS` has scale 1)."""
     lo, hi = zip(*(b.bounds(cell, opts) for b in blocks))
@@ -286,8 +312,13 @@ def row_bounds(cell: Cell, opts: NlpOptions, n: int,
     return np.tile(lo_, n), np.tile(hi_, n)
 
 
-def margins_from_rows(G: np.ndarray, lo: np.ndarray, hi: np.ndarray, opts: NlpOptions,
-                      blocks: tuple[ConstraintBlock, ...] = BLOCKS) -> dict[str, np.ndarray]:
+def margins_from_rows(
+    G: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    opts: NlpOptions,
+    blocks: tuple[ConstraintBlock, ...] = BLOCKS,
+) -> dict[str, np.ndarray]:
     """Named per-waypoint margins [rad or m] from the (unscaled) waypoint rows ``G (M, m)`` and their
     bounds ``(M, m)``, each block reporting its own."""
     out: dict[str, np.ndarray] = {}
@@ -335,15 +366,20 @@ class WaypointModel:
 
     def rows(self, task: TaskTrajectory, X: np.ndarray, sides: Sides) -> np.ndarray:
         """The (unscaled) rows at the joints ``X (M, 13)`` of ``task``'s waypoints: ``(M, m)``."""
-        G = np.array(self.function.map(task.n, "serial")(np.asarray(X, float).T, task_parameters(task),
-                                                          ca.DM(list(sides)))).T
+        G = np.array(
+            self.function.map(task.n, "serial")(
+                np.asarray(X, float).T, task_parameters(task), ca.DM(list(sides))
+            )
+        ).T
         return G if np.all(self.scales == 1.0) else G / self.scales
 
     def bounds(self, opts: NlpOptions, n: int) -> tuple[np.ndarray, np.ndarray]:
         """:func:`row_bounds` of this model's blocks."""
         return row_bounds(self.cell, opts, n, self.blocks)
 
-    def margins(self, G: np.ndarray, lo: np.ndarray, hi: np.ndarray, opts: NlpOptions) -> dict[str, np.ndarray]:
+    def margins(
+        self, G: np.ndarray, lo: np.ndarray, hi: np.ndarray, opts: NlpOptions
+    ) -> dict[str, np.ndarray]:
         """:func:`margins_from_rows` of this model's blocks (``G``, ``lo``, ``hi`` unscaled, ``(M, m)``)."""
         return margins_from_rows(G, lo, hi, opts, self.blocks)
 
@@ -367,8 +403,15 @@ class NlpProblem:
     meta: dict[str, Any] = field(default_factory=dict)
 
 
-def build_nlp(task: TaskTrajectory, cell: Cell, opts: NlpOptions, sides: Sides,
-              elastic: bool = False, extra_rows: tuple | None = None, model: WaypointModel | None = None) -> NlpProblem:
+def build_nlp(
+    task: TaskTrajectory,
+    cell: Cell,
+    opts: NlpOptions,
+    sides: Sides,
+    elastic: bool = False,
+    extra_rows: tuple | None = None,
+    model: WaypointModel | None = None,
+) -> NlpProblem:
     """Assemble the NLP for ``task`` (see the module docstring). ``elastic`` adds slacks to every constraint;
     ``extra_rows`` = ``(A (r, 13 n) sparse, lo (r,))`` adds constant rows ``A x >= lo``; ``model`` defaults
     to :meth:`WaypointModel.of` ``(cell)``."""
@@ -378,24 +421,24 @@ def build_nlp(task: TaskTrajectory, cell: Cell, opts: NlpOptions, sides: Sides,
     m = model.m
     X = ca.MX.sym("X", 13, n)
     P = ca.MX.sym("P", 12, n)
-    G = F.map(n, "serial")(X, P, ca.DM(list(sides)))          # (m, n)
-    ds = np.diff(task.s)          # a task has >= 2 waypoints
+    G = F.map(n, "serial")(X, P, ca.DM(list(sides)))  # (m, n)
+    ds = np.diff(task.s)  # a task has >= 2 waypoints
     S = np.asarray(opts.scale)
     W1 = ca.DM(np.asarray(opts.w_velocity) / S**2)
     W2 = ca.DM(np.asarray(opts.w_accel) / S**2)
     # differences on the (possibly non-uniform) arclength grid: velocity per interval, acceleration per
     # interior waypoint, each weighted by the arclength it stands for
     V = (X[:, 1:] - X[:, :-1]) * ca.repmat(ca.DM(1.0 / ds).T, 13, 1)
-    f = ca.mtimes(ca.mtimes(W1.T, V ** 2), ca.DM(ds))
+    f = ca.mtimes(ca.mtimes(W1.T, V**2), ca.DM(ds))
     if n > 2:
         hm = (ds[1:] + ds[:-1]) / 2
         A = (V[:, 1:] - V[:, :-1]) * ca.repmat(ca.DM(1.0 / hm).T, 13, 1)
-        f = f + ca.mtimes(ca.mtimes(W2.T, A ** 2), ca.DM(hm))
-    w = np.r_[ds, 0.0] / 2 + np.r_[0.0, ds] / 2          # trapezoid weights, normalised to sum 1
+        f = f + ca.mtimes(ca.mtimes(W2.T, A**2), ca.DM(hm))
+    w = np.r_[ds, 0.0] / 2 + np.r_[0.0, ds] / 2  # trapezoid weights, normalised to sum 1
     w = ca.DM(w / w.sum())
     home = ca.DM(cell.pose_home)
     dP = X[6:12, :] - ca.repmat(home, 1, n)
-    f = f + ca.mtimes(ca.mtimes(ca.DM(np.asarray(opts.w_platform) / S[6:12] ** 2).T, dP ** 2), w)
+    f = f + ca.mtimes(ca.mtimes(ca.DM(np.asarray(opts.w_platform) / S[6:12] ** 2).T, dP**2), w)
     lim = cell.robot.limits
     mid = (lim.upper + lim.lower) / 2
     half = (lim.upper - lim.lower) / 2
@@ -408,6 +451,7 @@ def build_nlp(task: TaskTrajectory, cell: Cell, opts: NlpOptions, sides: Sides,
     d_lo = -d_hi
     if extra_rows is not None:  # constant linear rows A x >= lo (the linearised clearances)
         from scipy.sparse import vstack
+
         A, a_lo = extra_rows
         D, d_lo, d_hi = vstack([D, A]).tocsc(), np.r_[d_lo, a_lo], np.r_[d_hi, np.full(len(a_lo), np.inf)]
     if elastic:
@@ -424,8 +468,14 @@ def build_nlp(task: TaskTrajectory, cell: Cell, opts: NlpOptions, sides: Sides,
     derivatives = {"hess_lag": _lagrangian_hessian(F, nlp, X, P, n, m, sides, params)}
     if not elastic:
         derivatives["jac_g"] = _constraint_jacobian(F, nlp, X, P, n, m, sides, D)
-    return NlpProblem(n=n, nlp=nlp, lbg=lbg, ubg=ubg, params=params,
-                      meta={"m_per_waypoint": m, "elastic": elastic, "derivatives": derivatives, "model": model})
+    return NlpProblem(
+        n=n,
+        nlp=nlp,
+        lbg=lbg,
+        ubg=ubg,
+        params=params,
+        meta={"m_per_waypoint": m, "elastic": elastic, "derivatives": derivatives, "model": model},
+    )
 
 
 def objective_value(task: TaskTrajectory, cell, X: np.ndarray, opts: NlpOptions | None = None) -> float:
@@ -445,8 +495,9 @@ def _block_diagonal(block: ca.Sparsity, n: int) -> ca.Sparsity:
     return ca.diagcat(*([ca.DM(block, 1.0)] * n)).sparsity()
 
 
-def _lagrangian_hessian(F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m: int, sides: tuple,
-                        params: np.ndarray) -> ca.Function:
+def _lagrangian_hessian(
+    F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m: int, sides: tuple, params: np.ndarray
+) -> ca.Function:
     """Hessian of the Lagrangian (upper triangle, as IPOPT takes it): per-waypoint SX Hessians of the
     constraints, ``map``-ped and laid into one block-diagonal sparsity by their nonzeros, plus the
     objective's constant Hessian (the objective is quadratic in X).
@@ -467,8 +518,13 @@ def _lagrangian_hessian(F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m
     if nx > 13 * n:  # elastic slacks enter linearly
         Hb = ca.diagcat(Hb, ca.MX(nx - 13 * n, nx - 13 * n))
     Hf = ca.Function("hess_f", [xv, nlp["p"]], [ca.hessian(nlp["f"], xv)[0]])(np.zeros(nx), params)
-    return ca.Function("nlp_hess_l", [xv, nlp["p"], lam_f, lam_g], [lam_f * ca.triu(Hf) + Hb],
-                       ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+    return ca.Function(
+        "nlp_hess_l",
+        [xv, nlp["p"], lam_f, lam_g],
+        [lam_f * ca.triu(Hf) + Hb],
+        ["x", "p", "lam_f", "lam_g"],
+        ["hess_gamma_x_x"],
+    )
 
 
 def step_rows(cell, opts: NlpOptions, s: np.ndarray):
@@ -485,13 +541,14 @@ def step_rows(cell, opts: NlpOptions, s: np.ndarray):
     sel[:6, :6] = lim.M
     sel[6, 12] = 1.0
     diff = hstack([csc_matrix((n - 1, 1)), eye(n - 1)]) - hstack([eye(n - 1), csc_matrix((n - 1, 1))])
-    D = kron(diff, csc_matrix(sel)).tocsc()          # rows: step i, joint k; columns: waypoint-major x
+    D = kron(diff, csc_matrix(sel)).tocsc()  # rows: step i, joint k; columns: waypoint-major x
     rate = np.r_[lim.velocity, cell.spindle.velocity]
     return D, (dt[:, None] * rate[None, :]).ravel()
 
 
-def _constraint_jacobian(F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m: int,
-                         sides: tuple, D) -> ca.Function:
+def _constraint_jacobian(
+    F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m: int, sides: tuple, D
+) -> ca.Function:
     """Constraints and their Jacobian: the mapped per-waypoint SX Jacobian (block diagonal) over the
     constant rows of :func:`step_rows`."""
     x = ca.SX.sym("x", 13)
@@ -504,15 +561,28 @@ def _constraint_jacobian(F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, 
 
 
 def _solver(problem: NlpProblem, opts: NlpOptions, elastic: bool) -> Any:
-    ipopt = {"print_level": opts.print_level, "max_iter": opts.max_iter, "tol": opts.tol,
-             "constr_viol_tol": 1e-10, "acceptable_tol": 1e-4, "acceptable_iter": 3,
-             "acceptable_constr_viol_tol": 1e-10, "mu_strategy": "adaptive",
-             "linear_solver": "mumps", "sb": "yes", "mu_init": 1e-5 if not elastic else 1e-1,
-             "bound_relax_factor": 0.0}
+    ipopt = {
+        "print_level": opts.print_level,
+        "max_iter": opts.max_iter,
+        "tol": opts.tol,
+        "constr_viol_tol": 1e-10,
+        "acceptable_tol": 1e-4,
+        "acceptable_iter": 3,
+        "acceptable_constr_viol_tol": 1e-10,
+        "mu_strategy": "adaptive",
+        "linear_solver": "mumps",
+        "sb": "yes",
+        "mu_init": 1e-5 if not elastic else 1e-1,
+        "bound_relax_factor": 0.0,
+    }
     # evaluation warnings (NaN where a trial step leaves a platform leg's reach) are expected: IPOPT
     # cuts the step back
-    solver_opts = {"ipopt": ipopt, "print_time": False, "show_eval_warnings": False,
-                   **problem.meta["derivatives"]}
+    solver_opts = {
+        "ipopt": ipopt,
+        "print_time": False,
+        "show_eval_warnings": False,
+        **problem.meta["derivatives"],
+    }
     nx = problem.nlp["x"].size1()
     if elastic:
         solver_opts["ipopt"]["warm_start_init_point"] = "no"
@@ -553,8 +623,15 @@ class ClearanceRow(NamedTuple):
     lower: float
 
 
-def optimal_at_waypoints(task: TaskTrajectory, cell: Cell, opts: NlpOptions, x0: np.ndarray,
-                         sides: Sides, clearance: Any = None, model: WaypointModel | None = None) -> Decomposition:
+def optimal_at_waypoints(
+    task: TaskTrajectory,
+    cell: Cell,
+    opts: NlpOptions,
+    x0: np.ndarray,
+    sides: Sides,
+    clearance: Any = None,
+    model: WaypointModel | None = None,
+) -> Decomposition:
     """The NLP with a node at every waypoint of ``task``, started at ``x0 (13, M)``; see :func:`optimal`
     (:mod:`.nodes`) for the arguments and errors. ``stats`` is a :class:`SolveStats` without grid or start."""
     t0 = time.perf_counter()
@@ -575,19 +652,36 @@ def optimal_at_waypoints(task: TaskTrajectory, cell: Cell, opts: NlpOptions, x0:
         stalled = st["return_status"] in ("Error_In_Step_Computation", "Restoration_Failed")
         ok = (st["success"] or stalled) and viol < 1e-7 and pos_err < 1e-6 and rot_err < 1e-6
 
-        stats = _solve_stats(task, problem, sol, st, ok, viol, (pos_err, rot_err), sides, (t0, t_build),
-                             ClearanceStats(rounds, len(rows)))
+        stats = _solve_stats(
+            task,
+            problem,
+            sol,
+            st,
+            ok,
+            viol,
+            (pos_err, rot_err),
+            sides,
+            (t0, t_build),
+            ClearanceStats(rounds, len(rows)),
+        )
         if not ok and rows:  # the clearance rows made it infeasible: name the pair that asked for them
             d, i, pair = worst
-            raise InfeasiblePlanError(f"{task.name}: no decomposition keeps clearance {pair[0]}–{pair[1]} "
-                                      f">= {opts.clearance_min * 1e3:.1f} mm (waypoint {i}: {d * 1e3:.1f} mm; "
-                                      f"IPOPT: {st['return_status']})",
-                                      [(i, f"clearance_{pair[0]}_{pair[1]}", opts.clearance_min - d)], stats)
+            raise InfeasiblePlanError(
+                f"{task.name}: no decomposition keeps clearance {pair[0]}–{pair[1]} "
+                f">= {opts.clearance_min * 1e3:.1f} mm (waypoint {i}: {d * 1e3:.1f} mm; "
+                f"IPOPT: {st['return_status']})",
+                [(i, f"clearance_{pair[0]}_{pair[1]}", opts.clearance_min - d)],
+                stats,
+            )
         if not ok:
             violations = _elastic_report(task, cell, opts, sides, x0, model)
             where = ", ".join(f"waypoint {i}: {c} by {v:.3g}" for i, c, v in violations[:5])
-            raise InfeasiblePlanError(f"{task.name}: no decomposition satisfies every constraint "
-                                      f"(IPOPT: {st['return_status']}); worst: {where}", violations, stats)
+            raise InfeasiblePlanError(
+                f"{task.name}: no decomposition satisfies every constraint "
+                f"(IPOPT: {st['return_status']}); worst: {where}",
+                violations,
+                stats,
+            )
         if clearance is None:
             break
         new_rows, worst = _clearance_cuts(clearance, X.T, opts.clearance_min)
@@ -596,9 +690,12 @@ def optimal_at_waypoints(task: TaskTrajectory, cell: Cell, opts: NlpOptions, x0:
             break
         if rounds >= opts.clearance_rounds:
             d, i, pair = worst
-            raise InfeasiblePlanError(f"{task.name}: clearance {pair[0]}–{pair[1]} at waypoint {i} is {d * 1e3:.1f} mm "
-                                      f"< {opts.clearance_min * 1e3:.1f} mm after {rounds} rounds",
-                                      [(i, f"clearance_{pair[0]}_{pair[1]}", opts.clearance_min - d)], stats)
+            raise InfeasiblePlanError(
+                f"{task.name}: clearance {pair[0]}–{pair[1]} at waypoint {i} is {d * 1e3:.1f} mm "
+                f"< {opts.clearance_min * 1e3:.1f} mm after {rounds} rounds",
+                [(i, f"clearance_{pair[0]}_{pair[1]}", opts.clearance_min - d)],
+                stats,
+            )
         rows += new_rows
         rounds += 1
         x0 = X
@@ -610,21 +707,48 @@ def optimal_at_waypoints(task: TaskTrajectory, cell: Cell, opts: NlpOptions, x0:
     hi = problem.ubg[: m * task.n].reshape(task.n, -1)
     if np.any(model.scales != 1.0):
         G, lo, hi = G / model.scales, lo / model.scales, hi / model.scales
-    return Decomposition(task=task, q=q, pose=pose, phi=phi, theta=theta, method="nlp", issues=issues,
-                         margins=model.margins(G, lo, hi, opts), stats=stats)
+    return Decomposition(
+        task=task,
+        q=q,
+        pose=pose,
+        phi=phi,
+        theta=theta,
+        method="nlp",
+        issues=issues,
+        margins=model.margins(G, lo, hi, opts),
+        stats=stats,
+    )
 
 
-def _solve_stats(task: TaskTrajectory, problem: NlpProblem, sol: Any, st: dict, ok: bool, viol: float,
-                 pose_err: tuple[float, float], sides: Sides, times: tuple[float, float],
-                 clearance: ClearanceStats) -> SolveStats:
+def _solve_stats(
+    task: TaskTrajectory,
+    problem: NlpProblem,
+    sol: Any,
+    st: dict,
+    ok: bool,
+    viol: float,
+    pose_err: tuple[float, float],
+    sides: Sides,
+    times: tuple[float, float],
+    clearance: ClearanceStats,
+) -> SolveStats:
     t0, t_build = times
     return SolveStats(
-        ipopt=IpoptStats(st["return_status"], bool(st["success"]), int(st["iter_count"]), bool(ok and not st["success"])),
+        ipopt=IpoptStats(
+            st["return_status"], bool(st["success"]), int(st["iter_count"]), bool(ok and not st["success"])
+        ),
         timing=SolveTiming(time.perf_counter() - t0 - t_build, t_build),
-        size=ProblemSize(task.n, int(problem.nlp["x"].size1()), int(problem.nlp["g"].size1()),
-                         int(problem.meta["derivatives"]["jac_g"].sparsity_out(1).nnz())),
-        residuals=Residuals(float(viol), *pose_err), objective=float(sol["f"]),
-        sides=(float(sides[0]), float(sides[1]), float(sides[2])), clearance=clearance)
+        size=ProblemSize(
+            task.n,
+            int(problem.nlp["x"].size1()),
+            int(problem.nlp["g"].size1()),
+            int(problem.meta["derivatives"]["jac_g"].sparsity_out(1).nnz()),
+        ),
+        residuals=Residuals(float(viol), *pose_err),
+        objective=float(sol["f"]),
+        sides=(float(sides[0]), float(sides[1]), float(sides[2])),
+        clearance=clearance,
+    )
 
 
 #: IPOPT statuses that mean the solve was stopped from outside: IPOPT swallows SIGINT (CasADi catches the
@@ -641,12 +765,20 @@ def _raise_if_interrupted(stats: dict, task_name: str) -> None:
     from ..interrupts import requested
 
     status = stats.get("return_status")
-    if status in INTERRUPT_STATUSES or requested():   # an interrupt IPOPT (or CasADi) swallowed
+    if status in INTERRUPT_STATUSES or requested():  # an interrupt IPOPT (or CasADi) swallowed
         raise SolverInterrupted(f"{task_name}: the NLP solve was interrupted (IPOPT: {status})")
 
 
-def _solve_once(task: TaskTrajectory, cell: Cell, opts: NlpOptions, sides: Sides, x0: np.ndarray,
-                extra: tuple | None, t0: float, model: WaypointModel) -> tuple[NlpProblem, Any, dict, float]:
+def _solve_once(
+    task: TaskTrajectory,
+    cell: Cell,
+    opts: NlpOptions,
+    sides: Sides,
+    x0: np.ndarray,
+    extra: tuple | None,
+    t0: float,
+    model: WaypointModel,
+) -> tuple[NlpProblem, Any, dict, float]:
     problem = build_nlp(task, cell, opts, sides, extra_rows=extra, model=model)
     solver, _ = _solver(problem, opts, elastic=False)
     t_build = time.perf_counter() - t0
@@ -656,7 +788,7 @@ def _solve_once(task: TaskTrajectory, cell: Cell, opts: NlpOptions, sides: Sides
 
 
 CLEARANCE_BAND = 2e-3  # [m] pairs closer than minimum + band get a row (keeps the next solve from crossing)
-CLEARANCE_TOL = 1e-4   # [m] accepted violation of the minimum (the rows are linearisations)
+CLEARANCE_TOL = 1e-4  # [m] accepted violation of the minimum (the rows are linearisations)
 
 
 def _clearance_cuts(model: Any, X: np.ndarray, minimum: float) -> tuple[list[ClearanceRow], Closest]:
@@ -690,8 +822,9 @@ def _clearance_rows(rows: list[ClearanceRow], n: int) -> tuple:
     return csc_matrix((data, (ri, ci)), shape=(len(rows), 13 * n)), np.array(lo)
 
 
-def _elastic_report(task: TaskTrajectory, cell: Cell, opts: NlpOptions, sides: Sides, x0: np.ndarray,
-                    model: WaypointModel) -> list[tuple[int, str, float]]:
+def _elastic_report(
+    task: TaskTrajectory, cell: Cell, opts: NlpOptions, sides: Sides, x0: np.ndarray, model: WaypointModel
+) -> list[tuple[int, str, float]]:
     """Solve with slacks on every constraint; the (waypoint, constraint, slack) triples, largest first (the
     slacks in each row's unscaled unit)."""
     problem = build_nlp(task, cell, replace(opts, max_iter=200), sides, elastic=True, model=model)
@@ -703,7 +836,7 @@ def _elastic_report(task: TaskTrajectory, cell: Cell, opts: NlpOptions, sides: S
     sol = solver(x0=z0, lbx=lbx, lbg=problem.lbg, ubg=problem.ubg, p=problem.params)
     _raise_if_interrupted(solver.stats(), task.name)
     z = np.array(sol["x"]).ravel()
-    s = (z[13 * n:13 * n + m * n] + z[13 * n + m * n:]).reshape(n, m)
+    s = (z[13 * n : 13 * n + m * n] + z[13 * n + m * n :]).reshape(n, m)
     if np.any(model.scales != 1.0):
         s = s / model.scales
     order = np.argsort(s, axis=None)[::-1]

@@ -99,7 +99,9 @@ def _serial_ik(cell, T_flange: np.ndarray, near: np.ndarray) -> tuple[np.ndarray
         return q, bad
 
 
-def fill_between_nodes(task: TaskTrajectory, cell, nodes: np.ndarray, X_nodes: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def fill_between_nodes(
+    task: TaskTrajectory, cell, nodes: np.ndarray, X_nodes: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
     """The 13 joints at every waypoint ``(M, 13)`` from the node solution ``X_nodes (K, 13)``: platform and
     spindle by cubic spline in arclength, serial joints by IK of the task. Also returns the waypoints out of
     the robot's reach ``(M,)`` bool (their serial joints are the interpolated guess)."""
@@ -122,9 +124,16 @@ def _under_resolved(s: np.ndarray, nodes: np.ndarray, X: np.ndarray, opts: NlpOp
     return mid[(worst > opts.grid_refine) & (np.diff(nodes) > 1)]
 
 
-def _violations(task: TaskTrajectory, cell: Cell, model: WaypointModel, X: np.ndarray, unreachable: np.ndarray,
-                opts: NlpOptions, sides: tuple[float, float, float],
-                clearance: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+def _violations(
+    task: TaskTrajectory,
+    cell: Cell,
+    model: WaypointModel,
+    X: np.ndarray,
+    unreachable: np.ndarray,
+    opts: NlpOptions,
+    sides: tuple[float, float, float],
+    clearance: Any,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per-waypoint worst violation of the nominal bounds, the rows ``G (M, m)``, their bounds."""
     n = task.n
     G = model.rows(task, X, sides)
@@ -132,7 +141,7 @@ def _violations(task: TaskTrajectory, cell: Cell, model: WaypointModel, X: np.nd
     v = np.maximum(lo - G, G - hi).max(axis=1)
     D, bound = step_rows(cell, opts, task.s)
     step = (np.abs(D @ X.reshape(-1)) - bound).reshape(n - 1, -1).max(axis=1)
-    v[1:] = np.maximum(v[1:], step)     # both ends: with both as nodes the step is a row of the node NLP
+    v[1:] = np.maximum(v[1:], step)  # both ends: with both as nodes the step is a row of the node NLP
     v[:-1] = np.maximum(v[:-1], step)
     v[unreachable] = np.inf
     if clearance is not None:
@@ -141,9 +150,14 @@ def _violations(task: TaskTrajectory, cell: Cell, model: WaypointModel, X: np.nd
     return v, G, lo, hi
 
 
-def optimal(task: TaskTrajectory, cell: Cell, options: NlpOptions | None = None,
-            warm_start: Decomposition | None = None, clearance: Any = None,
-            global_start: bool | GlobalStartOptions = True) -> Decomposition:
+def optimal(
+    task: TaskTrajectory,
+    cell: Cell,
+    options: NlpOptions | None = None,
+    warm_start: Decomposition | None = None,
+    clearance: Any = None,
+    global_start: bool | GlobalStartOptions = True,
+) -> Decomposition:
     """Optimal 13-joint decomposition of ``task``: the CasADi/IPOPT NLP of :mod:`.nlp` on the nodes of
     ``options.grid_step`` (every waypoint when ``None``), filled in and re-checked at every waypoint as the
     module docstring says. Returns the decomposition at every waypoint of ``task``, with its margins and
@@ -173,8 +187,12 @@ def optimal(task: TaskTrajectory, cell: Cell, options: NlpOptions | None = None,
         assert isinstance(ws.stats, RuleStats) and ws.stats.global_start is not None
         search = ws.stats.global_start
     sides = singularity_sides(cell, ws.q)
-    start = StartStats(won="warm_start" if search is None else search.won, searched=search is not None,
-                       sides=sides, search=search)
+    start = StartStats(
+        won="warm_start" if search is None else search.won,
+        searched=search is not None,
+        sides=sides,
+        search=search,
+    )
     nodes = grid_nodes(task.s, opts.grid_step)
     if nodes is None:
         d = optimal_at_waypoints(task, cell, opts, ws.joints.T.copy(), sides, clearance, model)
@@ -185,8 +203,9 @@ def optimal(task: TaskTrajectory, cell: Cell, options: NlpOptions | None = None,
     nlp_time, iterations = 0.0, 0
     for rounds in range(opts.grid_rounds + 1):
         try:
-            dn = optimal_at_waypoints(_subtask(task, nodes), cell, tight, X[nodes].T.copy(), sides, clearance,
-                                      model)
+            dn = optimal_at_waypoints(
+                _subtask(task, nodes), cell, tight, X[nodes].T.copy(), sides, clearance, model
+            )
         except InfeasiblePlanError as e:
             raise _on_waypoints(e, nodes) from None
         assert isinstance(dn.stats, SolveStats)
@@ -203,21 +222,39 @@ def optimal(task: TaskTrajectory, cell: Cell, options: NlpOptions | None = None,
         d = optimal_at_waypoints(task, cell, opts, X.T.copy(), sides, clearance, model)
         assert isinstance(d.stats, SolveStats)
         timing = d.stats.timing._replace(solve_s=time.perf_counter() - t0)
-        return replace(d, stats=replace(d.stats, timing=timing, start=start,
-                                        grid=GridStats(task.n, rounds + 1, True, fallback=True)))
+        return replace(
+            d,
+            stats=replace(
+                d.stats, timing=timing, start=start, grid=GridStats(task.n, rounds + 1, True, fallback=True)
+            ),
+        )
     q, pose, phi = X[:, :6], X[:, 6:12], X[:, 12]
     theta = cell.platform.ik(pose)
     last = dn.stats
     clear = last.clearance
     if clearance is not None:
         clear = clear._replace(min_clearance_m=float(clearance.check(X).min_distance.min()))
-    stats = replace(last, ipopt=last.ipopt._replace(iterations=iterations),
-                    timing=SolveTiming(time.perf_counter() - t0, last.timing.build_s, nlp_time),
-                    size=last.size._replace(n_waypoints=task.n),
-                    residuals=Residuals(float(max(v.max(), 0.0)), *pose_residuals(cell, task, q, pose, phi)),
-                    clearance=clear, grid=GridStats(len(nodes), rounds, False, opts.grid_step), start=start)
-    return Decomposition(task=task, q=q, pose=pose, phi=phi, theta=theta, method="nlp",
-                         issues=joint_issues(cell, q, theta), margins=model.margins(G, lo, hi, opts), stats=stats)
+    stats = replace(
+        last,
+        ipopt=last.ipopt._replace(iterations=iterations),
+        timing=SolveTiming(time.perf_counter() - t0, last.timing.build_s, nlp_time),
+        size=last.size._replace(n_waypoints=task.n),
+        residuals=Residuals(float(max(v.max(), 0.0)), *pose_residuals(cell, task, q, pose, phi)),
+        clearance=clear,
+        grid=GridStats(len(nodes), rounds, False, opts.grid_step),
+        start=start,
+    )
+    return Decomposition(
+        task=task,
+        q=q,
+        pose=pose,
+        phi=phi,
+        theta=theta,
+        method="nlp",
+        issues=joint_issues(cell, q, theta),
+        margins=model.margins(G, lo, hi, opts),
+        stats=stats,
+    )
 
 
 def _on_waypoints(e: InfeasiblePlanError, nodes: np.ndarray) -> InfeasiblePlanError:

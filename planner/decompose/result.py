@@ -92,8 +92,9 @@ class Decomposition:
 class InfeasiblePlanError(CoafpError):
     """No plan satisfies the constraints. ``violations`` lists (waypoint index, constraint, amount) worst first."""
 
-    def __init__(self, message: str, violations: list[tuple[int, str, float]] | None = None,
-                 result: Any | None = None):
+    def __init__(
+        self, message: str, violations: list[tuple[int, str, float]] | None = None, result: Any | None = None
+    ):
         super().__init__(message)
         self.violations = violations or []
         self.result = result

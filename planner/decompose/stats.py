@@ -34,8 +34,11 @@ class StartScore:
     neg_margin: float
 
     def as_dict(self) -> dict[str, float]:
-        return {"bad_waypoints": self.bad_waypoints, "violation_rad": self.violation,
-                "min_joint_margin_rad": -self.neg_margin}
+        return {
+            "bad_waypoints": self.bad_waypoints,
+            "violation_rad": self.violation,
+            "min_joint_margin_rad": -self.neg_margin,
+        }
 
 
 @dataclass(frozen=True)
@@ -57,8 +60,12 @@ class GlobalStartInfo:
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"candidates": self.candidates, "score": self.score.as_dict(), "won": self.won}
         if self.won == "candidate":
-            out.update(platform_pose=list(self.platform_pose or ()), platform_pose_index=self.platform_pose_index,
-                       phase_rad=self.phase_rad, first_branch=self.first_branch)
+            out.update(
+                platform_pose=list(self.platform_pose or ()),
+                platform_pose_index=self.platform_pose_index,
+                phase_rad=self.phase_rad,
+                first_branch=self.first_branch,
+            )
         return out
 
 
@@ -203,15 +210,24 @@ class SolveStats:
     def to_json(self) -> dict[str, Any]:
         """The JSON view (the keys plans carry in ``meta``)."""
         out: dict[str, Any] = {
-            "status": self.ipopt.status, "success": self.ipopt.success, "iterations": self.ipopt.iterations,
-            "solve_time_s": self.timing.solve_s, "build_time_s": self.timing.build_s,
-            "n_waypoints": self.size.n_waypoints, "n_variables": self.size.n_variables,
+            "status": self.ipopt.status,
+            "success": self.ipopt.success,
+            "iterations": self.ipopt.iterations,
+            "solve_time_s": self.timing.solve_s,
+            "build_time_s": self.timing.build_s,
+            "n_waypoints": self.size.n_waypoints,
+            "n_variables": self.size.n_variables,
             "n_constraints": self.size.n_constraints,
             "max_constraint_violation": self.residuals.max_constraint_violation,
-            "max_pos_err_m": self.residuals.max_pos_err_m, "max_rot_err_rad": self.residuals.max_rot_err_rad,
-            "sides": list(self.sides), "objective": self.objective, "clearance_rounds": self.clearance.rounds,
-            "clearance_rows": self.clearance.rows, "jacobian_nnz": self.size.jacobian_nnz,
-            "accepted_stalled": self.ipopt.accepted_stalled}
+            "max_pos_err_m": self.residuals.max_pos_err_m,
+            "max_rot_err_rad": self.residuals.max_rot_err_rad,
+            "sides": list(self.sides),
+            "objective": self.objective,
+            "clearance_rounds": self.clearance.rounds,
+            "clearance_rows": self.clearance.rows,
+            "jacobian_nnz": self.size.jacobian_nnz,
+            "accepted_stalled": self.ipopt.accepted_stalled,
+        }
         if self.clearance.min_clearance_m is not None:
             out["min_clearance_m"] = self.clearance.min_clearance_m
         if self.timing.nlp_s is not None:

@@ -14,18 +14,23 @@ from .result import TaskTrajectory
 __all__ = ["task_from_frames", "task_trajectory"]
 
 
-def task_from_frames(s: Any, T_mandrel_roller: Any, name: str = "course", branch: Any = None) -> TaskTrajectory:
+def task_from_frames(
+    s: Any, T_mandrel_roller: Any, name: str = "course", branch: Any = None
+) -> TaskTrajectory:
     """A task trajectory from arclengths ``(M,)`` [m] and roller frames ``(M, 4, 4)`` (validated)."""
     s = as_array(s, f"{name}: s")
     T = as_array(T_mandrel_roller, f"{name}: T_mandrel_roller", (4, 4))
     if s.ndim != 1 or T.shape[0] != s.shape[0] or s.shape[0] < 2:
-        raise InvalidInputError(f"{name}: need M >= 2 waypoints with s (M,) and frames (M, 4, 4); got {s.shape}, {T.shape}")
+        raise InvalidInputError(
+            f"{name}: need M >= 2 waypoints with s (M,) and frames (M, 4, 4); got {s.shape}, {T.shape}"
+        )
     ds = np.diff(s)
     if np.any(ds <= 0):
         i = int(np.argmax(ds <= 0))
         raise InvalidInputError(f"{name}: arclength must increase strictly; waypoint {i + 1} does not")
-    return TaskTrajectory(s=s - s[0], T_mandrel_roller=T, name=name,
-                          branch=None if branch is None else np.asarray(branch))
+    return TaskTrajectory(
+        s=s - s[0], T_mandrel_roller=T, name=name, branch=None if branch is None else np.asarray(branch)
+    )
 
 
 def task_trajectory(course: Any, cell: Any = None, direction: int = 1) -> TaskTrajectory:

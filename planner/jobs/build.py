@@ -87,14 +87,26 @@ def _make_ply(mandrel: Mandrel, ply: PlySpec, seed: int) -> Ply:
     W = ply.course_width
     if isinstance(mandrel, YShape):
         if ply.path not in ("constant_angle", "curvature_limited"):
-            raise ValueError(f"path {ply.path!r} is not available on the Y-shape; allowed: 'constant_angle', "
-                             f"'curvature_limited'")
+            raise ValueError(
+                f"path {ply.path!r} is not available on the Y-shape; allowed: 'constant_angle', "
+                f"'curvature_limited'"
+            )
         br = ply.branches
         if br is not None and (len(br) < 2 or any(a == b for a, b in itertools.pairwise(br))):
-            raise ValueError(f"branches: give a route of at least two different branches, e.g. ['A', 'B']; got {br}")
+            raise ValueError(
+                f"branches: give a route of at least two different branches, e.g. ['A', 'B']; got {br}"
+            )
         routes = plies.DEFAULT_ROUTES if br is None else tuple(itertools.pairwise(br))
-        return plies.y_shape_ply(mandrel, ply.angle, W, routes=routes, method=ply.path, step=ply.step,
-                                 min_radius=ply.r_min, start_phi=0.0)
+        return plies.y_shape_ply(
+            mandrel,
+            ply.angle,
+            W,
+            routes=routes,
+            method=ply.path,
+            step=ply.step,
+            min_radius=ply.r_min,
+            start_phi=0.0,
+        )
     if ply.branches is not None:
         raise ValueError(f"branches: only the Y-shape has branches (this mandrel is a {mandrel.kind})")
     start = _start_point(mandrel, W, ply.region, seed)
@@ -105,13 +117,21 @@ def _make_ply(mandrel: Mandrel, ply: PlySpec, seed: int) -> Ply:
         ref = geodesic(mandrel, start, _direction(mandrel, start, ply.angle), step=ply.step, name="ply.+0")
     elif ply.path == "plane_intersection":
         n0 = mandrel.normal(start[None])[0]
-        ref = plane_intersection(mandrel, start, None, normal=np.cross(n0, _direction(mandrel, start, ply.angle)),
-                                 step=ply.step, name="ply.+0")
+        ref = plane_intersection(
+            mandrel,
+            start,
+            None,
+            normal=np.cross(n0, _direction(mandrel, start, ply.angle)),
+            step=ply.step,
+            name="ply.+0",
+        )
     else:
-        ref = curvature_limited(mandrel, start, ply.angle, None, min_radius=ply.r_min, step=ply.step,
-                                name="ply.+0")
-    return plies.offset_ply(mandrel, ref, W, angle=ply.angle, steering_limit=steer if ply.path != "geodesic"
-                            else None, name="ply")
+        ref = curvature_limited(
+            mandrel, start, ply.angle, None, min_radius=ply.r_min, step=ply.step, name="ply.+0"
+        )
+    return plies.offset_ply(
+        mandrel, ref, W, angle=ply.angle, steering_limit=steer if ply.path != "geodesic" else None, name="ply"
+    )
 
 
 def ply_courses(mandrel: Mandrel, job: Job, ply_index: int) -> list[Course]:
@@ -136,29 +156,38 @@ def ply_courses(mandrel: Mandrel, job: Job, ply_index: int) -> list[Course]:
             cut = []
             for c in courses:
                 key = c.points @ r
-                cut.extend(c.split((key >= ply.region[0]) & (key <= ply.region[1]), min_length=2 * ply.course_width))
+                cut.extend(
+                    c.split((key >= ply.region[0]) & (key <= ply.region[1]), min_length=2 * ply.course_width)
+                )
             courses = cut
     except (PathError, ValueError) as exc:
         raise job.error_at(f"plies[{ply_index}]", str(exc)) from None
     first = ply.first_course
     n = ply.courses if ply.courses is not None else max(len(courses) - first, 0)
-    sel = courses[first:first + n]
+    sel = courses[first : first + n]
     if not courses and ply.region is not None:
         r = np.asarray(mandrel.default_reference()(np.zeros((1, 3))), dtype=float).reshape(3)
         key = mandrel.sample(2000, seed=job.spec.seed).points @ r
         scale = 1e3 if job.spec.unit == "mm" else 1.0
-        raise job.error_at(f"plies[{ply_index}].region",
-                         f"the region [{ply.region[0] * scale:g}, {ply.region[1] * scale:g}] {job.spec.unit} "
-                         f"leaves no course of at least twice the course width; the mandrel spans "
-                         f"[{key.min() * scale:.4g}, {key.max() * scale:.4g}] {job.spec.unit} along its "
-                         f"reference axis")
+        raise job.error_at(
+            f"plies[{ply_index}].region",
+            f"the region [{ply.region[0] * scale:g}, {ply.region[1] * scale:g}] {job.spec.unit} "
+            f"leaves no course of at least twice the course width; the mandrel spans "
+            f"[{key.min() * scale:.4g}, {key.max() * scale:.4g}] {job.spec.unit} along its "
+            f"reference axis",
+        )
     if not courses:
-        hint = (f" (is mesh_unit right? the mesh spans {max(mandrel_extents(mandrel)) * 1e3:.4g} mm)"
-                if isinstance(job.spec.mandrel, MeshSpec) else "")
+        hint = (
+            f" (is mesh_unit right? the mesh spans {max(mandrel_extents(mandrel)) * 1e3:.4g} mm)"
+            if isinstance(job.spec.mandrel, MeshSpec)
+            else ""
+        )
         raise job.error_at("mandrel", f"ply {ply_index} has no course on this mandrel{hint}")
     if not sel:
-        raise job.error_at(f"plies[{ply_index}].first_course",
-                         f"the ply has {len(courses)} course(s); first_course {first} selects none")
+        raise job.error_at(
+            f"plies[{ply_index}].first_course",
+            f"the ply has {len(courses)} course(s); first_course {first} selects none",
+        )
     return sel
 
 

@@ -9,9 +9,19 @@ from __future__ import annotations
 
 import math
 
-__all__ = ["MAX_WAYPOINTS_PER_COURSE", "MAX_SAMPLES_PER_COURSE", "BYTES_PER_SAMPLE", "MAX_JOB_BYTES",
-           "MAX_WIDTH_FRACTION", "memory_limit", "waypoints_problem", "samples_problem", "memory_problem",
-           "width_problem", "course_length_bound"]
+__all__ = [
+    "MAX_WAYPOINTS_PER_COURSE",
+    "MAX_SAMPLES_PER_COURSE",
+    "BYTES_PER_SAMPLE",
+    "MAX_JOB_BYTES",
+    "MAX_WIDTH_FRACTION",
+    "memory_limit",
+    "waypoints_problem",
+    "samples_problem",
+    "memory_problem",
+    "width_problem",
+    "course_length_bound",
+]
 
 #: waypoints one course may have (assumption: 50 000, i.e. 5 m at 0.1 mm; the decomposition checks each)
 MAX_WAYPOINTS_PER_COURSE = 50_000
@@ -21,7 +31,7 @@ MAX_SAMPLES_PER_COURSE = 500_000
 #: the plan's 37 floats, the time law's and the check's working arrays, the report's figures)
 BYTES_PER_SAMPLE = 4096
 #: [B] the most one job may ask for (assumption: 2 GiB, less when the machine has less than twice that free)
-MAX_JOB_BYTES = 2 * 1024 ** 3
+MAX_JOB_BYTES = 2 * 1024**3
 #: the widest course relative to the mandrel's smallest extent (assumption: half, e.g. a cylinder's radius)
 MAX_WIDTH_FRACTION = 0.5
 
@@ -53,8 +63,10 @@ def waypoints_problem(n_waypoints: float, step: float) -> str:
     if n_waypoints <= MAX_WAYPOINTS_PER_COURSE:
         return ""
     need = step * n_waypoints / MAX_WAYPOINTS_PER_COURSE
-    return (f"step {_fmt_len(step)} gives about {n_waypoints:,.0f} waypoints per course, more than the "
-            f"{MAX_WAYPOINTS_PER_COURSE:,} allowed; use step >= {_fmt_len(need)}")
+    return (
+        f"step {_fmt_len(step)} gives about {n_waypoints:,.0f} waypoints per course, more than the "
+        f"{MAX_WAYPOINTS_PER_COURSE:,} allowed; use step >= {_fmt_len(need)}"
+    )
 
 
 def samples_problem(length: float, layup_speed: float, dt: float) -> str:
@@ -64,9 +76,11 @@ def samples_problem(length: float, layup_speed: float, dt: float) -> str:
     if n <= MAX_SAMPLES_PER_COURSE:
         return ""
     need = length / (MAX_SAMPLES_PER_COURSE * dt)
-    return (f"a {_fmt_len(length)} course at {layup_speed * 1e3:.4g} mm/s takes {length / layup_speed:,.0f} s: "
-            f"about {n:,.0f} samples of {dt * 1e3:g} ms, more than the {MAX_SAMPLES_PER_COURSE:,} allowed; use "
-            f"layup_speed >= {need * 1e3:.3g} mm/s")
+    return (
+        f"a {_fmt_len(length)} course at {layup_speed * 1e3:.4g} mm/s takes {length / layup_speed:,.0f} s: "
+        f"about {n:,.0f} samples of {dt * 1e3:g} ms, more than the {MAX_SAMPLES_PER_COURSE:,} allowed; use "
+        f"layup_speed >= {need * 1e3:.3g} mm/s"
+    )
 
 
 def memory_problem(n_samples: float, limit: int | None = None) -> str:
@@ -75,9 +89,11 @@ def memory_problem(n_samples: float, limit: int | None = None) -> str:
     need = n_samples * BYTES_PER_SAMPLE
     if need <= limit:
         return ""
-    return (f"the job's {n_samples:,.0f} samples need about {need / 1024 ** 3:.2f} GiB, more than the "
-            f"{limit / 1024 ** 3:.2f} GiB allowed; plan fewer courses at once (plies[].courses), or raise "
-            f"layup_speed")
+    return (
+        f"the job's {n_samples:,.0f} samples need about {need / 1024**3:.2f} GiB, more than the "
+        f"{limit / 1024**3:.2f} GiB allowed; plan fewer courses at once (plies[].courses), or raise "
+        f"layup_speed"
+    )
 
 
 def width_problem(width: float, extents: tuple[float, float, float]) -> str:
@@ -88,5 +104,7 @@ def width_problem(width: float, extents: tuple[float, float, float]) -> str:
     lim = MAX_WIDTH_FRACTION * min(ext)
     if width <= lim:
         return ""
-    return (f"the course width (tows x tow_width) is {_fmt_len(width)}, more than {MAX_WIDTH_FRACTION:g} x the "
-            f"mandrel's smallest extent ({_fmt_len(min(ext))}): at most {_fmt_len(lim)}; fewer or narrower tows")
+    return (
+        f"the course width (tows x tow_width) is {_fmt_len(width)}, more than {MAX_WIDTH_FRACTION:g} x the "
+        f"mandrel's smallest extent ({_fmt_len(min(ext))}): at most {_fmt_len(lim)}; fewer or narrower tows"
+    )

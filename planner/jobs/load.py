@@ -59,7 +59,9 @@ class Job:
         of the job file where the field (or its table) is written when the job came from a file."""
         line = None
         if self.source is not None and self.source.is_file():
-            parts = tuple(int(p) if p.isdigit() else p for p in field.replace("[", ".").replace("]", "").split("."))
+            parts = tuple(
+                int(p) if p.isdigit() else p for p in field.replace("[", ".").replace("]", "").split(".")
+            )
             lines = key_lines(self.source.read_text())
             line = lines.get(parts) or lines.get(parts[:1])
         return JobFileError(self.source, [JobProblem(field, message, line)])
@@ -72,7 +74,9 @@ def _safe_name(stem: str) -> str:
 
 # --------------------------------------------------------------------------------------------- locating
 _HEADER = re.compile(r"^\s*(\[\[?)\s*([^\]]+?)\s*\]\]?\s*(#.*)?$")
-_KEY = re.compile(r"^\s*((?:[A-Za-z0-9_\-]+|\"[^\"]*\"|'[^']*')(?:\s*\.\s*(?:[A-Za-z0-9_\-]+|\"[^\"]*\"|'[^']*'))*)\s*=")
+_KEY = re.compile(
+    r"^\s*((?:[A-Za-z0-9_\-]+|\"[^\"]*\"|'[^']*')(?:\s*\.\s*(?:[A-Za-z0-9_\-]+|\"[^\"]*\"|'[^']*'))*)\s*="
+)
 
 
 def _split_key(k: str) -> list[str]:
@@ -129,15 +133,24 @@ def _table_key(loc: tuple) -> str:
 
 
 _TYPE_NAMES = {
-    "float_type": "a number", "int_type": "an integer", "bool_type": "true or false", "string_type": "a string",
-    "list_type": "an array", "model_type": "a table", "dict_type": "a table", "tuple_type": "an array",
-    "int_from_float": "an integer", "float_parsing": "a number", "int_parsing": "an integer",
+    "float_type": "a number",
+    "int_type": "an integer",
+    "bool_type": "true or false",
+    "string_type": "a string",
+    "list_type": "an array",
+    "model_type": "a table",
+    "dict_type": "a table",
+    "tuple_type": "an array",
+    "int_from_float": "an integer",
+    "float_parsing": "a number",
+    "int_parsing": "an integer",
 }
 
 
 def _toml_type(v: Any) -> str:
-    return {bool: "boolean", int: "integer", float: "float", str: "string", list: "array",
-            dict: "table"}.get(type(v), type(v).__name__)
+    return {bool: "boolean", int: "integer", float: "float", str: "string", list: "array", dict: "table"}.get(
+        type(v), type(v).__name__
+    )
 
 
 def _problems(err: ValidationError, text: str | None, root: str = "") -> list[JobProblem]:
@@ -158,8 +171,14 @@ def _problems(err: ValidationError, text: str | None, root: str = "") -> list[Jo
         if kind == "extra_forbidden":
             parent = model_key or ".".join(p for p in (root, _table_key(loc[:-1])) if p)
             model = MODELS_BY_TABLE.get(parent)
-            allowed = f"; allowed keys: {', '.join(sorted(model.model_fields, key=lambda k: k != 'kind'))}" if model else ""
-            where = f"[{_table_key(loc[:-1])}]" if loc[:-1] else ("the cell file" if root else "the top level")
+            allowed = (
+                f"; allowed keys: {', '.join(sorted(model.model_fields, key=lambda k: k != 'kind'))}"
+                if model
+                else ""
+            )
+            where = (
+                f"[{_table_key(loc[:-1])}]" if loc[:-1] else ("the cell file" if root else "the top level")
+            )
             msg = f"unknown key '{last}' in {where}{allowed}"
         elif kind == "missing":
             msg = "required key is missing"
@@ -189,8 +208,9 @@ def _read_toml(path: Path | None, text: str) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"line (\d+)", str(exc))
-        raise JobFileError(path, [JobProblem("", f"TOML syntax error: {exc}", int(m.group(1)) if m else None)]) \
-            from None
+        raise JobFileError(
+            path, [JobProblem("", f"TOML syntax error: {exc}", int(m.group(1)) if m else None)]
+        ) from None
 
 
 # --------------------------------------------------------------------------------------------- loading
@@ -216,7 +236,9 @@ def parse_job(text: str, path: str | Path | None = None, base_dir: str | Path | 
     unit = raw.get("unit", "mm")
     if unit not in _UNITS:
         line = key_lines(text).get(("unit",))
-        raise JobFileError(path, [JobProblem("unit", f"{unit!r} is not allowed; allowed values: 'mm', 'm'", line)])
+        raise JobFileError(
+            path, [JobProblem("unit", f"{unit!r} is not allowed; allowed values: 'mm', 'm'", line)]
+        )
     try:
         spec = JobSpec.model_validate(raw, context={"length_scale": _UNITS[unit], "base_dir": str(base)})
     except ValidationError as err:
@@ -227,8 +249,9 @@ def parse_job(text: str, path: str | Path | None = None, base_dir: str | Path | 
             cell_file = load_cell_file(spec.cell.file)
         except JobFileError as exc:
             line = key_lines(text).get(("cell", "file"))
-            raise JobFileError(path, [JobProblem("cell.file", p.format(exc.path), line) for p in exc.problems]) \
-                from None
+            raise JobFileError(
+                path, [JobProblem("cell.file", p.format(exc.path), line) for p in exc.problems]
+            ) from None
     return Job(spec=spec, source=path, content_hash=job_hash(spec, cell_file), cell_file=cell_file)
 
 
@@ -278,8 +301,19 @@ def build_cell(name: str = "default", cell_file: CellFileSpec | None = None, fil
 
     d2r = np.pi / 180.0
     sp = cell_file.spindle
-    spindle = Spindle(velocity=sp.velocity * d2r, acceleration=sp.acceleration * d2r, jerk=sp.jerk * d2r,
-                      accuracy=sp.accuracy_arcsec * d2r / 3600.0)
-    return Cell(file_stem, SerialRobot(serial_params(cell_file.robot)), Rss6Platform.thesis(), spindle,
-                _pose_T(cell_file.world_robot), _pose_T(cell_file.world_platform),
-                _pose_T(cell_file.top_mandrel), _pose_T(cell_file.flange_roller))
+    spindle = Spindle(
+        velocity=sp.velocity * d2r,
+        acceleration=sp.acceleration * d2r,
+        jerk=sp.jerk * d2r,
+        accuracy=sp.accuracy_arcsec * d2r / 3600.0,
+    )
+    return Cell(
+        file_stem,
+        SerialRobot(serial_params(cell_file.robot)),
+        Rss6Platform.thesis(),
+        spindle,
+        _pose_T(cell_file.world_robot),
+        _pose_T(cell_file.world_platform),
+        _pose_T(cell_file.top_mandrel),
+        _pose_T(cell_file.flange_roller),
+    )

@@ -24,9 +24,17 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal, Union
+from typing import Annotated, Any, Literal
 
-from pydantic import AfterValidator, BaseModel, ConfigDict, Discriminator, Field, ValidationInfo, field_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Discriminator,
+    Field,
+    ValidationInfo,
+    field_validator,
+)
 from pydantic_core import PydanticCustomError
 
 from ..plan import CONTROL_PERIOD
@@ -79,10 +87,19 @@ def _range_text(lo: float | None, hi: float | None, lo_open: bool, unit: str) ->
     return f"<= {_fmt(hi)} {unit}".rstrip()
 
 
-def _check_range(v: float, lo: float | None, hi: float | None, lo_open: bool, shown: tuple, unit: str) -> None:
-    if not math.isfinite(v) or (lo is not None and (v <= lo if lo_open else v < lo)) or (hi is not None and v > hi):
-        raise PydanticCustomError("out_of_range", "{value} is out of range; allowed: {allowed}",
-                                  {"value": shown[0], "allowed": _range_text(shown[1], shown[2], lo_open, unit)})
+def _check_range(
+    v: float, lo: float | None, hi: float | None, lo_open: bool, shown: tuple, unit: str
+) -> None:
+    if (
+        not math.isfinite(v)
+        or (lo is not None and (v <= lo if lo_open else v < lo))
+        or (hi is not None and v > hi)
+    ):
+        raise PydanticCustomError(
+            "out_of_range",
+            "{value} is out of range; allowed: {allowed}",
+            {"value": shown[0], "allowed": _range_text(shown[1], shown[2], lo_open, unit)},
+        )
 
 
 def Length(lo_mm: float | None = 0.0, hi_mm: float | None = None, lo_open: bool = True, per: str = "") -> Any:
@@ -93,9 +110,14 @@ def Length(lo_mm: float | None = 0.0, hi_mm: float | None = None, lo_open: bool 
         unit += per
         m = v * scale
         to_file = 1e-3 / scale
-        _check_range(m, None if lo_mm is None else lo_mm * 1e-3, None if hi_mm is None else hi_mm * 1e-3, lo_open,
-                     (_fmt(v), None if lo_mm is None else lo_mm * to_file, None if hi_mm is None else hi_mm * to_file),
-                     unit)
+        _check_range(
+            m,
+            None if lo_mm is None else lo_mm * 1e-3,
+            None if hi_mm is None else hi_mm * 1e-3,
+            lo_open,
+            (_fmt(v), None if lo_mm is None else lo_mm * to_file, None if hi_mm is None else hi_mm * to_file),
+            unit,
+        )
         return m
 
     return Annotated[float, AfterValidator(conv)]
@@ -126,8 +148,11 @@ def IntRange(lo: int, hi: int) -> Any:
 
     def check(v: int) -> int:
         if not lo <= v <= hi:
-            raise PydanticCustomError("out_of_range", "{value} is out of range; allowed: {allowed}",
-                                      {"value": v, "allowed": f"{lo} … {hi}"})
+            raise PydanticCustomError(
+                "out_of_range",
+                "{value} is out of range; allowed: {allowed}",
+                {"value": v, "allowed": f"{lo} … {hi}"},
+            )
         return v
 
     return Annotated[int, AfterValidator(check)]
@@ -136,8 +161,12 @@ def IntRange(lo: int, hi: int) -> Any:
 def _placement(v: list[float], info: ValidationInfo) -> list[float]:
     scale, _ = _unit_name(info)
     if len(v) != 6:
-        raise PydanticCustomError("wrong_length", "expected 6 numbers [x, y, z, alpha, beta, gamma] "
-                                  "(lengths in the file unit, angles in deg), got {n}", {"n": len(v)})
+        raise PydanticCustomError(
+            "wrong_length",
+            "expected 6 numbers [x, y, z, alpha, beta, gamma] "
+            "(lengths in the file unit, angles in deg), got {n}",
+            {"n": len(v)},
+        )
     if not all(math.isfinite(x) for x in v):
         raise PydanticCustomError("not_finite", "values must be finite numbers")
     return [x * scale for x in v[:3]] + [math.radians(x) for x in v[3:]]
@@ -165,8 +194,11 @@ class CellSpec(_Spec):
 
         known = sorted(load_data("cells"))
         if v not in known:
-            raise PydanticCustomError("unknown_cell", "'{value}' is not a built-in cell; allowed values: {allowed}",
-                                      {"value": v, "allowed": ", ".join(known)})
+            raise PydanticCustomError(
+                "unknown_cell",
+                "'{value}' is not a built-in cell; allowed values: {allowed}",
+                {"value": v, "allowed": ", ".join(known)},
+            )
         return v
 
     @field_validator("file")
@@ -178,7 +210,9 @@ class CellSpec(_Spec):
         if not p.is_file():
             raise PydanticCustomError("file_not_found", "cell file not found: {path}", {"path": str(p)})
         if p.suffix.lower() != ".toml":
-            raise PydanticCustomError("bad_suffix", "cell file must be a .toml file, got {path}", {"path": str(p)})
+            raise PydanticCustomError(
+                "bad_suffix", "cell file must be a .toml file, got {path}", {"path": str(p)}
+            )
         return str(p)
 
 
@@ -270,15 +304,18 @@ class MeshSpec(_MandrelBase):
     def _mesh_exists(cls, v: str, info: ValidationInfo) -> str:
         p = _resolve(v, info)
         if p.suffix.lower() not in MESH_SUFFIXES:
-            raise PydanticCustomError("bad_suffix", "mesh file {path} has an unsupported type; allowed: {allowed}",
-                                      {"path": str(p), "allowed": ", ".join(MESH_SUFFIXES)})
+            raise PydanticCustomError(
+                "bad_suffix",
+                "mesh file {path} has an unsupported type; allowed: {allowed}",
+                {"path": str(p), "allowed": ", ".join(MESH_SUFFIXES)},
+            )
         if not p.is_file():
             raise PydanticCustomError("file_not_found", "mesh file not found: {path}", {"path": str(p)})
         return str(p)
 
 
 MandrelSpec = Annotated[
-    Union[PlaneSpec, CylinderSpec, ConeSpec, SphereSpec, BowlSpec, TorusSpec, YShapeSpec, MeshSpec],
+    PlaneSpec | CylinderSpec | ConeSpec | SphereSpec | BowlSpec | TorusSpec | YShapeSpec | MeshSpec,
     Discriminator("kind"),
 ]
 MANDREL_KINDS = ("plane", "cylinder", "cone", "sphere", "bowl", "torus", "yshape", "mesh")
@@ -315,8 +352,9 @@ class PlySpec(_Spec):
         if v is None:
             return v
         if len(v) != 2 or not all(math.isfinite(x) for x in v) or v[0] >= v[1]:
-            raise PydanticCustomError("bad_region", "expected [start, end] with start < end, got {value}",
-                                      {"value": v})
+            raise PydanticCustomError(
+                "bad_region", "expected [start, end] with start < end, got {value}", {"value": v}
+            )
         scale, _ = _unit_name(info)
         return [v[0] * scale, v[1] * scale]
 
@@ -343,15 +381,18 @@ def _clearance_pair(v: list[str]) -> list[str]:
     if a in PLATFORM_BODIES and b in ROBOT_BODIES:
         a, b = b, a
     if a not in ROBOT_BODIES or b not in PLATFORM_BODIES:
-        raise PydanticCustomError("bad_pair", "[{a}, {b}] is not a robot-side body against a platform-side body; "
-                                  "robot side: {robot}; platform side: {platform}",
-                                  {"a": v[0], "b": v[1], "robot": ", ".join(ROBOT_BODIES),
-                                   "platform": ", ".join(PLATFORM_BODIES)})
+        raise PydanticCustomError(
+            "bad_pair",
+            "[{a}, {b}] is not a robot-side body against a platform-side body; "
+            "robot side: {robot}; platform side: {platform}",
+            {"a": v[0], "b": v[1], "robot": ", ".join(ROBOT_BODIES), "platform": ", ".join(PLATFORM_BODIES)},
+        )
     return [a, b]
 
 
-_ClearancePair = Annotated[list[Literal[CLEARANCE_BODIES]], Field(min_length=2, max_length=2),
-                           AfterValidator(_clearance_pair)]
+_ClearancePair = Annotated[
+    list[Literal[CLEARANCE_BODIES]], Field(min_length=2, max_length=2), AfterValidator(_clearance_pair)
+]
 
 
 class DecompositionSpec(_Spec):
@@ -380,12 +421,17 @@ class DecompositionSpec(_Spec):
         if v is None:
             return v
         if "clearance" in info.data and info.data["clearance"] is None:
-            raise PydanticCustomError("needs_clearance", "clearance_pairs needs clearance = <length> in "
-                                      "[decomposition] (the least distance the pairs keep)")
+            raise PydanticCustomError(
+                "needs_clearance",
+                "clearance_pairs needs clearance = <length> in "
+                "[decomposition] (the least distance the pairs keep)",
+            )
         seen = set()
         for a, b in v:
             if (a, b) in seen:
-                raise PydanticCustomError("duplicate_pair", "pair [{a}, {b}] is listed twice", {"a": a, "b": b})
+                raise PydanticCustomError(
+                    "duplicate_pair", "pair [{a}, {b}] is listed twice", {"a": a, "b": b}
+                )
             seen.add((a, b))
         return v
 
@@ -429,10 +475,20 @@ class JobSpec(_Spec):
 
 #: the model behind each table path (list indices dropped, mandrel kind kept) — for "allowed keys" messages
 MODELS_BY_TABLE: dict[str, type[BaseModel]] = {
-    "": JobSpec, "cell": CellSpec, "plies": PlySpec, "decomposition": DecompositionSpec,
-    "decomposition.weights": WeightsSpec, "timing": TimingSpec, "outputs": OutputsSpec,
-    **{f"mandrel.{k}": m for k, m in zip(MANDREL_KINDS, (PlaneSpec, CylinderSpec, ConeSpec, SphereSpec, BowlSpec,
-                                                         TorusSpec, YShapeSpec, MeshSpec))},
+    "": JobSpec,
+    "cell": CellSpec,
+    "plies": PlySpec,
+    "decomposition": DecompositionSpec,
+    "decomposition.weights": WeightsSpec,
+    "timing": TimingSpec,
+    "outputs": OutputsSpec,
+    **{
+        f"mandrel.{k}": m
+        for k, m in zip(
+            MANDREL_KINDS,
+            (PlaneSpec, CylinderSpec, ConeSpec, SphereSpec, BowlSpec, TorusSpec, YShapeSpec, MeshSpec),
+        )
+    },
 }
 
 

@@ -314,8 +314,9 @@ class Mandrel(abc.ABC):
         mesh.export(path)
         return path
 
-    def to_solid(self, T_mandrel_geometry: ArrayLike | None = None,
-                 step: float = SOLID_MESH_STEP) -> trimesh.Trimesh | None:
+    def to_solid(
+        self, T_mandrel_geometry: ArrayLike | None = None, step: float = SOLID_MESH_STEP
+    ) -> trimesh.Trimesh | None:
         """The mandrel as a closed solid (for the collision model), in the mandrel (chuck) frame [m].
 
         Its mesh (:meth:`to_mesh`, edges about ``step`` [m]) placed by ``T_mandrel_geometry (4, 4)`` (the
@@ -332,12 +333,12 @@ class Mandrel(abc.ABC):
         centres, normals = mesh.triangles_center.copy(), mesh.face_normals.copy()
         if not mesh.is_watertight and not trimesh.repair.fill_holes(mesh, use_fan=True):
             return None
-        if mesh.is_winding_consistent and mesh.volume < 0:     # wound inwards: outward is the other way
+        if mesh.is_winding_consistent and mesh.volume < 0:  # wound inwards: outward is the other way
             mesh.invert()
             normals = -normals
         if not mesh.is_volume:
             return None
-        if len(mesh.faces) > n_surface:   # caps: none may fold back onto the surface next to it
+        if len(mesh.faces) > n_surface:  # caps: none may fold back onto the surface next to it
             adj, ang = mesh.face_adjacency, mesh.face_adjacency_angles
             across = (adj[:, 0] < n_surface) != (adj[:, 1] < n_surface)
             if np.any(ang[across] > np.deg2rad(170.0)):

@@ -74,7 +74,9 @@ class MeshMandrel(Mandrel):
 
     # ---- construction helpers ---------------------------------------------------------------------
     @classmethod
-    def from_file(cls, path: str | os.PathLike, flip_normals: bool = False, scale: float = 1.0) -> MeshMandrel:
+    def from_file(
+        cls, path: str | os.PathLike, flip_normals: bool = False, scale: float = 1.0
+    ) -> MeshMandrel:
         """Load an STL/OBJ/PLY file (``scale`` converts its unit to metres, e.g. 1e-3 for mm).
 
         Raises :class:`MeshError` naming the file if it is missing, unreadable, empty or non-manifold.
@@ -90,7 +92,9 @@ class MeshMandrel(Mandrel):
         try:
             mesh = trimesh.load(path, force="mesh", process=True)
         except ImportError:  # trimesh guessing a text encoding for bytes that are no mesh
-            raise MeshError(f"mesh file {path!r}: cannot be decoded as a mesh (corrupt, or not a mesh file)") from None
+            raise MeshError(
+                f"mesh file {path!r}: cannot be decoded as a mesh (corrupt, or not a mesh file)"
+            ) from None
         except Exception as exc:  # trimesh raises many types on bad files
             raise MeshError(f"mesh file {path!r}: cannot be read ({type(exc).__name__}: {exc})") from None
         if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
@@ -109,8 +113,11 @@ class MeshMandrel(Mandrel):
     def from_dict(cls, spec: dict[str, Any]) -> MeshMandrel:
         if "path" not in spec or spec["path"] is None:
             raise MeshError("mesh spec: needs a 'path' to a mesh file")
-        return cls.from_file(spec["path"], flip_normals=bool(spec.get("flip_normals", False)),
-                             scale=float(spec.get("scale", 1.0)))
+        return cls.from_file(
+            spec["path"],
+            flip_normals=bool(spec.get("flip_normals", False)),
+            scale=float(spec.get("scale", 1.0)),
+        )
 
     def _setup(self) -> None:
         from scipy.spatial import cKDTree
@@ -210,8 +217,9 @@ class MeshMandrel(Mandrel):
         S2 = np.einsum("nia,nij,njb->nab", E, S, E)
         S2 = 0.5 * (S2 + np.swapaxes(S2, 1, 2))
         w, v = np.linalg.eigh(S2)
-        return PrincipalCurvatures(w[:, 1], w[:, 0], np.einsum("nia,na->ni", E, v[:, :, 1]),
-                                   np.einsum("nia,na->ni", E, v[:, :, 0]))
+        return PrincipalCurvatures(
+            w[:, 1], w[:, 0], np.einsum("nia,na->ni", E, v[:, :, 1]), np.einsum("nia,na->ni", E, v[:, :, 0])
+        )
 
     def region(self, points: ArrayLike) -> NDArray[np.str_]:
         _, face, _ = self._closest(as_points(points))
@@ -240,8 +248,12 @@ class MeshMandrel(Mandrel):
         return m
 
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": self.kind, "path": self.source, "faces": int(len(self.F)),
-                "bounds": np.asarray(self.mesh.bounds).tolist()}
+        return {
+            "kind": self.kind,
+            "path": self.source,
+            "faces": int(len(self.F)),
+            "bounds": np.asarray(self.mesh.bounds).tolist(),
+        }
 
     def dimensions(self) -> dict[str, Any]:
         d = self.to_dict()
@@ -259,8 +271,13 @@ class MeshMandrel(Mandrel):
             self._tracer = pp3d.GeodesicTracer(self.V, self.F)
         return self._tracer
 
-    def trace_geodesic(self, point: ArrayLike, vector: ArrayLike, max_restarts: int = 8,
-                       located: tuple[Array, int, Array] | None = None) -> Array:
+    def trace_geodesic(
+        self,
+        point: ArrayLike,
+        vector: ArrayLike,
+        max_restarts: int = 8,
+        located: tuple[Array, int, Array] | None = None,
+    ) -> Array:
         """Exact polyhedral geodesic from ``point`` along tangent ``vector`` (its length = distance [m]).
 
         The vector is turned from the tangent plane of the blended normal at the foot of ``point`` into the
@@ -277,7 +294,12 @@ class MeshMandrel(Mandrel):
             located = (foot[0], int(face[0]), bary[0])
         vec = np.asarray(vector, dtype=float).reshape(3)
         L = float(np.linalg.norm(vec))
-        f, b, p, d = int(located[1]), np.asarray(located[2], dtype=float), np.asarray(located[0], dtype=float), vec
+        f, b, p, d = (
+            int(located[1]),
+            np.asarray(located[2], dtype=float),
+            np.asarray(located[0], dtype=float),
+            vec,
+        )
         pieces = [p[None]]
         remaining = L
         for _ in range(max_restarts + 1):
@@ -289,10 +311,10 @@ class MeshMandrel(Mandrel):
             pieces.append(path[1:])
             remaining -= float(seg.sum())
             k = np.flatnonzero(seg > 1e-12)
-            if remaining <= 1e-10 or not len(k):      # [m] short by less than 0.1 nm: done
+            if remaining <= 1e-10 or not len(k):  # [m] short by less than 0.1 nm: done
                 break
             end = path[-1]
-            if self.margin(end[None])[0] <= 1e-9:          # on the boundary: the geodesic ends there
+            if self.margin(end[None])[0] <= 1e-9:  # on the boundary: the geodesic ends there
                 break
             d = (path[k[-1] + 1] - path[k[-1]]) / seg[k[-1]]
             fe, fa, ba = self._closest(end[None])
@@ -315,7 +337,9 @@ class MeshMandrel(Mandrel):
         v = v - float(v @ fn) * fn
         nv = math.sqrt(float(v @ v))
         if nv < 1e-15:
-            raise MeshError(f"trace_geodesic: direction {np.asarray(vector).tolist()} is normal to face {face}")
+            raise MeshError(
+                f"trace_geodesic: direction {np.asarray(vector).tolist()} is normal to face {face}"
+            )
         return v * (length / nv)
 
     def _make_kernel(self) -> _Kernel:
@@ -346,8 +370,10 @@ def _check_manifold(mesh: Any, source: str | None) -> None:
     de = np.asarray(mesh.edges, dtype=np.int64)
     _, dcounts = np.unique(de, axis=0, return_counts=True)
     if np.any(dcounts > 1):
-        raise MeshError(f"mesh{_src(source)}: inconsistent face winding ({int(np.sum(dcounts > 1))} edges "
-                        "traversed twice in the same direction); fix the orientation first")
+        raise MeshError(
+            f"mesh{_src(source)}: inconsistent face winding ({int(np.sum(dcounts > 1))} edges "
+            "traversed twice in the same direction); fix the orientation first"
+        )
     # vertex manifoldness: faces around each vertex must form a single fan (checked via Euler counts)
 
 
@@ -369,14 +395,20 @@ def _vertex_shape_operators(V: Array, F: NDArray[np.int_], vn: Array, edges: NDA
     r = np.zeros((nV, 3))
     rows1 = np.stack([x1, x2, np.zeros_like(x1)], 1)
     rows2 = np.stack([np.zeros_like(x1), x1, x2], 1)
-    np.add.at(M, src, w[:, None, None] * (rows1[:, :, None] * rows1[:, None, :] + rows2[:, :, None] * rows2[:, None, :]))
+    np.add.at(
+        M,
+        src,
+        w[:, None, None] * (rows1[:, :, None] * rows1[:, None, :] + rows2[:, :, None] * rows2[:, None, :]),
+    )
     np.add.at(r, src, w[:, None] * (rows1 * n1[:, None] + rows2 * n2[:, None]))
     M += 1e-12 * np.eye(3)[None] * np.trace(M, axis1=1, axis2=2)[:, None, None]
     sol = np.linalg.solve(M, r[:, :, None])[:, :, 0]
     s11, s12, s22 = sol[:, 0], sol[:, 1], sol[:, 2]
-    S = (s11[:, None, None] * b1[:, :, None] * b1[:, None, :]
-         + s12[:, None, None] * (b1[:, :, None] * b2[:, None, :] + b2[:, :, None] * b1[:, None, :])
-         + s22[:, None, None] * b2[:, :, None] * b2[:, None, :])
+    S = (
+        s11[:, None, None] * b1[:, :, None] * b1[:, None, :]
+        + s12[:, None, None] * (b1[:, :, None] * b2[:, None, :] + b2[:, :, None] * b1[:, None, :])
+        + s22[:, None, None] * b2[:, :, None] * b2[:, None, :]
+    )
     return S
 
 
@@ -398,8 +430,14 @@ def _closest_on_triangles(p: Array, v0: Array, e0: Array, e1: Array, g: Array) -
     C2 = np.stack([np.where(inside, b2, np.nan), 0 * t0, t1, t2], 1)
     # squared distance |w - c1 e0 - c2 e1|^2 = ww - 2 c1 d20 - 2 c2 d21 + c1^2 d00 + 2 c1 c2 d01 + c2^2 d11
     ww = np.einsum("ij,ij->i", w, w)[:, None]
-    D = (ww - 2 * C1 * d20[:, None] - 2 * C2 * d21[:, None] + C1 * C1 * d00[:, None]
-         + 2 * C1 * C2 * d01[:, None] + C2 * C2 * d11[:, None])
+    D = (
+        ww
+        - 2 * C1 * d20[:, None]
+        - 2 * C2 * d21[:, None]
+        + C1 * C1 * d00[:, None]
+        + 2 * C1 * C2 * d01[:, None]
+        + C2 * C2 * d11[:, None]
+    )
     D = np.where(np.isnan(D), np.inf, D)
     k = int(np.argmin(D))
     i, j = divmod(k, 4)
@@ -429,8 +467,9 @@ class _MeshKernel(_Kernel):
             return self._global(p)
         for _ in range(6):
             cand = m._ring[self.face]
-            foot, _, b, i, interior = _closest_on_triangles(p, m._v0[cand], m._e0[cand], m._e1[cand],
-                                                             m._g[cand])
+            foot, _, b, i, interior = _closest_on_triangles(
+                p, m._v0[cand], m._e0[cand], m._e1[cand], m._g[cand]
+            )
             f = int(cand[i])
             if f == self.face or interior:
                 self.face = f
@@ -487,6 +526,8 @@ def _stl_problem(path: str) -> str:
         return f"is not a valid STL file: {size} bytes, shorter than a binary STL's 84-byte header"
     n = int.from_bytes(head[80:84], "little")
     if size != 84 + 50 * n:
-        return (f"is not a valid STL file: neither ASCII ('solid ...') nor binary (its header counts {n} "
-                f"triangles, i.e. {84 + 50 * n} bytes; the file has {size}): corrupt or truncated?")
+        return (
+            f"is not a valid STL file: neither ASCII ('solid ...') nor binary (its header counts {n} "
+            f"triangles, i.e. {84 + 50 * n} bytes; the file has {size}): corrupt or truncated?"
+        )
     return ""

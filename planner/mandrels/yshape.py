@@ -68,11 +68,15 @@ class YShape(Mandrel):
         self.length_c = positive(length_c, "length_c")
         self.arm_angle = float(arm_angle)
         if not (math.radians(20) <= self.arm_angle <= math.radians(90)):
-            raise MandrelError(f"arm_angle: must be within [20, 90] deg, got {math.degrees(self.arm_angle):.3g} deg")
+            raise MandrelError(
+                f"arm_angle: must be within [20, 90] deg, got {math.degrees(self.arm_angle):.3g} deg"
+            )
         self.blend = positive(blend, "blend")
         a = self.arm_angle
         self.centre = np.array([0.0, 0.0, self.length_a])
-        self.axes = np.array([[0.0, 0.0, -1.0], [math.sin(a), 0.0, math.cos(a)], [-math.sin(a), 0.0, math.cos(a)]])
+        self.axes = np.array(
+            [[0.0, 0.0, -1.0], [math.sin(a), 0.0, math.cos(a)], [-math.sin(a), 0.0, math.cos(a)]]
+        )
         self.lengths = np.array([self.length_a, self.length_b, self.length_c])
         ey = np.array([0.0, 1.0, 0.0])
         self.e2 = np.tile(ey, (3, 1))
@@ -82,7 +86,8 @@ class YShape(Mandrel):
             if self.junction_length[i] >= self.lengths[i] - 1e-3:
                 raise MandrelError(
                     f"length_{BRANCHES[i].lower()}: branch {BRANCHES[i]} is shorter than its junction "
-                    f"({self.junction_length[i]:.4f} m); make it longer or the blend smaller")
+                    f"({self.junction_length[i]:.4f} m); make it longer or the blend smaller"
+                )
 
     # ---- implicit function ------------------------------------------------------------------------
     def _dists(self, p: Array) -> tuple[Array, Array, Array, Array]:
@@ -120,11 +125,17 @@ class YShape(Mandrel):
             P = np.where(tube[:, i, None, None], (eye - np.outer(u, u))[None], eye[None])
             H[:, i] = (P - gi[:, :, None] * gi[:, None, :]) / np.maximum(dist, 1e-300)[:, None, None]
         dg = g[:, 1] - g[:, 2]
-        H1 = (wa1[:, None, None] * H[:, 1] + (1 - wa1)[:, None, None] * H[:, 2]
-              - c1[:, None, None] * dg[:, :, None] * dg[:, None, :])
+        H1 = (
+            wa1[:, None, None] * H[:, 1]
+            + (1 - wa1)[:, None, None] * H[:, 2]
+            - c1[:, None, None] * dg[:, :, None] * dg[:, None, :]
+        )
         dg2 = g[:, 0] - g1
-        Hf = (wa2[:, None, None] * H[:, 0] + (1 - wa2)[:, None, None] * H1
-              - c2[:, None, None] * dg2[:, :, None] * dg2[:, None, :])
+        Hf = (
+            wa2[:, None, None] * H[:, 0]
+            + (1 - wa2)[:, None, None] * H1
+            - c2[:, None, None] * dg2[:, :, None] * dg2[:, None, :]
+        )
         return f, grad, Hf
 
     def _pure_start(self, i: int) -> float:
@@ -245,8 +256,11 @@ class YShape(Mandrel):
         """(3,) point of ``branch`` at axial distance ``t`` [m] from O and azimuth ``phi`` [rad]
         (phi = 0 along ``y x axis``, phi = pi/2 along +y)."""
         i = self.branch_index(branch)
-        return (self.centre + t * self.axes[i]
-                + self.radius * (math.cos(phi) * self.e1[i] + math.sin(phi) * self.e2[i]))
+        return (
+            self.centre
+            + t * self.axes[i]
+            + self.radius * (math.cos(phi) * self.e1[i] + math.sin(phi) * self.e2[i])
+        )
 
     def default_reference(self, point: ArrayLike | None = None) -> ReferenceField:
         """The axis (pointing away from O) of the branch nearest ``point`` (branch A if no point)."""
@@ -267,9 +281,15 @@ class YShape(Mandrel):
         return 0.004
 
     def to_dict(self) -> dict[str, Any]:
-        return {"kind": self.kind, "radius": self.radius, "length_a": self.length_a,
-                "length_b": self.length_b, "length_c": self.length_c, "arm_angle": self.arm_angle,
-                "blend": self.blend}
+        return {
+            "kind": self.kind,
+            "radius": self.radius,
+            "length_a": self.length_a,
+            "length_b": self.length_b,
+            "length_c": self.length_c,
+            "arm_angle": self.arm_angle,
+            "blend": self.blend,
+        }
 
     def _make_kernel(self) -> _Kernel:
         return _YKernel(self)
@@ -381,7 +401,9 @@ class _YKernel(_Kernel):
             if abs(vx - d * nx) + abs(vy - d * ny) + abs(vz - d * nz) < 2e-15:
                 break
             r = self._newton(x - d * nx, y - d * ny, z - d * nz)
-            if (x - r[0]) ** 2 + (y - r[1]) ** 2 + (z - r[2]) ** 2 > (vx * vx + vy * vy + vz * vz) * (1 + 1e-12):
+            if (x - r[0]) ** 2 + (y - r[1]) ** 2 + (z - r[2]) ** 2 > (vx * vx + vy * vy + vz * vz) * (
+                1 + 1e-12
+            ):
                 break
             px, py, pz, nx, ny, nz = r
         return (px, py, pz, nx, ny, nz)
@@ -440,8 +462,11 @@ def _y_mesh(y: YShape, res: float):
     phi = np.linspace(0.0, 2 * np.pi, nphi, endpoint=False)
     rings = []  # ring points at the junction boundary of each branch
     for i in range(3):
-        rings.append(y.centre + y.junction_length[i] * y.axes[i]
-                     + r * (np.cos(phi)[:, None] * y.e1[i] + np.sin(phi)[:, None] * y.e2[i]))
+        rings.append(
+            y.centre
+            + y.junction_length[i] * y.axes[i]
+            + r * (np.cos(phi)[:, None] * y.e1[i] + np.sin(phi)[:, None] * y.e2[i])
+        )
     lam_c = max(float(np.linalg.norm(rg[0] - y.centre)) for rg in rings)
     spacing = res / (2.0 * lam_c)
     fib = _fibonacci_sphere(max(500, int(4 * np.pi / spacing**2)))
@@ -487,8 +512,11 @@ def _y_mesh(y: YShape, res: float):
         t0, L = y.junction_length[i], y.lengths[i]
         nt = max(1, math.ceil((L - t0) / res))
         ts = np.linspace(t0, L, nt + 1)[1:]
-        pts = (y.centre + ts[:, None, None] * y.axes[i]
-               + r * (np.cos(phi)[None, :, None] * y.e1[i] + np.sin(phi)[None, :, None] * y.e2[i]))
+        pts = (
+            y.centre
+            + ts[:, None, None] * y.axes[i]
+            + r * (np.cos(phi)[None, :, None] * y.e1[i] + np.sin(phi)[None, :, None] * y.e2[i])
+        )
         verts.append(pts.reshape(-1, 3))
         idx = [ring_idx[i]] + [count + j * nphi + k for j in range(nt)]
         count += nt * nphi

@@ -1,4 +1,5 @@
-"""Singularities of the wrist-partitioned serial robot (thesis §4.4.2) and the thesis's trigger indices (§6.5.1).
+"""Singularities of the wrist-partitioned serial robot (thesis §4.4.2) and the thesis's trigger indices
+(§6.5.1).
 
 **The factorisation of det J (Eq. 4-25, derived for the DH structure of ``kinematics.serial``).**
 Moving the Jacobian's reference point from the flange to the wrist centre C does not change det J, and
@@ -22,11 +23,11 @@ For the Fanuc M-20iA (a1 = 0.15, a2 = 0.79, a3 = 0.25, d4 = 0.835 m; α1 = -90°
 **The thesis's elbow index "θ3 = 90°" (Eq. 4-28, 6-25) versus the exact condition.** In the controller
 convention of the M-20iA, ``J2 = q2 + 90°``, ``J3 = -(q2 + q3) - 90°``, so ``q3 = -(J2 + J3)`` and the
 exact elbow condition ``elbow = 0`` reads ``J2 + J3 = atan2(d4, a3) = 73.33°`` (stretched) or
-``73.33° - 180° = -106.67°`` (folded; the thesis's θ3 = -90° case, which it rules out by interference). The thesis's
-``J3 = 90°`` is this condition with the forearm offset a3 neglected (``atan2(d4, 0) = 90°``) *and* the
-upper arm vertical (J2 = 0); with a3 = 250 mm it is exact only at ``J2 = -atan2(a3, d4) = -16.67°``; at
-J2 = 0 the thesis index fires 16.67° away from the stretched arm (elbow = -0.25 m = -a3 there).
-:func:`elbow_trigger` offers both: ``mode="thesis"`` (|J3 - 90°|) and ``mode="exact"`` (the elbow
+``73.33° - 180° = -106.67°`` (folded; the thesis's θ3 = -90° case, which it rules out by interference).
+The thesis's ``J3 = 90°`` is this condition with the forearm offset a3 neglected (``atan2(d4, 0) = 90°``)
+*and* the upper arm vertical (J2 = 0); with a3 = 250 mm it is exact only at
+``J2 = -atan2(a3, d4) = -16.67°``; at J2 = 0 the thesis index fires 16.67° away from the stretched arm
+(elbow = -0.25 m = -a3 there). :func:`elbow_trigger` offers both: ``mode="thesis"`` (|J3 - 90°|) and ``mode="exact"`` (the elbow
 angle, |J2 + J3 - 73.33°| folded into [-90°, 90°], in general ``atan2(elbow, u - a2)`` folded).
 
 Triggers (§6.5.1, Eq. 6-13, 6-25, 6-32) use the controller convention as the thesis does (encoders);
@@ -303,7 +304,8 @@ def elbow_margin(
 def shoulder_margin(
     robot: SerialRobot, q: ArrayLike, minimum: float = 0.10, side: float | None = None
 ) -> Margin:
-    """``side · shoulder - minimum`` [m]; ``side=None`` takes the current side (wrist centre in front/behind)."""
+    """``side · shoulder - minimum`` [m]; ``side=None`` takes the current side (wrist centre in
+    front/behind)."""
     q = _one(q)
     sh = float(singularity_factors(robot, q).shoulder)
     s = _side(side, sh, "shoulder_margin")

@@ -54,7 +54,8 @@ class ClearanceCheck:
         return not self.colliding
 
     def message(self) -> str:
-        """``""`` when :attr:`ok`, else the worst pair, its waypoint and distance [mm], and the colliding count."""
+        """``""`` when :attr:`ok`, else the worst pair, its waypoint and distance [mm], and the colliding
+        count."""
         if self.ok:
             return ""
         n = len(self.colliding)
@@ -65,7 +66,8 @@ class ClearanceCheck:
         )
 
     def to_check(self) -> PlanCheck:
-        """The clearance verdict as a :class:`PlanCheck` (one violation for the worst pair, with the count)."""
+        """The clearance verdict as a :class:`PlanCheck` (one violation for the worst pair, with the
+        count)."""
         least = {"clearance_mm": self.min_distance * 1e3}
         if self.ok:
             return PlanCheck(least=least)

@@ -371,8 +371,8 @@ def batch(
                 con.print(f"[red]{escape(o.job)}[/]: {escape(o.message)}", soft_wrap=True)
     if interrupted:
         print(
-            f"interrupted: batch stopped; {sum(o.status == 'interrupted' for o in result.outcomes)} job(s) not "
-            f"finished; run the same command again to resume",
+            f"interrupted: batch stopped; {sum(o.status == 'interrupted' for o in result.outcomes)} "
+            f"job(s) not finished; run the same command again to resume",
             file=sys.stderr,
         )
     if as_json:
@@ -434,7 +434,8 @@ def _read_plans(path: Path, quiet: bool, as_json: bool):
 
 
 def _cell_of(plan, path: Path):
-    """The cell a plan was made on (from its metadata; a job's ``cell.toml`` copy when it used a cell file)."""
+    """The cell a plan was made on (from its metadata; a job's ``cell.toml`` copy when it used a cell
+    file)."""
     from .jobs import build_cell, load_cell_file
 
     cell_meta = plan.meta.get("cell") or "default"

@@ -39,7 +39,8 @@ class PlanMargins(NamedTuple):
     """Margins of a plan at every sample (positive = safe), at the report's edge units.
 
     Attributes:
-        joint_limit_deg: ``(N,)`` distance of the closest robot joint to its limit (controller convention) [deg].
+        joint_limit_deg: ``(N,)`` distance of the closest robot joint to its limit (controller convention)
+            [deg].
         wrist_deg: ``(N,)`` |J5| minus the wrist stop 3.5° [deg].
         crank_deg: ``(N,)`` the crank range left, 0.9948 rad − max |θ_i| [deg].
         speed_pct: ``(N,)`` the fastest robot joint's speed in % of its limit.

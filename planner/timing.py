@@ -130,7 +130,8 @@ class TaskSpline:
             raise InvalidInputError("TaskSpline: needs at least 2 waypoints")
         kind = {} if len(s) >= 4 else {"bc_type": "natural"}
         self.s0, self.s1 = float(s[0]), float(s[-1])
-        self._sp = CubicSpline(s, np.concatenate([T[:, :3, 3], T[:, :3, 2], T[:, :3, 0]], axis=1), axis=0, **kind)
+        knots = np.concatenate([T[:, :3, 3], T[:, :3, 2], T[:, :3, 0]], axis=1)
+        self._sp = CubicSpline(s, knots, axis=0, **kind)
 
     def __call__(self, s: np.ndarray) -> np.ndarray:
         """``(N, 4, 4)`` [m] roller frames at arclengths ``s (N,)`` [m] (clipped to the course)."""

@@ -62,8 +62,9 @@ class CollisionBody:
         )
 
     def point_distance_lower_bound(self, P: Array) -> Array:
-        """``(K,)`` lower bounds [m] of the distances from points ``P (K, 3)`` (body frame) to the body: exact for
-        box, capsule and cylinder; the largest face-plane distance for a hull (exact in front of a face)."""
+        """``(K,)`` lower bounds [m] of the distances from points ``P (K, 3)`` (body frame) to the body:
+        exact for box, capsule and cylinder; the largest face-plane distance for a hull (exact in front of a
+        face)."""
         if self.shape == "box":
             return np.linalg.norm(np.maximum(np.abs(P) - 0.5 * np.asarray(self.dims), 0.0), axis=1)
         if self.shape == "capsule":
@@ -115,7 +116,8 @@ class CollisionBody:
         T_frame_body: ArrayLike | None = None,
         sample_spacing: float = 2e-2,
     ) -> CollisionBody:
-        """A capsule along z of the body frame: segment ``length`` [m] centred at the origin, ``radius`` [m]."""
+        """A capsule along z of the body frame: segment ``length`` [m] centred at the origin, ``radius``
+        [m]."""
         if not (radius > 0 and length > 0):
             raise InvalidInputError(f"CollisionBody.capsule {name!r}: radius and length must be > 0")
         return cls(
@@ -212,8 +214,8 @@ class CollisionBody:
         T_frame_body: ArrayLike | None = None,
         chunk: int = 128,
     ) -> CollisionBody:
-        """A closed triangle mesh ``vertices (V, 3)`` [m], ``faces (F, 3)`` (outward orientation is fixed by the
-        sign of the enclosed volume), held as ``chunk``-triangle coal BVHs (see :class:`_MeshSolid`)."""
+        """A closed triangle mesh ``vertices (V, 3)`` [m], ``faces (F, 3)`` (outward orientation is fixed by
+        the sign of the enclosed volume), held as ``chunk``-triangle coal BVHs (see :class:`_MeshSolid`)."""
         V = as_array(vertices, "vertices", (3,)).reshape(-1, 3)
         F = np.asarray(faces, dtype=np.int64)
         if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0 or F.min() < 0 or F.max() >= len(V):

@@ -71,7 +71,8 @@ def _closest_on_triangles(p: Array, A: Array, B: Array, C: Array) -> Array:
 
 
 def _closest_on_triangles_many(p: Array, A: Array, B: Array, C: Array) -> Array:
-    """Closest points ``(k, 3)`` of points ``p (k, 3)`` on triangles ``A, B, C (k, 3)`` (Ericson's region tests)."""
+    """Closest points ``(k, 3)`` of points ``p (k, 3)`` on triangles ``A, B, C (k, 3)`` (Ericson's region
+    tests)."""
     ab, ac, ap = B - A, C - A, p - A
     d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
     bp = p - B
@@ -199,8 +200,8 @@ class _MeshSolid:
         return self.vertex_n[f[int(np.argmax(lam))]]
 
     def query_point(self, p: Array) -> tuple[float, Array, int]:
-        """Unsigned distance from the surface to the point ``p (3,)`` (mesh frame): ``(d, surface point, triangle)``;
-        best-first over the chunks with the bound ``|p - c_k| - r_k``."""
+        """Unsigned distance from the surface to the point ``p (3,)`` (mesh frame): ``(d, surface point,
+        triangle)``; best-first over the chunks with the bound ``|p - c_k| - r_k``."""
         lb = np.linalg.norm(self._cen - p, axis=1) - self._rad
         order = np.argsort(lb)
         tf = coal.Transform3s(np.eye(3), np.ascontiguousarray(p, dtype=float))

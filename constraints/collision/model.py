@@ -137,12 +137,13 @@ class CollisionModel:
         Robot side: ``head`` (a 120 x 100 x 170 mm box in the roller frame whose front face is
         ``head_clearance`` behind the press point; the roller itself is not a body, it touches the mandrel
         by design), ``bracket`` (convex hull of the flange plate ±60 mm and the head's back face),
-        ``flange`` (wrist housing: cylinder r = 70 mm, 100 mm long, behind the flange face), ``forearm`` (capsule along axis 4 over the middle of the forearm,
-        r = 0.1·d4 + 5 mm). Platform side: ``top`` (plate: cylinder through the spherical joints + 20 mm,
-        20 mm thick, below F_t^P), ``spindle`` (rotary stage: cylinder r = 100 mm from the top to 40 mm
-        below the mandrel frame), ``chuck`` (cylinder r = 80 mm, the last 40 mm below the mandrel frame,
-        turning with φ) and ``mandrel`` (the mesh: a ``trimesh.Trimesh`` or ``(vertices, faces)`` in the
-        mandrel frame; optional). Default pairs: every robot-side body against every platform-side body.
+        ``flange`` (wrist housing: cylinder r = 70 mm, 100 mm long, behind the flange face),
+        ``forearm`` (capsule along axis 4 over the middle of the forearm, r = 0.1·d4 + 5 mm). Platform side:
+        ``top`` (plate: cylinder through the spherical joints + 20 mm, 20 mm thick, below F_t^P),
+        ``spindle`` (rotary stage: cylinder r = 100 mm from the top to 40 mm below the mandrel frame),
+        ``chuck`` (cylinder r = 80 mm, the last 40 mm below the mandrel frame, turning with φ) and
+        ``mandrel`` (the mesh: a ``trimesh.Trimesh`` or ``(vertices, faces)`` in the mandrel frame;
+        optional). Default pairs: every robot-side body against every platform-side body.
         """
         robot, plat = cell.robot, cell.platform
         p = robot.params
@@ -254,8 +255,9 @@ class CollisionModel:
     def _mesh_pair(
         self, mesh: CollisionBody, T_m: Array, conv: CollisionBody, T_c: Array
     ) -> tuple[float, Array, Array, Array]:
-        """Signed distance mesh -> convex: ``(d, p_mesh, p_convex, n)`` (world) with ``d = n · (p_convex - p_mesh)``
-        and ``n`` the unit normal from the mesh to the convex body (outward at the mesh)."""
+        """Signed distance mesh -> convex: ``(d, p_mesh, p_convex, n)`` (world) with
+        ``d = n · (p_convex - p_mesh)`` and ``n`` the unit normal from the mesh to the convex body (outward
+        at the mesh)."""
         solid = mesh._solid
         assert solid is not None
         R_m, t_m = T_m[:3, :3], T_m[:3, 3]
@@ -336,7 +338,8 @@ class CollisionModel:
         return Margin(c.distance - minimum, c.gradient, tuple(f"clearance_{a}_{b}" for a, b in self.pairs))
 
     def check(self, X: ArrayLike, minimum: float = 0.0) -> ClearanceReport:
-        """Signed distances of every pair at each waypoint ``X (M, 13)``; colliding where below ``minimum`` [m]."""
+        """Signed distances of every pair at each waypoint ``X (M, 13)``; colliding where below ``minimum``
+        [m]."""
         X = as_array(X, "X", (N_JOINTS,)).reshape(-1, N_JOINTS)
         D = np.array([self.distances(x, gradient=False).distance for x in X]).reshape(len(X), len(self.pairs))
         if D.shape[1] == 0:
@@ -348,8 +351,8 @@ class CollisionModel:
         return ClearanceReport(self.pairs, D, mind, worst, coll, first)
 
     def clearance_function(self, minimum: float = 0.01, name: str = "clearance") -> ca.Function:
-        """CasADi ``Function`` ``x (13) -> clearance margins (P)`` [m] with an exact Jacobian (a Callback around
-        :meth:`clearance_margins`; keep the returned object alive while it is used)."""
+        """CasADi ``Function`` ``x (13) -> clearance margins (P)`` [m] with an exact Jacobian (a Callback
+        around :meth:`clearance_margins`; keep the returned object alive while it is used)."""
         from .casadi_bridge import ClearanceCallback
 
         return ClearanceCallback(name, self, float(minimum))

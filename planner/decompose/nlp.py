@@ -11,7 +11,8 @@ Decision variables, per waypoint i (columns of ``X``, 13 x N): 6 serial DH joint
     \text{s.t.}\quad T_{mandrel,roller}(x_i) = T^{task}_i \quad (\text{position and rotation residuals}),
     \quad J_{lo} + m_J \le M q_i + c \le J_{hi} - m_J,
     \quad |\theta(p_i)| \le \theta_{max} - m_\theta,\; \sqrt{D(p_i)}/L \ge t_{min},
-    \quad s_w \theta_{5,i} \ge \Delta_5,\quad s_e f_{elbow}(q_i) \ge \Delta_e,\quad s_s f_{shoulder}(q_i) \ge \Delta_s
+    \quad s_w \theta_{5,i} \ge \Delta_5,\quad s_e f_{elbow}(q_i) \ge \Delta_e,
+    \quad s_s f_{shoulder}(q_i) \ge \Delta_s
 
 Structure: one SX function of a single waypoint (expanded), ``map``-ped over the waypoints inside an MX
 graph, so IPOPT sees a block-banded problem whose nonzeros grow linearly with N; the constraint Jacobian
@@ -330,7 +331,8 @@ def margins_from_rows(
 
 class WaypointModel:
     """The per-waypoint rows of a cell compiled once: the CasADi function of :data:`BLOCKS`, the row names
-    and the blocks' offsets. :meth:`of` gives the cell's model (built on first use, kept while the cell lives).
+    and the blocks' offsets. :meth:`of` gives the cell's model (built on first use, kept while the cell
+    lives).
 
     Attributes:
         function: ``g(x (13), task (12), sides (3)) -> (m,)`` (scaled rows), expanded SX.

@@ -161,8 +161,9 @@ def optimal(
     """Optimal 13-joint decomposition of ``task``: the CasADi/IPOPT NLP of :mod:`.nlp` on the nodes of
     ``options.grid_step`` (every waypoint when ``None``), filled in and re-checked at every waypoint as the
     module docstring says. Returns the decomposition at every waypoint of ``task``, with its margins and
-    ``stats`` (:class:`~.stats.SolveStats`; ``stats.grid``: nodes, rounds). Raises :class:`InfeasiblePlanError` naming the worst waypoints and
-    constraints when no plan satisfies every constraint.
+    ``stats`` (:class:`~.stats.SolveStats`; ``stats.grid``: nodes, rounds). Raises
+    :class:`InfeasiblePlanError` naming the worst waypoints and constraints when no plan satisfies every
+    constraint.
 
     ``warm_start``: a decomposition of the same task (default: :func:`rule_based`). ``clearance``: a
     :class:`constraints.collision.CollisionModel`; its pairs then keep ``options.clearance_min`` at every

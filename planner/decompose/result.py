@@ -90,7 +90,8 @@ class Decomposition:
 
 
 class InfeasiblePlanError(CoafpError):
-    """No plan satisfies the constraints. ``violations`` lists (waypoint index, constraint, amount) worst first."""
+    """No plan satisfies the constraints. ``violations`` lists (waypoint index, constraint, amount) worst
+    first."""
 
     def __init__(
         self, message: str, violations: list[tuple[int, str, float]] | None = None, result: Any | None = None

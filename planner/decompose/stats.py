@@ -1,6 +1,6 @@
 """Typed statistics of a decomposition: what the NLP solve did (:class:`SolveStats`) and how a rule-based
-plan was made (:class:`RuleStats`). Their JSON is a view, :meth:`SolveStats.to_json` / :meth:`RuleStats.to_json`,
-written where a plan is saved; its keys are the ones plans have always carried."""
+plan was made (:class:`RuleStats`). Their JSON is a view, :meth:`SolveStats.to_json` /
+:meth:`RuleStats.to_json`, written where a plan is saved; its keys are the ones plans have always carried."""
 
 from __future__ import annotations
 
@@ -72,7 +72,8 @@ class GlobalStartInfo:
 @dataclass(frozen=True)
 class RuleStats:
     """How a rule-based decomposition was made: the spindle rule, the platform pose held ``(6,)`` [m, rad],
-    the contact azimuth [rad] (``None`` when not the rule's), and the global start's search when it made it."""
+    the contact azimuth [rad] (``None`` when not the rule's), and the global start's search when it made
+    it."""
 
     spindle: str
     platform_pose: tuple[float, ...]
@@ -117,7 +118,8 @@ class ProblemSize(NamedTuple):
 
 
 class Residuals(NamedTuple):
-    """Largest constraint violation [row units] and roller pose errors [m, rad] (numeric model) of the plan."""
+    """Largest constraint violation [row units] and roller pose errors [m, rad] (numeric model) of the
+    plan."""
 
     max_constraint_violation: float
     max_pos_err_m: float

@@ -68,7 +68,8 @@ def _start_point(mandrel: Mandrel, width: float, region: list[float] | None, see
 
 
 def _direction(mandrel: Mandrel, p: np.ndarray, angle: float) -> np.ndarray:
-    """Unit tangent at ``p`` at ``angle`` [rad] from the reference direction (right-handed about the normal)."""
+    """Unit tangent at ``p`` at ``angle`` [rad] from the reference direction (right-handed about the
+    normal)."""
     n = mandrel.normal(p[None])[0]
     r = np.asarray(mandrel.default_reference()(p[None]), dtype=float).reshape(3)
     rt = r - (r @ n) * n

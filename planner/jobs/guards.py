@@ -1,8 +1,10 @@
-"""Resource guards of a job: limits checked before planning, so a typo asks for a clear error, not the machine.
+"""Resource guards of a job: limits checked before planning, so a typo asks for a clear error, not the
+machine.
 
 Every limit here is an assumption of coafp (no datasheet gives them): they keep one job inside a few
 minutes and a few GiB on a workstation. Each check returns the problem as text that says what to change;
-:func:`planner.jobs.build.check_resources` turns it into a :class:`~planner.jobs.JobFileError` naming the field.
+:func:`planner.jobs.build.check_resources` turns it into a :class:`~planner.jobs.JobFileError` naming the
+field.
 """
 
 from __future__ import annotations

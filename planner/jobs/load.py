@@ -1,4 +1,5 @@
-"""Reading job files: TOML -> validated :class:`Job` (SI), with errors that name file, field, line, allowed values."""
+"""Reading job files: TOML -> validated :class:`Job` (SI), with errors that name file, field, line,
+allowed values."""
 
 from __future__ import annotations
 
@@ -154,7 +155,8 @@ def _toml_type(v: Any) -> str:
 
 
 def _problems(err: ValidationError, text: str | None, root: str = "") -> list[JobProblem]:
-    """Turn pydantic's errors into :class:`JobProblem` s; ``root`` picks the models in :data:`MODELS_BY_TABLE`."""
+    """Turn pydantic's errors into :class:`JobProblem` s; ``root`` picks the models in
+    :data:`MODELS_BY_TABLE`."""
     lines = key_lines(text) if text is not None else {}
     probs: list[JobProblem] = []
     for e in err.errors(include_url=False):
@@ -195,7 +197,10 @@ def _problems(err: ValidationError, text: str | None, root: str = "") -> list[Jo
         elif kind in ("too_short", "too_long"):
             msg = e["msg"].replace("List", "array").replace("Input", "value")
         elif kind == "string_pattern_mismatch":
-            msg = f"{inp!r} is not a valid name; allowed: letters, digits, '_', '.', '-' (up to 64, starting with a letter or digit)"
+            msg = (
+                f"{inp!r} is not a valid name; allowed: letters, digits, '_', '.', '-' (up to 64, starting "
+                "with a letter or digit)"
+            )
         else:
             msg = e["msg"]
         probs.append(JobProblem(_field_text(loc), msg, _line_of(lines, loc)))
@@ -229,7 +234,8 @@ def load_cell_file(path: str | Path) -> CellFileSpec:
 
 
 def parse_job(text: str, path: str | Path | None = None, base_dir: str | Path | None = None) -> Job:
-    """Validate a job given as TOML text; ``base_dir`` resolves relative paths (default: the file's folder)."""
+    """Validate a job given as TOML text; ``base_dir`` resolves relative paths (default: the file's
+    folder)."""
     path = Path(path) if path is not None else None
     base = Path(base_dir) if base_dir is not None else (path.parent if path is not None else Path.cwd())
     raw = _read_toml(path, text)
@@ -256,7 +262,8 @@ def parse_job(text: str, path: str | Path | None = None, base_dir: str | Path | 
 
 
 def load_job(path: str | Path) -> Job:
-    """Read and validate a job file; raises :class:`JobFileError` naming the file, field, line and allowed values."""
+    """Read and validate a job file; raises :class:`JobFileError` naming the file, field, line and allowed
+    values."""
     path = Path(path)
     if not path.exists():
         raise JobFileError(path, [JobProblem("", "job file not found")])
@@ -270,7 +277,8 @@ def load_job(path: str | Path) -> Job:
 
 
 def job_hash(spec: JobSpec, cell_file: CellFileSpec | None = None) -> str:
-    """sha256 (hex) of the validated job (name excluded), the files it refers to and :data:`PIPELINE_VERSION`."""
+    """sha256 (hex) of the validated job (name excluded), the files it refers to and
+    :data:`PIPELINE_VERSION`."""
     h = hashlib.sha256()
     h.update(f"coafp-job/{PIPELINE_VERSION}\n".encode())
     h.update(spec.model_dump_json(exclude={"name", "description"}).encode())

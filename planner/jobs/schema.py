@@ -63,7 +63,8 @@ MIN_STEP_MM = 0.1
 #: [mm/s] the slowest lay-up speed a job may ask for (assumption: slower than any AFP head runs; a typo
 #: such as 0.0001 would otherwise ask for billions of 8 ms samples)
 MIN_LAYUP_SPEED_MM_S = 1.0
-#: [s] the controller's path-update period (:data:`planner.plan.CONTROL_PERIOD`): the coarsest plan sample period
+#: [s] the controller's path-update period (:data:`planner.plan.CONTROL_PERIOD`): the coarsest plan
+#: sample period
 CONTROL_PERIOD_S = CONTROL_PERIOD
 #: [s] the finest plan sample period (assumption: 1 ms, an eighth of the controller period)
 MIN_DT = 1e-3
@@ -103,7 +104,8 @@ def _check_range(
 
 
 def Length(lo_mm: float | None = 0.0, hi_mm: float | None = None, lo_open: bool = True, per: str = "") -> Any:
-    """A length (``per="/s"``: a speed) in the file's unit, checked against ``(lo_mm, hi_mm]`` [mm], returned in [m]."""
+    """A length (``per="/s"``: a speed) in the file's unit, checked against ``(lo_mm, hi_mm]`` [mm],
+    returned in [m]."""
 
     def conv(v: float, info: ValidationInfo) -> float:
         scale, unit = _unit_name(info)
@@ -279,7 +281,8 @@ class TorusSpec(_MandrelBase):
 
 
 class YShapeSpec(_MandrelBase):
-    """The Y-shape of the thesis's experiments: branches A (trunk, along -z to z = 0), B and C of one radius."""
+    """The Y-shape of the thesis's experiments: branches A (trunk, along -z to z = 0), B and C of one
+    radius."""
 
     kind: Literal["yshape"]
     radius: Length(0.0, 1000.0) = 0.05
@@ -292,7 +295,8 @@ class YShapeSpec(_MandrelBase):
 
 
 class MeshSpec(_MandrelBase):
-    """A triangle mesh file (STL/OBJ/PLY/OFF/GLB); ``mesh_unit`` is the unit the mesh file's numbers are in."""
+    """A triangle mesh file (STL/OBJ/PLY/OFF/GLB); ``mesh_unit`` is the unit the mesh file's numbers are
+    in."""
 
     kind: Literal["mesh"]
     path: str

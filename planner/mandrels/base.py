@@ -258,7 +258,8 @@ class Mandrel(abc.ABC):
 
     @abc.abstractmethod
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready description: ``{"kind": ..., <dimensions in m>}``; :func:`mandrel_from_dict` inverts it."""
+        """JSON-ready description: ``{"kind": ..., <dimensions in m>}``; :func:`mandrel_from_dict` inverts
+        it."""
 
     # ---- conveniences ----------------------------------------------------------------------------
     def dimensions(self) -> dict[str, float]:

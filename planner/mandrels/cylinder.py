@@ -12,7 +12,8 @@ __all__ = ["Cylinder"]
 
 @register
 class Cylinder(SurfaceOfRevolution):
-    """Cylinder ``radius`` R [m], ``length`` L [m]; axis z, 0 <= z <= L, normals pointing away from the axis."""
+    """Cylinder ``radius`` R [m], ``length`` L [m]; axis z, 0 <= z <= L, normals pointing away from the
+    axis."""
 
     kind = "cylinder"
 

@@ -271,7 +271,8 @@ class YShape(Mandrel):
         return FixedReference(self.axes[i])
 
     def route_reference(self, start: str, end: str, blend: float | None = None) -> RouteReference:
-        """Reference field for a course from branch ``start`` to branch ``end`` (see :class:`RouteReference`)."""
+        """Reference field for a course from branch ``start`` to branch ``end`` (see
+        :class:`RouteReference`)."""
         return RouteReference(self, start, end, blend)
 
     def to_mesh(self, resolution: float = 0.004):

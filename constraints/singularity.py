@@ -28,7 +28,8 @@ The thesis's ``J3 = 90°`` is this condition with the forearm offset a3 neglecte
 *and* the upper arm vertical (J2 = 0); with a3 = 250 mm it is exact only at
 ``J2 = -atan2(a3, d4) = -16.67°``; at J2 = 0 the thesis index fires 16.67° away from the stretched arm
 (elbow = -0.25 m = -a3 there). :func:`elbow_trigger` offers both: ``mode="thesis"`` (|J3 - 90°|) and
-``mode="exact"`` (the elbow angle, |J2 + J3 - 73.33°| folded into [-90°, 90°], in general ``atan2(elbow, u - a2)`` folded).
+``mode="exact"`` (the elbow angle, |J2 + J3 - 73.33°| folded into [-90°, 90°], in general
+``atan2(elbow, u - a2)`` folded).
 
 Triggers (§6.5.1, Eq. 6-13, 6-25, 6-32) use the controller convention as the thesis does (encoders);
 margins ``side · factor - minimum`` (positive = safe) feed the QP/NLP.

@@ -13,11 +13,23 @@ from __future__ import annotations
 
 import json
 import sys
-from enum import Enum
+from enum import StrEnum
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
+
+if TYPE_CHECKING:  # pragma: no cover
+    from rich.console import Console
+    from rich.progress import Progress, TaskID
+
+    from kinematics.cell import Cell
+
+    from .batch import JobOutcome
+    from .mandrels import Mandrel
+    from .pipeline import JobRun
+    from .plan import Plan
+    from .simulate import SimResult
 
 __all__ = ["app", "main", "demo_job_path", "EXIT_OK", "EXIT_FAILED", "EXIT_BAD_INPUT", "EXIT_INTERRUPTED",
            "plan_status"]
@@ -72,7 +84,7 @@ def _interrupted(what: str, as_json: bool, **extra: Any) -> None:
     raise typer.Exit(EXIT_INTERRUPTED)
 
 
-def plan_status(plan) -> tuple[str, str]:
+def plan_status(plan: Plan) -> tuple[str, str]:
     """``(status, first violation)`` of a plan from its typed check: ``ok``/``""`` or ``infeasible`` and the
     first violation (or that it was never checked)."""
     if plan.feasible:
@@ -99,13 +111,13 @@ def _status_markup(status: str) -> str:
     return f"[{_STATUS_COLOUR.get(status, 'white')}]{escape(status)}[/]"
 
 
-class Policy(str, Enum):
+class Policy(StrEnum):
     none = "none"
     rule = "rule"
     qp = "qp"
 
 
-class Format(str, Enum):
+class Format(StrEnum):
     csv = "csv"
     json = "json"
     fanuc_ls = "fanuc-ls"
@@ -215,7 +227,7 @@ def _plan_job(job_path: Path, out: Path, quiet: bool, as_json: bool, export_infe
     raise typer.Exit(EXIT_OK if result.ok else EXIT_FAILED)
 
 
-def _print_run(con, result) -> None:
+def _print_run(con: Console, result: JobRun) -> None:
     from rich.markup import escape
     from rich.table import Table
 
@@ -330,7 +342,7 @@ def batch(
     ) as prog:
         task = prog.add_task("", total=len(jobs))
 
-        def on_outcome(o) -> None:
+        def on_outcome(o: JobOutcome) -> None:
             prog.advance(task)
             prog.update(task, description=escape(f"{o.job}: {o.status}"))
 
@@ -433,7 +445,7 @@ def _read_plans(path: Path, quiet: bool, as_json: bool):
     return plans
 
 
-def _cell_of(plan, path: Path):
+def _cell_of(plan: Plan, path: Path) -> Cell:
     """The cell a plan was made on (from its metadata; a job's ``cell.toml`` copy when it used a cell
     file)."""
     from .jobs import build_cell, load_cell_file
@@ -446,7 +458,7 @@ def _cell_of(plan, path: Path):
     return build_cell(name)
 
 
-def _margin_row(name: str, p, cell) -> dict[str, Any]:
+def _margin_row(name: str, p: Plan, cell: Cell) -> dict[str, Any]:
     """One plan's row of ``inspect``: its status from the typed check, then its margins."""
     import numpy as np
 
@@ -699,7 +711,7 @@ def _job_truth(path: Path, quiet: bool, as_json: bool) -> str:
         _fail(str(exc), EXIT_BAD_INPUT, quiet, as_json)
 
 
-def _sim_verdict(plan, r) -> dict[str, Any]:
+def _sim_verdict(plan: Plan, r: SimResult) -> dict[str, Any]:
     """A simulation's status: ``ok`` only when the plan is feasible (its typed check) and the run completed
     with no cycle on the policy's fallback nor held by the supervisor; else ``infeasible`` (the plan),
     ``stopped`` (the controller stopped the run) or ``degraded`` (fallback or held cycles)."""
@@ -779,7 +791,7 @@ def experiment(
     raise typer.Exit(code)
 
 
-def _run_experiments(todo: list[str], name: str, argv: list[str], prog, task) -> int:
+def _run_experiments(todo: list[str], name: str, argv: list[str], prog: Progress, task: TaskID) -> int:
     import importlib
     import inspect
 
@@ -851,7 +863,7 @@ def view(
         _emit_json({"ok": True, "view": str(path), "plans": [n for n, _ in plans]})
 
 
-def _mandrel_of(plan, path: Path):
+def _mandrel_of(plan: Plan, path: Path) -> tuple[Mandrel | None, list[float] | None]:
     """The mandrel of a plan and its placement: the job's own (``job.toml`` of its output folder) when there,
     else rebuilt from the plan's metadata; ``(None, None)`` when neither can be (the view then shows the
     mandrel frame only)."""

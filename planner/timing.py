@@ -36,7 +36,7 @@ import logging
 import math
 import time
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator
@@ -47,6 +47,9 @@ from kinematics.errors import InvalidInputError, UnreachableError
 from .check import PlanCheck, Violation, ViolationKind
 from .decompose.result import Decomposition, InfeasiblePlanError
 from .plan import CONTROL_PERIOD, Plan
+
+if TYPE_CHECKING:  # pragma: no cover
+    from kinematics.cell import Cell
 
 __all__ = ["TimingOptions", "time_parameterize", "actuator_limits", "actuators_of", "check_limits",
            "sample_check", "actuator_names", "TaskSpline"]
@@ -90,7 +93,7 @@ class TimingOptions:
     max_fir: int = 250
 
 
-def actuator_limits(cell) -> tuple[np.ndarray, np.ndarray]:
+def actuator_limits(cell: Cell) -> tuple[np.ndarray, np.ndarray]:
     """Velocity ``(13,)`` [rad/s] and acceleration ``(13,)`` [rad/s²] limits of J (6), cranks (6), spindle."""
     lim = cell.robot.limits
     pp = cell.platform.params
@@ -99,7 +102,7 @@ def actuator_limits(cell) -> tuple[np.ndarray, np.ndarray]:
     return v, a
 
 
-def jerk_limits(cell) -> np.ndarray:
+def jerk_limits(cell: Cell) -> np.ndarray:
     """Jerk limits ``(13,)`` [rad/s³]: ``inf`` for the serial joints (their datasheet gives none), the
     cranks' and the spindle's (assumptions of their data files)."""
     return np.r_[np.full(6, np.inf), np.full(6, cell.platform.params.jerk), cell.spindle.jerk]
@@ -110,7 +113,7 @@ def actuator_names() -> tuple[str, ...]:
     return tuple(f"J{i}" for i in range(1, 7)) + tuple(f"crank{i}" for i in range(1, 7)) + ("spindle",)
 
 
-def actuators_of(cell, q: np.ndarray, theta: np.ndarray, phi: np.ndarray) -> np.ndarray:
+def actuators_of(cell: Cell, q: np.ndarray, theta: np.ndarray, phi: np.ndarray) -> np.ndarray:
     """``(N, 13)`` actuator coordinates [rad]: controller joints, cranks, spindle."""
     return np.column_stack([cell.robot.controller_from_dh(q), theta, phi])
 
@@ -157,7 +160,7 @@ class _Path:
     X: np.ndarray  # (K, 14) actuators (controller joints, cranks, spindle) and s
 
 
-def _ik_near(cell, T_flange: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _ik_near(cell: Cell, T_flange: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact IK of every pose on the branch nearest ``near`` (limits not applied); ``near`` kept and the
     sample marked where a pose is out of reach. Returns ``q (N, 6)`` [rad] and ``reached (N,)``."""
     try:
@@ -173,7 +176,7 @@ def _ik_near(cell, T_flange: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, 
         return q, ok
 
 
-def _evaluate(cell, path: _Path, s: np.ndarray) -> dict[str, np.ndarray]:
+def _evaluate(cell: Cell, path: _Path, s: np.ndarray) -> dict[str, np.ndarray]:
     """The 13 actuators at arclengths ``s``: exact IK of the smooth task (serial), IK of the pose (cranks)."""
     pose = path.pose(s)
     phi = path.phi(s)
@@ -191,7 +194,7 @@ def _evaluate(cell, path: _Path, s: np.ndarray) -> dict[str, np.ndarray]:
     }
 
 
-def _build_path(decomp: Decomposition, cell, opts: TimingOptions) -> _Path:
+def _build_path(decomp: Decomposition, cell: Cell, opts: TimingOptions) -> _Path:
     s_w = decomp.s
     L = float(s_w[-1] - s_w[0])
     kind = {} if len(s_w) >= 4 else {"bc_type": "natural"}
@@ -250,7 +253,7 @@ def _ratio_violations(
 
 
 def _check(
-    cell,
+    cell: Cell,
     t: np.ndarray,
     X: np.ndarray,
     s: np.ndarray,
@@ -331,7 +334,7 @@ def _check(
     return viol, least, per
 
 
-def sample_check(cell, plan: Plan, layup_speed: float | None = None) -> PlanCheck:
+def sample_check(cell: Cell, plan: Plan, layup_speed: float | None = None) -> PlanCheck:
     """The verdict on ``plan``'s samples alone (no waypoint issues): see the module doc, step 4.
 
     Rates are finite differences of the samples on the plan's grid (which must be uniform), with the plan
@@ -376,7 +379,7 @@ def _grid_violations(t: np.ndarray, dt: float) -> list[Violation]:
     )
 
 
-def check_limits(cell, plan: Plan) -> dict[str, float]:
+def check_limits(cell: Cell, plan: Plan) -> dict[str, float]:
     """The worst finite-difference ratios of ``plan``'s samples (``velocity_ratio``, ``acceleration_ratio``,
     ``jerk_ratio``: ≤ 1 is within) and its largest ``Δs/dt`` [m/s] (``max_layup_speed``); the numbers of
     :func:`sample_check`'s ``least``."""
@@ -425,7 +428,7 @@ def _fir(s: np.ndarray, m: int) -> np.ndarray:
     return out
 
 
-def _fir_length(cell, X: np.ndarray, dt: float, scale: float) -> int:
+def _fir_length(cell: Cell, X: np.ndarray, dt: float, scale: float) -> int:
     """Samples of the moving average that bring the jerk-limited actuators' jerk under ``scale`` × limit:
     the spread of their acceleration over the plan, spread over ``m·dt``."""
     _, a, _ = _rates(X, dt)
@@ -437,7 +440,7 @@ def _fir_length(cell, X: np.ndarray, dt: float, scale: float) -> int:
 
 def time_parameterize(
     decomp: Decomposition,
-    cell,
+    cell: Cell,
     layup_speed: float = 0.05,
     dt: float = CONTROL_PERIOD,
     options: TimingOptions | None = None,

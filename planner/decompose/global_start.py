@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -34,6 +34,9 @@ from kinematics.errors import InvalidInputError, UnreachableError
 from .result import Decomposition, TaskTrajectory
 from .rule_based import follow_robot, limit_excess
 from .stats import GlobalStartInfo, RuleStats, StartScore
+
+if TYPE_CHECKING:  # pragma: no cover
+    from kinematics.cell import Cell
 
 __all__ = ["GlobalStartOptions", "StartScore", "global_start", "start_score"]
 
@@ -57,7 +60,7 @@ class GlobalStartOptions:
     wrist_stop: float = Thresholds().wrist_stop
 
 
-def start_score(cell, q: np.ndarray, theta: np.ndarray, unreachable: Sequence[int] = (),
+def start_score(cell: Cell, q: np.ndarray, theta: np.ndarray, unreachable: Sequence[int] = (),
                 wrist_stop: float = Thresholds().wrist_stop) -> StartScore:
     """The :class:`StartScore` of serial joints ``q (M, 6)`` [rad] and cranks ``theta (M, 6)`` [rad]."""
     robot = cell.robot
@@ -81,8 +84,8 @@ def start_score(cell, q: np.ndarray, theta: np.ndarray, unreachable: Sequence[in
     return StartScore(int(bad.sum()), round(float(per.sum()), 12), -float(margin))
 
 
-def _decomposition(task: TaskTrajectory, cell, q, pose, phi, unreachable,  # type: ignore[no-untyped-def]
-                   stats: RuleStats) -> Decomposition:
+def _decomposition(task: TaskTrajectory, cell: Cell, q: np.ndarray, pose: np.ndarray, phi: np.ndarray,
+                   unreachable: Sequence[int], stats: RuleStats) -> Decomposition:
     theta = np.broadcast_to(cell.platform.ik(pose), (task.n, 6)).copy()
     issues = [WaypointIssue(i, IssueKind.OUT_OF_REACH, None, None) for i in unreachable]
     issues += joint_issues(cell, q, theta)
@@ -90,7 +93,7 @@ def _decomposition(task: TaskTrajectory, cell, q, pose, phi, unreachable,  # typ
                          method="rule", issues=sorted(issues), margins={}, stats=stats)
 
 
-def global_start(task: TaskTrajectory, cell, warm_start: Decomposition | None = None,
+def global_start(task: TaskTrajectory, cell: Cell, warm_start: Decomposition | None = None,
                  options: GlobalStartOptions = GlobalStartOptions(),
                  platform_poses: Sequence[np.ndarray] | None = None) -> Decomposition:
     """The best start for ``task`` over platform pose × spindle phase × serial branch (module docstring).

@@ -53,6 +53,8 @@ from .result import Decomposition, InfeasiblePlanError, TaskTrajectory
 from .stats import ClearanceStats, IpoptStats, ProblemSize, Residuals, SolveStats, SolveTiming
 
 if TYPE_CHECKING:
+    from scipy.sparse import csc_matrix
+
     from kinematics.cell import Cell
 
 __all__ = [
@@ -480,7 +482,7 @@ def build_nlp(
     )
 
 
-def objective_value(task: TaskTrajectory, cell, X: np.ndarray, opts: NlpOptions | None = None) -> float:
+def objective_value(task: TaskTrajectory, cell: Cell, X: np.ndarray, opts: NlpOptions | None = None) -> float:
     """The NLP's objective with a node at every waypoint of ``task``, at the joints ``X (M, 13)``."""
     pr = build_nlp(task, cell, opts or NlpOptions(), (1.0, 1.0, 1.0))
     f = ca.Function("f", [pr.nlp["x"], pr.nlp["p"]], [pr.nlp["f"]])
@@ -529,7 +531,7 @@ def _lagrangian_hessian(
     )
 
 
-def step_rows(cell, opts: NlpOptions, s: np.ndarray):
+def step_rows(cell: Cell, opts: NlpOptions, s: np.ndarray) -> tuple[csc_matrix, np.ndarray]:
     """Linear rows bounding the joint change between consecutive waypoints: ``|M (q_{i+1} − q_i)|`` and
     ``|φ_{i+1} − φ_i|`` at most the actuator speed times the time the step takes at the lay-up speed
     (times ``opts.step_speed_ratio``). Without them the wrist may swing around the singularity *between*
@@ -549,7 +551,7 @@ def step_rows(cell, opts: NlpOptions, s: np.ndarray):
 
 
 def _constraint_jacobian(
-    F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m: int, sides: tuple, D
+    F: ca.Function, nlp: dict, X: ca.MX, P: ca.MX, n: int, m: int, sides: tuple, D: csc_matrix
 ) -> ca.Function:
     """Constraints and their Jacobian: the mapped per-waypoint SX Jacobian (block diagonal) over the
     constant rows of :func:`step_rows`."""
@@ -591,7 +593,9 @@ def _solver(problem: NlpProblem, opts: NlpOptions, elastic: bool) -> Any:
     return ca.nlpsol("decompose", "ipopt", problem.nlp, solver_opts), nx
 
 
-def pose_residuals(cell, task: TaskTrajectory, q, pose, phi) -> tuple[float, float]:
+def pose_residuals(
+    cell: Cell, task: TaskTrajectory, q: np.ndarray, pose: np.ndarray, phi: np.ndarray
+) -> tuple[float, float]:
     """Largest position [m] and rotation [rad] error of the roller against the task (numeric model)."""
     T = cell.roller_in_mandrel(q, pose, phi)
     e = pose_error(T, task.T_mandrel_roller)

@@ -84,7 +84,7 @@ def _subtask(task: TaskTrajectory, nodes: np.ndarray) -> TaskTrajectory:
                           branch=None if task.branch is None else np.asarray(task.branch)[nodes])
 
 
-def _serial_ik(cell, T_flange: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _serial_ik(cell: Cell, T_flange: np.ndarray, near: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Nearest-branch IK per waypoint (limits not applied); ``(q (M, 6), unreachable (M,) bool)``."""
     robot = cell.robot
     try:
@@ -100,7 +100,7 @@ def _serial_ik(cell, T_flange: np.ndarray, near: np.ndarray) -> tuple[np.ndarray
 
 
 def fill_between_nodes(
-    task: TaskTrajectory, cell, nodes: np.ndarray, X_nodes: np.ndarray
+    task: TaskTrajectory, cell: Cell, nodes: np.ndarray, X_nodes: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """The 13 joints at every waypoint ``(M, 13)`` from the node solution ``X_nodes (K, 13)``: platform and
     spindle by cubic spline in arclength, serial joints by IK of the task. Also returns the waypoints out of

@@ -15,6 +15,8 @@ enters the wrist zone, or a crank leaves its range is reported with the joint's 
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from constraints.safe_set import IssueKind, Thresholds, WaypointIssue, joint_issues
@@ -24,17 +26,21 @@ from kinematics.transforms import T_from_pose, as_array, inv_T
 from .result import Decomposition, TaskTrajectory
 from .stats import RuleStats
 
+if TYPE_CHECKING:  # pragma: no cover
+    from kinematics.cell import Cell
+    from kinematics.serial import SerialRobot
+
 __all__ = ["follow_robot", "least_violating_branch", "limit_excess", "rule_based", "spindle_follow"]
 
 
-def limit_excess(robot, q: np.ndarray) -> np.ndarray:
+def limit_excess(robot: SerialRobot, q: np.ndarray) -> np.ndarray:
     """``(..., 6)`` [rad] how far each controller joint of DH joints ``q (..., 6)`` lies outside its range
     (0 inside)."""
     J = robot.controller_from_dh(q)
     return np.maximum(np.maximum(robot.limits.lower - J, J - robot.limits.upper), 0.0)
 
 
-def least_violating_branch(robot, T_flange: np.ndarray, near: np.ndarray) -> np.ndarray:
+def least_violating_branch(robot: SerialRobot, T_flange: np.ndarray, near: np.ndarray) -> np.ndarray:
     """DH joints ``(6,)`` of flange pose ``T_flange (4, 4)`` (robot base) on the branch, and 2π turn of each
     joint, whose summed excess over the controller's limits is least (ties: nearest ``near``). Raises
     :class:`UnreachableError` (``out_of_reach``) when no branch exists."""
@@ -58,7 +64,7 @@ def least_violating_branch(robot, T_flange: np.ndarray, near: np.ndarray) -> np.
     return best
 
 
-def follow_robot(cell, T_flange: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, list[int]]:
+def follow_robot(cell: Cell, T_flange: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray, list[int]]:
     """The robot along flange poses ``T_flange (M, 4, 4)``: the first waypoint on the branch inside the
     limits nearest ``q0 (6,)`` (the least-violating branch when none is inside), then on the continuous
     branch (nearest the previous waypoint, limits or not). Returns ``q (M, 6)`` and the waypoints out of
@@ -86,14 +92,14 @@ def follow_robot(cell, T_flange: np.ndarray, q0: np.ndarray) -> tuple[np.ndarray
     return q, unreachable
 
 
-def _azimuth_of_robot(cell, pose: np.ndarray) -> float:
+def _azimuth_of_robot(cell: Cell, pose: np.ndarray) -> float:
     """Azimuth [rad] about the top's z axis, in F_t^P, of the direction towards the robot base."""
     T_top_world = inv_T(cell.T_world_platform @ T_from_pose(pose))
     p = T_top_world @ np.r_[cell.T_world_robot[:3, 3], 1.0]
     return float(np.arctan2(p[1], p[0]))
 
 
-def spindle_follow(cell, task: TaskTrajectory, pose: np.ndarray, phi0: float | None = None,
+def spindle_follow(cell: Cell, task: TaskTrajectory, pose: np.ndarray, phi0: float | None = None,
                    contact_azimuth: float = 0.0) -> np.ndarray:
     """Spindle angles ``(M,)`` [rad] that turn each contact point towards the robot (continuous), or to
     ``contact_azimuth`` [rad] round the spindle axis from the robot-facing direction (counter-clockwise
@@ -112,15 +118,23 @@ def spindle_follow(cell, task: TaskTrajectory, pose: np.ndarray, phi0: float | N
     return phi
 
 
-def _spindle_split(cell, task: TaskTrajectory, phi0: float, split: float) -> np.ndarray:
+def _spindle_split(cell: Cell, task: TaskTrajectory, phi0: float, split: float) -> np.ndarray:
     x = np.einsum("ij,njk->nik", cell.T_top_mandrel[:3, :3], task.T_mandrel_roller[:, :3, :3])[:, :, 0]
     ang = np.unwrap(np.arctan2(x[:, 1], x[:, 0]))
     return phi0 - split * (ang - ang[0])
 
 
-def rule_based(task: TaskTrajectory, cell, platform_pose: np.ndarray | None = None, spindle: str = "follow",
-               phi0: float | None = None, split: float = 0.5, q0: np.ndarray | None = None,
-               thresholds: Thresholds | None = None, contact_azimuth: float = 0.0) -> Decomposition:
+def rule_based(
+    task: TaskTrajectory,
+    cell: Cell,
+    platform_pose: np.ndarray | None = None,
+    spindle: str = "follow",
+    phi0: float | None = None,
+    split: float = 0.5,
+    q0: np.ndarray | None = None,
+    thresholds: Thresholds | None = None,
+    contact_azimuth: float = 0.0,
+) -> Decomposition:
     """Decompose ``task`` the thesis's way; returns the decomposition with its ``issues`` (never raises for
     an unreachable waypoint: there ``q`` repeats the previous waypoint and an ``out_of_reach`` issue is set).
 
@@ -155,6 +169,14 @@ def rule_based(task: TaskTrajectory, cell, platform_pose: np.ndarray | None = No
         "wrist": np.abs(J[:, 4]) - thresholds.wrist_stop,
         "crank": cell.platform.params.theta_limit - np.abs(theta).max(axis=1),
     }
-    return Decomposition(task=task, q=q, pose=np.broadcast_to(pose, (task.n, 6)).copy(), phi=phi, theta=theta,
-                         method="rule", issues=sorted(issues), margins=margins,
-                         stats=RuleStats(spindle, tuple(pose.tolist()), float(contact_azimuth)))
+    return Decomposition(
+        task=task,
+        q=q,
+        pose=np.broadcast_to(pose, (task.n, 6)).copy(),
+        phi=phi,
+        theta=theta,
+        method="rule",
+        issues=sorted(issues),
+        margins=margins,
+        stats=RuleStats(spindle, tuple(pose.tolist()), float(contact_azimuth)),
+    )

@@ -15,13 +15,17 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import MeshError
 from .base import Array, Mandrel, PrincipalCurvatures, SurfacePoint, _Kernel, as_points, register
+
+if TYPE_CHECKING:  # pragma: no cover
+    import potpourri3d
+    import trimesh
 
 __all__ = ["MeshMandrel"]
 
@@ -33,8 +37,8 @@ class MeshMandrel(Mandrel):
     kind = "mesh"
     smooth = False
 
-    def __init__(self, mesh: Any, face_regions: ArrayLike | None = None, source: str | None = None,
-                 flip_normals: bool = False):
+    def __init__(self, mesh: trimesh.Trimesh, face_regions: ArrayLike | None = None,
+                 source: str | None = None, flip_normals: bool = False):
         import trimesh
 
         if not isinstance(mesh, trimesh.Trimesh):
@@ -242,7 +246,7 @@ class MeshMandrel(Mandrel):
         tang = v - np.einsum("ij,ij->i", v, sp.normals)[:, None] * sp.normals
         return d - np.linalg.norm(tang, axis=1)
 
-    def to_mesh(self, resolution: float = 0.004):
+    def to_mesh(self, resolution: float = 0.004) -> trimesh.Trimesh:
         m = self.mesh.copy()
         m.metadata["face_regions"] = self.face_regions.copy()
         return m
@@ -263,7 +267,7 @@ class MeshMandrel(Mandrel):
     def _default_resolution(self) -> float:
         return float(np.median(self.mesh.edges_unique_length))
 
-    def tracer(self):
+    def tracer(self) -> potpourri3d.GeodesicTracer:
         """potpourri3d ``GeodesicTracer`` of the mesh (built once)."""
         if self._tracer is None:
             import potpourri3d as pp3d

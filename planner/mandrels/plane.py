@@ -23,6 +23,8 @@ from .base import (
 if TYPE_CHECKING:  # pragma: no cover
     import trimesh
 
+    from .base import ReferenceField
+
 __all__ = ["Plane"]
 
 
@@ -63,7 +65,7 @@ class Plane(Mandrel):
         p = as_points(points)
         return np.minimum(self.size_x / 2 - np.abs(p[:, 0]), self.size_y / 2 - np.abs(p[:, 1]))
 
-    def to_mesh(self, resolution: float = 0.004):
+    def to_mesh(self, resolution: float = 0.004) -> trimesh.Trimesh:
         import trimesh
 
         nx = max(1, math.ceil(self.size_x / resolution))
@@ -80,7 +82,7 @@ class Plane(Mandrel):
         mesh.metadata["face_regions"] = np.full(len(F), "surface")
         return mesh
 
-    def default_reference(self, point: ArrayLike | None = None):
+    def default_reference(self, point: ArrayLike | None = None) -> ReferenceField:
         from .base import FixedReference
 
         return FixedReference([1.0, 0.0, 0.0])

@@ -13,12 +13,16 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..errors import MandrelError
 from .base import Array, Mandrel, PrincipalCurvatures, SurfacePoint, _Kernel, as_points
+
+if TYPE_CHECKING:  # pragma: no cover
+    import trimesh
 
 __all__ = ["ProfileArc", "ProfileLine", "SurfaceOfRevolution"]
 
@@ -263,7 +267,7 @@ class SurfaceOfRevolution(Mandrel):
             r, z = r[:-1], z[:-1]
         return r, z, np.array(labels)
 
-    def to_mesh(self, resolution: float = 0.004):
+    def to_mesh(self, resolution: float = 0.004) -> trimesh.Trimesh:
         import trimesh
 
         r, z, seg_labels = self._profile_polyline(resolution)

@@ -20,7 +20,7 @@ to one in the junction; projection follows its gradient (Newton), curvatures com
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -38,6 +38,9 @@ from .base import (
     positive,
     register,
 )
+
+if TYPE_CHECKING:  # pragma: no cover
+    import trimesh
 
 __all__ = ["RouteReference", "YShape"]
 
@@ -104,7 +107,7 @@ class YShape(Mandrel):
         g = vec / safe[:, :, None]
         return dist - self.radius, g, t, tube
 
-    def implicit(self, points: ArrayLike, hessian: bool = False):
+    def implicit(self, points: ArrayLike, hessian: bool = False) -> tuple[Array, ...]:
         """``F (N,)`` [m], ``grad F (N, 3)`` (and ``Hessian (N, 3, 3)`` [1/m]) of the implicit surface."""
         p = as_points(points)
         d, g, t, tube = self._dists(p)
@@ -275,7 +278,7 @@ class YShape(Mandrel):
         :class:`RouteReference`)."""
         return RouteReference(self, start, end, blend)
 
-    def to_mesh(self, resolution: float = 0.004):
+    def to_mesh(self, resolution: float = 0.004) -> trimesh.Trimesh:
         return _y_mesh(self, resolution)
 
     def _default_resolution(self) -> float:

@@ -1,6 +1,6 @@
 """One safe set, offline and online: what a safe configuration is (:func:`joint_issues`, with its
-:class:`IssueKind` and :class:`Thresholds`), and the margins the NLP plans with, the online QP keeps softly
-and the safety supervisor enforces hard (SI: rad, m; tangency dimensionless, ``sqrt(D_i) / L_i``).
+:class:`IssueKind` and :class:`ThresholdOptions`), and the margins the NLP plans with, the online QP keeps
+softly and the safety supervisor enforces hard (SI: rad, m; tangency dimensionless, ``sqrt(D_i) / L_i``).
 
 Every number is read from the cell's data file, the ``[default.safe_set]`` table of
 ``kinematics/data/cells.toml`` (with its sources); this module is the one place code takes them from.
@@ -54,7 +54,7 @@ __all__ = [
     "WRIST_TRIGGER",
     "IssueKind",
     "SafeSet",
-    "Thresholds",
+    "ThresholdOptions",
     "WaypointIssue",
     "check_nested",
     "joint_issues",
@@ -147,7 +147,7 @@ class WaypointIssue(NamedTuple):
 
 
 @dataclass(frozen=True)
-class Thresholds:
+class ThresholdOptions:
     """Zones of §7.3 [rad]: the Fanuc stops for |J5| ≤ ``wrist_stop``; triggers sit ``limit_trigger`` before
     a joint limit and at |J5| ≤ ``wrist_trigger``."""
 
@@ -157,7 +157,7 @@ class Thresholds:
 
 
 def joint_issues(
-    cell: Cell, q: np.ndarray, theta: np.ndarray, thr: Thresholds = Thresholds()
+    q: np.ndarray, theta: np.ndarray, cell: Cell, *, thresholds: ThresholdOptions = ThresholdOptions()
 ) -> list[WaypointIssue]:
     """Issues of DH joint vectors ``q (M, 6)`` [rad] and cranks ``theta (M, 6)`` [rad] (limits, triggers,
     wrist zone, crank range), sorted by waypoint."""
@@ -166,12 +166,12 @@ def joint_issues(
     lo, hi = robot.limits.lower, robot.limits.upper
     out: list[WaypointIssue] = []
     beyond = (J < lo) | (J > hi)
-    near = ~beyond & ((J < lo + thr.limit_trigger) | (J > hi - thr.limit_trigger))
+    near = ~beyond & ((J < lo + thresholds.limit_trigger) | (J > hi - thresholds.limit_trigger))
     for i, j in zip(*np.nonzero(beyond)):
         out.append(WaypointIssue(int(i), IssueKind.OUTSIDE_LIMITS, f"J{j + 1}", float(np.rad2deg(J[i, j]))))
     for i, j in zip(*np.nonzero(near)):
         out.append(WaypointIssue(int(i), IssueKind.NEAR_LIMIT, f"J{j + 1}", float(np.rad2deg(J[i, j]))))
-    for i in np.nonzero(np.abs(J[:, 4]) <= thr.wrist_stop)[0]:
+    for i in np.nonzero(np.abs(J[:, 4]) <= thresholds.wrist_stop)[0]:
         out.append(WaypointIssue(int(i), IssueKind.WRIST_ZONE, "J5", float(np.rad2deg(J[i, 4]))))
     lim = cell.platform.params.theta_limit
     for i, j in zip(*np.nonzero(np.abs(theta) > lim)):

@@ -318,7 +318,7 @@ def _check(
                     detail="no IK for the roller pose of this sample",
                 )
             )
-    for i in joint_issues(cell, q, theta):
+    for i in joint_issues(q, theta, cell):
         if i.kind == "near_limit":
             continue
         viol.append(
@@ -334,7 +334,7 @@ def _check(
     return viol, least, per
 
 
-def sample_check(cell: Cell, plan: Plan, layup_speed: float | None = None) -> PlanCheck:
+def sample_check(plan: Plan, cell: Cell, *, layup_speed: float | None = None) -> PlanCheck:
     """The verdict on ``plan``'s samples alone (no waypoint issues): see the module doc, step 4.
 
     Rates are finite differences of the samples on the plan's grid (which must be uniform), with the plan
@@ -379,11 +379,11 @@ def _grid_violations(t: np.ndarray, dt: float) -> list[Violation]:
     )
 
 
-def check_limits(cell: Cell, plan: Plan) -> dict[str, float]:
+def check_limits(plan: Plan, cell: Cell) -> dict[str, float]:
     """The worst finite-difference ratios of ``plan``'s samples (``velocity_ratio``, ``acceleration_ratio``,
     ``jerk_ratio``: ≤ 1 is within) and its largest ``Δs/dt`` [m/s] (``max_layup_speed``); the numbers of
     :func:`sample_check`'s ``least``."""
-    least = sample_check(cell, plan).least
+    least = sample_check(plan, cell).least
     sd = np.diff(plan.s) / plan.dt if plan.n > 1 else np.zeros(1)
     return {
         "velocity_ratio": least["velocity_ratio"],
@@ -441,11 +441,16 @@ def _fir_length(cell: Cell, X: np.ndarray, dt: float, scale: float) -> int:
 def time_parameterize(
     decomp: Decomposition,
     cell: Cell,
-    layup_speed: float = 0.05,
-    dt: float = CONTROL_PERIOD,
+    *,
+    layup_speed: float | None = None,
+    dt: float | None = None,
     options: TimingOptions | None = None,
 ) -> Plan:
     """Time ``decomp`` under the machines' limits and the lay-up speed, sampled every ``dt`` [s] (module doc).
+
+    The settings come one way: ``layup_speed`` [m/s] and ``dt`` [s] (the others :class:`TimingOptions`'
+    defaults; unset: 50 mm/s and :data:`~planner.plan.CONTROL_PERIOD`) or ``options``, which carries both;
+    giving ``options`` with either is an :class:`InvalidInputError`.
 
     Returns a :class:`Plan` on the uniform grid ``t_i = i·dt`` ending at rest on the course's end, with its
     :class:`~planner.check.PlanCheck` taken on those samples (and the decomposition's waypoint issues);
@@ -455,7 +460,16 @@ def time_parameterize(
     Raises :class:`InvalidInputError` for a non-positive speed or period, :class:`InfeasiblePlanError`
     when toppra finds no time law at all.
     """
-    opts = options or TimingOptions(layup_speed=layup_speed, dt=dt)
+    if options is not None and (layup_speed is not None or dt is not None):
+        raise InvalidInputError(
+            "time_parameterize: give layup_speed=/dt= or options=, not both (options carries layup_speed "
+            "and dt)"
+        )
+    if options is not None:
+        opts = options
+    else:
+        given = {"layup_speed": layup_speed, "dt": dt}
+        opts = TimingOptions(**{k: v for k, v in given.items() if v is not None})
     if not (opts.layup_speed > 0 and opts.dt > 0):
         raise InvalidInputError(f"layup_speed and dt must be > 0 (got {opts.layup_speed}, {opts.dt})")
     t0 = time.perf_counter()

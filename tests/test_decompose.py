@@ -27,7 +27,7 @@ def helix_task(n=120, R=0.05, alpha_deg=45.0, L=0.25, z0=0.06):
     class C:  # a Course-like object
         name = "helix"
     C.s, C.points, C.tangents, C.normals = s, p, t, nrm
-    return task_trajectory(C, CELL)
+    return task_trajectory(C)
 
 
 def joint_space_task(j5_deg, n=80):
@@ -172,7 +172,7 @@ def test_bad_task_input():
     with pytest.raises(InvalidInputError, match="spindle"):
         rule_based(task, CELL, spindle="spin")
     with pytest.raises(InvalidInputError, match="direction"):
-        task_trajectory(object(), CELL, direction=2)
+        task_trajectory(object(), direction=2)
 
 
 def test_grid_nodes_are_an_even_spacing_with_both_ends():
@@ -319,7 +319,7 @@ def test_the_nlp_from_the_bad_warm_start_is_solved_through_the_global_start(bowl
         q[i] = near = cell.robot.ik(T[i], near=near, apply_limits=False)
     assert np.rad2deg(cell.robot.controller_from_dh(q[0]))[1] == pytest.approx(-147, abs=3)
     ws = Decomposition(task=task, q=q, pose=rb.pose, phi=rb.phi, theta=rb.theta, method="rule",
-                       issues=joint_issues(cell, q, rb.theta), stats=RuleStats("follow", tuple(rb.pose[0])))
+                       issues=joint_issues(q, rb.theta, cell), stats=RuleStats("follow", tuple(rb.pose[0])))
     assert not ws.feasible
     # without the global start the same NLP, same options, is infeasible from that start
     with pytest.raises(InfeasiblePlanError):

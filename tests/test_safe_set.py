@@ -43,12 +43,12 @@ def test_the_thresholds_are_the_thesis_numbers_read_from_the_data_file():
 
 def test_every_layer_reads_the_one_safe_set():
     from constraints.singularity import DEFAULT_WRIST_THRESHOLD
-    from planner.decompose import NlpOptions, Thresholds
+    from planner.decompose import NlpOptions, ThresholdOptions
     from planner.online import RuleSettings
     from planner.simulate.servo import WRIST_ZONE
     from planner.simulate.simulator import SimOptions
 
-    t, r, o = Thresholds(), RuleSettings(), NlpOptions()
+    t, r, o = ThresholdOptions(), RuleSettings(), NlpOptions()
     assert (t.wrist_stop, t.wrist_trigger, t.limit_trigger) == (S.WRIST_STOP, S.WRIST_TRIGGER, S.LIMIT_TRIGGER)
     assert (r.joint_threshold, r.wrist_threshold) == (S.LIMIT_TRIGGER, S.WRIST_TRIGGER)
     assert (o.joint_margin, o.wrist_margin, o.elbow_margin, o.shoulder_margin) == \
@@ -87,7 +87,7 @@ def test_joint_issues_and_the_blocking_rule(j1, j5, kind, blocking):
     j1_deg = 0.0 if j1 is None else hi - 0.1 if j1 == "hi-0.1" else hi + 1.0
     q = controller_joints(j5, j1_deg)
     theta = CELL.platform.ik(CELL.pose_home)[None]
-    issues = S.joint_issues(CELL, q, theta)
+    issues = S.joint_issues(q, theta, CELL)
     if kind is None:
         assert issues == []
         return
@@ -106,7 +106,7 @@ def test_crank_range_and_out_of_reach_are_blocking():
     from planner.decompose import IssueKind
 
     theta = np.full((1, 6), CELL.platform.params.theta_limit + 1e-3)
-    issues = S.joint_issues(CELL, controller_joints(30.0), theta)
+    issues = S.joint_issues(controller_joints(30.0), theta, CELL)
     assert {i.kind for i in issues} == {IssueKind.CRANK_RANGE} and len(issues) == 6
     assert {i.joint for i in issues} == {f"crank{k}" for k in range(1, 7)}
     assert IssueKind("out_of_reach").blocking and not IssueKind.NEAR_LIMIT.blocking

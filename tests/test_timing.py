@@ -186,7 +186,7 @@ def test_sample_check_finds_what_is_written():
     q[10:, 3] += 0.08                                        # J4 (DH) steps 0.08 rad in one period
     bad = Plan(t=t, s=s, q=q, pose=np.repeat(d.pose[:1], n, 0), phi=np.zeros(n), theta=np.repeat(d.theta[:1], n, 0),
                T_mandrel_roller=T, meta={})
-    chk = sample_check(CELL, bad, layup_speed=0.05)
+    chk = sample_check(bad, CELL, layup_speed=0.05)
     assert not chk.feasible
     kinds = {(v.kind, v.joint) for v in chk.violations}
     assert (ViolationKind.VELOCITY, "J4") in kinds and (ViolationKind.LAYUP_SPEED, "roller") in kinds
@@ -195,8 +195,8 @@ def test_sample_check_finds_what_is_written():
     # a non-uniform grid is itself a violation
     t2 = t.copy()
     t2[-1] -= 0.003
-    chk2 = sample_check(CELL, Plan(t=t2, s=s, q=np.repeat(d.q[:1], n, 0), pose=bad.pose, phi=bad.phi,
-                                   theta=bad.theta, T_mandrel_roller=T, meta={}))
+    chk2 = sample_check(Plan(t=t2, s=s, q=np.repeat(d.q[:1], n, 0), pose=bad.pose, phi=bad.phi,
+                             theta=bad.theta, T_mandrel_roller=T, meta={}), CELL)
     assert any(v.kind is ViolationKind.GRID and v.sample == n - 1 for v in chk2.violations)
 
 

@@ -3,11 +3,11 @@
 Modules: :mod:`.task` (task trajectories), :mod:`.rule_based` (the thesis's split), :mod:`.nlp` (the problem:
 declared constraint blocks, the per-waypoint model, the NLP on a set of waypoints), :mod:`.nodes` (the node
 strategy: grid nodes, filling in between, refinement, fallback; :func:`optimal`), :mod:`.global_start`,
-:mod:`.result` and :mod:`.stats` (value objects). The safe set itself (:class:`Thresholds`,
+:mod:`.result` and :mod:`.stats` (value objects). The safe set itself (:class:`ThresholdOptions`,
 :class:`IssueKind`, :func:`constraints.safe_set.joint_issues`) lives in :mod:`constraints.safe_set`.
 """
 
-from constraints.safe_set import IssueKind, Thresholds, WaypointIssue
+from constraints.safe_set import IssueKind, ThresholdOptions, WaypointIssue
 
 from .nlp import NlpOptions, WaypointModel, build_nlp
 from .nodes import optimal
@@ -24,7 +24,7 @@ __all__ = [
            "RuleStats",
            "SolveStats",
            "TaskTrajectory",
-           "Thresholds",
+           "ThresholdOptions",
            "WaypointIssue",
            "WaypointModel",
            "build_nlp",

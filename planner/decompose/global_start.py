@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from constraints.safe_set import IssueKind, Thresholds, WaypointIssue, joint_issues
+from constraints.safe_set import WRIST_STOP, IssueKind, WaypointIssue, joint_issues
 from constraints.singularity import singularity_factors
 from kinematics.errors import InvalidInputError, UnreachableError
 
@@ -57,11 +57,11 @@ class GlobalStartOptions:
     phases: tuple[float, ...] = tuple(math.radians(a) for a in range(0, 360, 30))
     branches: bool = True
     include_home: bool = True
-    wrist_stop: float = Thresholds().wrist_stop
+    wrist_stop: float = WRIST_STOP
 
 
 def start_score(cell: Cell, q: np.ndarray, theta: np.ndarray, unreachable: Sequence[int] = (),
-                wrist_stop: float = Thresholds().wrist_stop) -> StartScore:
+                wrist_stop: float = WRIST_STOP) -> StartScore:
     """The :class:`StartScore` of serial joints ``q (M, 6)`` [rad] and cranks ``theta (M, 6)`` [rad]."""
     robot = cell.robot
     n = len(q)
@@ -88,7 +88,7 @@ def _decomposition(task: TaskTrajectory, cell: Cell, q: np.ndarray, pose: np.nda
                    unreachable: Sequence[int], stats: RuleStats) -> Decomposition:
     theta = np.broadcast_to(cell.platform.ik(pose), (task.n, 6)).copy()
     issues = [WaypointIssue(i, IssueKind.OUT_OF_REACH, None, None) for i in unreachable]
-    issues += joint_issues(cell, q, theta)
+    issues += joint_issues(q, theta, cell)
     return Decomposition(task=task, q=q, pose=np.broadcast_to(pose, (task.n, 6)).copy(), phi=phi, theta=theta,
                          method="rule", issues=sorted(issues), margins={}, stats=stats)
 

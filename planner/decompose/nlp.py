@@ -706,7 +706,7 @@ def optimal_at_waypoints(
         rounds += 1
         x0 = X
     theta = cell.platform.ik(pose)
-    issues = joint_issues(cell, q, theta)
+    issues = joint_issues(q, theta, cell)
     m = model.m
     G = g[: m * task.n].reshape(task.n, -1)
     lo = problem.lbg[: m * task.n].reshape(task.n, -1)

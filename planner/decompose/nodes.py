@@ -252,7 +252,7 @@ def optimal(
         phi=phi,
         theta=theta,
         method="nlp",
-        issues=joint_issues(cell, q, theta),
+        issues=joint_issues(q, theta, cell),
         margins=model.margins(G, lo, hi, opts),
         stats=stats,
     )

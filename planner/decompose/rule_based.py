@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from constraints.safe_set import IssueKind, Thresholds, WaypointIssue, joint_issues
+from constraints.safe_set import IssueKind, ThresholdOptions, WaypointIssue, joint_issues
 from kinematics.errors import InvalidInputError, UnreachableError
 from kinematics.transforms import T_from_pose, as_array, inv_T
 
@@ -132,7 +132,7 @@ def rule_based(
     phi0: float | None = None,
     split: float = 0.5,
     q0: np.ndarray | None = None,
-    thresholds: Thresholds | None = None,
+    thresholds: ThresholdOptions | None = None,
     contact_azimuth: float = 0.0,
 ) -> Decomposition:
     """Decompose ``task`` the thesis's way; returns the decomposition with its ``issues`` (never raises for
@@ -161,8 +161,8 @@ def rule_based(
     q, unreachable = follow_robot(cell, T_flange, robot.home if q0 is None else as_array(q0, "q0", (6,)))
     issues: list[WaypointIssue] = [WaypointIssue(i, IssueKind.OUT_OF_REACH, None, None) for i in unreachable]
     theta = np.broadcast_to(theta0, (task.n, 6)).copy()
-    thresholds = thresholds or Thresholds()
-    issues += joint_issues(cell, q, theta, thresholds)
+    thresholds = thresholds or ThresholdOptions()
+    issues += joint_issues(q, theta, cell, thresholds=thresholds)
     J = robot.controller_from_dh(q)
     margins = {
         "joint_limit": np.minimum(J - robot.limits.lower, robot.limits.upper - J).min(axis=1),

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -11,11 +11,16 @@ from kinematics.transforms import as_array
 
 from .result import TaskTrajectory
 
+if TYPE_CHECKING:  # pragma: no cover
+    from numpy.typing import ArrayLike
+
+    from planner.paths import Course
+
 __all__ = ["task_from_frames", "task_trajectory"]
 
 
 def task_from_frames(
-    s: Any, T_mandrel_roller: Any, name: str = "course", branch: Any = None
+    s: ArrayLike, T_mandrel_roller: ArrayLike, name: str = "course", branch: ArrayLike | None = None
 ) -> TaskTrajectory:
     """A task trajectory from arclengths ``(M,)`` [m] and roller frames ``(M, 4, 4)`` (validated)."""
     s = as_array(s, f"{name}: s")
@@ -33,12 +38,12 @@ def task_from_frames(
     )
 
 
-def task_trajectory(course: Any, cell: Any = None, direction: int = 1) -> TaskTrajectory:
+def task_trajectory(course: Course, *, direction: int = 1) -> TaskTrajectory:
     """Roller frames along a course: z = −normal (into the surface), x = lay-up direction, y = z × x.
 
     ``course`` is a :class:`planner.paths.Course` (anything with ``s``, ``points``, ``tangents``, ``normals``
     in the mandrel frame [m]); ``direction`` +1 lays along the course's tangent, −1 against it (the
-    waypoints are then reversed). ``cell`` is accepted for symmetry with the other planners (unused).
+    waypoints are then reversed).
     """
     if direction not in (1, -1):
         raise InvalidInputError(f"direction must be +1 or -1, got {direction!r}")

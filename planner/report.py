@@ -24,7 +24,13 @@ from .export._atomic import atomic_write_bytes, atomic_write_text
 from .plan import Plan
 
 if TYPE_CHECKING:  # pragma: no cover
+    from matplotlib.figure import Figure
+
     from kinematics.cell import Cell
+
+    from .mandrels import Mandrel
+    from .paths import Course
+    from .pipeline import CourseResult
 
 __all__ = ["PlanMargins", "plan_margins", "Coverage", "coverage", "spanned_region", "Report", "write_report",
            "FIGURES", "WRIST_STOP_DEG", "StatusRow", "status_rows"]
@@ -129,8 +135,8 @@ def spanned_region(
 
 
 def coverage(
-    mandrel: Any,
-    courses: Sequence[Any],
+    mandrel: Mandrel,
+    courses: Sequence[Course],
     width: float,
     placement: Sequence[float] | None = None,
     resolution: float = 0.004,
@@ -176,14 +182,14 @@ class Report:
     coverage: Coverage | None = None
 
 
-def _png(fig: Any) -> bytes:
+def _png(fig: Figure) -> bytes:
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
     return buf.getvalue()
 
 
 def _surface_in_mandrel_frame(
-    mandrel: Any, placement: Sequence[float] | None, n: int, seed: int
+    mandrel: Mandrel, placement: Sequence[float] | None, n: int, seed: int
 ) -> np.ndarray:
     from kinematics.transforms import T_from_pose
 
@@ -206,15 +212,15 @@ def write_report(
     cell: Cell,
     *,
     title: str = "coafp plan",
-    mandrel: Any = None,
+    mandrel: Mandrel | None = None,
     placement: Sequence[float] | None = None,
-    courses: Sequence[Any] | None = None,
+    courses: Sequence[Course] | None = None,
     summary: dict[str, Any] | None = None,
     html_page: bool = True,
     figures: bool = True,
     surface_samples: int = 6000,
     seed: int = 0,
-    results: Sequence[Any] | None = None,
+    results: Sequence[CourseResult] | None = None,
     withheld: dict[str, dict[str, str]] | None = None,
     view: bool = True,
 ) -> Report:
@@ -281,7 +287,7 @@ class StatusRow(NamedTuple):
 
 def status_rows(
     plans: Sequence[Plan],
-    results: Sequence[Any] | None = None,
+    results: Sequence[CourseResult] | None = None,
     withheld: dict[str, dict[str, str]] | None = None,
 ) -> list[StatusRow]:
     """The status of every course, from the typed checks (:attr:`Plan.check`): one row per result when the

@@ -28,6 +28,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from kinematics.cell import Cell
 
+    from .mandrels import Mandrel
+
 __all__ = [
     "cell_figure",
     "figure_dict",
@@ -107,7 +109,7 @@ def _line(P: np.ndarray, name: str, color: str, width: float = 6, mode: str = "l
 
 
 def _mandrel_mesh(
-    mandrel: Any, placement: Sequence[float] | None, resolution: float
+    mandrel: Mandrel, placement: Sequence[float] | None, resolution: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Vertices ``(V, 3)`` in the mandrel (chuck) frame [m] and faces ``(F, 3)`` of the mandrel's mesh."""
     from kinematics.transforms import T_from_pose
@@ -123,7 +125,7 @@ def cell_figure(
     plans: Sequence[Plan],
     cell: Cell,
     *,
-    mandrel: Any = None,
+    mandrel: Mandrel | None = None,
     placement: Sequence[float] | None = None,
     frames: int = DEFAULT_FRAMES,
     mesh_resolution: float = 0.02,
@@ -152,7 +154,7 @@ def figure_dict(
     plans: Sequence[Plan],
     cell: Cell,
     *,
-    mandrel: Any = None,
+    mandrel: Mandrel | None = None,
     placement: Sequence[float] | None = None,
     frames: int = DEFAULT_FRAMES,
     mesh_resolution: float = 0.02,
@@ -309,7 +311,7 @@ def view_div(
     plans: Sequence[Plan],
     cell: Cell,
     *,
-    mandrel: Any = None,
+    mandrel: Mandrel | None = None,
     placement: Sequence[float] | None = None,
     frames: int = DEFAULT_FRAMES,
     include_plotlyjs: bool = True,
@@ -334,7 +336,7 @@ def write_view(
     plans: Sequence[Plan],
     cell: Cell,
     *,
-    mandrel: Any = None,
+    mandrel: Mandrel | None = None,
     placement: Sequence[float] | None = None,
     frames: int = DEFAULT_FRAMES,
     title: str = "coafp cell",

@@ -55,6 +55,7 @@ from .stats import ClearanceStats, IpoptStats, ProblemSize, Residuals, SolveStat
 if TYPE_CHECKING:
     from scipy.sparse import csc_matrix
 
+    from constraints.collision import CollisionModel
     from kinematics.cell import Cell
 
 __all__ = [
@@ -635,7 +636,7 @@ def optimal_at_waypoints(
     opts: NlpOptions,
     x0: np.ndarray,
     sides: Sides,
-    clearance: Any = None,
+    clearance: CollisionModel | None = None,
     model: WaypointModel | None = None,
 ) -> Decomposition:
     """The NLP with a node at every waypoint of ``task``, started at ``x0 (13, M)``; see :func:`optimal`
@@ -797,7 +798,9 @@ CLEARANCE_BAND = 2e-3  # [m] pairs closer than minimum + band get a row (keeps t
 CLEARANCE_TOL = 1e-4  # [m] accepted violation of the minimum (the rows are linearisations)
 
 
-def _clearance_cuts(model: Any, X: np.ndarray, minimum: float) -> tuple[list[ClearanceRow], Closest]:
+def _clearance_cuts(
+    model: CollisionModel, X: np.ndarray, minimum: float
+) -> tuple[list[ClearanceRow], Closest]:
     """Linearised rows ``∇d·x >= ∇d·x_i − (d − minimum)`` at waypoints where a pair is within the band, and
     the closest pair; no rows when every pair keeps ``minimum − CLEARANCE_TOL``."""
     rows: list[ClearanceRow] = []

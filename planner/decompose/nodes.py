@@ -24,7 +24,7 @@ import math
 import re
 import time
 from dataclasses import replace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.interpolate import CubicSpline
@@ -48,6 +48,7 @@ from .rule_based import rule_based
 from .stats import GridStats, Residuals, RuleStats, SolveStats, SolveTiming, StartStats
 
 if TYPE_CHECKING:
+    from constraints.collision import CollisionModel
     from kinematics.cell import Cell
 
 __all__ = ["fill_between_nodes", "grid_nodes", "optimal"]
@@ -132,7 +133,7 @@ def _violations(
     unreachable: np.ndarray,
     opts: NlpOptions,
     sides: tuple[float, float, float],
-    clearance: Any,
+    clearance: CollisionModel | None,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Per-waypoint worst violation of the nominal bounds, the rows ``G (M, m)``, their bounds."""
     n = task.n
@@ -155,7 +156,7 @@ def optimal(
     cell: Cell,
     options: NlpOptions | None = None,
     warm_start: Decomposition | None = None,
-    clearance: Any = None,
+    clearance: CollisionModel | None = None,
     global_start: bool | GlobalStartOptions = True,
 ) -> Decomposition:
     """Optimal 13-joint decomposition of ``task``: the CasADi/IPOPT NLP of :mod:`.nlp` on the nodes of

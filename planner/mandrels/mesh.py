@@ -363,7 +363,7 @@ def _src(source: str | None) -> str:
     return f" {source!r}" if source else ""
 
 
-def _check_manifold(mesh: Any, source: str | None) -> None:
+def _check_manifold(mesh: trimesh.Trimesh, source: str | None) -> None:
     """Raise :class:`MeshError` unless every edge has <= 2 faces and the winding is consistent."""
     ec = mesh.edges_sorted
     _, counts = np.unique(ec, axis=0, return_counts=True)

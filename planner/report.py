@@ -11,6 +11,7 @@ from __future__ import annotations
 import base64
 import html
 import io
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,6 +19,7 @@ from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
+from constraints.safe_set import WRIST_STOP
 from kinematics.errors import InvalidInputError
 
 from .export._atomic import atomic_write_bytes, atomic_write_text
@@ -35,7 +37,7 @@ if TYPE_CHECKING:  # pragma: no cover
 __all__ = ["PlanMargins", "plan_margins", "Coverage", "coverage", "spanned_region", "Report", "write_report",
            "FIGURES", "WRIST_STOP_DEG", "StatusRow", "status_rows"]
 
-WRIST_STOP_DEG = 3.5  # the Fanuc stops for |J5| <= 3.5 deg (thesis §7.3)
+WRIST_STOP_DEG = math.degrees(WRIST_STOP)  # the Fanuc stops for |J5| <= 3.5 deg (thesis §7.3)
 #: the PNGs of a report, by key
 FIGURES = {"courses": "courses.png", "joints": "joints.png", "margins": "margins.png",
            "platform": "platform.png", "coverage": "coverage.png"}

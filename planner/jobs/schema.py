@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Literal
 
 from pydantic import (
     AfterValidator,
@@ -103,9 +103,11 @@ def _check_range(
         )
 
 
-def Length(lo_mm: float | None = 0.0, hi_mm: float | None = None, lo_open: bool = True, per: str = "") -> Any:
-    """A length (``per="/s"``: a speed) in the file's unit, checked against ``(lo_mm, hi_mm]`` [mm],
-    returned in [m]."""
+def Length(
+    lo_mm: float | None = 0.0, hi_mm: float | None = None, lo_open: bool = True, per: str = ""
+) -> AfterValidator:
+    """The validator of a length field, ``Annotated[float, Length(...)]`` (``per="/s"``: a speed): the value
+    in the file's unit, checked against ``(lo_mm, hi_mm]`` [mm], returned in [m]."""
 
     def conv(v: float, info: ValidationInfo) -> float:
         scale, unit = _unit_name(info)
@@ -122,31 +124,33 @@ def Length(lo_mm: float | None = 0.0, hi_mm: float | None = None, lo_open: bool 
         )
         return m
 
-    return Annotated[float, AfterValidator(conv)]
+    return AfterValidator(conv)
 
 
-def Angle(lo_deg: float, hi_deg: float) -> Any:
-    """An angle in [deg] in the file, checked against ``[lo_deg, hi_deg]`` and returned in [rad]."""
+def Angle(lo_deg: float, hi_deg: float) -> AfterValidator:
+    """The validator of an angle field, ``Annotated[float, Angle(...)]``: [deg] in the file, checked against
+    ``[lo_deg, hi_deg]`` and returned in [rad]."""
 
     def conv(v: float) -> float:
         _check_range(v, lo_deg, hi_deg, False, (_fmt(v), lo_deg, hi_deg), "deg")
         return math.radians(v)
 
-    return Annotated[float, AfterValidator(conv)]
+    return AfterValidator(conv)
 
 
-def Number(lo: float | None, hi: float | None, lo_open: bool = False, unit: str = "") -> Any:
-    """A unitless (or already SI) number checked against a range."""
+def Number(lo: float | None, hi: float | None, lo_open: bool = False, unit: str = "") -> AfterValidator:
+    """The validator of a unitless (or already SI) number, ``Annotated[float, Number(...)]``, checked against
+    a range."""
 
     def check(v: float) -> float:
         _check_range(v, lo, hi, lo_open, (_fmt(v), lo, hi), unit)
         return v
 
-    return Annotated[float, AfterValidator(check)]
+    return AfterValidator(check)
 
 
-def IntRange(lo: int, hi: int) -> Any:
-    """An integer in ``[lo, hi]``."""
+def IntRange(lo: int, hi: int) -> AfterValidator:
+    """The validator of an integer in ``[lo, hi]``, ``Annotated[int, IntRange(...)]``."""
 
     def check(v: int) -> int:
         if not lo <= v <= hi:
@@ -157,7 +161,7 @@ def IntRange(lo: int, hi: int) -> Any:
             )
         return v
 
-    return Annotated[int, AfterValidator(check)]
+    return AfterValidator(check)
 
 
 def _placement(v: list[float], info: ValidationInfo) -> list[float]:
@@ -234,50 +238,50 @@ class PlaneSpec(_MandrelBase):
     """A flat rectangle |x| <= size_x / 2, |y| <= size_y / 2 in z = 0 of its frame, normal +z."""
 
     kind: Literal["plane"]
-    size_x: Length(0.0, 5000.0) = 0.3
-    size_y: Length(0.0, 5000.0) = 0.3
+    size_x: Annotated[float, Length(0.0, 5000.0)] = 0.3
+    size_y: Annotated[float, Length(0.0, 5000.0)] = 0.3
 
 
 class CylinderSpec(_MandrelBase):
     """A cylinder about the z axis of its frame, from z = 0 to ``length``."""
 
     kind: Literal["cylinder"]
-    radius: Length(0.0, 2000.0)
-    length: Length(0.0, 5000.0)
+    radius: Annotated[float, Length(0.0, 2000.0)]
+    length: Annotated[float, Length(0.0, 5000.0)]
 
 
 class ConeSpec(_MandrelBase):
     """A truncated cone about z: ``radius_start`` at z = 0, ``radius_end`` at z = ``length``."""
 
     kind: Literal["cone"]
-    radius_start: Length(0.0, 2000.0, lo_open=False)
-    radius_end: Length(0.0, 2000.0, lo_open=False)
-    length: Length(0.0, 5000.0)
+    radius_start: Annotated[float, Length(0.0, 2000.0, lo_open=False)]
+    radius_end: Annotated[float, Length(0.0, 2000.0, lo_open=False)]
+    length: Annotated[float, Length(0.0, 5000.0)]
 
 
 class SphereSpec(_MandrelBase):
     """A sphere of ``radius`` resting on the frame origin (centre at (0, 0, radius), axis z)."""
 
     kind: Literal["sphere"]
-    radius: Length(0.0, 2000.0)
+    radius: Annotated[float, Length(0.0, 2000.0)]
 
 
 class BowlSpec(_MandrelBase):
     """The bowl of the thesis's §3.4: flat rim, fillet, spherical shell of base radius R (default depth R)."""
 
     kind: Literal["bowl"]
-    radius: Length(0.0, 2000.0) = 0.062
-    rim_width: Length(0.0, 2000.0) = 0.03
-    depth: Length(0.0, 2000.0) | None = None
-    fillet: Length(0.0, 2000.0, lo_open=False) = 0.008
+    radius: Annotated[float, Length(0.0, 2000.0)] = 0.062
+    rim_width: Annotated[float, Length(0.0, 2000.0)] = 0.03
+    depth: Annotated[float, Length(0.0, 2000.0)] | None = None
+    fillet: Annotated[float, Length(0.0, 2000.0, lo_open=False)] = 0.008
 
 
 class TorusSpec(_MandrelBase):
     """A torus about z: ``major_radius`` to the tube's centre, ``minor_radius`` of the tube."""
 
     kind: Literal["torus"]
-    major_radius: Length(0.0, 2000.0)
-    minor_radius: Length(0.0, 2000.0)
+    major_radius: Annotated[float, Length(0.0, 2000.0)]
+    minor_radius: Annotated[float, Length(0.0, 2000.0)]
 
 
 class YShapeSpec(_MandrelBase):
@@ -285,13 +289,13 @@ class YShapeSpec(_MandrelBase):
     radius."""
 
     kind: Literal["yshape"]
-    radius: Length(0.0, 1000.0) = 0.05
-    length_a: Length(0.0, 3000.0) = 0.25
-    length_b: Length(0.0, 3000.0) = 0.22
-    length_c: Length(0.0, 3000.0) = 0.22
-    arm_angle: Angle(20.0, 90.0) = math.radians(60.0)
+    radius: Annotated[float, Length(0.0, 1000.0)] = 0.05
+    length_a: Annotated[float, Length(0.0, 3000.0)] = 0.25
+    length_b: Annotated[float, Length(0.0, 3000.0)] = 0.22
+    length_c: Annotated[float, Length(0.0, 3000.0)] = 0.22
+    arm_angle: Annotated[float, Angle(20.0, 90.0)] = math.radians(60.0)
     """Angle of branches B and C from +z [rad] (file: deg)."""
-    blend: Length(0.0, 1000.0) = 0.02
+    blend: Annotated[float, Length(0.0, 1000.0)] = 0.02
 
 
 class MeshSpec(_MandrelBase):
@@ -330,16 +334,16 @@ class PlySpec(_Spec):
     """One ply: fiber angle, path generator, course width (tows x tow width), steering limit, extent."""
 
     name: str | None = None
-    angle: Angle(-90.0, 90.0) = 0.0
+    angle: Annotated[float, Angle(-90.0, 90.0)] = 0.0
     """Fiber angle to the mandrel's reference direction [rad] (file: deg)."""
     path: Literal["constant_angle", "geodesic", "plane_intersection", "curvature_limited"] = "constant_angle"
-    tows: IntRange(1, 64) = 8
-    tow_width: Length(0.0, 25.4) = 3.175e-3
-    r_min: Length(0.0, 1e6) = 0.635
+    tows: Annotated[int, IntRange(1, 64)] = 8
+    tow_width: Annotated[float, Length(0.0, 25.4)] = 3.175e-3
+    r_min: Annotated[float, Length(0.0, 1e6)] = 0.635
     """Minimum steering radius [m] (§6.4.1 B: 635 mm for 3.175 mm tows)."""
-    courses: IntRange(1, 10000) | None = None
+    courses: Annotated[int, IntRange(1, 10000)] | None = None
     """How many courses of the ply to plan (default: all the ply needs)."""
-    first_course: IntRange(0, 100000) = 0
+    first_course: Annotated[int, IntRange(0, 100000)] = 0
     """Index of the first course to plan (with ``courses``, a window of the ply)."""
     branches: list[Literal["A", "B", "C"]] | None = None
     """Y-shape: the branches the courses run over (e.g. ["A", "B"])."""
@@ -347,7 +351,7 @@ class PlySpec(_Spec):
     """``[start, end]`` extent along the mandrel's reference axis, in the file's length unit."""
     direction: Literal[1, -1] = 1
     """+1: lay each course along its own direction; -1: against it."""
-    step: Length(MIN_STEP_MM, 1000.0, lo_open=False) = 5e-3
+    step: Annotated[float, Length(MIN_STEP_MM, 1000.0, lo_open=False)] = 5e-3
     """Waypoint spacing along a course [m] (file: length unit; at least :data:`MIN_STEP_MM` mm)."""
 
     @field_validator("region")
@@ -374,9 +378,9 @@ class WeightsSpec(_Spec):
     ``smooth`` (joint velocity and acceleration terms), ``excursion`` (platform away from home),
     ``limits`` (distance of the robot joints from mid-range)."""
 
-    smooth: Number(0.0, 1e6) = 1.0
-    excursion: Number(0.0, 1e6) = 1.0
-    limits: Number(0.0, 1e6) = 1.0
+    smooth: Annotated[float, Number(0.0, 1e6)] = 1.0
+    excursion: Annotated[float, Number(0.0, 1e6)] = 1.0
+    limits: Annotated[float, Number(0.0, 1e6)] = 1.0
 
 
 def _clearance_pair(v: list[str]) -> list[str]:
@@ -404,12 +408,12 @@ class DecompositionSpec(_Spec):
 
     method: Literal["rule", "nlp"] = "rule"
     weights: WeightsSpec = WeightsSpec()
-    max_iter: IntRange(1, 100000) = 300
-    grid_step: Length(0.0, 1000.0, lo_open=False) | None = None
+    max_iter: Annotated[int, IntRange(1, 100000)] = 300
+    grid_step: Annotated[float, Length(0.0, 1000.0, lo_open=False)] | None = None
     """[m] (file: length unit) spacing of the NLP's nodes along a course (the waypoints between are filled in
     and re-checked); 0 puts a node at every waypoint; unset: the NLP's default
     (:attr:`planner.decompose.NlpOptions.grid_step`)."""
-    clearance: Length(0.0, 1000.0, lo_open=False) | None = None
+    clearance: Annotated[float, Length(0.0, 1000.0, lo_open=False)] | None = None
     """[m] (file: length unit) the least distance every checked body pair keeps at every waypoint (the NLP
     keeps it, the rule-based plan is checked against it); unset: no collision model."""
     clearance_pairs: Annotated[list[_ClearancePair], Field(min_length=1)] | None = None
@@ -443,9 +447,9 @@ class DecompositionSpec(_Spec):
 class TimingSpec(_Spec):
     """The time law: lay-up speed along the course and the output sample period."""
 
-    layup_speed: Length(MIN_LAYUP_SPEED_MM_S, 2000.0, lo_open=False, per="/s") = 0.05
+    layup_speed: Annotated[float, Length(MIN_LAYUP_SPEED_MM_S, 2000.0, lo_open=False, per="/s")] = 0.05
     """[m/s] (file: length unit per second; at least :data:`MIN_LAYUP_SPEED_MM_S` mm/s)."""
-    dt: Number(MIN_DT, CONTROL_PERIOD_S, lo_open=False, unit="s") = 0.008
+    dt: Annotated[float, Number(MIN_DT, CONTROL_PERIOD_S, lo_open=False, unit="s")] = 0.008
     """[s] sample period of the plan: at most the controller's 8 ms path-update period (the verdict is taken
     on these samples, so none may be coarser than what the controller runs)."""
 
@@ -464,7 +468,7 @@ class JobSpec(_Spec):
     name: Annotated[str, Field(pattern=r"^[A-Za-z0-9][A-Za-z0-9_.\-]{0,63}$")] | None = None
     description: str = ""
     unit: Literal["mm", "m"] = "mm"
-    seed: IntRange(0, 2**31 - 1) = 0
+    seed: Annotated[int, IntRange(0, 2**31 - 1)] = 0
     cell: CellSpec = CellSpec()
     mandrel: MandrelSpec
     plies: Annotated[list[PlySpec], Field(min_length=1, max_length=1000)]
@@ -503,10 +507,10 @@ _Pose6 = Annotated[list[float], Field(min_length=6, max_length=6)]
 class SpindleFileSpec(_Spec):
     """Spindle limits of a cell file ([deg/s], [deg/s^2], [deg/s^3], [arcsec]); kept in file units here."""
 
-    velocity: Number(0.0, 1e5, lo_open=True, unit="deg/s")
-    acceleration: Number(0.0, 1e7, lo_open=True, unit="deg/s^2")
-    jerk: Number(0.0, 1e9, lo_open=True, unit="deg/s^3")
-    accuracy_arcsec: Number(0.0, 1e5, unit="arcsec") = 20.0
+    velocity: Annotated[float, Number(0.0, 1e5, lo_open=True, unit="deg/s")]
+    acceleration: Annotated[float, Number(0.0, 1e7, lo_open=True, unit="deg/s^2")]
+    jerk: Annotated[float, Number(0.0, 1e9, lo_open=True, unit="deg/s^3")]
+    accuracy_arcsec: Annotated[float, Number(0.0, 1e5, unit="arcsec")] = 20.0
 
 
 class CellFileSpec(_Spec):

@@ -183,7 +183,8 @@ def _skipped(job: Job, final: Path) -> JobOutcome:
     """The outcome of a job already planned with the same content: ``skipped``, or ``infeasible`` again."""
     d = _marker(final)
     src = str(job.source) if job.source else ""
-    summary = d.get("summary") if isinstance(d.get("summary"), dict) else {}
+    s = d.get("summary")
+    summary: dict[str, Any] = s if isinstance(s, dict) else {}
     if d.get("status") == JobStatus.INFEASIBLE:
         return JobOutcome(job.name, src, JobStatus.INFEASIBLE, job.content_hash, str(final),
                           "already planned with the same content: " + _infeasible_note(summary), 0.0, summary)
@@ -402,15 +403,16 @@ def run_batch(
         if o is not None and on_outcome:
             on_outcome(o)
     todo: list[int] = []
+    queued: dict[int, Job] = {}  # the jobs of ``todo``
     for i, job in enumerate(jobs):
         if job is None:
             continue
         if is_done(out / job.name, job.content_hash):
-            outcomes[i] = _skipped(job, out / job.name)
+            o = outcomes[i] = _skipped(job, out / job.name)
             if on_outcome:
-                on_outcome(outcomes[i])
-        elif any(jobs[k] is not None and jobs[k].name == job.name for k in todo):
-            outcomes[i] = JobOutcome(
+                on_outcome(o)
+        elif any(q.name == job.name for q in queued.values()):
+            o = outcomes[i] = JobOutcome(
                 job.name,
                 str(job.source or ""),
                 JobStatus.SKIPPED,
@@ -419,9 +421,10 @@ def run_batch(
                 "duplicate of an earlier job in this batch",
             )
             if on_outcome:
-                on_outcome(outcomes[i])
+                on_outcome(o)
         else:
             todo.append(i)
+            queued[i] = job
 
     def finish(i: int, o: JobOutcome) -> None:
         outcomes[i] = o
@@ -432,13 +435,13 @@ def run_batch(
     try:
         if todo:
             if scheduler:
-                _run_dask(scheduler, [(i, jobs[i]) for i in todo], out, plan_fn, finish)
+                _run_dask(scheduler, list(queued.items()), out, plan_fn, finish)
             elif workers == 0:
                 for i in todo:
-                    finish(i, run_one(jobs[i], out, plan_fn))
+                    finish(i, run_one(queued[i], out, plan_fn))
             else:
                 n = max(1, min(workers or (os.cpu_count() or 1), len(todo)))
-                _run_local(n, [(i, jobs[i]) for i in todo], out, plan_fn, finish)
+                _run_local(n, list(queued.items()), out, plan_fn, finish)
     except KeyboardInterrupt:
         interrupted = True
         for i in todo:

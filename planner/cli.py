@@ -15,7 +15,7 @@ import json
 import sys
 from enum import StrEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NoReturn, cast
 
 import typer
 
@@ -27,6 +27,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
     from .batch import JobOutcome
     from .mandrels import Mandrel
+    from .online.corrector import OnlineCorrector
     from .pipeline import JobRun
     from .plan import Plan
     from .simulate import SimResult
@@ -72,7 +73,7 @@ def _interruptible():
     return watch()
 
 
-def _interrupted(what: str, as_json: bool, **extra: Any) -> None:
+def _interrupted(what: str, as_json: bool, **extra: Any) -> NoReturn:
     """Say that ``what`` was interrupted (nothing recorded as infeasible) and exit 130."""
     print(f"interrupted: {what}", file=sys.stderr)
     if as_json:
@@ -131,7 +132,7 @@ def _console(quiet: bool):
     return Console(stderr=True, quiet=quiet, highlight=False)
 
 
-def _fail(msg: str, code: int, quiet: bool = False, as_json: bool = False, **extra: Any) -> None:
+def _fail(msg: str, code: int, quiet: bool = False, as_json: bool = False, **extra: Any) -> NoReturn:
     """Print ``msg`` to stderr (even with --quiet), the JSON summary when asked, and exit with ``code``."""
     print(f"error: {msg}", file=sys.stderr)
     if as_json:
@@ -594,8 +595,8 @@ def export(
             written.setdefault(k, []).extend(str(x) for x in v)
     if not quiet:
         con = _console(False)
-        for k, v in written.items():
-            con.print(f"{k}: {', '.join(sorted(set(v)))}", soft_wrap=True, markup=False)
+        for k, files in written.items():
+            con.print(f"{k}: {', '.join(sorted(set(files)))}", soft_wrap=True, markup=False)
     code = EXIT_FAILED if refused else EXIT_OK
     if as_json:
         _emit_json(
@@ -669,7 +670,7 @@ def simulate(
                     "truth": truth,
                     **_sim_verdict(p, r),
                     **r.metrics.to_json(),
-                    "supervisor_holds": int(sum(r.corrector.holds.values())),
+                    "supervisor_holds": int(sum(cast("OnlineCorrector", r.corrector).holds.values())),
                 }
                 ok = ok and d["status"] == "ok"
                 results.append(d)

@@ -227,7 +227,7 @@ def write_outputs(
         skip = withheld_formats(pc.plan, out.formats, cell, export_infeasible)
         if skip:
             withheld[pc.name] = skip
-        fmts = [f for f in out.formats if f not in skip]
+        fmts: list[str] = [f for f in out.formats if f not in skip]
         w = export_plan(
             pc.plan,
             cell,

@@ -96,7 +96,7 @@ class Coverage(NamedTuple):
     """
 
     points: np.ndarray
-    count: np.ndarray
+    count: np.ndarray  # type: ignore[assignment]  # shadows tuple.count, as the field always has
     in_region: np.ndarray
     area: np.ndarray
     width: float
@@ -114,7 +114,8 @@ def spanned_region(
     in_region = np.asarray(count) >= 1
     if len(centre_lines) < 2:
         return in_region
-    D, F = [], []
+    dists: list[np.ndarray] = []
+    feet: list[np.ndarray] = []
     for c in centre_lines:
         c = np.asarray(c, dtype=float)
         seg = np.linalg.norm(np.diff(c, axis=0), axis=1)
@@ -127,9 +128,9 @@ def spanned_region(
             + [c[-1:]]
         )
         d, j = cKDTree(dense).query(P)
-        D.append(d)
-        F.append(dense[j])
-    D, F = np.array(D), np.array(F)
+        dists.append(d)
+        feet.append(dense[j])
+    D, F = np.array(dists), np.array(feet)
     order = np.argsort(D, axis=0)[:2]
     cols = np.arange(len(P))
     v1, v2 = F[order[0], cols] - P, F[order[1], cols] - P

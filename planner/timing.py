@@ -318,12 +318,13 @@ def _check(
                     detail="no IK for the roller pose of this sample",
                 )
             )
-    for i in joint_issues(q, theta, cell):
-        if i.kind == "near_limit":
+    for iss in joint_issues(q, theta, cell):
+        if iss.kind == "near_limit":
             continue
         viol.append(
             Violation(
-                ViolationKind(i.kind), i.joint, sample=int(i.index), time=float(t[i.index]), value=i.value
+                ViolationKind(iss.kind), iss.joint, sample=int(iss.index), time=float(t[iss.index]),
+                value=iss.value,
             )
         )
     J = cell.robot.controller_from_dh(q)

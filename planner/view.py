@@ -172,7 +172,8 @@ def figure_dict(
     offsets = np.r_[0, np.cumsum(counts)[:-1]]
     plan_of = np.searchsorted(offsets, picks, side="right") - 1
     where = [(int(i), int(g - offsets[i])) for i, g in zip(plan_of, picks)]
-    V = Fc = None
+    V: np.ndarray | None = None
+    Fc: np.ndarray | None = None
     if mandrel is not None:
         V, Fc = _mandrel_mesh(mandrel, placement, mesh_resolution)
     # each course's roller path in the mandrel frame (what the mandrel carries), decimated
@@ -190,9 +191,9 @@ def figure_dict(
             _line(g["top"], "platform top", "#333333", 5),
             _line(g["spindle"], "spindle", "#000000", 8),
         ]
-        if V is not None:
+        if V is not None and Fc is not None:
             W = _mm(_apply(Tm, V))
-            mesh = dict(type="mesh3d", x=W[:, 0], y=W[:, 1], z=W[:, 2], name="mandrel")
+            mesh: dict[str, Any] = dict(type="mesh3d", x=W[:, 0], y=W[:, 1], z=W[:, 2], name="mandrel")
             if first:  # the faces and the style once; the frames move the vertices only
                 mesh.update(
                     i=Fc[:, 0],

@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
 from typing import TYPE_CHECKING, Any
 
 import casadi as ca
@@ -38,14 +39,16 @@ class ClearanceCallback(ca.Callback):
     def get_sparsity_out(self, i: int) -> ca.Sparsity:
         return ca.Sparsity.dense(len(self.model.pairs), 1)
 
-    def eval(self, arg: list) -> list:
+    def eval(self, arg: Sequence[ca.DM]) -> list[np.ndarray]:
         return [self.model.clearance_margins(np.array(arg[0]).ravel(), self.minimum).value]
 
     def has_jacobian(self, *args: Any) -> bool:
         return True
 
-    def get_jacobian(self, name: str, inames: list, onames: list, opts: dict) -> ca.Function:
-        self._jac = ClearanceJacobian(name, self.model, self.minimum, opts)
+    def get_jacobian(
+        self, name: str, inames: Sequence[str], onames: Sequence[str], opts: Mapping[str, Any]
+    ) -> ca.Function:
+        self._jac = ClearanceJacobian(name, self.model, self.minimum, dict(opts))
         return self._jac
 
 
@@ -69,5 +72,5 @@ class ClearanceJacobian(ca.Callback):
     def get_sparsity_out(self, i: int) -> ca.Sparsity:
         return ca.Sparsity.dense(len(self.model.pairs), N_JOINTS)
 
-    def eval(self, arg: list) -> list:
+    def eval(self, arg: Sequence[ca.DM]) -> list[np.ndarray]:
         return [self.model.clearance_margins(np.array(arg[0]).ravel(), self.minimum).gradient]

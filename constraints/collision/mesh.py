@@ -7,14 +7,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import coal
 import numpy as np
+from numpy.typing import NDArray
 
 from kinematics.errors import InvalidInputError
 
 from ..margin import Array
+
+IndexArray = NDArray[np.integer[Any]]
+"""Integer indices (faces ``(F, 3)``, triangle ids)."""
 
 if TYPE_CHECKING:  # pragma: no cover
     from .bodies import CollisionBody
@@ -26,7 +30,7 @@ def _tf(T: Array) -> coal.Transform3s:
     return coal.Transform3s(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
 
 
-def surface_samples(kind: str, dims: Sequence[float], spacing: float) -> Array:
+def surface_samples(kind: str, dims: Sequence[float] | Array, spacing: float) -> Array:
     """Points ``(S, 3)`` [m] on the surface of a primitive in its own frame (z = axis), spacing about
     ``spacing`` [m]: ``kind`` "box" (dims = sizes x, y, z), "capsule" (radius, length), "cylinder" (radius,
     length); vertices / rims included."""
@@ -113,7 +117,7 @@ class _MeshSolid:
     body lying parallel to the surface (every triangle there is nearly as close).
     """
 
-    def __init__(self, V: Array, F: Array, chunk: int = 128):
+    def __init__(self, V: Array, F: IndexArray, chunk: int = 128):
         self.V, self.F = V, F
         e1, e2 = V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]
         n = np.cross(e1, e2)
@@ -236,7 +240,7 @@ def _bvh(V: Array, F: Array) -> coal.BVHModelOBBRSS:
     return bvh
 
 
-def _split(cen: Array, ids: Array, leaf: int) -> list[Array]:
+def _split(cen: Array, ids: IndexArray, leaf: int) -> list[IndexArray]:
     """Median splits of triangle ids along the longest extent of their centroids, down to ``leaf``."""
     if len(ids) <= leaf:
         return [ids]

@@ -322,7 +322,8 @@ class CollisionModel:
         st = self._state(x)
         out = [self.pair_distance(x, pr, gradient, st) for pr in self.pairs]
         P = len(out)
-        grad = np.stack([o.gradient for o in out]) if gradient and P else np.zeros((P, N_JOINTS))
+        grads = [o.gradient for o in out if o.gradient is not None]
+        grad = np.stack(grads) if gradient and P else np.zeros((P, N_JOINTS))
         return Clearance(
             self.pairs,
             np.array([o.distance for o in out]),

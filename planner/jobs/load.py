@@ -292,8 +292,8 @@ def job_hash(spec: JobSpec, cell_file: CellFileSpec | None = None) -> str:
 def _pose_T(v: list[float]) -> np.ndarray:
     from kinematics.transforms import T_from_pose
 
-    v = np.asarray(v, dtype=float)
-    return T_from_pose(np.concatenate([v[:3] * 1e-3, np.deg2rad(v[3:])]))
+    a = np.asarray(v, dtype=float)
+    return T_from_pose(np.concatenate([a[:3] * 1e-3, np.deg2rad(a[3:])]))
 
 
 def build_cell(name: str = "default", cell_file: CellFileSpec | None = None, file_stem: str = "cell") -> Cell:

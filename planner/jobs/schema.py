@@ -48,7 +48,8 @@ __all__ = [
 ]
 
 PATH_KINDS = ("constant_angle", "geodesic", "plane_intersection", "curvature_limited")
-EXPORT_FORMATS = ("csv", "json", "fanuc-ls", "urdf")
+ExportFormat = Literal["csv", "json", "fanuc-ls", "urdf"]
+EXPORT_FORMATS: tuple[ExportFormat, ...] = ("csv", "json", "fanuc-ls", "urdf")
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb")
 #: collision bodies of :meth:`constraints.collision.CollisionModel.default` a clearance pair may name: one of
 #: the robot side against one of the platform side (``mandrel``: the job's mandrel as a closed solid)
@@ -85,6 +86,7 @@ def _range_text(lo: float | None, hi: float | None, lo_open: bool, unit: str) ->
         return f"{'>' if lo_open else '>='} {_fmt(lo)} and <= {_fmt(hi)} {unit}".rstrip()
     if lo is not None:
         return f"{'>' if lo_open else '>='} {_fmt(lo)} {unit}".rstrip()
+    assert hi is not None, "a range has at least one end"
     return f"<= {_fmt(hi)} {unit}".rstrip()
 
 
@@ -457,7 +459,7 @@ class TimingSpec(_Spec):
 class OutputsSpec(_Spec):
     """What a job writes besides the plans."""
 
-    formats: list[Literal["csv", "json", "fanuc-ls", "urdf"]] = list(EXPORT_FORMATS)
+    formats: list[ExportFormat] = list(EXPORT_FORMATS)
     report: bool = True
     figures: bool = True
 
@@ -482,6 +484,9 @@ class JobSpec(_Spec):
 
 
 #: the model behind each table path (list indices dropped, mandrel kind kept) — for "allowed keys" messages
+_MANDREL_SPECS: tuple[type[BaseModel], ...] = (
+    PlaneSpec, CylinderSpec, ConeSpec, SphereSpec, BowlSpec, TorusSpec, YShapeSpec, MeshSpec,
+)
 MODELS_BY_TABLE: dict[str, type[BaseModel]] = {
     "": JobSpec,
     "cell": CellSpec,
@@ -494,7 +499,7 @@ MODELS_BY_TABLE: dict[str, type[BaseModel]] = {
         f"mandrel.{k}": m
         for k, m in zip(
             MANDREL_KINDS,
-            (PlaneSpec, CylinderSpec, ConeSpec, SphereSpec, BowlSpec, TorusSpec, YShapeSpec, MeshSpec),
+            _MANDREL_SPECS,
         )
     },
 }

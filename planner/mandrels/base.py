@@ -273,7 +273,7 @@ class Mandrel(abc.ABC):
         """Inverse of :meth:`to_dict`."""
         kw = {k: v for k, v in spec.items() if k != "kind"}
         try:
-            return cls(**kw)  # type: ignore[call-arg]
+            return cls(**kw)
         except TypeError as exc:
             raise MandrelError(f"{cls.kind} spec: {exc}") from None
 
@@ -376,7 +376,7 @@ class Mandrel(abc.ABC):
         return f"{type(self).__name__}({args})"
 
     def __eq__(self, other: object) -> bool:
-        return type(other) is type(self) and other.to_dict() == self.to_dict()  # type: ignore[union-attr]
+        return type(other) is type(self) and other.to_dict() == self.to_dict()
 
     def __hash__(self) -> int:
         return hash(repr(sorted(self.to_dict().items(), key=lambda kv: kv[0])))

@@ -416,9 +416,12 @@ def _vertex_shape_operators(V: Array, F: NDArray[np.int_], vn: Array, edges: NDA
     return S
 
 
-def _closest_on_triangles(p: Array, v0: Array, e0: Array, e1: Array, g: Array) -> tuple[Array, float, Array]:
+def _closest_on_triangles(
+    p: Array, v0: Array, e0: Array, e1: Array, g: Array
+) -> tuple[Array, float, Array, int, bool]:
     """Closest point (3,) of ``p (3,)`` on K triangles (v0, v0 + e0, v0 + e1), its squared distance,
-    barycentric coordinates (3,) and the index of the triangle. ``g (K, 5)``: d00, d01, d11, 1/den, d22."""
+    barycentric coordinates (3,), the index of the triangle and whether the point is inside it (not on an
+    edge or a vertex). ``g (K, 5)``: d00, d01, d11, 1/den, d22."""
     w = p - v0
     d20 = w[:, 0] * e0[:, 0] + w[:, 1] * e0[:, 1] + w[:, 2] * e0[:, 2]
     d21 = w[:, 0] * e1[:, 0] + w[:, 1] * e1[:, 1] + w[:, 2] * e1[:, 2]
@@ -452,6 +455,8 @@ def _closest_on_triangles(p: Array, v0: Array, e0: Array, e1: Array, g: Array) -
 
 class _MeshKernel(_Kernel):
     """Scalar projection walking the mesh: the best face among the faces around the previous one."""
+
+    m: MeshMandrel
 
     def __init__(self, m: MeshMandrel):
         super().__init__(m)

@@ -183,7 +183,7 @@ class SurfaceOfRevolution(Mandrel):
             for k, val in (("fr", fr), ("fz", fz), ("tr", ttr), ("tz", ttz), ("v", vloc + self._v0[i]),
                            ("km", km)):
                 out[k] = np.where(better, val, out[k])
-        out["seg"] = seg  # type: ignore[assignment]
+        out["seg"] = seg
         return out
 
     def _polar(self, p: Array) -> tuple[Array, Array, Array, Array]:

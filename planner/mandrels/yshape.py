@@ -350,7 +350,7 @@ class _YKernel(_Kernel):
     def __init__(self, y: YShape):
         super().__init__(y)
         self.O = tuple(float(v) for v in y.centre)
-        self.U = [tuple(float(v) for v in u) for u in y.axes]
+        self.U: list[tuple[float, float, float]] = [(float(u[0]), float(u[1]), float(u[2])) for u in y.axes]
         self.r, self.k = y.radius, y.blend
         self.L = [float(v) for v in y.lengths]
         self.t0 = [float(v) for v in y.junction_length]

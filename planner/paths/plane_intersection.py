@@ -65,7 +65,7 @@ def _correct(mandrel: Mandrel, x: np.ndarray, m: np.ndarray, d: float, tol: floa
 def plane_intersection(
     mandrel: Mandrel,
     point: ArrayLike,
-    axis: ArrayLike,
+    axis: ArrayLike | None,
     direction: ArrayLike | None = None,
     *,
     normal: ArrayLike | None = None,
@@ -95,8 +95,8 @@ def plane_intersection(
         m = m / nm
         d = float(-X @ m)
     else:
-        if direction is None:
-            raise PathError("direction: needed (or give normal=)")
+        if direction is None or axis is None:
+            raise PathError("axis and direction: needed (or give normal=)")
         m, d = reference_plane(point, axis, direction)
     x0 = np.asarray(point if start is None else start, dtype=float).reshape(3)
     if not np.all(np.isfinite(x0)):

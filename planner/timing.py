@@ -35,7 +35,7 @@ from __future__ import annotations
 import logging
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -469,8 +469,9 @@ def time_parameterize(
     if options is not None:
         opts = options
     else:
-        given = {"layup_speed": layup_speed, "dt": dt}
-        opts = TimingOptions(**{k: v for k, v in given.items() if v is not None})
+        d = TimingOptions()
+        speed = d.layup_speed if layup_speed is None else layup_speed
+        opts = replace(d, layup_speed=speed, dt=d.dt if dt is None else dt)
     if not (opts.layup_speed > 0 and opts.dt > 0):
         raise InvalidInputError(f"layup_speed and dt must be > 0 (got {opts.layup_speed}, {opts.dt})")
     t0 = time.perf_counter()

@@ -231,7 +231,7 @@ class _MeshSolid:
         return depth, surf
 
 
-def _bvh(V: Array, F: Array) -> coal.BVHModelOBBRSS:
+def _bvh(V: Array, F: IndexArray) -> coal.BVHModelOBBRSS:
     bvh = coal.BVHModelOBBRSS()
     bvh.beginModel(len(F), len(V))
     bvh.addVertices(np.ascontiguousarray(V, dtype=float))

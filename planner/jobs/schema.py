@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, Literal, get_args
 
 from pydantic import (
     AfterValidator,
@@ -53,9 +53,9 @@ EXPORT_FORMATS: tuple[ExportFormat, ...] = ("csv", "json", "fanuc-ls", "urdf")
 MESH_SUFFIXES = (".stl", ".obj", ".ply", ".off", ".glb")
 #: collision bodies of :meth:`constraints.collision.CollisionModel.default` a clearance pair may name: one of
 #: the robot side against one of the platform side (``mandrel``: the job's mandrel as a closed solid)
-ROBOT_BODIES = ("head", "bracket", "flange", "forearm")
-PLATFORM_BODIES = ("top", "spindle", "chuck", "mandrel")
-CLEARANCE_BODIES = ROBOT_BODIES + PLATFORM_BODIES
+ClearanceBody = Literal["head", "bracket", "flange", "forearm", "top", "spindle", "chuck", "mandrel"]
+CLEARANCE_BODIES: tuple[str, ...] = get_args(ClearanceBody)
+ROBOT_BODIES, PLATFORM_BODIES = CLEARANCE_BODIES[:4], CLEARANCE_BODIES[4:]
 
 
 #: [mm] the finest waypoint spacing a ply may ask for (assumption: a tenth of a millimetre is finer than the
@@ -401,7 +401,7 @@ def _clearance_pair(v: list[str]) -> list[str]:
 
 
 _ClearancePair = Annotated[
-    list[Literal[CLEARANCE_BODIES]], Field(min_length=2, max_length=2), AfterValidator(_clearance_pair)
+    list[ClearanceBody], Field(min_length=2, max_length=2), AfterValidator(_clearance_pair)
 ]
 
 

@@ -1,6 +1,6 @@
 """One safe set, offline and online: what a safe configuration is (:func:`joint_issues`, with its
-:class:`IssueKind` and :class:`Thresholds`), and the margins the NLP plans with, the online QP keeps softly
-and the safety supervisor enforces hard (SI: rad, m; tangency dimensionless, ``sqrt(D_i) / L_i``).
+:class:`IssueKind` and :class:`ThresholdOptions`), and the margins the NLP plans with, the online QP keeps
+softly and the safety supervisor enforces hard (SI: rad, m; tangency dimensionless, ``sqrt(D_i) / L_i``).
 
 Every number is read from the cell's data file, the ``[default.safe_set]`` table of
 ``kinematics/data/cells.toml`` (with its sources); this module is the one place code takes them from.
@@ -54,7 +54,7 @@ __all__ = [
     "WRIST_TRIGGER",
     "IssueKind",
     "SafeSet",
-    "Thresholds",
+    "ThresholdOptions",
     "WaypointIssue",
     "check_nested",
     "joint_issues",
@@ -112,18 +112,20 @@ def check_nested(outer: SafeSet = PLAN, middle: SafeSet = POLICY, inner: SafeSet
         if not a >= b >= c:
             raise ValueError(f"safe set: {name} not nested (plan {a} >= policy {b} >= supervisor {c})")
     if inner.wrist_margin <= WRIST_STOP:
-        raise ValueError(f"safe set: supervisor wrist_margin {inner.wrist_margin} must exceed the stop {WRIST_STOP}")
+        raise ValueError(
+            f"safe set: supervisor wrist_margin {inner.wrist_margin} must exceed the stop {WRIST_STOP}"
+        )
 
 
 class IssueKind(enum.StrEnum):
     """Why a waypoint leaves the safe set. :attr:`blocking` is the one rule of what makes a plan
     infeasible (:attr:`planner.decompose.Decomposition.feasible`)."""
 
-    OUT_OF_REACH = "out_of_reach"          # no IK for the roller pose
-    OUTSIDE_LIMITS = "outside_limits"      # a serial joint outside its range
-    NEAR_LIMIT = "near_limit"              # inside the range, within the limit trigger of it (a warning)
-    WRIST_ZONE = "wrist_zone"              # |J5| inside the controller's wrist stop zone
-    CRANK_RANGE = "crank_range"            # a platform crank outside its actuator range
+    OUT_OF_REACH = "out_of_reach"  # no IK for the roller pose
+    OUTSIDE_LIMITS = "outside_limits"  # a serial joint outside its range
+    NEAR_LIMIT = "near_limit"  # inside the range, within the limit trigger of it (a warning)
+    WRIST_ZONE = "wrist_zone"  # |J5| inside the controller's wrist stop zone
+    CRANK_RANGE = "crank_range"  # a platform crank outside its actuator range
 
     @property
     def blocking(self) -> bool:
@@ -145,7 +147,7 @@ class WaypointIssue(NamedTuple):
 
 
 @dataclass(frozen=True)
-class Thresholds:
+class ThresholdOptions:
     """Zones of §7.3 [rad]: the Fanuc stops for |J5| ≤ ``wrist_stop``; triggers sit ``limit_trigger`` before
     a joint limit and at |J5| ≤ ``wrist_trigger``."""
 
@@ -154,7 +156,9 @@ class Thresholds:
     limit_trigger: float = LIMIT_TRIGGER
 
 
-def joint_issues(cell: Cell, q: np.ndarray, theta: np.ndarray, thr: Thresholds = Thresholds()) -> list[WaypointIssue]:
+def joint_issues(
+    q: np.ndarray, theta: np.ndarray, cell: Cell, *, thresholds: ThresholdOptions = ThresholdOptions()
+) -> list[WaypointIssue]:
     """Issues of DH joint vectors ``q (M, 6)`` [rad] and cranks ``theta (M, 6)`` [rad] (limits, triggers,
     wrist zone, crank range), sorted by waypoint."""
     robot = cell.robot
@@ -162,12 +166,12 @@ def joint_issues(cell: Cell, q: np.ndarray, theta: np.ndarray, thr: Thresholds =
     lo, hi = robot.limits.lower, robot.limits.upper
     out: list[WaypointIssue] = []
     beyond = (J < lo) | (J > hi)
-    near = ~beyond & ((J < lo + thr.limit_trigger) | (J > hi - thr.limit_trigger))
+    near = ~beyond & ((J < lo + thresholds.limit_trigger) | (J > hi - thresholds.limit_trigger))
     for i, j in zip(*np.nonzero(beyond)):
         out.append(WaypointIssue(int(i), IssueKind.OUTSIDE_LIMITS, f"J{j + 1}", float(np.rad2deg(J[i, j]))))
     for i, j in zip(*np.nonzero(near)):
         out.append(WaypointIssue(int(i), IssueKind.NEAR_LIMIT, f"J{j + 1}", float(np.rad2deg(J[i, j]))))
-    for i in np.nonzero(np.abs(J[:, 4]) <= thr.wrist_stop)[0]:
+    for i in np.nonzero(np.abs(J[:, 4]) <= thresholds.wrist_stop)[0]:
         out.append(WaypointIssue(int(i), IssueKind.WRIST_ZONE, "J5", float(np.rad2deg(J[i, 4]))))
     lim = cell.platform.params.theta_limit
     for i, j in zip(*np.nonzero(np.abs(theta) > lim)):

@@ -7,14 +7,18 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import coal
 import numpy as np
+from numpy.typing import NDArray
 
 from kinematics.errors import InvalidInputError
 
 from ..margin import Array
+
+IndexArray = NDArray[np.integer[Any]]
+"""Integer indices (faces ``(F, 3)``, triangle ids)."""
 
 if TYPE_CHECKING:  # pragma: no cover
     from .bodies import CollisionBody
@@ -26,7 +30,7 @@ def _tf(T: Array) -> coal.Transform3s:
     return coal.Transform3s(np.ascontiguousarray(T[:3, :3]), np.ascontiguousarray(T[:3, 3]))
 
 
-def surface_samples(kind: str, dims: Sequence[float], spacing: float) -> Array:
+def surface_samples(kind: str, dims: Sequence[float] | Array, spacing: float) -> Array:
     """Points ``(S, 3)`` [m] on the surface of a primitive in its own frame (z = axis), spacing about
     ``spacing`` [m]: ``kind`` "box" (dims = sizes x, y, z), "capsule" (radius, length), "cylinder" (radius,
     length); vertices / rims included."""
@@ -71,7 +75,8 @@ def _closest_on_triangles(p: Array, A: Array, B: Array, C: Array) -> Array:
 
 
 def _closest_on_triangles_many(p: Array, A: Array, B: Array, C: Array) -> Array:
-    """Closest points ``(k, 3)`` of points ``p (k, 3)`` on triangles ``A, B, C (k, 3)`` (Ericson's region tests)."""
+    """Closest points ``(k, 3)`` of points ``p (k, 3)`` on triangles ``A, B, C (k, 3)`` (Ericson's region
+    tests)."""
     ab, ac, ap = B - A, C - A, p - A
     d1, d2 = np.einsum("ij,ij->i", ab, ap), np.einsum("ij,ij->i", ac, ap)
     bp = p - B
@@ -82,7 +87,7 @@ def _closest_on_triangles_many(p: Array, A: Array, B: Array, C: Array) -> Array:
     with np.errstate(divide="ignore", invalid="ignore"):
         den = 1.0 / (va + vb + vc)
         v, w = vb * den, vc * den
-        out = A + v[:, None] * ab + w[:, None] * ac                              # face region
+        out = A + v[:, None] * ab + w[:, None] * ac  # face region
         t_ab = d1 / (d1 - d3)
         t_ac = d2 / (d2 - d6)
         t_bc = (d4 - d3) / ((d4 - d3) + (d5 - d6))
@@ -112,7 +117,7 @@ class _MeshSolid:
     body lying parallel to the surface (every triangle there is nearly as close).
     """
 
-    def __init__(self, V: Array, F: Array, chunk: int = 128):
+    def __init__(self, V: Array, F: IndexArray, chunk: int = 128):
         self.V, self.F = V, F
         e1, e2 = V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]
         n = np.cross(e1, e2)
@@ -169,7 +174,12 @@ class _MeshSolid:
             res = coal.DistanceResult()
             d = coal.distance(self._geoms[i], ident, geometry, tf, req, res)
             if d < best:
-                best, pm, pc, tri = d, res.getNearestPoint1(), res.getNearestPoint2(), int(self._ids[i][res.b1])
+                best, pm, pc, tri = (
+                    d,
+                    res.getNearestPoint1(),
+                    res.getNearestPoint2(),
+                    int(self._ids[i][res.b1]),
+                )
         return float(best), np.array(pm), np.array(pc), tri
 
     def pseudo_normal(self, tri: int, p: Array) -> Array:
@@ -194,8 +204,8 @@ class _MeshSolid:
         return self.vertex_n[f[int(np.argmax(lam))]]
 
     def query_point(self, p: Array) -> tuple[float, Array, int]:
-        """Unsigned distance from the surface to the point ``p (3,)`` (mesh frame): ``(d, surface point, triangle)``;
-        best-first over the chunks with the bound ``|p - c_k| - r_k``."""
+        """Unsigned distance from the surface to the point ``p (3,)`` (mesh frame): ``(d, surface point,
+        triangle)``; best-first over the chunks with the bound ``|p - c_k| - r_k``."""
         lb = np.linalg.norm(self._cen - p, axis=1) - self._rad
         order = np.argsort(lb)
         tf = coal.Transform3s(np.eye(3), np.ascontiguousarray(p, dtype=float))
@@ -221,7 +231,7 @@ class _MeshSolid:
         return depth, surf
 
 
-def _bvh(V: Array, F: Array) -> coal.BVHModelOBBRSS:
+def _bvh(V: Array, F: IndexArray) -> coal.BVHModelOBBRSS:
     bvh = coal.BVHModelOBBRSS()
     bvh.beginModel(len(F), len(V))
     bvh.addVertices(np.ascontiguousarray(V, dtype=float))
@@ -230,7 +240,7 @@ def _bvh(V: Array, F: Array) -> coal.BVHModelOBBRSS:
     return bvh
 
 
-def _split(cen: Array, ids: Array, leaf: int) -> list[Array]:
+def _split(cen: Array, ids: IndexArray, leaf: int) -> list[IndexArray]:
     """Median splits of triangle ids along the longest extent of their centroids, down to ``leaf``."""
     if len(ids) <= leaf:
         return [ids]

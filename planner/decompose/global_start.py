@@ -23,17 +23,20 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from constraints.safe_set import IssueKind, Thresholds, WaypointIssue, joint_issues
+from constraints.safe_set import WRIST_STOP, IssueKind, WaypointIssue, joint_issues
 from constraints.singularity import singularity_factors
 from kinematics.errors import InvalidInputError, UnreachableError
 
 from .result import Decomposition, TaskTrajectory
 from .rule_based import follow_robot, limit_excess
 from .stats import GlobalStartInfo, RuleStats, StartScore
+
+if TYPE_CHECKING:  # pragma: no cover
+    from kinematics.cell import Cell
 
 __all__ = ["GlobalStartOptions", "StartScore", "global_start", "start_score"]
 
@@ -54,11 +57,11 @@ class GlobalStartOptions:
     phases: tuple[float, ...] = tuple(math.radians(a) for a in range(0, 360, 30))
     branches: bool = True
     include_home: bool = True
-    wrist_stop: float = Thresholds().wrist_stop
+    wrist_stop: float = WRIST_STOP
 
 
-def start_score(cell, q: np.ndarray, theta: np.ndarray, unreachable: Sequence[int] = (),
-                wrist_stop: float = Thresholds().wrist_stop) -> StartScore:
+def start_score(cell: Cell, q: np.ndarray, theta: np.ndarray, unreachable: Sequence[int] = (),
+                wrist_stop: float = WRIST_STOP) -> StartScore:
     """The :class:`StartScore` of serial joints ``q (M, 6)`` [rad] and cranks ``theta (M, 6)`` [rad]."""
     robot = cell.robot
     n = len(q)
@@ -81,16 +84,16 @@ def start_score(cell, q: np.ndarray, theta: np.ndarray, unreachable: Sequence[in
     return StartScore(int(bad.sum()), round(float(per.sum()), 12), -float(margin))
 
 
-def _decomposition(task: TaskTrajectory, cell, q, pose, phi, unreachable,  # type: ignore[no-untyped-def]
-                   stats: RuleStats) -> Decomposition:
+def _decomposition(task: TaskTrajectory, cell: Cell, q: np.ndarray, pose: np.ndarray, phi: np.ndarray,
+                   unreachable: Sequence[int], stats: RuleStats) -> Decomposition:
     theta = np.broadcast_to(cell.platform.ik(pose), (task.n, 6)).copy()
     issues = [WaypointIssue(i, IssueKind.OUT_OF_REACH, None, None) for i in unreachable]
-    issues += joint_issues(cell, q, theta)
+    issues += joint_issues(q, theta, cell)
     return Decomposition(task=task, q=q, pose=np.broadcast_to(pose, (task.n, 6)).copy(), phi=phi, theta=theta,
                          method="rule", issues=sorted(issues), margins={}, stats=stats)
 
 
-def global_start(task: TaskTrajectory, cell, warm_start: Decomposition | None = None,
+def global_start(task: TaskTrajectory, cell: Cell, warm_start: Decomposition | None = None,
                  options: GlobalStartOptions = GlobalStartOptions(),
                  platform_poses: Sequence[np.ndarray] | None = None) -> Decomposition:
     """The best start for ``task`` over platform pose × spindle phase × serial branch (module docstring).
@@ -114,8 +117,13 @@ def global_start(task: TaskTrajectory, cell, warm_start: Decomposition | None = 
     best: tuple[StartScore, Any] | None = None
     tried = 0
     if warm_start is not None:
-        sc = start_score(cell, warm_start.q, warm_start.theta,
-                         [i.index for i in warm_start.issues if i.kind == IssueKind.OUT_OF_REACH], options.wrist_stop)
+        sc = start_score(
+            cell,
+            warm_start.q,
+            warm_start.theta,
+            [i.index for i in warm_start.issues if i.kind == IssueKind.OUT_OF_REACH],
+            options.wrist_stop,
+        )
         best = (sc, ("warm_start", warm_start))
         tried += 1
     for k, pose in enumerate(poses):
@@ -136,23 +144,47 @@ def global_start(task: TaskTrajectory, cell, warm_start: Decomposition | None = 
             for b, q0 in zip(labels, starts):
                 q, unreachable = follow_robot(cell, T_flange, q0)
                 if any(np.allclose(q[0], s, atol=1e-9) for s in seen):
-                    continue                     # two branches mapped to the same start
+                    continue  # two branches mapped to the same start
                 seen.append(q[0])
                 tried += 1
-                sc = start_score(cell, q, np.broadcast_to(theta, (task.n, 6)), unreachable, options.wrist_stop)
+                sc = start_score(
+                    cell, q, np.broadcast_to(theta, (task.n, 6)), unreachable, options.wrist_stop
+                )
                 if best is None or sc < best[0]:
                     best = (sc, ("candidate", (pose, phi, q, unreachable, k, float(dphi), b)))
     if best is None:
-        raise InvalidInputError(f"global_start: no platform pose of {task.name!r} is reachable by the platform")
+        raise InvalidInputError(
+            f"global_start: no platform pose of {task.name!r} is reachable by the platform"
+        )
     sc, (kind, payload) = best
     if kind == "warm_start":
         d = payload
         info = GlobalStartInfo(candidates=tried, score=sc, won="warm_start")
-        base = d.stats if isinstance(d.stats, RuleStats) else RuleStats("warm_start", tuple(np.asarray(d.pose[0]).tolist()))
-        return Decomposition(task=d.task, q=d.q, pose=d.pose, phi=d.phi, theta=d.theta, method=d.method,
-                             issues=d.issues, margins=d.margins, stats=replace(base, global_start=info))
+        base = (
+            d.stats
+            if isinstance(d.stats, RuleStats)
+            else RuleStats("warm_start", tuple(np.asarray(d.pose[0]).tolist()))
+        )
+        return Decomposition(
+            task=d.task,
+            q=d.q,
+            pose=d.pose,
+            phi=d.phi,
+            theta=d.theta,
+            method=d.method,
+            issues=d.issues,
+            margins=d.margins,
+            stats=replace(base, global_start=info),
+        )
     pose, phi, q, unreachable, k, dphi, b = payload
-    info = GlobalStartInfo(candidates=tried, score=sc, won="candidate", platform_pose=tuple(np.asarray(pose).tolist()),
-                           platform_pose_index=k, phase_rad=dphi, first_branch=b)
+    info = GlobalStartInfo(
+        candidates=tried,
+        score=sc,
+        won="candidate",
+        platform_pose=tuple(np.asarray(pose).tolist()),
+        platform_pose_index=k,
+        phase_rad=dphi,
+        first_branch=b,
+    )
     stats = RuleStats("warm_start_profile+phase", tuple(np.asarray(pose).tolist()), global_start=info)
     return _decomposition(task, cell, q, pose, phi, unreachable, stats)

@@ -1,6 +1,6 @@
 """Typed statistics of a decomposition: what the NLP solve did (:class:`SolveStats`) and how a rule-based
-plan was made (:class:`RuleStats`). Their JSON is a view, :meth:`SolveStats.to_json` / :meth:`RuleStats.to_json`,
-written where a plan is saved; its keys are the ones plans have always carried."""
+plan was made (:class:`RuleStats`). Their JSON is a view, :meth:`SolveStats.to_json` /
+:meth:`RuleStats.to_json`, written where a plan is saved; its keys are the ones plans have always carried."""
 
 from __future__ import annotations
 
@@ -34,8 +34,11 @@ class StartScore:
     neg_margin: float
 
     def as_dict(self) -> dict[str, float]:
-        return {"bad_waypoints": self.bad_waypoints, "violation_rad": self.violation,
-                "min_joint_margin_rad": -self.neg_margin}
+        return {
+            "bad_waypoints": self.bad_waypoints,
+            "violation_rad": self.violation,
+            "min_joint_margin_rad": -self.neg_margin,
+        }
 
 
 @dataclass(frozen=True)
@@ -57,15 +60,20 @@ class GlobalStartInfo:
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {"candidates": self.candidates, "score": self.score.as_dict(), "won": self.won}
         if self.won == "candidate":
-            out.update(platform_pose=list(self.platform_pose or ()), platform_pose_index=self.platform_pose_index,
-                       phase_rad=self.phase_rad, first_branch=self.first_branch)
+            out.update(
+                platform_pose=list(self.platform_pose or ()),
+                platform_pose_index=self.platform_pose_index,
+                phase_rad=self.phase_rad,
+                first_branch=self.first_branch,
+            )
         return out
 
 
 @dataclass(frozen=True)
 class RuleStats:
     """How a rule-based decomposition was made: the spindle rule, the platform pose held ``(6,)`` [m, rad],
-    the contact azimuth [rad] (``None`` when not the rule's), and the global start's search when it made it."""
+    the contact azimuth [rad] (``None`` when not the rule's), and the global start's search when it made
+    it."""
 
     spindle: str
     platform_pose: tuple[float, ...]
@@ -110,7 +118,8 @@ class ProblemSize(NamedTuple):
 
 
 class Residuals(NamedTuple):
-    """Largest constraint violation [row units] and roller pose errors [m, rad] (numeric model) of the plan."""
+    """Largest constraint violation [row units] and roller pose errors [m, rad] (numeric model) of the
+    plan."""
 
     max_constraint_violation: float
     max_pos_err_m: float
@@ -203,15 +212,24 @@ class SolveStats:
     def to_json(self) -> dict[str, Any]:
         """The JSON view (the keys plans carry in ``meta``)."""
         out: dict[str, Any] = {
-            "status": self.ipopt.status, "success": self.ipopt.success, "iterations": self.ipopt.iterations,
-            "solve_time_s": self.timing.solve_s, "build_time_s": self.timing.build_s,
-            "n_waypoints": self.size.n_waypoints, "n_variables": self.size.n_variables,
+            "status": self.ipopt.status,
+            "success": self.ipopt.success,
+            "iterations": self.ipopt.iterations,
+            "solve_time_s": self.timing.solve_s,
+            "build_time_s": self.timing.build_s,
+            "n_waypoints": self.size.n_waypoints,
+            "n_variables": self.size.n_variables,
             "n_constraints": self.size.n_constraints,
             "max_constraint_violation": self.residuals.max_constraint_violation,
-            "max_pos_err_m": self.residuals.max_pos_err_m, "max_rot_err_rad": self.residuals.max_rot_err_rad,
-            "sides": list(self.sides), "objective": self.objective, "clearance_rounds": self.clearance.rounds,
-            "clearance_rows": self.clearance.rows, "jacobian_nnz": self.size.jacobian_nnz,
-            "accepted_stalled": self.ipopt.accepted_stalled}
+            "max_pos_err_m": self.residuals.max_pos_err_m,
+            "max_rot_err_rad": self.residuals.max_rot_err_rad,
+            "sides": list(self.sides),
+            "objective": self.objective,
+            "clearance_rounds": self.clearance.rounds,
+            "clearance_rows": self.clearance.rows,
+            "jacobian_nnz": self.size.jacobian_nnz,
+            "accepted_stalled": self.ipopt.accepted_stalled,
+        }
         if self.clearance.min_clearance_m is not None:
             out["min_clearance_m"] = self.clearance.min_clearance_m
         if self.timing.nlp_s is not None:

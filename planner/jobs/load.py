@@ -1,4 +1,5 @@
-"""Reading job files: TOML -> validated :class:`Job` (SI), with errors that name file, field, line, allowed values."""
+"""Reading job files: TOML -> validated :class:`Job` (SI), with errors that name file, field, line,
+allowed values."""
 
 from __future__ import annotations
 
@@ -59,7 +60,9 @@ class Job:
         of the job file where the field (or its table) is written when the job came from a file."""
         line = None
         if self.source is not None and self.source.is_file():
-            parts = tuple(int(p) if p.isdigit() else p for p in field.replace("[", ".").replace("]", "").split("."))
+            parts = tuple(
+                int(p) if p.isdigit() else p for p in field.replace("[", ".").replace("]", "").split(".")
+            )
             lines = key_lines(self.source.read_text())
             line = lines.get(parts) or lines.get(parts[:1])
         return JobFileError(self.source, [JobProblem(field, message, line)])
@@ -72,7 +75,9 @@ def _safe_name(stem: str) -> str:
 
 # --------------------------------------------------------------------------------------------- locating
 _HEADER = re.compile(r"^\s*(\[\[?)\s*([^\]]+?)\s*\]\]?\s*(#.*)?$")
-_KEY = re.compile(r"^\s*((?:[A-Za-z0-9_\-]+|\"[^\"]*\"|'[^']*')(?:\s*\.\s*(?:[A-Za-z0-9_\-]+|\"[^\"]*\"|'[^']*'))*)\s*=")
+_KEY = re.compile(
+    r"^\s*((?:[A-Za-z0-9_\-]+|\"[^\"]*\"|'[^']*')(?:\s*\.\s*(?:[A-Za-z0-9_\-]+|\"[^\"]*\"|'[^']*'))*)\s*="
+)
 
 
 def _split_key(k: str) -> list[str]:
@@ -129,19 +134,29 @@ def _table_key(loc: tuple) -> str:
 
 
 _TYPE_NAMES = {
-    "float_type": "a number", "int_type": "an integer", "bool_type": "true or false", "string_type": "a string",
-    "list_type": "an array", "model_type": "a table", "dict_type": "a table", "tuple_type": "an array",
-    "int_from_float": "an integer", "float_parsing": "a number", "int_parsing": "an integer",
+    "float_type": "a number",
+    "int_type": "an integer",
+    "bool_type": "true or false",
+    "string_type": "a string",
+    "list_type": "an array",
+    "model_type": "a table",
+    "dict_type": "a table",
+    "tuple_type": "an array",
+    "int_from_float": "an integer",
+    "float_parsing": "a number",
+    "int_parsing": "an integer",
 }
 
 
 def _toml_type(v: Any) -> str:
-    return {bool: "boolean", int: "integer", float: "float", str: "string", list: "array",
-            dict: "table"}.get(type(v), type(v).__name__)
+    return {bool: "boolean", int: "integer", float: "float", str: "string", list: "array", dict: "table"}.get(
+        type(v), type(v).__name__
+    )
 
 
 def _problems(err: ValidationError, text: str | None, root: str = "") -> list[JobProblem]:
-    """Turn pydantic's errors into :class:`JobProblem` s; ``root`` picks the models in :data:`MODELS_BY_TABLE`."""
+    """Turn pydantic's errors into :class:`JobProblem` s; ``root`` picks the models in
+    :data:`MODELS_BY_TABLE`."""
     lines = key_lines(text) if text is not None else {}
     probs: list[JobProblem] = []
     for e in err.errors(include_url=False):
@@ -158,8 +173,14 @@ def _problems(err: ValidationError, text: str | None, root: str = "") -> list[Jo
         if kind == "extra_forbidden":
             parent = model_key or ".".join(p for p in (root, _table_key(loc[:-1])) if p)
             model = MODELS_BY_TABLE.get(parent)
-            allowed = f"; allowed keys: {', '.join(sorted(model.model_fields, key=lambda k: k != 'kind'))}" if model else ""
-            where = f"[{_table_key(loc[:-1])}]" if loc[:-1] else ("the cell file" if root else "the top level")
+            allowed = (
+                f"; allowed keys: {', '.join(sorted(model.model_fields, key=lambda k: k != 'kind'))}"
+                if model
+                else ""
+            )
+            where = (
+                f"[{_table_key(loc[:-1])}]" if loc[:-1] else ("the cell file" if root else "the top level")
+            )
             msg = f"unknown key '{last}' in {where}{allowed}"
         elif kind == "missing":
             msg = "required key is missing"
@@ -176,7 +197,10 @@ def _problems(err: ValidationError, text: str | None, root: str = "") -> list[Jo
         elif kind in ("too_short", "too_long"):
             msg = e["msg"].replace("List", "array").replace("Input", "value")
         elif kind == "string_pattern_mismatch":
-            msg = f"{inp!r} is not a valid name; allowed: letters, digits, '_', '.', '-' (up to 64, starting with a letter or digit)"
+            msg = (
+                f"{inp!r} is not a valid name; allowed: letters, digits, '_', '.', '-' (up to 64, starting "
+                "with a letter or digit)"
+            )
         else:
             msg = e["msg"]
         probs.append(JobProblem(_field_text(loc), msg, _line_of(lines, loc)))
@@ -189,8 +213,9 @@ def _read_toml(path: Path | None, text: str) -> dict[str, Any]:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         m = re.search(r"line (\d+)", str(exc))
-        raise JobFileError(path, [JobProblem("", f"TOML syntax error: {exc}", int(m.group(1)) if m else None)]) \
-            from None
+        raise JobFileError(
+            path, [JobProblem("", f"TOML syntax error: {exc}", int(m.group(1)) if m else None)]
+        ) from None
 
 
 # --------------------------------------------------------------------------------------------- loading
@@ -209,14 +234,17 @@ def load_cell_file(path: str | Path) -> CellFileSpec:
 
 
 def parse_job(text: str, path: str | Path | None = None, base_dir: str | Path | None = None) -> Job:
-    """Validate a job given as TOML text; ``base_dir`` resolves relative paths (default: the file's folder)."""
+    """Validate a job given as TOML text; ``base_dir`` resolves relative paths (default: the file's
+    folder)."""
     path = Path(path) if path is not None else None
     base = Path(base_dir) if base_dir is not None else (path.parent if path is not None else Path.cwd())
     raw = _read_toml(path, text)
     unit = raw.get("unit", "mm")
     if unit not in _UNITS:
         line = key_lines(text).get(("unit",))
-        raise JobFileError(path, [JobProblem("unit", f"{unit!r} is not allowed; allowed values: 'mm', 'm'", line)])
+        raise JobFileError(
+            path, [JobProblem("unit", f"{unit!r} is not allowed; allowed values: 'mm', 'm'", line)]
+        )
     try:
         spec = JobSpec.model_validate(raw, context={"length_scale": _UNITS[unit], "base_dir": str(base)})
     except ValidationError as err:
@@ -227,13 +255,15 @@ def parse_job(text: str, path: str | Path | None = None, base_dir: str | Path | 
             cell_file = load_cell_file(spec.cell.file)
         except JobFileError as exc:
             line = key_lines(text).get(("cell", "file"))
-            raise JobFileError(path, [JobProblem("cell.file", p.format(exc.path), line) for p in exc.problems]) \
-                from None
+            raise JobFileError(
+                path, [JobProblem("cell.file", p.format(exc.path), line) for p in exc.problems]
+            ) from None
     return Job(spec=spec, source=path, content_hash=job_hash(spec, cell_file), cell_file=cell_file)
 
 
 def load_job(path: str | Path) -> Job:
-    """Read and validate a job file; raises :class:`JobFileError` naming the file, field, line and allowed values."""
+    """Read and validate a job file; raises :class:`JobFileError` naming the file, field, line and allowed
+    values."""
     path = Path(path)
     if not path.exists():
         raise JobFileError(path, [JobProblem("", "job file not found")])
@@ -247,7 +277,8 @@ def load_job(path: str | Path) -> Job:
 
 
 def job_hash(spec: JobSpec, cell_file: CellFileSpec | None = None) -> str:
-    """sha256 (hex) of the validated job (name excluded), the files it refers to and :data:`PIPELINE_VERSION`."""
+    """sha256 (hex) of the validated job (name excluded), the files it refers to and
+    :data:`PIPELINE_VERSION`."""
     h = hashlib.sha256()
     h.update(f"coafp-job/{PIPELINE_VERSION}\n".encode())
     h.update(spec.model_dump_json(exclude={"name", "description"}).encode())
@@ -261,8 +292,8 @@ def job_hash(spec: JobSpec, cell_file: CellFileSpec | None = None) -> str:
 def _pose_T(v: list[float]) -> np.ndarray:
     from kinematics.transforms import T_from_pose
 
-    v = np.asarray(v, dtype=float)
-    return T_from_pose(np.concatenate([v[:3] * 1e-3, np.deg2rad(v[3:])]))
+    a = np.asarray(v, dtype=float)
+    return T_from_pose(np.concatenate([a[:3] * 1e-3, np.deg2rad(a[3:])]))
 
 
 def build_cell(name: str = "default", cell_file: CellFileSpec | None = None, file_stem: str = "cell") -> Cell:
@@ -278,8 +309,19 @@ def build_cell(name: str = "default", cell_file: CellFileSpec | None = None, fil
 
     d2r = np.pi / 180.0
     sp = cell_file.spindle
-    spindle = Spindle(velocity=sp.velocity * d2r, acceleration=sp.acceleration * d2r, jerk=sp.jerk * d2r,
-                      accuracy=sp.accuracy_arcsec * d2r / 3600.0)
-    return Cell(file_stem, SerialRobot(serial_params(cell_file.robot)), Rss6Platform.thesis(), spindle,
-                _pose_T(cell_file.world_robot), _pose_T(cell_file.world_platform),
-                _pose_T(cell_file.top_mandrel), _pose_T(cell_file.flange_roller))
+    spindle = Spindle(
+        velocity=sp.velocity * d2r,
+        acceleration=sp.acceleration * d2r,
+        jerk=sp.jerk * d2r,
+        accuracy=sp.accuracy_arcsec * d2r / 3600.0,
+    )
+    return Cell(
+        file_stem,
+        SerialRobot(serial_params(cell_file.robot)),
+        Rss6Platform.thesis(),
+        spindle,
+        _pose_T(cell_file.world_robot),
+        _pose_T(cell_file.world_platform),
+        _pose_T(cell_file.top_mandrel),
+        _pose_T(cell_file.flange_roller),
+    )

@@ -258,7 +258,8 @@ class Mandrel(abc.ABC):
 
     @abc.abstractmethod
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready description: ``{"kind": ..., <dimensions in m>}``; :func:`mandrel_from_dict` inverts it."""
+        """JSON-ready description: ``{"kind": ..., <dimensions in m>}``; :func:`mandrel_from_dict` inverts
+        it."""
 
     # ---- conveniences ----------------------------------------------------------------------------
     def dimensions(self) -> dict[str, float]:
@@ -272,7 +273,7 @@ class Mandrel(abc.ABC):
         """Inverse of :meth:`to_dict`."""
         kw = {k: v for k, v in spec.items() if k != "kind"}
         try:
-            return cls(**kw)  # type: ignore[call-arg]
+            return cls(**kw)
         except TypeError as exc:
             raise MandrelError(f"{cls.kind} spec: {exc}") from None
 
@@ -314,8 +315,9 @@ class Mandrel(abc.ABC):
         mesh.export(path)
         return path
 
-    def to_solid(self, T_mandrel_geometry: ArrayLike | None = None,
-                 step: float = SOLID_MESH_STEP) -> trimesh.Trimesh | None:
+    def to_solid(
+        self, T_mandrel_geometry: ArrayLike | None = None, step: float = SOLID_MESH_STEP
+    ) -> trimesh.Trimesh | None:
         """The mandrel as a closed solid (for the collision model), in the mandrel (chuck) frame [m].
 
         Its mesh (:meth:`to_mesh`, edges about ``step`` [m]) placed by ``T_mandrel_geometry (4, 4)`` (the
@@ -332,12 +334,12 @@ class Mandrel(abc.ABC):
         centres, normals = mesh.triangles_center.copy(), mesh.face_normals.copy()
         if not mesh.is_watertight and not trimesh.repair.fill_holes(mesh, use_fan=True):
             return None
-        if mesh.is_winding_consistent and mesh.volume < 0:     # wound inwards: outward is the other way
+        if mesh.is_winding_consistent and mesh.volume < 0:  # wound inwards: outward is the other way
             mesh.invert()
             normals = -normals
         if not mesh.is_volume:
             return None
-        if len(mesh.faces) > n_surface:   # caps: none may fold back onto the surface next to it
+        if len(mesh.faces) > n_surface:  # caps: none may fold back onto the surface next to it
             adj, ang = mesh.face_adjacency, mesh.face_adjacency_angles
             across = (adj[:, 0] < n_surface) != (adj[:, 1] < n_surface)
             if np.any(ang[across] > np.deg2rad(170.0)):
@@ -374,7 +376,7 @@ class Mandrel(abc.ABC):
         return f"{type(self).__name__}({args})"
 
     def __eq__(self, other: object) -> bool:
-        return type(other) is type(self) and other.to_dict() == self.to_dict()  # type: ignore[union-attr]
+        return type(other) is type(self) and other.to_dict() == self.to_dict()
 
     def __hash__(self) -> int:
         return hash(repr(sorted(self.to_dict().items(), key=lambda kv: kv[0])))

@@ -57,10 +57,10 @@ from planner.decompose.result import Decomposition, TaskTrajectory
 from planner.decompose.rule_based import _azimuth_of_robot
 from planner.mandrels import Bowl
 
-THESIS_OFFSET = from_chapter3_offset()   # z up: (0, -8, +13) mm, +4° about X (§3.4.2, chapter 3 is y up)
+THESIS_OFFSET = from_chapter3_offset()  # z up: (0, -8, +13) mm, +4° about X (§3.4.2, chapter 3 is y up)
 COURSE_WIDTH = 8 * 3.175e-3  # 8 tows of 1/8" (assumption: the thesis's bowl course width is not given)
-STRICT_WRIST = math.radians(1.0)   # assumption: the Denso's wrist keeps 1° off its singularity while moving
-MIN_TANGENCY = 0.01                # strict: sqrt(D)/L of every leg (the NLP's min_tangency)
+STRICT_WRIST = math.radians(1.0)  # assumption: the Denso's wrist keeps 1° off its singularity while moving
+MIN_TANGENCY = 0.01  # strict: sqrt(D)/L of every leg (the NLP's min_tangency)
 MODES = ("stationary", "thesis_offset", "nlp")
 CRITERIA = ("thesis", "strict")
 
@@ -74,7 +74,9 @@ def _frames(points: np.ndarray, tangents: np.ndarray, normals: np.ndarray) -> np
     return T
 
 
-def bowl_courses(bowl: Bowl, width: float = COURSE_WIDTH, n_hoop: int = 36, n_line: int = 12) -> list[TaskTrajectory]:
+def bowl_courses(
+    bowl: Bowl, width: float = COURSE_WIDTH, n_hoop: int = 36, n_line: int = 12
+) -> list[TaskTrajectory]:
     """Rim lines (centred on the axis) and shell hoops of ``bowl`` as task trajectories (mandrel frame)."""
     R, w = bowl.radius, bowl.rim_width
     courses: list[TaskTrajectory] = []
@@ -102,8 +104,11 @@ def bowl_courses(bowl: Bowl, width: float = COURSE_WIDTH, n_hoop: int = 36, n_li
         y_out = np.sqrt(max((R + w) ** 2 - x * x, 0.0))
         if y_out < 2e-3:
             continue
-        segs = [(-y_out, y_out)] if abs(x) >= inner else [(-y_out, -np.sqrt(inner**2 - x * x)),
-                                                         (np.sqrt(inner**2 - x * x), y_out)]
+        segs = (
+            [(-y_out, y_out)]
+            if abs(x) >= inner
+            else [(-y_out, -np.sqrt(inner**2 - x * x)), (np.sqrt(inner**2 - x * x), y_out)]
+        )
         for j, (y0, y1) in enumerate(segs):
             if y1 - y0 < 2e-3:
                 continue
@@ -116,8 +121,14 @@ def bowl_courses(bowl: Bowl, width: float = COURSE_WIDTH, n_hoop: int = 36, n_li
 
 
 # The NLP's safe set: no extra joint/crank margins, the wrist 3.6° off (stricter than both criteria).
-NLP_OPTIONS = NlpOptions(joint_margin=0.0, crank_margin=0.0, wrist_margin=np.deg2rad(3.6),
-                         elbow_margin=0.005, shoulder_margin=0.01, min_tangency=0.01)
+NLP_OPTIONS = NlpOptions(
+    joint_margin=0.0,
+    crank_margin=0.0,
+    wrist_margin=np.deg2rad(3.6),
+    elbow_margin=0.005,
+    shoulder_margin=0.01,
+    min_tangency=0.01,
+)
 
 
 @dataclass(frozen=True)
@@ -126,13 +137,18 @@ class Violation:
 
     course: str
     waypoint: int
-    kind: str          # reach | joint | wrist | crank | tangency | nlp
+    kind: str  # reach | joint | wrist | crank | tangency | nlp
     joint: str | None
     amount: float
 
     def as_dict(self) -> dict[str, Any]:
-        return {"course": self.course, "waypoint": self.waypoint, "kind": self.kind, "joint": self.joint,
-                "amount": round(float(self.amount), 6)}
+        return {
+            "course": self.course,
+            "waypoint": self.waypoint,
+            "kind": self.kind,
+            "joint": self.joint,
+            "amount": round(float(self.amount), 6),
+        }
 
 
 def violations(cell: Cell, d: Decomposition, criterion: str) -> list[Violation]:
@@ -163,7 +179,7 @@ def violations(cell: Cell, d: Decomposition, criterion: str) -> list[Violation]:
         for i in range(d.task.n):
             try:
                 m = tangency_margins(cell.platform, d.pose[i], MIN_TANGENCY).value
-            except Exception:           # a leg out of reach: a tangency passed
+            except Exception:  # a leg out of reach: a tangency passed
                 m = np.full(6, -MIN_TANGENCY)
             for j in np.nonzero(m < 0)[0]:
                 out.append(Violation(name, i, "tangency", f"leg{j + 1}", float(-m[j])))
@@ -175,7 +191,7 @@ class Setup:
     """What :func:`feasible` plans with (every field an experiment parameter)."""
 
     criterion: str = "thesis"
-    contact_azimuth: float = math.radians(15.0)   # assumption, see the module docstring
+    contact_azimuth: float = math.radians(15.0)  # assumption, see the module docstring
     # rim lines run towards the robot (assumption): the spindle holds the lines' direction (mandrel y) at the
     # robot's azimuth; one phase for the whole layer, as in the thesis's rule-based plan (a second entry, 180°
     # round, would let each line be laid from the near side)
@@ -188,12 +204,15 @@ def stationary_pose(cell: Cell) -> np.ndarray:
     return cell.pose_stationary
 
 
-def _rule(task: TaskTrajectory, cell: Cell, pose: np.ndarray, setup: Setup, criterion: str
-          ) -> tuple[Decomposition, list[Violation]]:
+def _rule(
+    task: TaskTrajectory, cell: Cell, pose: np.ndarray, setup: Setup, criterion: str
+) -> tuple[Decomposition, list[Violation]]:
     """The rule-based plan of one course (hoops: spindle follows at the contact azimuth; rim lines: the
     spindle still at each of ``setup.rim_phases``, the first that passes wins, else the least violating)."""
     if task.name.startswith("hoop"):
-        d = rule_based(task, cell, platform_pose=pose, spindle="follow", contact_azimuth=setup.contact_azimuth)
+        d = rule_based(
+            task, cell, platform_pose=pose, spindle="follow", contact_azimuth=setup.contact_azimuth
+        )
         return d, violations(cell, d, criterion)
     best = None
     face = _azimuth_of_robot(cell, pose)
@@ -207,8 +226,12 @@ def _rule(task: TaskTrajectory, cell: Cell, pose: np.ndarray, setup: Setup, crit
     return best
 
 
-def feasible_detail(cell: Cell, radius: float, mode: str, setup: Setup | None = None,
-                    ) -> tuple[bool, Violation | None, dict[str, Any]]:
+def feasible_detail(
+    cell: Cell,
+    radius: float,
+    mode: str,
+    setup: Setup | None = None,
+) -> tuple[bool, Violation | None, dict[str, Any]]:
     """Can every course of a bowl of ``radius`` [m] be planned in ``mode`` under ``setup.criterion``?
     Returns (ok, the first violation, extra: for ``nlp`` the strict re-check and the starts used)."""
     setup = setup or Setup()
@@ -245,8 +268,15 @@ def feasible(cell: Cell, radius: float, mode: str, setup: Setup | None = None) -
     return feasible_detail(cell, radius, mode, setup)[0]
 
 
-def radius_scan(cell: Cell, mode: str, start: float = 0.03, stop: float = 0.14, step: float = 1e-3,
-                give_up: int = 8, setup: Setup | None = None) -> dict[str, Any]:
+def radius_scan(
+    cell: Cell,
+    mode: str,
+    start: float = 0.03,
+    stop: float = 0.14,
+    step: float = 1e-3,
+    give_up: int = 8,
+    setup: Setup | None = None,
+) -> dict[str, Any]:
     """Scan radii ``start, start + step, …`` [m] (stops after ``give_up`` infeasible radii in a row).
 
     Returns ``best`` (largest feasible R [m]), ``no_hole`` (largest R with every scanned radius below it
@@ -275,8 +305,14 @@ def radius_scan(cell: Cell, mode: str, start: float = 0.03, stop: float = 0.14, 
                 first_fail = {"radius_mm": round(1e3 * r, 1), **(v.as_dict() if v else {})}
             if streak >= give_up:
                 break
-    return {"best": best, "no_hole": no_hole, "holes": [r for r in failed if r < best],
-            "binding": first_fail, "strict_violations": strict, "global_starts": gstarts}
+    return {
+        "best": best,
+        "no_hole": no_hole,
+        "holes": [r for r in failed if r < best],
+        "binding": first_fail,
+        "strict_violations": strict,
+        "global_starts": gstarts,
+    }
 
 
 def layout(cell: Cell) -> dict[str, Any]:
@@ -286,24 +322,48 @@ def layout(cell: Cell) -> dict[str, Any]:
     def mmdeg(T: np.ndarray) -> list[float]:
         p = pose_from_T(T)
         return [round(float(v), 3) for v in np.r_[1e3 * p[:3], np.rad2deg(p[3:])]]
-    return {"cell": cell.name, "world_robot": mmdeg(cell.T_world_robot), "world_platform": mmdeg(cell.T_world_platform),
-            "top_mandrel": mmdeg(cell.T_top_mandrel), "flange_roller": mmdeg(cell.T_flange_roller),
-            "stationary_offset": [round(float(v), 4) for v in
-                                  np.r_[1e3 * (cell.pose_stationary - cell.pose_home)[:3],
-                                        np.rad2deg((cell.pose_stationary - cell.pose_home)[3:])]]}
+
+    return {
+        "cell": cell.name,
+        "world_robot": mmdeg(cell.T_world_robot),
+        "world_platform": mmdeg(cell.T_world_platform),
+        "top_mandrel": mmdeg(cell.T_top_mandrel),
+        "flange_roller": mmdeg(cell.T_flange_roller),
+        "stationary_offset": [
+            round(float(v), 4)
+            for v in np.r_[
+                1e3 * (cell.pose_stationary - cell.pose_home)[:3],
+                np.rad2deg((cell.pose_stationary - cell.pose_home)[3:]),
+            ]
+        ],
+    }
 
 
-def run(out_dir: str | Path = "results/bowl_radius", figures: bool = True, cell: Cell | None = None,
-        setup: Setup | None = None, start: float = 0.03, stop: float = 0.14, step: float = 1e-3,
-        nlp_step: float | None = None) -> dict[str, Any]:
+def run(
+    out_dir: str | Path = "results/bowl_radius",
+    figures: bool = True,
+    cell: Cell | None = None,
+    setup: Setup | None = None,
+    start: float = 0.03,
+    stop: float = 0.14,
+    step: float = 1e-3,
+    nlp_step: float | None = None,
+) -> dict[str, Any]:
     """The three set-ups' radii under ``setup.criterion`` (and the rule-based ones under the other
     criterion too); writes ``table.md``, ``results.json`` and a figure to ``out_dir``."""
     cell = cell or Cell.denso_bowl()
     setup = setup or Setup()
     other = Setup(**{**setup.__dict__, "criterion": "strict" if setup.criterion == "thesis" else "thesis"})
-    res: dict[str, Any] = {"criterion": setup.criterion, "contact_azimuth_deg": round(math.degrees(setup.contact_azimuth), 3),
-                           "scan_mm": [round(1e3 * start, 1), round(1e3 * stop, 1), round(1e3 * step, 1),
-                                       round(1e3 * (nlp_step or step), 1)]}
+    res: dict[str, Any] = {
+        "criterion": setup.criterion,
+        "contact_azimuth_deg": round(math.degrees(setup.contact_azimuth), 3),
+        "scan_mm": [
+            round(1e3 * start, 1),
+            round(1e3 * stop, 1),
+            round(1e3 * step, 1),
+            round(1e3 * (nlp_step or step), 1),
+        ],
+    }
     scans: dict[str, Any] = {}
     for m in MODES:
         sc = radius_scan(cell, m, start, stop, (nlp_step or step) if m == "nlp" else step, setup=setup)
@@ -333,22 +393,35 @@ def run(out_dir: str | Path = "results/bowl_radius", figures: bool = True, cell:
 def table(res: dict[str, Any]) -> str:
     """Markdown table of :func:`run`'s result."""
     thesis = {"stationary": 62, "thesis_offset": 75, "nlp": None}
-    names = {"stationary": "platform still (rule-based)", "thesis_offset": "thesis offset 13 mm lift / 8 mm / 4° (rule-based)",
-             "nlp": "NLP, platform free"}
-    rows = [f"criterion: {res['criterion']}; hoop contact azimuth {res['contact_azimuth_deg']}°", "",
-            "| set-up | largest R [mm] | largest R, no hole below [mm] | thesis [mm] | holes [mm] | binding at the next radius |",
-            "|---|---|---|---|---|---|"]
+    names = {
+        "stationary": "platform still (rule-based)",
+        "thesis_offset": "thesis offset 13 mm lift / 8 mm / 4° (rule-based)",
+        "nlp": "NLP, platform free",
+    }
+    rows = [
+        f"criterion: {res['criterion']}; hoop contact azimuth {res['contact_azimuth_deg']}°",
+        "",
+        "| set-up | largest R [mm] | largest R, no hole below [mm] | thesis [mm] | holes [mm] | binding at the next radius |",
+        "|---|---|---|---|---|---|",
+    ]
     for m in MODES:
         b = res["binding"][m]
-        bind = "-" if not b else f"{b.get('kind')} {b.get('joint') or ''} ({b.get('course')}, waypoint {b.get('waypoint')}, R = {b['radius_mm']} mm)"
+        bind = (
+            "-"
+            if not b
+            else f"{b.get('kind')} {b.get('joint') or ''} ({b.get('course')}, waypoint {b.get('waypoint')}, R = {b['radius_mm']} mm)"
+        )
         t = thesis[m]
-        rows.append(f"| {names[m]} | {res[f'{m}_mm']} | {res[f'{m}_no_hole_mm']} | {'' if t is None else t} | "
-                    f"{', '.join(map(str, res['holes_mm'][m])) or '-'} | {bind} |")
+        rows.append(
+            f"| {names[m]} | {res[f'{m}_mm']} | {res[f'{m}_no_hole_mm']} | {'' if t is None else t} | "
+            f"{', '.join(map(str, res['holes_mm'][m])) or '-'} | {bind} |"
+        )
     return "\n".join(rows) + "\n"
 
 
 def _figure(res: dict, path: Path) -> None:
     import matplotlib
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -370,7 +443,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--criterion", choices=CRITERIA, default="thesis")
     ap.add_argument("--contact-azimuth", type=float, default=15.0, help="hoop contact azimuth [deg]")
     ap.add_argument("--stop", type=float, default=140.0, help="largest radius scanned [mm]")
-    ap.add_argument("--nlp-step", type=float, default=5.0, help="NLP scan step [mm] (holes are resolved at this step)")
+    ap.add_argument(
+        "--nlp-step", type=float, default=5.0, help="NLP scan step [mm] (holes are resolved at this step)"
+    )
     args = ap.parse_args(argv)
     setup = Setup(criterion=args.criterion, contact_azimuth=math.radians(args.contact_azimuth))
     res = run(args.out, setup=setup, stop=args.stop * 1e-3, nlp_step=args.nlp_step * 1e-3)

@@ -85,13 +85,24 @@ def run_case(course: str, speed: float, cell, plan, policy: str, truth: str, see
     rel = np.linalg.norm(L.rel_err[:L.length, :3], axis=1) * 1e3
     holds = r.corrector.holds
     f = r.fault
-    return {"course": course, "policy": policy, "truth": truth, "speed_mm_s": speed,
-            "completed": bool(r.metrics.completed), "plan_feasible": bool(plan.feasible) if plan.check else None,
-            "rel_err_median_mm": round(float(np.median(rel)), 4), "rel_err_p95_mm": round(float(np.percentile(rel, 95)), 4),
-            "rel_err_max_mm": round(float(rel.max()), 4), "supervisor_holds": int(sum(holds.values())),
-            "holds_by_check": {k: v for k, v in holds.items() if v},
-            "stop": None if f is None else {"t_s": round(f.t, 3), "kind": f.kind, "joint": f.joint, "source": f.source},
-            "fallback_cycles": int(r.corrector.counts["FALLBACK"]), "cycles": int(L.length)}
+    return {
+        "course": course,
+        "policy": policy,
+        "truth": truth,
+        "speed_mm_s": speed,
+        "completed": bool(r.metrics.completed),
+        "plan_feasible": bool(plan.feasible) if plan.check else None,
+        "rel_err_median_mm": round(float(np.median(rel)), 4),
+        "rel_err_p95_mm": round(float(np.percentile(rel, 95)), 4),
+        "rel_err_max_mm": round(float(rel.max()), 4),
+        "supervisor_holds": int(sum(holds.values())),
+        "holds_by_check": {k: v for k, v in holds.items() if v},
+        "stop": None
+        if f is None
+        else {"t_s": round(f.t, 3), "kind": f.kind, "joint": f.joint, "source": f.source},
+        "fallback_cycles": int(r.corrector.counts["FALLBACK"]),
+        "cycles": int(L.length),
+    }
 
 
 def run(out_dir=None, seed: int = 0, quick: bool = False, policies=None, truths=None) -> dict:
@@ -99,7 +110,9 @@ def run(out_dir=None, seed: int = 0, quick: bool = False, policies=None, truths=
     ``policies`` / ``truths`` restrict it."""
     t0 = time.time()
     if quick:
-        plans = job_plans(jobs=JOBS[:1], speeds=(50,))[-1:] + [p for p in thesis_plans((50,)) if "wrist" in p[0]]
+        plans = job_plans(jobs=JOBS[:1], speeds=(50,))[-1:] + [
+            p for p in thesis_plans((50,)) if "wrist" in p[0]
+        ]
         policies, truths = ("none", "qp"), ("uncalibrated",)
     else:
         plans = job_plans() + thesis_plans()
@@ -109,9 +122,15 @@ def run(out_dir=None, seed: int = 0, quick: bool = False, policies=None, truths=
         for pol in policies:
             for tr in truths:
                 cases.append(run_case(c, v, cell, plan, pol, tr, seed))
-                print(json.dumps(cases[-1]), file=sys.stderr, flush=True)      # progress of a long grid
-    res = {"cases": cases, "seed": seed, "quick": quick, "noise_floor_mm": NOISE_FLOOR_MM, "settle_s": SETTLE_S,
-           "run_time_s": round(time.time() - t0, 1)}
+                print(json.dumps(cases[-1]), file=sys.stderr, flush=True)  # progress of a long grid
+    res = {
+        "cases": cases,
+        "seed": seed,
+        "quick": quick,
+        "noise_floor_mm": NOISE_FLOOR_MM,
+        "settle_s": SETTLE_S,
+        "run_time_s": round(time.time() - t0, 1),
+    }
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -122,14 +141,19 @@ def run(out_dir=None, seed: int = 0, quick: bool = False, policies=None, truths=
 
 def table(cases: list[dict]) -> str:
     """A markdown table of the cases."""
-    lines = ["| course | speed [mm/s] | truth | policy | plan feasible | completed | rel. err median / p95 / max [mm] "
-             "| stop | supervisor holds | fallback |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| course | speed [mm/s] | truth | policy | plan feasible | completed | rel. err median / p95 / max [mm] "
+        "| stop | supervisor holds | fallback |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for c in cases:
         s = c["stop"]
         stop = "" if s is None else f"{s['kind']} ({s['source']}) at {s['t_s']} s"
-        lines.append(f"| {c['course']} | {c['speed_mm_s']} | {c['truth']} | {c['policy']} | {c['plan_feasible']} "
-                     f"| {c['completed']} | {c['rel_err_median_mm']} / {c['rel_err_p95_mm']} / {c['rel_err_max_mm']} "
-                     f"| {stop} | {c['supervisor_holds']} | {c['fallback_cycles']} |")
+        lines.append(
+            f"| {c['course']} | {c['speed_mm_s']} | {c['truth']} | {c['policy']} | {c['plan_feasible']} "
+            f"| {c['completed']} | {c['rel_err_median_mm']} / {c['rel_err_p95_mm']} / {c['rel_err_max_mm']} "
+            f"| {stop} | {c['supervisor_holds']} | {c['fallback_cycles']} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -153,8 +177,16 @@ def main(argv: list[str] | None = None) -> None:
     res = run(out_dir=a.out or "results/closed_loop", seed=a.seed, quick=a.quick, **sel)
     print(table(res["cases"]), end="")
     if a.json:
-        keys = ("course", "policy", "truth", "speed_mm_s", "completed", "rel_err_p95_mm", "rel_err_max_mm",
-                "supervisor_holds")
+        keys = (
+            "course",
+            "policy",
+            "truth",
+            "speed_mm_s",
+            "completed",
+            "rel_err_p95_mm",
+            "rel_err_max_mm",
+            "supervisor_holds",
+        )
         print(json.dumps({"cases": [{k: c[k] for k in keys} for c in res["cases"]]}))
 
 

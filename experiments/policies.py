@@ -74,10 +74,22 @@ def y_course(rng: np.random.Generator, length: float, step: float) -> tuple[Any,
     t = float(rng.uniform(0.55, 0.9)) * float(y.lengths[i])
     phi = float(rng.uniform(0, 2 * math.pi))
     psi = float(rng.uniform(-50, 50))
-    c = constant_angle(y, y.branch_point(a, t, phi), math.radians(psi), y.route_reference(a, b), length,
-                       step=step, name=f"Y {a}{b} {psi:+.0f}deg")
-    return c, {"mandrel": "yshape", "route": a + b, "start_t_mm": round(t * 1e3, 1),
-               "start_phi_deg": round(math.degrees(phi), 1), "angle_deg": round(psi, 1)}
+    c = constant_angle(
+        y,
+        y.branch_point(a, t, phi),
+        math.radians(psi),
+        y.route_reference(a, b),
+        length,
+        step=step,
+        name=f"Y {a}{b} {psi:+.0f}deg",
+    )
+    return c, {
+        "mandrel": "yshape",
+        "route": a + b,
+        "start_t_mm": round(t * 1e3, 1),
+        "start_phi_deg": round(math.degrees(phi), 1),
+        "angle_deg": round(psi, 1),
+    }
 
 
 def bowl_course(rng: np.random.Generator, length: float, step: float) -> tuple[Any, dict[str, Any]]:
@@ -90,7 +102,9 @@ def bowl_course(rng: np.random.Generator, length: float, step: float) -> tuple[A
     pol = float(rng.uniform(0.25, 0.7)) * math.pi / 2  # polar angle of the start on the cap
     az = float(rng.uniform(0, 2 * math.pi))
     rs, zc = bowl.shell_radius, bowl.depth - bowl.shell_radius
-    p = np.array([rs * math.sin(pol) * math.cos(az), rs * math.sin(pol) * math.sin(az), zc + rs * math.cos(pol)])
+    p = np.array(
+        [rs * math.sin(pol) * math.cos(az), rs * math.sin(pol) * math.sin(az), zc + rs * math.cos(pol)]
+    )
     p = bowl.project(p[None]).points[0]
     psi = float(rng.uniform(60, 90))
     name = f"bowl R{R * 1e3:.0f} {psi:.0f}deg"
@@ -103,9 +117,15 @@ def bowl_course(rng: np.random.Generator, length: float, step: float) -> tuple[A
     cut = bool(near.size and near[0] >= 2)
     if cut:
         c = constant_angle(bowl, p, math.radians(psi), None, float(c.s[near[0] - 1]), step=step, name=name)
-    return c, {"mandrel": "bowl", "radius_mm": round(R * 1e3, 1), "start_polar_deg": round(math.degrees(pol), 1),
-               "start_az_deg": round(math.degrees(az), 1), "angle_deg": round(psi, 1),
-               "cut_at_pole": cut, "stop": "pole" if cut else str(c.meta.get("stop"))}
+    return c, {
+        "mandrel": "bowl",
+        "radius_mm": round(R * 1e3, 1),
+        "start_polar_deg": round(math.degrees(pol), 1),
+        "start_az_deg": round(math.degrees(az), 1),
+        "angle_deg": round(psi, 1),
+        "cut_at_pole": cut,
+        "stop": "pole" if cut else str(c.meta.get("stop")),
+    }
 
 
 def _excursion_mm(log: Any, home: np.ndarray) -> float:
@@ -116,10 +136,15 @@ def _excursion_mm(log: Any, home: np.ndarray) -> float:
 def _record(res: Any, home: np.ndarray) -> dict[str, Any]:
     m = res.metrics.to_json()
     joint = None if res.fault is None or res.fault.joint is None else f"J{res.fault.joint}"
-    return {"completed": bool(m["completed"]), "fault": m["fault"], "fault_joint": joint,
-            "stop_time_s": m["stop_time_s"],
-            "max_rel_pos_err_mm": m["max_rel_pos_err_mm"], "max_rel_rot_err_deg": m["max_rel_rot_err_deg"],
-            "platform_excursion_mm": round(_excursion_mm(res.log, home), 4)}
+    return {
+        "completed": bool(m["completed"]),
+        "fault": m["fault"],
+        "fault_joint": joint,
+        "stop_time_s": m["stop_time_s"],
+        "max_rel_pos_err_mm": m["max_rel_pos_err_mm"],
+        "max_rel_rot_err_deg": m["max_rel_rot_err_deg"],
+        "platform_excursion_mm": round(_excursion_mm(res.log, home), 4),
+    }
 
 
 def _cell(kind: str) -> Any:
@@ -171,8 +196,14 @@ def diagnose(cell: Any, rule: Any) -> dict[str, Any]:
         parts.append(f"|J5| down to {float(np.abs(J[:, 4]).min()):.1f} deg")
     for name, v in beyond.items():
         parts.append(f"{name} {v:.1f} deg past its limit" + (f" (> {off:.0f} deg offset)" if v > off else ""))
-    return {"beyond_deg": beyond, "wrist_crossing": crossing, "min_abs_j5_deg": round(float(np.abs(J[:, 4]).min()), 3),
-            "out_of_reach": int(oor), "first_issue": first, "reason": "; ".join(parts) or "-"}
+    return {
+        "beyond_deg": beyond,
+        "wrist_crossing": crossing,
+        "min_abs_j5_deg": round(float(np.abs(J[:, 4]).min()), 3),
+        "out_of_reach": int(oor),
+        "first_issue": first,
+        "reason": "; ".join(parts) or "-",
+    }
 
 
 def run_course(kind: str, course: Any, seed: int) -> dict[str, Any]:
@@ -188,8 +219,12 @@ def run_course(kind: str, course: Any, seed: int) -> dict[str, Any]:
     task = task_trajectory(course)
     rule = rule_based(task, cell)
     plan = time_parameterize(rule, cell, layup_speed=LAYUP_SPEED)
-    out: dict[str, Any] = {"samples": plan.n, "length_mm": round(task.length * 1e3, 1),
-                           "rule_issues": sorted({i.kind for i in rule.issues}), "diagnosis": diagnose(cell, rule)}
+    out: dict[str, Any] = {
+        "samples": plan.n,
+        "length_mm": round(task.length * 1e3, 1),
+        "rule_issues": sorted({i.kind for i in rule.issues}),
+        "diagnosis": diagnose(cell, rule),
+    }
     for key, pol in (("none", NoCorrection), ("rule", RuleBasedOffsets), ("qp", QpOffsets)):
         out[key] = _record(simulate(cell, plan, pol(), seed=seed), home)
     t0 = time.perf_counter()
@@ -202,27 +237,40 @@ def run_course(kind: str, course: Any, seed: int) -> dict[str, Any]:
         nplan = time_parameterize(d, cell, layup_speed=LAYUP_SPEED)
         out["nlp"] = _record(simulate(cell, nplan, NoCorrection(), seed=seed), home)
         J5 = cell.robot.controller_from_dh(nplan.q)[:, 4]
-        out["nlp"].update(solve_s=solve_s, feasible=feasible,
-                          timed_min_abs_j5_deg=round(float(np.rad2deg(np.abs(J5).min())), 3))
+        out["nlp"].update(
+            solve_s=solve_s,
+            feasible=feasible,
+            timed_min_abs_j5_deg=round(float(np.rad2deg(np.abs(J5).min())), 3),
+        )
     except CoafpError as exc:  # no feasible NLP plan, or the time law of its plan failed
-        out["nlp"] = {"completed": False, "fault": "infeasible" if isinstance(exc, InfeasiblePlanError) else "timing",
-                      "fault_joint": None, "feasible": bool(feasible), "stop_time_s": None,
-                      "max_rel_pos_err_mm": None, "max_rel_rot_err_deg": None, "platform_excursion_mm": None,
-                      "solve_s": solve_s if solve_s is not None else round(time.perf_counter() - t0, 2),
-                      "message": f"{type(exc).__name__}: {str(exc)[:200]}"}
+        out["nlp"] = {
+            "completed": False,
+            "fault": "infeasible" if isinstance(exc, InfeasiblePlanError) else "timing",
+            "fault_joint": None,
+            "feasible": bool(feasible),
+            "stop_time_s": None,
+            "max_rel_pos_err_mm": None,
+            "max_rel_rot_err_deg": None,
+            "platform_excursion_mm": None,
+            "solve_s": solve_s if solve_s is not None else round(time.perf_counter() - t0, 2),
+            "message": f"{type(exc).__name__}: {str(exc)[:200]}",
+        }
     return out
 
 
 def summarise(rows: list[dict[str, Any]]) -> dict[str, Any]:
     """The summary line: counts and medians per policy (medians over the runs that have the value)."""
+
     def med(key: str, pol: str) -> float | None:
         v = [r[pol][key] for r in rows if r[pol][key] is not None]
         return round(float(np.median(v)), 4) if v else None
 
-    return {"courses": len(rows),
-            "completed": {p: sum(bool(r[p]["completed"]) for r in rows) for p in POLICIES},
-            "median_rel_pos_err_mm": {p: med("max_rel_pos_err_mm", p) for p in POLICIES},
-            "median_platform_excursion_mm": {p: med("platform_excursion_mm", p) for p in POLICIES}}
+    return {
+        "courses": len(rows),
+        "completed": {p: sum(bool(r[p]["completed"]) for r in rows) for p in POLICIES},
+        "median_rel_pos_err_mm": {p: med("max_rel_pos_err_mm", p) for p in POLICIES},
+        "median_platform_excursion_mm": {p: med("platform_excursion_mm", p) for p in POLICIES},
+    }
 
 
 def _outcome(x: dict[str, Any]) -> str:
@@ -232,42 +280,78 @@ def _outcome(x: dict[str, Any]) -> str:
 
 
 def _table(rows: list[dict[str, Any]], summary: dict[str, Any], seed: int) -> str:
-    lines = [f"# Policies: none / rule / QP (online) / NLP (offline) — {summary['courses']} courses, seed {seed}", "",
-             "| policy | completed | median max rel. pos. err [mm] | median platform excursion [mm] |",
-             "|---|---|---|---|"]
+    lines = [
+        f"# Policies: none / rule / QP (online) / NLP (offline) — {summary['courses']} courses, seed {seed}",
+        "",
+        "| policy | completed | median max rel. pos. err [mm] | median platform excursion [mm] |",
+        "|---|---|---|---|",
+    ]
     for p in POLICIES:
-        lines.append(f"| {p} | {summary['completed'][p]} / {summary['courses']} | "
-                     f"{summary['median_rel_pos_err_mm'][p]} | {summary['median_platform_excursion_mm'][p]} |")
+        lines.append(
+            f"| {p} | {summary['completed'][p]} / {summary['courses']} | "
+            f"{summary['median_rel_pos_err_mm'][p]} | {summary['median_platform_excursion_mm'][p]} |"
+        )
     both = [r for r in rows if all(r[p]["completed"] for p in POLICIES)]
-    lines += ["", (f"The medians above are over every run that has the value (a failed online run up to its stop, "
-                   f"an infeasible NLP not at all). Over the {len(both)} courses that every policy completed:"), "",
-              "| policy | median max rel. pos. err [mm] | median platform excursion [mm] |", "|---|---|---|"]
+    lines += [
+        "",
+        (
+            f"The medians above are over every run that has the value (a failed online run up to its stop, "
+            f"an infeasible NLP not at all). Over the {len(both)} courses that every policy completed:"
+        ),
+        "",
+        "| policy | median max rel. pos. err [mm] | median platform excursion [mm] |",
+        "|---|---|---|",
+    ]
     for p in POLICIES:
         e = [r[p]["max_rel_pos_err_mm"] for r in both]
         x = [r[p]["platform_excursion_mm"] for r in both]
-        lines.append(f"| {p} | {round(float(np.median(e)), 4) if e else None} | "
-                     f"{round(float(np.median(x)), 4) if x else None} |")
-    lines += ["", "Per mandrel (completed):", "", "| mandrel | courses | " + " | ".join(POLICIES) + " |",
-              "|---|---|" + "---|" * len(POLICIES)]
+        lines.append(
+            f"| {p} | {round(float(np.median(e)), 4) if e else None} | "
+            f"{round(float(np.median(x)), 4) if x else None} |"
+        )
+    lines += [
+        "",
+        "Per mandrel (completed):",
+        "",
+        "| mandrel | courses | " + " | ".join(POLICIES) + " |",
+        "|---|---|" + "---|" * len(POLICIES),
+    ]
     for m in ("yshape", "bowl"):
         sel = [r for r in rows if r["course"]["mandrel"] == m]
-        lines.append(f"| {m} | {len(sel)} | " + " | ".join(str(sum(r[p]["completed"] for r in sel)) for p in POLICIES)
-                     + " |")
+        lines.append(
+            f"| {m} | {len(sel)} | "
+            + " | ".join(str(sum(r[p]["completed"] for r in sel)) for p in POLICIES)
+            + " |"
+        )
     failed = [r for r in rows if not r["none"]["completed"]]
     rescued = {p: sum(r[p]["completed"] for r in failed) for p in ("rule", "qp", "nlp")}
-    lines += ["", f"Courses that `none` fails: {len(failed)}; rescued by rule {rescued['rule']}, QP {rescued['qp']}, "
-              f"NLP {rescued['nlp']}. Why (from the rule-based plan, see the module docstring): "
-              f"{sum(r['diagnosis']['wrist_crossing'] for r in failed)} cross the wrist singularity (J5 changes "
-              "sign), " + f"{sum(bool(r['diagnosis']['beyond_deg']) for r in failed)} run a joint past its limit, "
-              f"{sum(r['nlp']['fault'] == 'infeasible' for r in failed)} have no feasible NLP plan either."]
-    lines += ["", "| # | course | rule-plan issues | why (rule plan) | "
-              + " | ".join(f"{p} (done, err mm, exc mm)" for p in POLICIES) + " |",
-              "|---|---|---|---|" + "---|" * len(POLICIES)]
+    lines += [
+        "",
+        f"Courses that `none` fails: {len(failed)}; rescued by rule {rescued['rule']}, QP {rescued['qp']}, "
+        f"NLP {rescued['nlp']}. Why (from the rule-based plan, see the module docstring): "
+        f"{sum(r['diagnosis']['wrist_crossing'] for r in failed)} cross the wrist singularity (J5 changes "
+        "sign), " + f"{sum(bool(r['diagnosis']['beyond_deg']) for r in failed)} run a joint past its limit, "
+        f"{sum(r['nlp']['fault'] == 'infeasible' for r in failed)} have no feasible NLP plan either.",
+    ]
+    lines += [
+        "",
+        "| # | course | rule-plan issues | why (rule plan) | "
+        + " | ".join(f"{p} (done, err mm, exc mm)" for p in POLICIES)
+        + " |",
+        "|---|---|---|---|" + "---|" * len(POLICIES),
+    ]
     for k, r in enumerate(rows):
-        cells = [f"{_outcome(r[p])}, {r[p]['max_rel_pos_err_mm']}, {r[p]['platform_excursion_mm']}" for p in POLICIES]
+        cells = [
+            f"{_outcome(r[p])}, {r[p]['max_rel_pos_err_mm']}, {r[p]['platform_excursion_mm']}"
+            for p in POLICIES
+        ]
         first = r["diagnosis"]["first_issue"]
         why = r["diagnosis"]["reason"] + (f" (from {100 * first:.0f} %)" if first is not None else "")
-        lines.append(f"| {k} | {r['name']} | {', '.join(r['rule_issues']) or '-'} | {why} | " + " | ".join(cells) + " |")
+        lines.append(
+            f"| {k} | {r['name']} | {', '.join(r['rule_issues']) or '-'} | {why} | "
+            + " | ".join(cells)
+            + " |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -279,12 +363,18 @@ def _figure(rows: list[dict[str, Any]], summary: dict[str, Any], path: Path) -> 
     x = np.arange(len(POLICIES))
     for j, m in enumerate(("yshape", "bowl")):
         sel = [r for r in rows if r["course"]["mandrel"] == m]
-        a1.bar(x + (j - 0.5) * 0.38, [sum(r[p]["completed"] for r in sel) for p in POLICIES], 0.38,
-               label=f"{m} ({len(sel)})")
+        a1.bar(
+            x + (j - 0.5) * 0.38,
+            [sum(r[p]["completed"] for r in sel) for p in POLICIES],
+            0.38,
+            label=f"{m} ({len(sel)})",
+        )
     a1.set(xticks=x, xticklabels=POLICIES, ylabel="courses completed", title="completed runs")
     a1.legend(fontsize=8)
-    for ax, key, label in ((a2, "max_rel_pos_err_mm", "max relative position error [mm]"),
-                           (a3, "platform_excursion_mm", "platform excursion from home [mm]")):
+    for ax, key, label in (
+        (a2, "max_rel_pos_err_mm", "max relative position error [mm]"),
+        (a3, "platform_excursion_mm", "platform excursion from home [mm]"),
+    ):
         data = [[r[p][key] for r in rows if r[p][key] is not None] for p in POLICIES]
         ax.boxplot([d if d else [np.nan] for d in data], tick_labels=list(POLICIES))
         ax.set(title=label)
@@ -292,8 +382,13 @@ def _figure(rows: list[dict[str, Any]], summary: dict[str, Any], path: Path) -> 
     fig.savefig(path, dpi=110)
 
 
-def run(out_dir: str | Path = OUT_DEFAULT, seed: int = 0, courses: int = 24, quick: bool = False,
-        figures: bool = True) -> dict[str, Any]:
+def run(
+    out_dir: str | Path = OUT_DEFAULT,
+    seed: int = 0,
+    courses: int = 24,
+    quick: bool = False,
+    figures: bool = True,
+) -> dict[str, Any]:
     """Run the comparison (see the module docstring); writes ``results.json``, ``table.md`` and
     ``policies.png`` to ``out_dir``; returns ``{"summary": ..., "rows": [...]}``."""
     from kinematics.errors import InvalidInputError
@@ -315,8 +410,9 @@ def run(out_dir: str | Path = OUT_DEFAULT, seed: int = 0, courses: int = 24, qui
     summary = summarise(rows)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "results.json").write_text(json.dumps({"seed": seed, "quick": quick, "summary": summary, "rows": rows},
-                                                 indent=2, default=str))
+    (out / "results.json").write_text(
+        json.dumps({"seed": seed, "quick": quick, "summary": summary, "rows": rows}, indent=2, default=str)
+    )
     (out / "table.md").write_text(_table(rows, summary, seed))
     if figures:
         _figure(rows, summary, out / "policies.png")
@@ -328,7 +424,9 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--json", action="store_true", help="print the summary as one JSON line at the end")
     ap.add_argument("--out", default=str(OUT_DEFAULT))
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--courses", type=int, default=24, help="number of randomised courses (>= 20 for the claim)")
+    ap.add_argument(
+        "--courses", type=int, default=24, help="number of randomised courses (>= 20 for the claim)"
+    )
     ap.add_argument("--quick", action="store_true", help="short courses (a fast check, not the result)")
     a = ap.parse_args(argv)
     res = run(a.out, a.seed, a.courses, a.quick, figures=not a.quick)
@@ -337,8 +435,10 @@ def main(argv: list[str] | None = None) -> None:
         print((Path(a.out) / "table.md").read_text())
     else:
         for p in POLICIES:
-            print(f"{p:5s} completed {s['completed'][p]}/{s['courses']}, median rel. pos. err "
-                  f"{s['median_rel_pos_err_mm'][p]} mm, median platform excursion {s['median_platform_excursion_mm'][p]} mm")
+            print(
+                f"{p:5s} completed {s['completed'][p]}/{s['courses']}, median rel. pos. err "
+                f"{s['median_rel_pos_err_mm'][p]} mm, median platform excursion {s['median_platform_excursion_mm'][p]} mm"
+            )
         print(json.dumps(s))
 
 

@@ -8,7 +8,7 @@ from __future__ import annotations
 import math
 import tomllib
 from dataclasses import dataclass, field
-from functools import lru_cache
+from functools import cache
 from importlib import resources
 from typing import Any
 
@@ -22,7 +22,7 @@ Array = np.ndarray
 __all__ = ["JointBox", "SerialParams", "load_data", "safe_set_data", "serial_params"]
 
 
-@lru_cache(maxsize=None)
+@cache
 def load_data(name: str) -> dict[str, Any]:
     """The parsed TOML file ``kinematics/data/<name>.toml`` (cached; treat as read-only)."""
     try:

@@ -137,8 +137,13 @@ class SerialRobot:
                 and abs(p.d[1]) < 1e-12 and abs(p.d[2]) < 1e-12):
             raise InvalidInputError(f"{p.name}: closed-form IK needs a4 = a5 = d2 = d3 = d5 = 0 (a spherical wrist)")
         s4 = math.sin(p.alpha[4])
-        if not (abs(abs(s4) - 1.0) < 1e-12 and abs(p.alpha[5] + p.alpha[4]) < 1e-12 and abs(math.cos(p.alpha[1])) < 1e-12
-                and abs(math.sin(p.alpha[2])) < 1e-12 and abs(math.sin(p.alpha[0])) < 1e-12):
+        if not (
+            abs(abs(s4) - 1.0) < 1e-12
+            and abs(p.alpha[5] + p.alpha[4]) < 1e-12
+            and abs(math.cos(p.alpha[1])) < 1e-12
+            and abs(math.sin(p.alpha[2])) < 1e-12
+            and abs(math.sin(p.alpha[0])) < 1e-12
+        ):
             raise InvalidInputError(f"{p.name}: closed-form IK needs alpha = (0, ±90°, 0, *, ±90°, ∓90°)")
         self.params = p
         self.name = p.name
@@ -149,21 +154,41 @@ class SerialRobot:
         self._ca, self._sa = np.cos(p.alpha), np.sin(p.alpha)
         # constants of the scalar IK and branch selection (Python floats, read once)
         a1, a2, a3, d1, d4 = (float(v) for v in (p.a[1], p.a[2], p.a[3], p.d[0], p.d[3]))
-        self._ik_const = _IkConstants(float(p.d[5]), a1, a2, a3, d1, d4, a2 * a2 + a3 * a3 + d4 * d4, 2.0 * a2,
-                                      math.hypot(a3, d4), math.atan2(d4, a3), self._s1, s4, math.cos(p.alpha[1]),
-                                      math.cos(p.alpha[3]), math.sin(p.alpha[3]), tuple(p.theta_offset.tolist()))
+        self._ik_const = _IkConstants(
+            float(p.d[5]),
+            a1,
+            a2,
+            a3,
+            d1,
+            d4,
+            a2 * a2 + a3 * a3 + d4 * d4,
+            2.0 * a2,
+            math.hypot(a3, d4),
+            math.atan2(d4, a3),
+            self._s1,
+            s4,
+            math.cos(p.alpha[1]),
+            math.cos(p.alpha[3]),
+            math.sin(p.alpha[3]),
+            tuple(p.theta_offset.tolist()),
+        )
         M = p.limits.M
         self._ctrl_all = tuple(  # per controller joint: (i, c_i, ((k, M_ik) for the nonzero M_ik))
             (i, float(p.limits.c[i]), tuple((k, float(M[i, k])) for k in range(6) if M[i, k] != 0.0))
-            for i in range(6))
+            for i in range(6)
+        )
         self._lower, self._upper = p.limits.lower.tolist(), p.limits.upper.tolist()
         # a joint is "free" when one controller row holds it alone (J_i = ±q_k + c_i) and no other row holds
         # it: its 2π-equivalent is chosen on its own, in closed form. The others form coupled blocks (rows
         # that mix joints, e.g. the Fanuc's J3 = -(q2 + q3) - 90° with J2 = q2 + 90°): their equivalents are
         # enumerated in controller space, a handful per row (see _coupled_blocks)
         nnz = M != 0.0
-        free = [(k, i, float(M[i, k]), float(p.limits.c[i])) for i in range(6) for k in range(6)
-                if abs(M[i, k]) == 1.0 and nnz[i].sum() == 1 and nnz[:, k].sum() == 1]
+        free = [
+            (k, i, float(M[i, k]), float(p.limits.c[i]))
+            for i in range(6)
+            for k in range(6)
+            if abs(M[i, k]) == 1.0 and nnz[i].sum() == 1 and nnz[:, k].sum() == 1
+        ]
         self._free = tuple(free)  # (joint k, row i, M_ik = ±1, c_i)
         self._free_k = np.array([f[0] for f in free], dtype=int)
         self._free_row = np.array([f[1] for f in free], dtype=int)
@@ -173,8 +198,10 @@ class SerialRobot:
         for R, K, W in _coupled_blocks(M, [f[0] for f in free], p.name):
             # for _fit: rows as (i, c_i, terms (a, M_ik) over the block's joints a = 0..|K|-1), the joints K,
             # W = M_RK^-1 as its integer nonzeros (r, W_ar) per joint a
-            rows = tuple((i, float(p.limits.c[i]),
-                          tuple((a, float(M[i, k])) for a, k in enumerate(K) if M[i, k])) for i in R)
+            rows = tuple(
+                (i, float(p.limits.c[i]), tuple((a, float(M[i, k])) for a, k in enumerate(K) if M[i, k]))
+                for i in R
+            )
             blocks.append((rows, K, tuple(tuple((r, int(v)) for r, v in enumerate(w) if v) for w in W)))
             # for _fit_batch: rows R, joints K, M_RK, c_R, W as arrays
             blocks_np.append((np.array(R), np.array(K), M[np.ix_(R, K)], p.limits.c[list(R)], 1.0 * W))
@@ -271,7 +298,7 @@ class SerialRobot:
         Q = np.empty((len(T), 2, 2, 2, 6))
         ok = np.empty((len(T), 2, 2, 2), dtype=bool)
         for s in range(0, len(T), _BLOCK):
-            self._ik_block(T[s:s + _BLOCK], Q[s:s + _BLOCK], ok[s:s + _BLOCK])
+            self._ik_block(T[s : s + _BLOCK], Q[s : s + _BLOCK], ok[s : s + _BLOCK])
         return Q.reshape(batch + (8, 6)), ok.reshape(batch + (8,))
 
     def _ik_block(self, T_base_flange: Array, Q: Array, ok: Array) -> None:
@@ -385,12 +412,25 @@ class SerialRobot:
                         a, cc = 0.0, atan2(m10, m00)
                     else:
                         a, cc = atan2(sig * m12, sig * m02), atan2(sig * m21, -sig * m20)
-                    out.append([q1, q2, q3, rem(a - o4, TWO_PI), rem(-s4 * atan2(sig * sb, m22) - o5, TWO_PI),
-                                rem(cc - o6, TWO_PI)])
+                    out.append(
+                        [
+                            q1,
+                            q2,
+                            q3,
+                            rem(a - o4, TWO_PI),
+                            rem(-s4 * atan2(sig * sb, m22) - o5, TWO_PI),
+                            rem(cc - o6, TWO_PI),
+                        ]
+                    )
         return out
 
-    def ik(self, T_base_flange: ArrayLike, near: ArrayLike | None = None, margin: float = 0.0,
-           apply_limits: bool = True) -> Array:
+    def ik(
+        self,
+        T_base_flange: ArrayLike,
+        near: ArrayLike | None = None,
+        margin: float = 0.0,
+        apply_limits: bool = True,
+    ) -> Array:
         """The valid branch inside the joint limits closest to ``near`` (Eq. 3-21: least Σ|Δq|; branches within
         1e-9 rad of the least count as tied and the lowest branch index wins).
 
@@ -426,13 +466,26 @@ class SerialRobot:
     def _unreachable(self, idx: tuple[int, ...], exists: bool) -> UnreachableError:
         """The error for pose ``idx`` (``()`` for one pose): no branch exists, or none inside the limits."""
         if not exists:
-            return UnreachableError(f"{self.name}: flange pose {idx} is out of reach (wrist centre beyond the arm)",
-                                    reason="out_of_reach", index=idx[0] if idx else None)
-        return UnreachableError(f"{self.name}: flange pose {idx} is reachable only outside the joint limits",
-                                reason="outside_limits", index=idx[0] if idx else None)
+            return UnreachableError(
+                f"{self.name}: flange pose {idx} is out of reach (wrist centre beyond the arm)",
+                reason="out_of_reach",
+                index=idx[0] if idx else None,
+            )
+        return UnreachableError(
+            f"{self.name}: flange pose {idx} is reachable only outside the joint limits",
+            reason="outside_limits",
+            index=idx[0] if idx else None,
+        )
 
-    def _select_branch(self, Q: Array, ok: Array, near: Array, margin: float, batch: tuple[int, ...],
-                       apply_limits: bool = True) -> Array:
+    def _select_branch(
+        self,
+        Q: Array,
+        ok: Array,
+        near: Array,
+        margin: float,
+        batch: tuple[int, ...],
+        apply_limits: bool = True,
+    ) -> Array:
         """The branch rule of :meth:`ik` on ``Q (..., 8, 6)``, ``ok (..., 8)``; :meth:`_select_one` is its
         one-pose twin (tested equal). Per branch: (1) on the wrist singularity move θ4 to ``near`` and θ6 by
         the compensating amount; (2) unwrap every joint to the 2π-equivalent nearest ``near``; (3) if that
@@ -486,8 +539,9 @@ class SerialRobot:
             raise self._unreachable(idx, bool(np.any(okb)))
         return q
 
-    def _select_one(self, rows: list[list[float] | None], near: list[float], margin: float | ArrayLike,
-                    apply_limits: bool) -> list[float]:
+    def _select_one(
+        self, rows: list[list[float] | None], near: list[float], margin: float | ArrayLike, apply_limits: bool
+    ) -> list[float]:
         """:meth:`_select_branch` for one pose, pure ``math`` (``rows``: the 8 branches, ``None`` = none).
 
         Same steps (1)-(4); the branches are visited by increasing Σ|q − near| of their unwrapped vector,
@@ -521,8 +575,9 @@ class SerialRobot:
             raise self._unreachable((), True)
         return self._lowest_within_tie(found)
 
-    def _unwrap_one(self, rows: list[list[float] | None], near: list[float], b0: int = 0
-                    ) -> list[tuple[float, int, list[float]]]:
+    def _unwrap_one(
+        self, rows: list[list[float] | None], near: list[float], b0: int = 0
+    ) -> list[tuple[float, int, list[float]]]:
         """Steps (1)-(2) of :meth:`_select_one` on ``rows`` (branch indices from ``b0``; ``None`` skipped, the
         rows modified in place): ``[(Σ|q − near|, branch, unwrapped q)]``."""
         n4 = near[3]

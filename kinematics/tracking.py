@@ -420,8 +420,9 @@ class PhotogrammetrySensor:
         """
         return self.measure_pair(t, T_world_body, None)[0]
 
-    def measure_pair(self, t: float, T_world_body: ArrayLike, T_world_body2: ArrayLike | None
-                     ) -> tuple[Measurement | None, Measurement | None]:
+    def measure_pair(
+        self, t: float, T_world_body: ArrayLike, T_world_body2: ArrayLike | None
+    ) -> tuple[Measurement | None, Measurement | None]:
         """:meth:`measure` of two bodies seen in the same frames (the platform tool frame and the serial tool
         frame, thesis §6.6): both captured at the same instant with their own targets (:attr:`targets_body`,
         :attr:`targets_body2`) and occlusions, a dropped frame or a blackout loses both, both delivered

@@ -34,8 +34,15 @@ from .policy import PlanData
 
 Array = np.ndarray
 
-__all__ = ["PLATFORM_MODEL_ERROR_GRADIENT", "SERIAL_MODEL_ERROR_GRADIENT", "CompensationPose", "PlatformPoseEstimator",
-           "ToolFrameEstimator", "compensation_constant", "compensation_planned"]
+__all__ = [
+    "PLATFORM_MODEL_ERROR_GRADIENT",
+    "SERIAL_MODEL_ERROR_GRADIENT",
+    "CompensationPose",
+    "PlatformPoseEstimator",
+    "ToolFrameEstimator",
+    "compensation_constant",
+    "compensation_planned",
+]
 
 
 def compensation_constant(T_b_po: ArrayLike, T_b_p_prev: ArrayLike, T_b_s_prev: ArrayLike) -> Array:
@@ -47,7 +54,9 @@ def compensation_constant(T_b_po: ArrayLike, T_b_p_prev: ArrayLike, T_b_s_prev: 
     return np.asarray(T_b_po, float) @ inv_T(T_b_p_prev) @ np.asarray(T_b_s_prev, float)
 
 
-def compensation_planned(T_b_po: ArrayLike, T_b_p_prev: ArrayLike, T_b_s_prev: ArrayLike, dT: ArrayLike) -> Array:
+def compensation_planned(
+    T_b_po: ArrayLike, T_b_p_prev: ArrayLike, T_b_s_prev: ArrayLike, dT: ArrayLike
+) -> Array:
     """Eq. 6-47/6-48 (erratum fixed, see the module docstring): ``T_b_po T_b_p_prev^-1 T_b_s_prev dT``.
 
     ``dT (..., 4, 4)`` is the planned change of the relation, ``psi(k-1)^-1 psi(k)``.
@@ -71,8 +80,17 @@ def _angle_between(m: list, R9: list) -> float:
     """The rotation angle between the rotation of ``m`` (nested lists of a 4x4) and ``R9`` (its 9 entries
     row by row) [rad] (from the trace of ``R_m^T R``)."""
     a0, a1, a2 = m[0], m[1], m[2]
-    tr = (a0[0] * R9[0] + a0[1] * R9[1] + a0[2] * R9[2] + a1[0] * R9[3] + a1[1] * R9[4] + a1[2] * R9[5]
-          + a2[0] * R9[6] + a2[1] * R9[7] + a2[2] * R9[8])
+    tr = (
+        a0[0] * R9[0]
+        + a0[1] * R9[1]
+        + a0[2] * R9[2]
+        + a1[0] * R9[3]
+        + a1[1] * R9[4]
+        + a1[2] * R9[5]
+        + a2[0] * R9[6]
+        + a2[1] * R9[7]
+        + a2[2] * R9[8]
+    )
     return math.acos(max(-1.0, min(1.0, 0.5 * (tr - 1.0))))
 
 
@@ -113,24 +131,48 @@ class ToolFrameEstimator:
         bias_rate: the applied bias follows the learnt one at most this fast per cycle ``(m, rad)``.
     """
 
-    def __init__(self, dt: float, *, delay: int = 1, history: int = 64,
-                 prior_std: tuple[float, float] = (5e-3, 0.01), process_std: tuple[float, float] = (3e-6, 6e-6),
-                 model_error_gradient: tuple[float, float] = (0.0, 0.0), lever: float = 0.1,
-                 frame_std: tuple[float, float] = (3e-5, 6e-5), gate: float = 22.46, reacquire: int = 3,
-                 bias_rate: tuple[float, float] = (5e-5, 1e-4)):
+    def __init__(
+        self,
+        dt: float,
+        *,
+        delay: int = 1,
+        history: int = 64,
+        prior_std: tuple[float, float] = (5e-3, 0.01),
+        process_std: tuple[float, float] = (3e-6, 6e-6),
+        model_error_gradient: tuple[float, float] = (0.0, 0.0),
+        lever: float = 0.1,
+        frame_std: tuple[float, float] = (3e-5, 6e-5),
+        gate: float = 22.46,
+        reacquire: int = 3,
+        bias_rate: tuple[float, float] = (5e-5, 1e-4),
+    ):
         if delay < 0 or history < delay + 8:
-            raise InvalidInputError(f"delay/history: need delay >= 0 and history >= delay + 8, got {delay}, {history}")
-        for nm, v in (("prior_std", prior_std), ("process_std", process_std), ("frame_std", frame_std),
-                      ("bias_rate", bias_rate)):
+            raise InvalidInputError(
+                f"delay/history: need delay >= 0 and history >= delay + 8, got {delay}, {history}"
+            )
+        for nm, v in (
+            ("prior_std", prior_std),
+            ("process_std", process_std),
+            ("frame_std", frame_std),
+            ("bias_rate", bias_rate),
+        ):
             if len(v) != 2 or not all(math.isfinite(x) and x > 0 for x in v):
-                raise InvalidInputError(f"{nm}: expected two positive finite stds (position [m], rotation [rad]), got {v}")
-        if len(model_error_gradient) != 2 or not all(math.isfinite(x) and x >= 0 for x in model_error_gradient):
-            raise InvalidInputError(f"model_error_gradient: expected two non-negative finite values (position [m/m], "
-                                    f"rotation [rad/m]), got {model_error_gradient}")
+                raise InvalidInputError(
+                    f"{nm}: expected two positive finite stds (position [m], rotation [rad]), got {v}"
+                )
+        if len(model_error_gradient) != 2 or not all(
+            math.isfinite(x) and x >= 0 for x in model_error_gradient
+        ):
+            raise InvalidInputError(
+                f"model_error_gradient: expected two non-negative finite values (position [m/m], "
+                f"rotation [rad/m]), got {model_error_gradient}"
+            )
         if not (math.isfinite(lever) and lever >= 0):
             raise InvalidInputError(f"lever: expected a non-negative length [m], got {lever}")
         if not gate > 0 or reacquire < 2:
-            raise InvalidInputError(f"gate/reacquire: need gate > 0 and reacquire >= 2, got {gate}, {reacquire}")
+            raise InvalidInputError(
+                f"gate/reacquire: need gate > 0 and reacquire >= 2, got {gate}, {reacquire}"
+            )
         self.dt = float(dt)
         self.delay = int(delay)
         self._P0 = [prior_std[0] ** 2] * 3 + [prior_std[1] ** 2] * 3
@@ -141,7 +183,7 @@ class ToolFrameEstimator:
         self.gate = float(gate)
         self.n_reacquire = int(reacquire)
         self._hist = np.zeros((int(history), 4, 4))
-        self._hist_k = np.full(int(history), -10**9, dtype=np.int64)
+        self._hist_k = np.full(int(history), -(10**9), dtype=np.int64)
         self._H = int(history)
         self.bias = np.zeros(6)
         self.applied = np.zeros(6)
@@ -160,7 +202,7 @@ class ToolFrameEstimator:
     def reset_frames(self, T0: Array, k0: int = 0) -> None:
         """Forget the history; the tool is at ``T0 (4, 4)`` (world) at cycle ``k0``; zero bias, the prior."""
         self._hist[:] = T0
-        self._hist_k[:] = -10**9
+        self._hist_k[:] = -(10**9)
         for j in range(self.delay + 1):
             self._record(k0 - j, T0)
         self.bias[:] = 0.0
@@ -198,13 +240,13 @@ class ToolFrameEstimator:
         hk = self._hist_k
         i = j % self._H
         if hk[i] != j:
-            best, bi, oldest, oi = -10**18, -1, 10**18, 0
+            best, bi, oldest, oi = -(10**18), -1, 10**18, 0
             for ii, v in enumerate(hk.tolist()):
                 if v <= j and v > best:
                     best, bi = v, ii
-                if -10**9 < v < oldest:
+                if -(10**9) < v < oldest:
                     oldest, oi = v, ii
-            i = bi if bi >= 0 else oi            # everything kept is newer: the oldest kept
+            i = bi if bi >= 0 else oi  # everything kept is newer: the oldest kept
         return self._hist[i]
 
     # ------------------------------------------------------------------ frames
@@ -278,7 +320,7 @@ class ToolFrameEstimator:
     def _set_rotation(self) -> None:
         w0, w1, w2 = self.applied[3:].tolist()
         rot_exp_into(w0, w1, w2, self._Rb)
-        self._bias_rot = w0 * w0 + w1 * w1 + w2 * w2 > 1e-24      # below 1e-12 rad: no rotation
+        self._bias_rot = w0 * w0 + w1 * w1 + w2 * w2 > 1e-24  # below 1e-12 rad: no rotation
 
     def advance(self, k: int) -> None:
         """Move the applied bias (:attr:`applied`) towards the learnt one (:attr:`bias`) up to cycle ``k``, at
@@ -363,21 +405,55 @@ class PlatformPoseEstimator(ToolFrameEstimator):
             :data:`SERIAL_MODEL_ERROR_GRADIENT`, a 0.1 m lever).
     """
 
-    def __init__(self, T_world_platform: ArrayLike, dt: float, *, delay: int = 1, history: int = 64,
-                 prior_std: tuple[float, float] = (5e-3, 0.01), process_std: tuple[float, float] = (3e-6, 6e-6),
-                 model_error_gradient: tuple[float, float] = PLATFORM_MODEL_ERROR_GRADIENT,
-                 frame_std: tuple[float, float] = (3e-5, 6e-5), gate: float = 22.46, reacquire: int = 3,
-                 bias_rate: tuple[float, float] = (2.5e-4, 5e-4), T_world_robot: ArrayLike | None = None,
-                 serial: ToolFrameEstimator | None = None):
-        super().__init__(dt, delay=delay, history=history, prior_std=prior_std, process_std=process_std,
-                         model_error_gradient=model_error_gradient, lever=0.1, frame_std=frame_std, gate=gate,
-                         reacquire=reacquire, bias_rate=bias_rate)
+    def __init__(
+        self,
+        T_world_platform: ArrayLike,
+        dt: float,
+        *,
+        delay: int = 1,
+        history: int = 64,
+        prior_std: tuple[float, float] = (5e-3, 0.01),
+        process_std: tuple[float, float] = (3e-6, 6e-6),
+        model_error_gradient: tuple[float, float] = PLATFORM_MODEL_ERROR_GRADIENT,
+        frame_std: tuple[float, float] = (3e-5, 6e-5),
+        gate: float = 22.46,
+        reacquire: int = 3,
+        bias_rate: tuple[float, float] = (2.5e-4, 5e-4),
+        T_world_robot: ArrayLike | None = None,
+        serial: ToolFrameEstimator | None = None,
+    ):
+        super().__init__(
+            dt,
+            delay=delay,
+            history=history,
+            prior_std=prior_std,
+            process_std=process_std,
+            model_error_gradient=model_error_gradient,
+            lever=0.1,
+            frame_std=frame_std,
+            gate=gate,
+            reacquire=reacquire,
+            bias_rate=bias_rate,
+        )
         self.T_wp = np.asarray(T_world_platform, float)
         self.T_robot_world = inv_T(np.eye(4) if T_world_robot is None else np.asarray(T_world_robot, float))
-        self.serial = serial if serial is not None else ToolFrameEstimator(
-            dt, delay=delay, history=history, prior_std=prior_std, process_std=process_std,
-            model_error_gradient=SERIAL_MODEL_ERROR_GRADIENT, lever=0.1, frame_std=frame_std, gate=gate,
-            reacquire=reacquire, bias_rate=bias_rate)
+        self.serial = (
+            serial
+            if serial is not None
+            else ToolFrameEstimator(
+                dt,
+                delay=delay,
+                history=history,
+                prior_std=prior_std,
+                process_std=process_std,
+                model_error_gradient=SERIAL_MODEL_ERROR_GRADIENT,
+                lever=0.1,
+                frame_std=frame_std,
+                gate=gate,
+                reacquire=reacquire,
+                bias_rate=bias_rate,
+            )
+        )
         self._T_rs = np.eye(4)
 
     def reset(self, pose0: ArrayLike, k0: int = 0) -> None:
@@ -414,12 +490,14 @@ class CompensationPose:
         # psi · T_roller_flange, precomputed per sample
         self._psi_rf = self.psi @ self.T_roller_flange
         self._Rz = np.eye(4)
-        self._RzT = np.array(self.T_top_mandrel)        # Rz(phi) @ T_top_mandrel, cached for _phi
+        self._RzT = np.array(self.T_top_mandrel)  # Rz(phi) @ T_top_mandrel, cached for _phi
         self._phi = 0.0
         self._A = np.eye(4)
         self._B = np.eye(4)
 
-    def flange_target(self, k: int, T_world_top: Array, phi: float, serial: ToolFrameEstimator | None = None) -> Array:
+    def flange_target(
+        self, k: int, T_world_top: Array, phi: float, serial: ToolFrameEstimator | None = None
+    ) -> Array:
         """``T_robot_flange (4, 4)`` that keeps the roller at ``psi(k)`` on the mandrel at ``T_world_top``
         (world) and spindle angle ``phi`` [rad]; with ``serial`` (the serial tool frame's estimator, robot base,
         tool = roller) the target is corrected by the serial tool's learnt bias (its applied bias at cycle

@@ -114,7 +114,7 @@ class RuleBasedOffsets:
         self.Mdiag = np.diag(lim.M).copy()
         S = self.settings
         J = data.J
-        self._plan_near_upper = J >= self.upper - S.joint_threshold          # (N, 6)
+        self._plan_near_upper = J >= self.upper - S.joint_threshold  # (N, 6)
         self._plan_near_lower = J <= self.lower + S.joint_threshold
         from constraints.singularity import elbow_trigger, shoulder_trigger, wrist_trigger
 
@@ -126,7 +126,7 @@ class RuleBasedOffsets:
         self.T_platform_world = inv_T(self.T_world_platform)
         self.T_world_robot = np.asarray(cell.T_world_robot, float)
         self._zero6 = np.zeros(6)
-        self._arm = ArmFactors.from_robot(self.robot)      # scalar twin of the constraints' elbow angle
+        self._arm = ArmFactors.from_robot(self.robot)  # scalar twin of the constraints' elbow angle
         self._upper_thr = (self.upper - S.joint_threshold).tolist()
         self._lower_thr = (self.lower + S.joint_threshold).tolist()
         self.reset(None)
@@ -135,10 +135,10 @@ class RuleBasedOffsets:
         """Idle, target offset zero (the plan)."""
         from ._fast import PoseAlgebra
 
-        self.mode = "idle"            # idle | hold | return
+        self.mode = "idle"  # idle | hold | return
         self.trigger = ""
         self.joint = -1
-        self.target = np.zeros(6)     # offset relative to the plan's platform pose
+        self.target = np.zeros(6)  # offset relative to the plan's platform pose
         self._alg = PoseAlgebra()
 
     # ------------------------------------------------------------------ helpers (trigger cycles only)
@@ -165,7 +165,13 @@ class RuleBasedOffsets:
         d = self.data
         T_wt = self.T_world_platform @ T_from_pose(pose)
         T_wt_plan = self.T_world_platform @ T_from_pose(d.plan.pose[state.k_next])
-        T_rf = inv_T(self.T_world_robot) @ T_wt @ inv_T(T_wt_plan) @ self.T_world_robot @ d.T_robot_flange[state.k_next]
+        T_rf = (
+            inv_T(self.T_world_robot)
+            @ T_wt
+            @ inv_T(T_wt_plan)
+            @ self.T_world_robot
+            @ d.T_robot_flange[state.k_next]
+        )
         try:
             return nearest_ik(self.robot, T_rf, state.q)
         except UnreachableError:
@@ -185,14 +191,14 @@ class RuleBasedOffsets:
     def _offset_for(self, state: CellState, kind: str, joint: int) -> Array:
         """Eq. 6-22 / 6-30 / 6-34 / 6-37 from the current measured state."""
         S = self.settings
-        F = self.robot.frames(state.q)                      # DH frames 1..6 + flange, robot base
+        F = self.robot.frames(state.q)  # DH frames 1..6 + flange, robot base
         R_wr = self.T_world_robot[:3, :3]
-        pose = state.pose_cmd                               # the platform pose the offset starts from
+        pose = state.pose_cmd  # the platform pose the offset starts from
         if kind in ("joint", "wrist"):
             i = joint
             z_i = R_wr @ F[i, :3, 2]
             if kind == "wrist":
-                dJ = S.wrist_offset if state.J[4] >= 0.0 else -S.wrist_offset   # sign(J5): away from zero
+                dJ = S.wrist_offset if state.J[4] >= 0.0 else -S.wrist_offset  # sign(J5): away from zero
             else:
                 dJ = -S.joint_offset if state.J[i] >= self.upper[i] - S.joint_threshold else S.joint_offset
             return self._rotated(pose, z_i, dJ / self.Mdiag[i])
@@ -202,7 +208,10 @@ class RuleBasedOffsets:
             score = lambda q: -1.0 if q is None else float(elbow_index(self.robot, q))
         else:  # shoulder
             x = np.array([1.0, 0.0, 0.0])
-            cands = [self._translated(pose, x, S.shoulder_offset), self._translated(pose, x, -S.shoulder_offset)]
+            cands = [
+                self._translated(pose, x, S.shoulder_offset),
+                self._translated(pose, x, -S.shoulder_offset),
+            ]
             from constraints.singularity import singularity_factors
 
             score = lambda q: -1.0 if q is None else abs(float(singularity_factors(self.robot, q).shoulder))
@@ -216,9 +225,9 @@ class RuleBasedOffsets:
         for i in range(6):
             if J[i] >= up[i] or J[i] <= lo[i]:
                 return "joint", i
-        if abs(J[4]) <= S.wrist_threshold:                  # wrist_trigger on the encoders
+        if abs(J[4]) <= S.wrist_threshold:  # wrist_trigger on the encoders
             return "wrist", 4
-        if self._arm.elbow_distance(float(state.q[2])) <= S.elbow_threshold:   # elbow_trigger(mode="exact")
+        if self._arm.elbow_distance(float(state.q[2])) <= S.elbow_threshold:  # elbow_trigger(mode="exact")
             return "elbow", 2
         return "", -1
 
@@ -254,7 +263,11 @@ class RuleBasedOffsets:
             elif self.mode == "return" and float(np.abs(state.offset_cmd).max()) < 1e-10:
                 self.mode = "idle"
                 self.trigger = ""
-        label = "" if self.mode == "idle" else (f"joint{self.joint + 1}" if self.trigger == "joint" else self.trigger)
+        label = (
+            ""
+            if self.mode == "idle"
+            else (f"joint{self.joint + 1}" if self.trigger == "joint" else self.trigger)
+        )
         if self.mode == "return":
             label += ":return"
         return PolicyOutput(self.target, self._zero6, label)
@@ -262,8 +275,10 @@ class RuleBasedOffsets:
     def _shoulder_fired(self, state: CellState) -> bool:
         # shoulder_trigger(mode="thesis") on the measured joints; only evaluated when the plan itself comes
         # near the axis, which the precomputed plan index tells
-        if not self._plan_shoulder[max(state.k - 1, 0): state.k + 2].any():
+        if not self._plan_shoulder[max(state.k - 1, 0) : state.k + 2].any():
             return False
         from constraints.singularity import shoulder_trigger
 
-        return bool(shoulder_trigger(self.robot, state.q, self.settings.shoulder_threshold, mode="thesis").active)
+        return bool(
+            shoulder_trigger(self.robot, state.q, self.settings.shoulder_threshold, mode="thesis").active
+        )

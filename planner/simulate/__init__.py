@@ -2,8 +2,16 @@
 
 from .log import Metrics, SimLog
 from .servo import WRIST_ZONE, Fault, JointServo, SerialController, nearest_ik
-from .simulator import (DPM_MAX_CORRECTION, DPM_MAX_STEP, SimOptions, SimResult, Truth, default_sensor, perturbed_robot,
-                        simulate)
+from .simulator import (
+                        DPM_MAX_CORRECTION,
+                        DPM_MAX_STEP,
+                        SimOptions,
+                        SimResult,
+                        Truth,
+                        default_sensor,
+                        perturbed_robot,
+                        simulate,
+)
 
 __all__ = [
            "DPM_MAX_CORRECTION",

@@ -117,8 +117,8 @@ class SimLog:
         for name in self.__dataclass_fields__:
             v = getattr(self, name)
             if isinstance(v, np.ndarray):
-                getattr(out, name)[:L] = v[start:start + L]
-        out.trigger = list(self.trigger[start:start + L]) + [""] * (out.n - L)
+                getattr(out, name)[:L] = v[start : start + L]
+        out.trigger = list(self.trigger[start : start + L]) + [""] * (out.n - L)
         out.t[:L] -= self.t[start] if L else 0.0
         out.length = L
         return out
@@ -136,19 +136,44 @@ class SimLog:
         er = np.linalg.norm(self.rel_err[:L, 3:], axis=1)
         dp = np.linalg.norm(self.pose[:L, :3] - self.pose_plan[:L, :3], axis=1)
         from kinematics.transforms import matrix_from_euler_zyx
+
         Ra = matrix_from_euler_zyx(self.pose[:L, 3], self.pose[:L, 4], self.pose[:L, 5])
         Rp = matrix_from_euler_zyx(self.pose_plan[:L, 3], self.pose_plan[:L, 4], self.pose_plan[:L, 5])
         dr = np.linalg.norm(so3_log(Ra @ np.swapaxes(Rp, -1, -2)), axis=1)
-        return Metrics(bool(completed), stop_time, fault, float(j5.max()), float(j5.min()), float(ep.max()),
-                       float(er.max()), float(np.sqrt(np.mean(ep**2))), float(dp.max()), float(dr.max()))
+        return Metrics(
+            bool(completed),
+            stop_time,
+            fault,
+            float(j5.max()),
+            float(j5.min()),
+            float(ep.max()),
+            float(er.max()),
+            float(np.sqrt(np.mean(ep**2))),
+            float(dp.max()),
+            float(dr.max()),
+        )
 
     def save(self, path) -> None:
         """Write the signals to ``path`` (NPZ)."""
         L = self.length
-        np.savez_compressed(path, t=self.t[:L], J_cmd=self.J_cmd[:L], J=self.J[:L], J_plan=self.J_plan[:L],
-                            pose_cmd=self.pose_cmd[:L], pose=self.pose[:L], pose_plan=self.pose_plan[:L],
-                            theta=self.theta[:L], phi=self.phi[:L], rel_err=self.rel_err[:L],
-                            correction=self.correction[:L], correction_applied=self.correction_applied[:L],
-                            dpm_clipped=self.dpm_clipped[:L], status=self.status[:L], sensor_ok=self.sensor_ok[:L],
-                            trigger=np.array(self.trigger[:L]), step_us=self.step_us[:L],
-                            step_cpu_us=self.step_cpu_us[:L])
+        np.savez_compressed(
+            path,
+            t=self.t[:L],
+            J_cmd=self.J_cmd[:L],
+            J=self.J[:L],
+            J_plan=self.J_plan[:L],
+            pose_cmd=self.pose_cmd[:L],
+            pose=self.pose[:L],
+            pose_plan=self.pose_plan[:L],
+            theta=self.theta[:L],
+            phi=self.phi[:L],
+            rel_err=self.rel_err[:L],
+            correction=self.correction[:L],
+            correction_applied=self.correction_applied[:L],
+            dpm_clipped=self.dpm_clipped[:L],
+            status=self.status[:L],
+            sensor_ok=self.sensor_ok[:L],
+            trigger=np.array(self.trigger[:L]),
+            step_us=self.step_us[:L],
+            step_cpu_us=self.step_cpu_us[:L],
+        )

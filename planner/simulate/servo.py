@@ -64,8 +64,9 @@ class JointServo:
             non-ideal feed-forward, a moving command is followed about ``(1 - g) v tau`` behind).
     """
 
-    def __init__(self, tau: ArrayLike, v_max: ArrayLike, a_max: ArrayLike, dt: float,
-                 feedforward: bool | float = True):
+    def __init__(
+        self, tau: ArrayLike, v_max: ArrayLike, a_max: ArrayLike, dt: float, feedforward: bool | float = True
+    ):
         v = np.atleast_1d(np.asarray(v_max, float))
         n = v.shape[0]
         self.tau = np.broadcast_to(np.asarray(tau, float), (n,)).copy()
@@ -80,7 +81,9 @@ class JointServo:
         self.n = n
         ff = float(feedforward)
         if not 0.0 <= ff <= 1.0:
-            raise InvalidInputError(f"JointServo.feedforward: expected a bool or a gain in [0, 1], got {feedforward}")
+            raise InvalidInputError(
+                f"JointServo.feedforward: expected a bool or a gain in [0, 1], got {feedforward}"
+            )
         self.feedforward = ff
         self._alpha = 1.0 - np.exp(-self.dt / self.tau)
         self.reset(np.zeros(n))
@@ -135,8 +138,14 @@ class SerialController:
     ``robot`` is the controller's (nominal) model: its IK is what the controller computes, whatever the real arm.
     """
 
-    def __init__(self, robot: SerialRobot, dt: float, tau: ArrayLike = 0.012, wrist_zone: float = WRIST_ZONE,
-                 feedforward: bool | float = True):
+    def __init__(
+        self,
+        robot: SerialRobot,
+        dt: float,
+        tau: ArrayLike = 0.012,
+        wrist_zone: float = WRIST_ZONE,
+        feedforward: bool | float = True,
+    ):
         self.robot = robot
         lim = robot.limits
         self.servo = JointServo(tau, lim.velocity, lim.acceleration, dt, feedforward=feedforward)

@@ -86,8 +86,12 @@ DPM_MAX_STEP = (1.0e-3, math.radians(0.1))
 1 mm / 0.1 deg per cycle = 125 mm/s / 12.5 deg/s, about a third of the arm's Cartesian speed at lay-up."""
 
 
-def perturbed_robot(robot, seed: int = UNCALIBRATED_ROBOT_SEED, length_mm: tuple[float, float] = ROBOT_LENGTH_ERROR_MM,
-                    offset_deg: tuple[float, float] = ROBOT_OFFSET_ERROR_DEG):
+def perturbed_robot(
+    robot,
+    seed: int = UNCALIBRATED_ROBOT_SEED,
+    length_mm: tuple[float, float] = ROBOT_LENGTH_ERROR_MM,
+    offset_deg: tuple[float, float] = ROBOT_OFFSET_ERROR_DEG,
+):
     """The real arm of an uncalibrated ``robot`` (:class:`kinematics.serial.SerialRobot`): its DH lengths
     ``a_1..a_4, d_1, d_4, d_6`` and every joint's zero offset moved by errors of random sign whose size is
     uniform in ``length_mm`` [mm] / ``offset_deg`` [deg] (ASSUMPTIONS, :data:`ROBOT_LENGTH_ERROR_MM`,
@@ -151,7 +155,9 @@ class Truth:
         dL = (L - L.mean()) * 1e-3
         rm = [v for v in TABLE_5_2_R_MM if v is not None]
         dr = np.array([0.0 if v is None else (v - float(np.mean(rm))) * 1e-3 for v in TABLE_5_2_R_MM])
-        real = type(cell.platform)(P.replace(L=np.asarray(P.L) + dL, r=np.asarray(P.r) + dr, name=f"{P.name}-uncalibrated"))
+        real = type(cell.platform)(
+            P.replace(L=np.asarray(P.L) + dL, r=np.asarray(P.r) + dr, name=f"{P.name}-uncalibrated")
+        )
         return cls("uncalibrated", platform=real, robot=perturbed_robot(cell.robot, robot_seed))
 
     @classmethod
@@ -232,9 +238,17 @@ def _with_settle(plan, n: int):
     def pad(a: Array) -> Array:
         return np.concatenate([np.repeat(a[:1], n, axis=0), a])
 
-    return dc_replace(plan, t=np.arange(plan.n + n) * plan.dt, s=pad(plan.s), q=pad(plan.q), pose=pad(plan.pose),
-                      phi=pad(plan.phi), theta=pad(plan.theta), T_mandrel_roller=pad(plan.T_mandrel_roller),
-                      check=None)
+    return dc_replace(
+        plan,
+        t=np.arange(plan.n + n) * plan.dt,
+        s=pad(plan.s),
+        q=pad(plan.q),
+        pose=pad(plan.pose),
+        phi=pad(plan.phi),
+        theta=pad(plan.theta),
+        T_mandrel_roller=pad(plan.T_mandrel_roller),
+        check=None,
+    )
 
 
 class _Dpm:
@@ -273,13 +287,28 @@ class _Dpm:
 def default_sensor(seed: int, options: SimOptions) -> PhotogrammetrySensor:
     """The C-Track model with the options' noise, latency and dropouts, seeded."""
     kw = {} if options.noise_std is None else {"noise_std": options.noise_std}
-    return PhotogrammetrySensor(latency_frames=options.latency_frames, dropout_prob=options.dropout_prob,
-                                target_visibility=options.target_visibility, outlier_prob=options.outlier_prob,
-                                seed=seed, **kw)
+    return PhotogrammetrySensor(
+        latency_frames=options.latency_frames,
+        dropout_prob=options.dropout_prob,
+        target_visibility=options.target_visibility,
+        outlier_prob=options.outlier_prob,
+        seed=seed,
+        **kw,
+    )
 
 
-def simulate(cell, plan, policy, *, seed: int = 0, options: SimOptions | None = None, sensor=None,
-             corrector=None, record: bool = False, truth: Truth | str | None = None) -> SimResult:
+def simulate(
+    cell,
+    plan,
+    policy,
+    *,
+    seed: int = 0,
+    options: SimOptions | None = None,
+    sensor=None,
+    corrector=None,
+    record: bool = False,
+    truth: Truth | str | None = None,
+) -> SimResult:
     """Run ``plan`` on the simulated ``cell`` with ``policy`` (or a ready ``corrector``) in the world ``truth``
     (a :class:`Truth`, its name, or ``None`` = calibrated); see the module docstring. Returns a
     :class:`SimResult` (with the measurements if ``record``)."""
@@ -313,12 +342,22 @@ def simulate(cell, plan, policy, *, seed: int = 0, options: SimOptions | None = 
         """(the real fk pose (the next guess), the real top's pose with the error)."""
         fk = real.fk(theta_now, guess=guess)
         return fk, (fk if err_free else pose_from_T(T_from_pose(fk) @ T_err))
+
     serial = SerialController(robot, dt, opt.serial_tau, opt.wrist_zone, feedforward=opt.serial_feedforward)
-    dpm = _Dpm(PlanData.build(cell, plan).T_robot_flange, corr.last.correction, opt.dpm_max_correction,
-               opt.dpm_max_step)
+    dpm = _Dpm(
+        PlanData.build(cell, plan).T_robot_flange,
+        corr.last.correction,
+        opt.dpm_max_correction,
+        opt.dpm_max_step,
+    )
     pair = opt.see_serial and hasattr(sensor, "measure_pair")
-    pservo = JointServo(opt.platform_tau, np.full(6, P.velocity), np.full(6, P.acceleration), dt,
-                        feedforward=opt.platform_feedforward)
+    pservo = JointServo(
+        opt.platform_tau,
+        np.full(6, P.velocity),
+        np.full(6, P.acceleration),
+        dt,
+        feedforward=opt.platform_feedforward,
+    )
     sservo = JointServo(opt.spindle_tau, [cell.spindle.velocity], [cell.spindle.acceleration], dt)
     n = plan.n if opt.max_cycles is None else min(plan.n, int(opt.max_cycles) + n_settle)
     q = plan.q[0].copy()
@@ -344,7 +383,7 @@ def simulate(cell, plan, policy, *, seed: int = 0, options: SimOptions | None = 
         log.phi[k] = phi
         if truth.robot is None:
             log.rel_err[k] = pose_error(cell.roller_in_mandrel(q, pose, phi), psi[k])
-        else:                         # the real arm's roller on the real mandrel
+        else:  # the real arm's roller on the real mandrel
             T = inv_T(cell.T_platform_mandrel(pose, phi)) @ T_pr @ real_robot.fk(q) @ T_fr
             log.rel_err[k] = pose_error(T, psi[k])
         log.correction_applied[k] = dpm.c
@@ -394,10 +433,18 @@ def simulate(cell, plan, policy, *, seed: int = 0, options: SimOptions | None = 
             check = reason.split(";")[0].split(":", 1)[1].strip()
             Jn = robot.controller_from_dh(q)
             kind = {"wrist": "wrist_singularity", "serial_unreachable": "unreachable"}.get(check, check)
-            joint = 5 if check == "wrist" else (int(np.argmin(np.minimum(Jn - robot.limits.lower,
-                                                                         robot.limits.upper - Jn))) + 1
-                                                 if check == "joint_limit" else None)
-            fault = Fault(float(t + dt), kind, joint, float(Jn[joint - 1]) if joint else math.nan, "supervisor")
+            joint = (
+                5
+                if check == "wrist"
+                else (
+                    int(np.argmin(np.minimum(Jn - robot.limits.lower, robot.limits.upper - Jn))) + 1
+                    if check == "joint_limit"
+                    else None
+                )
+            )
+            fault = Fault(
+                float(t + dt), kind, joint, float(Jn[joint - 1]) if joint else math.nan, "supervisor"
+            )
             break
     completed = fault is None and log.length == plan.n
     if n_settle:
@@ -405,5 +452,7 @@ def simulate(cell, plan, policy, *, seed: int = 0, options: SimOptions | None = 
         if fault is not None:
             fault = replace(fault, t=fault.t - n_settle * dt)
         plan = course
-    metrics = log.metrics(completed, None if fault is None else fault.t, None if fault is None else fault.kind)
+    metrics = log.metrics(
+        completed, None if fault is None else fault.t, None if fault is None else fault.kind
+    )
     return SimResult(log, metrics, fault, corr, recorded)

@@ -2,10 +2,10 @@
 
 Courses (the thesis's decomposition of the bowl, §6.4.2): on the flat **rim**, parallel lines across the
 annulus, centred on the bowl's axis, running towards the robot (an assumption), with the spindle still at one
-phase for the whole layer; on the curved **shell**, hoops one course width apart, each laid by one spindle turn
-while the roller holds still at ``contact_azimuth`` round the spindle axis from the robot-facing direction
-(an assumption: the thesis does not say where the roller touches; 0 is the robot-facing point, the worst
-azimuth for a robot that has to reach over the bowl's near rim).
+phase for the whole layer; on the curved **shell**, hoops one course width apart, each laid by one spindle
+turn while the roller holds still at ``contact_azimuth`` round the spindle axis from the robot-facing
+direction (an assumption: the thesis does not say where the roller touches; 0 is the robot-facing point,
+the worst azimuth for a robot that has to reach over the bowl's near rim).
 
 Three set-ups:
 
@@ -200,7 +200,8 @@ class Setup:
 
 
 def stationary_pose(cell: Cell) -> np.ndarray:
-    """The cell's stationary platform pose ``(6,)`` [m, rad] (``cells.toml``: home + ``stationary_offset``)."""
+    """The cell's stationary platform pose ``(6,)`` [m, rad] (``cells.toml``: home + ``stationary_offset``).
+    """
     return cell.pose_stationary
 
 
@@ -401,7 +402,8 @@ def table(res: dict[str, Any]) -> str:
     rows = [
         f"criterion: {res['criterion']}; hoop contact azimuth {res['contact_azimuth_deg']}°",
         "",
-        "| set-up | largest R [mm] | largest R, no hole below [mm] | thesis [mm] | holes [mm] | binding at the next radius |",
+        "| set-up | largest R [mm] | largest R, no hole below [mm] | thesis [mm] | holes [mm] "
+        "| binding at the next radius |",
         "|---|---|---|---|---|---|",
     ]
     for m in MODES:
@@ -409,7 +411,8 @@ def table(res: dict[str, Any]) -> str:
         bind = (
             "-"
             if not b
-            else f"{b.get('kind')} {b.get('joint') or ''} ({b.get('course')}, waypoint {b.get('waypoint')}, R = {b['radius_mm']} mm)"
+            else f"{b.get('kind')} {b.get('joint') or ''} ({b.get('course')}, waypoint {b.get('waypoint')}, "
+            f"R = {b['radius_mm']} mm)"
         )
         t = thesis[m]
         rows.append(

@@ -142,8 +142,8 @@ def run(out_dir=None, seed: int = 0, quick: bool = False, policies=None, truths=
 def table(cases: list[dict]) -> str:
     """A markdown table of the cases."""
     lines = [
-        "| course | speed [mm/s] | truth | policy | plan feasible | completed | rel. err median / p95 / max [mm] "
-        "| stop | supervisor holds | fallback |",
+        "| course | speed [mm/s] | truth | policy | plan feasible | completed "
+        "| rel. err median / p95 / max [mm] | stop | supervisor holds | fallback |",
         "|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in cases:

@@ -11,7 +11,8 @@ platform reaches) — a constant-angle course at 60 … 90° to the axis from a 
 cut where it first comes within ``POLE_CLEARANCE`` (5 mm) of the axis: a constant angle to the axis is a
 loxodrome that spirals into the pole, and the path generator (whose degenerate-reference test is at 1e-9)
 kept marching on the spot there, the lay-up direction whirling — 7 of the 12 bowl courses of seed 0 were
-such, and their plans needed J6 600 … 2600° past its limit (a course no machine lays). Each is decomposed the thesis's way (platform at home, spindle follows, robot by IK) and timed at
+such, and their plans needed J6 600 … 2600° past its limit (a course no machine lays). Each is decomposed
+the thesis's way (platform at home, spindle follows, robot by IK) and timed at
 50 mm/s; a course is redrawn while that plan starts outside the robot's reach or limits (in its first
 20 %: nothing online can start it), so every course begins laying and any trouble comes on the way. The
 plan is run in the simulator with each online policy. The NLP decomposes the same task
@@ -437,7 +438,8 @@ def main(argv: list[str] | None = None) -> None:
         for p in POLICIES:
             print(
                 f"{p:5s} completed {s['completed'][p]}/{s['courses']}, median rel. pos. err "
-                f"{s['median_rel_pos_err_mm'][p]} mm, median platform excursion {s['median_platform_excursion_mm'][p]} mm"
+                f"{s['median_rel_pos_err_mm'][p]} mm, median platform excursion "
+                f"{s['median_platform_excursion_mm'][p]} mm"
             )
         print(json.dumps(s))
 

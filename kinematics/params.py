@@ -59,7 +59,8 @@ def _si_table(raw: dict[str, Any], where: str) -> dict[str, Any]:
 
 def safe_set_data(cell: str = "default") -> dict[str, Any]:
     """The ``[<cell>.safe_set]`` table of ``kinematics/data/cells.toml`` in SI (rad, m): the thesis's stop
-    and triggers and the tiers ``plan`` / ``policy`` / ``supervisor`` (read by :mod:`constraints.safe_set`)."""
+    and triggers and the tiers ``plan`` / ``policy`` / ``supervisor`` (read by
+    :mod:`constraints.safe_set`)."""
     cells = load_data("cells")
     if cell not in cells or "safe_set" not in cells[cell]:
         raise InvalidInputError(f"cells.toml: no [{cell}.safe_set] table")
@@ -100,7 +101,8 @@ class JointBox:
 class SerialParams:
     """A wrist-partitioned 6R arm in modified (Craig) DH form, SI units.
 
-    Row i (0-based) is joint i+1: ``T_{i,i+1}(q) = Rx(alpha[i]) Tx(a[i]) Rz(q[i] + theta_offset[i]) Tz(d[i])``.
+    Row i (0-based) is joint i+1:
+    ``T_{i,i+1}(q) = Rx(alpha[i]) Tx(a[i]) Rz(q[i] + theta_offset[i]) Tz(d[i])``.
     ``T_base_0`` places DH frame 0 in the robot's base frame; ``T_6_flange`` places the flange in frame 6.
     """
 

@@ -135,7 +135,9 @@ class SerialRobot:
         p = params
         if not (abs(p.a[4]) < 1e-12 and abs(p.a[5]) < 1e-12 and abs(p.d[4]) < 1e-12
                 and abs(p.d[1]) < 1e-12 and abs(p.d[2]) < 1e-12):
-            raise InvalidInputError(f"{p.name}: closed-form IK needs a4 = a5 = d2 = d3 = d5 = 0 (a spherical wrist)")
+            raise InvalidInputError(
+                f"{p.name}: closed-form IK needs a4 = a5 = d2 = d3 = d5 = 0 (a spherical wrist)"
+            )
         s4 = math.sin(p.alpha[4])
         if not (
             abs(abs(s4) - 1.0) < 1e-12
@@ -217,7 +219,8 @@ class SerialRobot:
         return self.params.limits
 
     def controller_from_dh(self, q: ArrayLike) -> Array:
-        """Controller joints ``J (..., 6)`` [rad] from DH joint variables ``q (..., 6)`` [rad]: J = M q + c."""
+        """Controller joints ``J (..., 6)`` [rad] from DH joint variables ``q (..., 6)`` [rad]:
+        J = M q + c."""
         q = np.asarray(q, dtype=float)
         return q @ self.limits.M.T + self.limits.c
 
@@ -237,7 +240,8 @@ class SerialRobot:
         return self.dh_from_controller(np.zeros(6))
 
     def random_q(self, n: int, rng: np.random.Generator, margin: float = 0.0) -> Array:
-        """``(n, 6)`` DH joint vectors drawn uniformly inside the controller box (shrunk by ``margin`` [rad])."""
+        """``(n, 6)`` DH joint vectors drawn uniformly inside the controller box (shrunk by ``margin``
+        [rad])."""
         lo, hi = self.limits.lower + margin, self.limits.upper - margin
         return self.dh_from_controller(rng.uniform(lo, hi, size=(n, 6)))
 
@@ -365,7 +369,8 @@ class SerialRobot:
         return math.atan2(py, px), math.hypot(px, py), (d1 - pz) * -sg1
 
     def _ik_one(self, T06: list[list[float]], groups: tuple[int, ...] = (0, 1)) -> list[list[float] | None]:
-        """Scalar twin of :meth:`_ik_block` for one pose of frame 6 in frame 0 (rows of the 4x4, pure ``math``).
+        """Scalar twin of :meth:`_ik_block` for one pose of frame 6 in frame 0 (rows of the 4x4, pure
+        ``math``).
 
         Same branch order and formulas; ``None`` marks a branch that does not exist. Angles wrapped to
         [-π, π]. Tested equal to :meth:`ik_all`. ``groups``: the shoulder groups to solve (0: branches 0-3,
@@ -431,8 +436,8 @@ class SerialRobot:
         margin: float = 0.0,
         apply_limits: bool = True,
     ) -> Array:
-        """The valid branch inside the joint limits closest to ``near`` (Eq. 3-21: least Σ|Δq|; branches within
-        1e-9 rad of the least count as tied and the lowest branch index wins).
+        """The valid branch inside the joint limits closest to ``near`` (Eq. 3-21: least Σ|Δq|; branches
+        within 1e-9 rad of the least count as tied and the lowest branch index wins).
 
         Every joint is unwrapped to the 2π-equivalent nearest ``near``; where that leaves the limits, each
         branch takes its 2π-equivalent inside the limits of least Σ|q − near| (exact, closed form): each joint
@@ -454,7 +459,8 @@ class SerialRobot:
         return self._select_branch(Q, ok, near, margin, batch, apply_limits)
 
     def _T06_rows(self, T_base_flange: Array) -> list[list[float]]:
-        """Rows of ``T_0_6 = T_0_base T_base_flange T_flange_6`` (3 x 4 used) for one pose, as Python floats."""
+        """Rows of ``T_0_6 = T_0_base T_base_flange T_flange_6`` (3 x 4 used) for one pose, as Python
+        floats."""
         if self._shifts_06 is None:
             return (self._T_0_base @ T_base_flange @ self._T_flange_6).tolist()
         (ax, ay, az), (bx, by, bz) = self._shifts_06
@@ -601,9 +607,9 @@ class SerialRobot:
         return base
 
     def ik_nearest(self, T_base_flange: ArrayLike, near: ArrayLike) -> Array:
-        """``ik(T_base_flange, near=near, apply_limits=False)`` for one pose ``(4, 4)``, ``near (6,)``: the same
-        value and errors, faster. The shoulder group whose θ1 is nearer ``near`` is solved first; the other
-        is solved only if it could still win or tie: each of its branches costs at least its unwrapped
+        """``ik(T_base_flange, near=near, apply_limits=False)`` for one pose ``(4, 4)``, ``near (6,)``: the
+        same value and errors, faster. The shoulder group whose θ1 is nearer ``near`` is solved first; the
+        other is solved only if it could still win or tie: each of its branches costs at least its unwrapped
         ``|θ1 − near_1|`` (one term of the non-negative sum Σ|q − near|, same arithmetic)."""
         T = check_transform(T_base_flange, "T_base_flange")
         nl = as_array(near, "near", (6,)).tolist()
@@ -628,7 +634,8 @@ class SerialRobot:
 
     @staticmethod
     def _lowest_within_tie(found: list[tuple[float, int, list[float]]]) -> list[float]:
-        """Step (4): of ``(cost, branch, q)``, the lowest branch index with cost within ``_TIE`` of the least."""
+        """Step (4): of ``(cost, branch, q)``, the lowest branch index with cost within ``_TIE`` of the
+        least."""
         least = min(f[0] for f in found)
         return min((b, q) for cost, b, q in found if cost <= least + _TIE)[1]
 
@@ -760,7 +767,8 @@ class SerialRobot:
 
     # ------------------------------------------------------------------ other models of the same robot
     def pinocchio_model(self) -> pinocchio.Model:
-        """The same chain as a pinocchio ``Model`` with revolute-z joints ``joint1..joint6`` and a ``flange`` frame.
+        """The same chain as a pinocchio ``Model`` with revolute-z joints ``joint1..joint6`` and a ``flange``
+        frame.
 
         pinocchio's configuration equals ``q`` (DH joint variables); the constant DH offsets sit in the joint
         placements.

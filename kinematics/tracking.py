@@ -385,8 +385,8 @@ class PhotogrammetrySensor:
                 whole_frame: bool = True) -> Measurement | None:
         """Measure ``T_world_body`` now, without frame clock or latency (``None`` if the frame is lost).
 
-        ``targets``: the body's targets (default :attr:`targets_body`); ``whole_frame``: this capture draws the
-        frame's dropout (False for the second body of a frame already drawn)."""
+        ``targets``: the body's targets (default :attr:`targets_body`); ``whole_frame``: this capture draws
+        the frame's dropout (False for the second body of a frame already drawn)."""
         T = check_transform(T_world_body, "T_world_body")
         rng = self._rng
         tb = self.targets_body if targets is None else targets

@@ -95,7 +95,8 @@ def _angle_between(m: list, R9: list) -> float:
 
 
 class ToolFrameEstimator:
-    """One tool frame ``T_world_tool`` every cycle from its commands (feed-forward) and sensor frames (a bias).
+    """One tool frame ``T_world_tool`` every cycle from its commands (feed-forward) and sensor frames (a
+    bias).
 
     The command issued at cycle ``k`` is reached at ``k + delay`` (the machine's link and servo). The bias
     ``b = [dp; dw]`` (world frame) maps the modelled frame onto the measured one, ``T = (exp(dw) R, p + dp)``:
@@ -104,7 +105,8 @@ class ToolFrameEstimator:
     (``process_std`` per cycle) and with the commanded frame's motion (``model_error_gradient``: a
     pose-dependent model error changes as the pose moves, so the bias may change by ``gradient x travel``
     between two frames). Every covariance involved is diagonal (diagonal prior, process noise and floored
-    frame variances), so the filter is six independent scalar Kalman filters: no matrix is allocated per frame.
+    frame variances), so the filter is six independent scalar Kalman filters: no matrix is allocated per
+    frame.
     Each frame:
 
     - is rejected if non-finite, stamped in the future, older than the history, or not later than the last
@@ -234,8 +236,8 @@ class ToolFrameEstimator:
         self._hist_k[i] = k
 
     def model(self, k: int) -> Array:
-        """Modelled (bias-free) ``T_world_tool`` at cycle ``k``: the command of ``k - delay``, or of the nearest
-        older cycle that has one (a view)."""
+        """Modelled (bias-free) ``T_world_tool`` at cycle ``k``: the command of ``k - delay``, or of the
+        nearest older cycle that has one (a view)."""
         j = k - self.delay
         hk = self._hist_k
         i = j % self._H
@@ -251,8 +253,9 @@ class ToolFrameEstimator:
 
     # ------------------------------------------------------------------ frames
     def feed(self, T_meas: Array, stamp: float, k_now: int, cov: Array | None = None) -> bool:
-        """Use one sensor frame ``T_meas (4, 4)`` (world) captured at ``stamp`` [s] with covariance ``cov (6, 6)``
-        of ``[dp; dtheta]`` (or ``None``: the floor); False if rejected (see the class docstring)."""
+        """Use one sensor frame ``T_meas (4, 4)`` (world) captured at ``stamp`` [s] with covariance
+        ``cov (6, 6)`` of ``[dp; dtheta]`` (or ``None``: the floor); False if rejected (see the class
+        docstring)."""
         if not math.isfinite(stamp) or stamp <= self._last_stamp:
             self.rejected += 1
             return False
@@ -352,7 +355,8 @@ class ToolFrameEstimator:
 
     def remove_bias(self, T_target: Array, out: Array) -> Array:
         """``out (4, 4)``: the frame to command so that the applied bias lands the tool on ``T_target``
-        (the inverse of :meth:`apply_bias`: ``R = exp(-dw) R_target``, ``p = p_target - dp``); returns ``out``."""
+        (the inverse of :meth:`apply_bias`: ``R = exp(-dw) R_target``, ``p = p_target - dp``); returns
+        ``out``."""
         b = self.applied
         if not self._bias_rot:
             out[:] = T_target
@@ -384,23 +388,25 @@ uncalibrated arm, ~1 mm / 1 mrad at the tool, change over ~0.5 m of the tool's t
 
 
 class PlatformPoseEstimator(ToolFrameEstimator):
-    """``T_world_top`` every cycle from the commands and the sensor frames (a :class:`ToolFrameEstimator` of the
-    platform tool frame F_t^P, world frame), and, in :attr:`serial`, the serial tool frame F_t^S in the robot
-    base when the sensor sees it too (thesis §6.6, Eq. 6-40/6-41): the bias of the serial robot's tool, learnt
-    the same way, that the compensation pose removes from the flange target.
+    """``T_world_top`` every cycle from the commands and the sensor frames (a :class:`ToolFrameEstimator` of
+    the platform tool frame F_t^P, world frame), and, in :attr:`serial`, the serial tool frame F_t^S in the
+    robot base when the sensor sees it too (thesis §6.6, Eq. 6-40/6-41): the bias of the serial robot's tool,
+    learnt the same way, that the compensation pose removes from the flange target.
 
     Args:
         T_world_platform: ``(4, 4)`` platform base in the world.
         dt, delay, history, gate, reacquire: as :class:`ToolFrameEstimator` (both frames).
-        prior_std: ``(position [m], rotation [rad])`` prior std of the bias (default 5 mm / 0.01 rad: above the
-            platform's stated accuracy 1 mm / 0.004 rad and the uncalibrated 3.3 mm; assumption).
-        process_std: bias random-walk std per cycle (default 3 um / 6 urad: a steady-state gain near 0.2 at 29 Hz; assumption).
+        prior_std: ``(position [m], rotation [rad])`` prior std of the bias (default 5 mm / 0.01 rad: above
+            the platform's stated accuracy 1 mm / 0.004 rad and the uncalibrated 3.3 mm; assumption).
+        process_std: bias random-walk std per cycle (default 3 um / 6 urad: a steady-state gain near 0.2 at
+            29 Hz; assumption).
         model_error_gradient: :data:`PLATFORM_MODEL_ERROR_GRADIENT` (assumption).
         frame_std: floor of a frame's per-axis std (default 30 um / 60 urad: the sensor's 0.085 mm volumetric
             accuracy spread over 3 axes, about; assumption).
         bias_rate: the applied bias follows the learnt one at most this fast per cycle (default 0.05 mm /
             0.1 mrad: 6 mm/s, within what the DPM correction may change; assumption).
-        T_world_robot: ``(4, 4)`` the serial robot's base in the world (turns the serial frames into its base).
+        T_world_robot: ``(4, 4)`` the serial robot's base in the world (turns the serial frames into its
+            base).
         serial: the serial tool frame's estimator (default: the same settings with
             :data:`SERIAL_MODEL_ERROR_GRADIENT`, a 0.1 m lever).
     """
@@ -499,9 +505,9 @@ class CompensationPose:
         self, k: int, T_world_top: Array, phi: float, serial: ToolFrameEstimator | None = None
     ) -> Array:
         """``T_robot_flange (4, 4)`` that keeps the roller at ``psi(k)`` on the mandrel at ``T_world_top``
-        (world) and spindle angle ``phi`` [rad]; with ``serial`` (the serial tool frame's estimator, robot base,
-        tool = roller) the target is corrected by the serial tool's learnt bias (its applied bias at cycle
-        ``k``): the flange is commanded where the real robot puts the roller on ``psi(k)``."""
+        (world) and spindle angle ``phi`` [rad]; with ``serial`` (the serial tool frame's estimator, robot
+        base, tool = roller) the target is corrected by the serial tool's learnt bias (its applied bias at
+        cycle ``k``): the flange is commanded where the real robot puts the roller on ``psi(k)``."""
         if phi != self._phi:
             c, s = math.cos(phi), math.sin(phi)
             Rz = self._Rz

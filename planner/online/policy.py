@@ -4,8 +4,8 @@ Every cycle (8 ms) the cell controller hands the corrector a :class:`Measurement
 :class:`CellState` (encoders + platform pose estimate + the plan's sample) and asks its :class:`Policy` for
 the platform's target *offset relative to the plan* (:class:`PolicyOutput`): a relative transform ``dT``
 (as a pose vector) composed on the plan's platform pose of the sample the command is for,
-``T(pose_cmd) = T(plan.pose[k + 1]) · T(offset)`` — zero reproduces the plan. The corrector then shapes the platform move
-(:mod:`planner.online.moves`), turns the platform motion into the serial robot's path correction
+``T(pose_cmd) = T(plan.pose[k + 1]) · T(offset)`` — zero reproduces the plan. The corrector then shapes the
+platform move (:mod:`planner.online.moves`), turns the platform motion into the serial robot's path correction
 (:mod:`planner.online.compensation`) and returns a :class:`Command`.
 
 Conventions (:mod:`kinematics.cell`): ``q`` serial DH joints [rad]; platform ``pose`` = (x, y, z [m],
@@ -212,8 +212,8 @@ class Policy(Protocol):
     tracking: bool
     """True: the target moves every cycle (ruckig tracks it); False: point-to-point moves."""
     uses_estimate: bool
-    """True: the policy reads ``CellState.pose`` (the platform pose estimate) every cycle; False: the corrector
-    leaves it equal to ``pose_cmd`` (the command it sent) and saves the estimate's cost."""
+    """True: the policy reads ``CellState.pose`` (the platform pose estimate) every cycle; False: the
+    corrector leaves it equal to ``pose_cmd`` (the command it sent) and saves the estimate's cost."""
 
     def bind(self, cell: Cell, data: PlanData, dt: float) -> None: ...
 

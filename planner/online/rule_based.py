@@ -32,7 +32,8 @@ moved in with a jerk-limited move and held — composed on the plan's pose every
 platform motion goes on under the offset; when the trigger clears, "return" drives ``dT`` to the identity.
 The wrist offset's direction is ``sign(J5)`` (push J5 away from zero on the side it is on); the thesis's
 direction indicator ``J5(k) - J5(k-1)`` (Eq. 6-20/6-23) gives the same direction on an approach but pushes
-J5 *through* zero when the trigger fires on a receding J5. **Release (Eq. 6-24, 6-31, 6-35, 6-39) is tested on the offline plan's value at
+J5 *through* zero when the trigger fires on a receding J5. **Release (Eq. 6-24, 6-31, 6-35, 6-39) is tested
+on the offline plan's value at
 the current sample** — what the joint would be without the offset. The thesis does not say on which value;
 on the measured joint the release would fire at once (the offset itself moved the joint out of the
 trigger band) and the platform would chatter in and out. The shoulder release is the complement of its

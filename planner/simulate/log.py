@@ -4,7 +4,8 @@ Signals (``N`` cycles): ``t``; serial joints commanded/actual (controller conven
 platform pose commanded/actual ``pose_cmd``, ``pose``; cranks ``theta``; spindle ``phi``; relative pose
 error of the roller on the mandrel against the plan ``rel_err (N, 6)`` ([m, rad], Eq. 6-7's
 synchronisation error, of the real poses of both machines); the DPM path correction asked for ``correction (N,
-6)``, the one the DPM applied ``correction_applied (N, 6)`` and whether it clipped it ``dpm_clipped``; corrector ``status``, policy
+6)``, the one the DPM applied ``correction_applied (N, 6)`` and whether it clipped it ``dpm_clipped``;
+corrector ``status``, policy
 ``trigger``; ``sensor_ok`` (a frame arrived); ``step_us`` / ``step_cpu_us`` (the corrector's wall / thread
 CPU time per cycle, for profiling; the CPU time leaves out the time the thread waited for a core).
 """

@@ -59,7 +59,8 @@ class JointServo:
         a_max: ``(n,)`` acceleration limits [unit/s^2] (> 0).
         dt: period [s].
         feedforward: with the velocity feed-forward (default); without it the servo is a plain first-order
-            lag (``v_des = (1 - exp(-dt/tau)) (c_k - x_k) / dt``): a moving command is followed ``v tau`` behind.
+            lag (``v_des = (1 - exp(-dt/tau)) (c_k - x_k) / dt``): a moving command is followed ``v tau``
+            behind.
             A number in (0, 1] is the feed-forward's gain ``g`` (``v_des = g (c_k - c_{k-1}) / dt + ...``: a
             non-ideal feed-forward, a moving command is followed about ``(1 - g) v tau`` behind).
     """
@@ -134,8 +135,9 @@ class SerialController:
     """The serial robot's controller: Cartesian target -> nearest IK -> joint servo, with the Fanuc's stops.
 
     The servo runs in the controller convention ``J = M q + c`` (limits and speeds of Table 4-1 and the
-    datasheet). ``tau`` is the per-joint lag [s]; ``feedforward`` the servo's feed-forward (:class:`JointServo`).
-    ``robot`` is the controller's (nominal) model: its IK is what the controller computes, whatever the real arm.
+    datasheet). ``tau`` is the per-joint lag [s]; ``feedforward`` the servo's feed-forward
+    (:class:`JointServo`). ``robot`` is the controller's (nominal) model: its IK is what the controller
+    computes, whatever the real arm.
     """
 
     def __init__(

@@ -129,8 +129,8 @@ class Truth:
         platform: the real platform (a :class:`kinematics.platform.Rss6Platform`), or ``None`` = the model's.
         robot: the real serial arm (a :class:`kinematics.serial.SerialRobot`, e.g. :func:`perturbed_robot`),
             or ``None`` = the model's. Its controller still uses the model for the IK.
-        platform_error: ``(6,)`` constant pose error of the real top, ``T_real = T_fk(theta) T(platform_error)``
-            [m, rad] (pose vector, Eq. 5-3).
+        platform_error: ``(6,)`` constant pose error of the real top,
+            ``T_real = T_fk(theta) T(platform_error)`` [m, rad] (pose vector, Eq. 5-3).
         blackout: ``(t0, t1)`` [s]: the sensor delivers no frame in that interval, or ``None``.
     """
 
@@ -309,8 +309,8 @@ def simulate(
     record: bool = False,
     truth: Truth | str | None = None,
 ) -> SimResult:
-    """Run ``plan`` on the simulated ``cell`` with ``policy`` (or a ready ``corrector``) in the world ``truth``
-    (a :class:`Truth`, its name, or ``None`` = calibrated); see the module docstring. Returns a
+    """Run ``plan`` on the simulated ``cell`` with ``policy`` (or a ready ``corrector``) in the world
+    ``truth`` (a :class:`Truth`, its name, or ``None`` = calibrated); see the module docstring. Returns a
     :class:`SimResult` (with the measurements if ``record``)."""
     from planner.online import Measurement, OnlineCorrector, Status
     from planner.online.policy import PlanData

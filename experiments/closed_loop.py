@@ -23,11 +23,20 @@ import dataclasses
 import json
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from kinematics.tracking import VOLUMETRIC_ACCURACY
+
+if TYPE_CHECKING:
+    from kinematics.cell import Cell
+    from planner.plan import Plan
+
+Case = tuple[str, float, "Cell", "Plan"]
+"""``(course name, speed [mm/s], cell, plan)``."""
 
 SPEEDS_MM_S = (15, 30, 50, 80)
 POLICIES = ("none", "rule", "qp")
@@ -48,13 +57,15 @@ def _policy(name: str):
     return {"none": NoCorrection, "rule": RuleBasedOffsets, "qp": QpOffsets}[name]()
 
 
-def job_plans(jobs=JOBS, speeds=SPEEDS_MM_S, max_courses: int | None = None):
+def job_plans(
+    jobs: Sequence[str] = JOBS, speeds: Sequence[float] = SPEEDS_MM_S, max_courses: int | None = None
+) -> list[Case]:
     """``[(course name, speed [mm/s], cell, plan)]``: every course of each job re-timed at each speed."""
     from planner.jobs import load_job
     from planner.pipeline import plan_job
     from planner.timing import time_parameterize
 
-    out = []
+    out: list[Case] = []
     for path in jobs:
         job = load_job(ROOT / path)
         planned = plan_job(job)
@@ -66,7 +77,7 @@ def job_plans(jobs=JOBS, speeds=SPEEDS_MM_S, max_courses: int | None = None):
     return out
 
 
-def thesis_plans(speeds=SPEEDS_MM_S):
+def thesis_plans(speeds: Sequence[float] = SPEEDS_MM_S) -> list[Case]:
     """Test One and Test Two (:mod:`experiments._courses`) at each lay-up speed."""
     from experiments._courses import JOINT_LIMIT, WRIST_DIP, course_plan
     from kinematics.cell import Cell
@@ -76,7 +87,7 @@ def thesis_plans(speeds=SPEEDS_MM_S):
             for spec in (JOINT_LIMIT, WRIST_DIP) for v in speeds]
 
 
-def run_case(course: str, speed: float, cell, plan, policy: str, truth: str, seed: int) -> dict:
+def run_case(course: str, speed: float, cell: Cell, plan: Plan, policy: str, truth: str, seed: int) -> dict:
     """One simulation: the case's record (see the module docstring)."""
     from planner.simulate import SimOptions, simulate
 
@@ -105,7 +116,13 @@ def run_case(course: str, speed: float, cell, plan, policy: str, truth: str, see
     }
 
 
-def run(out_dir=None, seed: int = 0, quick: bool = False, policies=None, truths=None) -> dict:
+def run(
+    out_dir: str | Path | None = None,
+    seed: int = 0,
+    quick: bool = False,
+    policies: Sequence[str] | None = None,
+    truths: Sequence[str] | None = None,
+) -> dict:
     """The grid (``quick``: the demo's last course and Test Two, 50 mm/s, none / qp, uncalibrated);
     ``policies`` / ``truths`` restrict it."""
     t0 = time.time()

@@ -403,9 +403,9 @@ def run(
         kind = "yshape" if k % 2 == 0 else "bowl"
         for draw in range(50):
             course, info = (y_course if kind == "yshape" else bowl_course)(rng, length, step)
+            info["draws"] = draw + 1
             if starts_inside(kind, course):
                 break
-        info["draws"] = draw + 1
         r = run_course(kind, course, seed + k)
         rows.append({"name": course.name, "course": info, **r})
     summary = summarise(rows)

@@ -22,6 +22,7 @@ loop on what the platform really did, the command supplies the timing.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -31,6 +32,9 @@ from kinematics.transforms import T_from_pose, inv_T
 
 from ._fast import rot_exp_into
 from .policy import PlanData
+
+if TYPE_CHECKING:
+    from kinematics.cell import Cell
 
 Array = np.ndarray
 
@@ -488,7 +492,7 @@ class CompensationPose:
     the mandrel frame estimate is ``T_world_top_est · Rz(phi_encoder) · T_top_mandrel``.
     """
 
-    def __init__(self, cell, data: PlanData):
+    def __init__(self, cell: Cell, data: PlanData) -> None:
         self.T_robot_world = inv_T(cell.T_world_robot)
         self.T_roller_flange = inv_T(cell.T_flange_roller)
         self.T_top_mandrel = np.asarray(cell.T_top_mandrel, float)

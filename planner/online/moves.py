@@ -20,17 +20,22 @@ and holds the last safe command (:mod:`planner.online.corrector`).
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from numpy.typing import ArrayLike
 
 from kinematics.errors import InvalidInputError
+
+if TYPE_CHECKING:
+    from kinematics.platform import Rss6Platform
 
 Array = np.ndarray
 
 __all__ = ["PlatformMover", "crank_sensitivity"]
 
 
-def crank_sensitivity(platform, poses: ArrayLike | None = None) -> Array:
+def crank_sensitivity(platform: Rss6Platform, poses: ArrayLike | None = None) -> Array:
     """``W (6, 6)``: elementwise max of ``|d theta / d pose|`` over ``poses (M, 6)`` (default: home and
     ±12 mm / ±4 deg along each axis) [rad/m, rad/rad]."""
     from constraints.limits import crank_angles_and_gradient
@@ -55,7 +60,7 @@ class PlatformMover:
         safety: fraction of the crank limits used, in (0, 1].
     """
 
-    def __init__(self, platform, dt: float, safety: float = 0.85):
+    def __init__(self, platform: Rss6Platform, dt: float, safety: float = 0.85) -> None:
         from ruckig import (
             ControlInterface,
             InputParameter,

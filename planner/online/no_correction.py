@@ -3,9 +3,14 @@ plan as it is (no compensation pose) — the thesis's "without the algorithm" ru
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from .policy import CellState, PlanData, PolicyOutput
+
+if TYPE_CHECKING:
+    from kinematics.cell import Cell
 
 __all__ = ["NoCorrection"]
 
@@ -18,7 +23,7 @@ class NoCorrection:
     tracking = False
     uses_estimate = False
 
-    def bind(self, cell, data: PlanData, dt: float) -> None:
+    def bind(self, cell: Cell, data: PlanData, dt: float) -> None:
         """Nothing to set up: the offset is always zero."""
         self._zero6 = np.zeros(6)
 

@@ -44,6 +44,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -53,12 +54,16 @@ from kinematics.transforms import T_from_pose, euler_zyx_from_matrix, inv_T, so3
 from ._fast import ArmFactors
 from .policy import CellState, PlanData, PolicyOutput
 
+if TYPE_CHECKING:
+    from kinematics.cell import Cell
+    from kinematics.serial import SerialRobot
+
 Array = np.ndarray
 
 __all__ = ["RuleBasedOffsets", "RuleSettings", "elbow_index"]
 
 
-def elbow_index(robot, q: Array) -> Array:
+def elbow_index(robot: SerialRobot, q: Array) -> Array:
     """Angular distance ``(...)`` [rad] of the elbow angle ``q3 + atan2(d4, a3)`` (DH ``q (..., 6)``) from the
     elbow singularity {0, pi}: ``|elbow_trigger(robot, q, mode="exact").value|`` of
     :mod:`constraints.singularity`. In the factor's unit: ``|elbow| = hypot(a3, d4) · sin(index)`` [m]."""
@@ -105,7 +110,7 @@ class RuleBasedOffsets:
         self.settings = settings or RuleSettings()
 
     # ------------------------------------------------------------------ set-up
-    def bind(self, cell, data: PlanData, dt: float) -> None:
+    def bind(self, cell: Cell, data: PlanData, dt: float) -> None:
         """Precompute the plan's trigger indices (release tests) and the limits."""
         self.cell = cell
         self.robot = cell.robot
@@ -206,16 +211,22 @@ class RuleBasedOffsets:
         if kind == "elbow":
             y3 = R_wr @ F[2, :3, 1]
             cands = [self._translated(pose, y3, -S.elbow_offset), self._translated(pose, y3, S.elbow_offset)]
-            score = lambda q: -1.0 if q is None else float(elbow_index(self.robot, q))
         else:  # shoulder
             x = np.array([1.0, 0.0, 0.0])
             cands = [
                 self._translated(pose, x, S.shoulder_offset),
                 self._translated(pose, x, -S.shoulder_offset),
             ]
+
+        def score(q: Array | None) -> float:
+            if q is None:
+                return -1.0
+            if kind == "elbow":
+                return float(elbow_index(self.robot, q))
             from constraints.singularity import singularity_factors
 
-            score = lambda q: -1.0 if q is None else abs(float(singularity_factors(self.robot, q).shoulder))
+            return abs(float(singularity_factors(self.robot, q).shoulder))
+
         s = [score(self._predict_q(state, c)) for c in cands]
         return cands[int(np.argmax(s))]
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
@@ -154,7 +155,7 @@ class SimLog:
             float(dr.max()),
         )
 
-    def save(self, path) -> None:
+    def save(self, path: str | Path) -> None:
         """Write the signals to ``path`` (NPZ)."""
         L = self.length
         np.savez_compressed(

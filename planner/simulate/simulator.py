@@ -50,6 +50,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -58,6 +59,12 @@ from kinematics.transforms import T_from_pose, inv_T, pose_error, pose_from_T, s
 
 from .log import Metrics, SimLog
 from .servo import WRIST_ZONE, Fault, JointServo, SerialController
+
+if TYPE_CHECKING:
+    from kinematics.cell import Cell
+    from kinematics.serial import SerialRobot
+    from planner.online import Command, Measurement, OnlineCorrector, Policy
+    from planner.plan import Plan
 
 Array = np.ndarray
 
@@ -87,11 +94,11 @@ DPM_MAX_STEP = (1.0e-3, math.radians(0.1))
 
 
 def perturbed_robot(
-    robot,
+    robot: SerialRobot,
     seed: int = UNCALIBRATED_ROBOT_SEED,
     length_mm: tuple[float, float] = ROBOT_LENGTH_ERROR_MM,
     offset_deg: tuple[float, float] = ROBOT_OFFSET_ERROR_DEG,
-):
+) -> SerialRobot:
     """The real arm of an uncalibrated ``robot`` (:class:`kinematics.serial.SerialRobot`): its DH lengths
     ``a_1..a_4, d_1, d_4, d_6`` and every joint's zero offset moved by errors of random sign whose size is
     uniform in ``length_mm`` [mm] / ``offset_deg`` [deg] (ASSUMPTIONS, :data:`ROBOT_LENGTH_ERROR_MM`,
@@ -146,7 +153,7 @@ class Truth:
         return cls("calibrated")
 
     @classmethod
-    def uncalibrated(cls, cell, robot_seed: int = UNCALIBRATED_ROBOT_SEED) -> Truth:
+    def uncalibrated(cls, cell: Cell, robot_seed: int = UNCALIBRATED_ROBOT_SEED) -> Truth:
         """The real platform has the per-leg rod lengths of Table 5-1 and crank radii of Table 5-2 (their
         deviations from the tables' averages added to the model's per-leg values), the model the averages;
         the real serial arm is :func:`perturbed_robot` of the model (``robot_seed``)."""
@@ -161,7 +168,7 @@ class Truth:
         return cls("uncalibrated", platform=real, robot=perturbed_robot(cell.robot, robot_seed))
 
     @classmethod
-    def named(cls, name: str, cell) -> Truth:
+    def named(cls, name: str, cell: Cell) -> Truth:
         """``"calibrated"`` or ``"uncalibrated"``; anything else raises naming the choices."""
         from kinematics.errors import InvalidInputError
 
@@ -227,11 +234,11 @@ class SimResult:
     log: SimLog
     metrics: Metrics
     fault: Fault | None
-    corrector: object
-    measurements: list | None = None
+    corrector: OnlineCorrector
+    measurements: list[Measurement] | None = None
 
 
-def _with_settle(plan, n: int):
+def _with_settle(plan: Plan, n: int) -> Plan:
     """``plan`` with its first sample held for ``n`` more cycles before it (time from 0)."""
     from dataclasses import replace as dc_replace
 
@@ -256,12 +263,18 @@ class _Dpm:
     (relative to the plan's flange pose ``T_plan (N, 4, 4)``, ``[dp; dw]`` in the robot base) limited in size
     (``max_correction``) and in change per cycle (``max_step``), as (position [m], rotation [rad]) norms."""
 
-    def __init__(self, T_plan: Array, c0: Array, max_correction, max_step):
+    def __init__(
+        self,
+        T_plan: Array,
+        c0: Array,
+        max_correction: tuple[float, float] | None,
+        max_step: tuple[float, float] | None,
+    ) -> None:
         self.T_plan = T_plan
         self.c = np.array(c0, float)
         self.max_correction, self.max_step = max_correction, max_step
 
-    def apply(self, cmd) -> tuple[Array, bool]:
+    def apply(self, cmd: Command) -> tuple[Array, bool]:
         """The flange target the arm follows for ``cmd`` and whether the DPM clipped its correction."""
         c = np.array(cmd.correction, float)
         clipped = False
@@ -298,14 +311,14 @@ def default_sensor(seed: int, options: SimOptions) -> PhotogrammetrySensor:
 
 
 def simulate(
-    cell,
-    plan,
-    policy,
+    cell: Cell,
+    plan: Plan,
+    policy: Policy,
     *,
     seed: int = 0,
     options: SimOptions | None = None,
-    sensor=None,
-    corrector=None,
+    sensor: PhotogrammetrySensor | None = None,
+    corrector: OnlineCorrector | None = None,
     record: bool = False,
     truth: Truth | str | None = None,
 ) -> SimResult:
@@ -371,7 +384,7 @@ def simulate(
     psi = plan.T_mandrel_roller
     T_wp = cell.T_world_platform
 
-    def record(k: int, J_cmd: Array, pose_cmd: Array, cmd) -> None:
+    def record(k: int, J_cmd: Array, pose_cmd: Array, cmd: Command) -> None:
         log.t[k] = plan.t[k]
         log.J[k] = robot.controller_from_dh(q)
         log.J_cmd[k] = J_cmd

@@ -38,7 +38,7 @@ from planner.simulate.servo import nearest_ik
 if TYPE_CHECKING:
     from pathlib import Path
 
-    from planner.online.rule_based import RuleSettings
+    from planner.online.rule_based import RuleOptions
 
 Array = np.ndarray
 
@@ -306,7 +306,7 @@ def run_course_experiment(
     critical: Callable[[np.ndarray], np.ndarray],
     limit_deg: float | None = None,
     zone_deg: float | None = None,
-    rule_settings: RuleSettings | None = None,
+    rule_options: RuleOptions | None = None,
     title: str = "",
     notes: list[str] | None = None,
 ) -> dict:
@@ -329,7 +329,7 @@ def run_course_experiment(
         k0, k1 = critical_window(plan, cell, critical(J_plan))
         plan = crop_plan(plan, k0, k1)
         J_plan = J_plan[k0:k1]
-    policies = {"none": NoCorrection(), "rule": RuleBasedOffsets(rule_settings), "qp": QpOffsets()}
+    policies = {"none": NoCorrection(), "rule": RuleBasedOffsets(rule_options), "qp": QpOffsets()}
     results, summary = {}, {}
     for key, pol in policies.items():
         r = simulate(cell, plan, pol, seed=seed)

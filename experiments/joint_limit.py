@@ -16,7 +16,7 @@ import math
 from pathlib import Path
 
 from experiments._courses import JOINT_LIMIT, experiment_main, run_course_experiment
-from planner.online import RuleSettings
+from planner.online import RuleOptions
 
 OUT_DEFAULT = Path("results") / "joint_limit"
 J5_LIMIT = 120.0
@@ -33,7 +33,7 @@ def run(out_dir: str | Path = OUT_DEFAULT, seed: int = 0, quick: bool = False) -
         quick=quick,
         critical=lambda J: J[:, 4] > math.radians(J5_LIMIT - 3.0),
         limit_deg=J5_LIMIT,
-        rule_settings=RuleSettings(joint_threshold=TRIGGER),
+        rule_options=RuleOptions(joint_threshold=TRIGGER),
         title="Test One: J5 limit (thesis Fig. 7.13)",
         notes=[
             (

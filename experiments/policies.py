@@ -171,11 +171,11 @@ def diagnose(cell: Any, rule: Any) -> dict[str, Any]:
     Returns ``{"beyond_deg": {joint: largest excursion past its limit [deg]}, "wrist_crossing": J5 changes
     sign, "min_abs_j5_deg", "out_of_reach": waypoints, "first_issue": fraction of the course at the first
     blocking issue (or None), "reason": one line}``. The online offsets move the platform only: a joint
-    offset is at most ``RuleSettings.joint_offset`` (4 deg) and a J5 offset only shifts q5, so a plan past a
+    offset is at most ``RuleOptions.joint_offset`` (4 deg) and a J5 offset only shifts q5, so a plan past a
     limit by more than that, or one whose J5 changes sign, is beyond what the thesis's rule can undo.
     """
     from constraints.safe_set import IssueKind, Thresholds
-    from planner.online import RuleSettings
+    from planner.online import RuleOptions
 
     robot = cell.robot
     J = np.rad2deg(robot.controller_from_dh(rule.q))
@@ -187,7 +187,7 @@ def diagnose(cell: Any, rule: Any) -> dict[str, Any]:
     oor = sum(i.kind == "out_of_reach" for i in rule.issues)
     blocking = [i.index for i in rule.issues if IssueKind(i.kind).blocking]
     first = round(min(blocking) / max(rule.task.n - 1, 1), 3) if blocking else None
-    off = math.degrees(RuleSettings().joint_offset)
+    off = math.degrees(RuleOptions().joint_offset)
     parts = []
     if oor:
         parts.append(f"out of reach at {oor} waypoints")

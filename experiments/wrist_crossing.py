@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments._courses import WRIST_CROSSING, experiment_main, run_course_experiment
-from planner.online import RuleSettings
+from planner.online import RuleOptions
 
 OUT_DEFAULT = Path("results") / "wrist_crossing"
 ZONE = 3.5
@@ -31,7 +31,7 @@ def run(out_dir: str | Path = OUT_DEFAULT, seed: int = 0, quick: bool = False) -
     res = run_course_experiment(
         "wrist_crossing", WRIST_CROSSING, out_dir=out_dir, seed=seed, quick=quick,
         critical=lambda J: np.abs(J[:, 4]) < math.radians(8.0), zone_deg=ZONE,
-        rule_settings=RuleSettings(wrist_threshold=math.radians(4.0)),
+        rule_options=RuleOptions(wrist_threshold=math.radians(4.0)),
         title="Wrist crossing (J5 changes sign)")
     notes = []
     r = res["rule"]

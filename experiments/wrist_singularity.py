@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 
 from experiments._courses import WRIST_DIP, experiment_main, run_course_experiment
-from planner.online import RuleSettings
+from planner.online import RuleOptions
 
 OUT_DEFAULT = Path("results") / "wrist_singularity"
 ZONE = 3.5
@@ -30,7 +30,7 @@ def run(out_dir: str | Path = OUT_DEFAULT, seed: int = 0, quick: bool = False) -
     res = run_course_experiment(
         "wrist_singularity", WRIST_DIP, out_dir=out_dir, seed=seed, quick=quick,
         critical=lambda J: np.abs(J[:, 4]) < math.radians(8.0), zone_deg=ZONE,
-        rule_settings=RuleSettings(wrist_threshold=TRIGGER),
+        rule_options=RuleOptions(wrist_threshold=TRIGGER),
         title="Test Two: wrist singularity (thesis Fig. 7.15)",
         notes=[("Rule-based: trigger |J5| <= 4.0 deg (encoders), offset 4 deg about joint 5's axis; release "
                 "tested on the plan's |J5| (> 4.0 deg), then back to the initial pose.")])

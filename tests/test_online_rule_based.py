@@ -7,7 +7,7 @@ import pytest
 
 from experiments._courses import WRIST_DIP, critical_window, crop_plan, default_course_plan
 from kinematics.cell import Cell
-from planner.online import PlanData, RuleBasedOffsets, RuleSettings, elbow_index
+from planner.online import PlanData, RuleBasedOffsets, RuleOptions, elbow_index
 from planner.online.policy import CellState
 from planner.simulate import simulate
 
@@ -102,7 +102,7 @@ def test_wrist_offset_pushes_j5_away_from_zero(cell, dip_plan, side):
 def test_joint_limit_offset_moves_away_from_the_limit(cell, dip_plan):
     r = cell.robot
     data = PlanData.build(cell, dip_plan)
-    pol = RuleBasedOffsets(RuleSettings(joint_threshold=math.radians(0.2)))
+    pol = RuleBasedOffsets(RuleOptions(joint_threshold=math.radians(0.2)))
     pol.bind(cell, data, dip_plan.dt)
     k = 10
     J = r.controller_from_dh(dip_plan.q[k])
@@ -118,7 +118,7 @@ def test_joint_limit_offset_moves_away_from_the_limit(cell, dip_plan):
 def test_elbow_trigger_and_offset_improve_the_index(cell, dip_plan):
     r = cell.robot
     data = PlanData.build(cell, dip_plan)
-    pol = RuleBasedOffsets(RuleSettings(elbow_threshold=math.radians(3.0)))
+    pol = RuleBasedOffsets(RuleOptions(elbow_threshold=math.radians(3.0)))
     pol.bind(cell, data, dip_plan.dt)
     k = 10
     q = dip_plan.q[k].copy()
@@ -161,7 +161,7 @@ def test_plan_indices_are_the_constraints_triggers(cell):
     plan = default_course_plan(WRIST_DIP)
     pol = RuleBasedOffsets()
     pol.bind(cell, PlanData.build(cell, plan), 0.008)
-    S = pol.settings
+    S = pol.options
     J = robot.controller_from_dh(plan.q)
     wc = robot.wrist_center(plan.q)
     assert np.array_equal(pol._plan_wrist, np.abs(J[:, 4]) <= S.wrist_threshold)

@@ -44,11 +44,11 @@ def test_the_thresholds_are_the_thesis_numbers_read_from_the_data_file():
 def test_every_layer_reads_the_one_safe_set():
     from constraints.singularity import DEFAULT_WRIST_THRESHOLD
     from planner.decompose import NlpOptions, Thresholds
-    from planner.online import RuleSettings
+    from planner.online import RuleOptions
     from planner.simulate.servo import WRIST_ZONE
     from planner.simulate.simulator import SimOptions
 
-    t, r, o = Thresholds(), RuleSettings(), NlpOptions()
+    t, r, o = Thresholds(), RuleOptions(), NlpOptions()
     assert (t.wrist_stop, t.wrist_trigger, t.limit_trigger) == (S.WRIST_STOP, S.WRIST_TRIGGER, S.LIMIT_TRIGGER)
     assert (r.joint_threshold, r.wrist_threshold) == (S.LIMIT_TRIGGER, S.WRIST_TRIGGER)
     assert (o.joint_margin, o.wrist_margin, o.elbow_margin, o.shoulder_margin) == \

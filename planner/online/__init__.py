@@ -15,7 +15,7 @@ from .moves import PlatformMover, crank_sensitivity
 from .no_correction import NoCorrection
 from .policy import CellState, Command, Measurement, PlanData, Policy, PolicyOutput, Status
 from .qp_offsets import QpOffsets, QpSettings, avoidance_reference, build_qp
-from .rule_based import RuleBasedOffsets, RuleSettings, elbow_index
+from .rule_based import RuleBasedOffsets, RuleOptions, elbow_index
 from .supervisor import SafetySupervisor
 
 __all__ = [
@@ -33,7 +33,7 @@ __all__ = [
     "QpOffsets",
     "QpSettings",
     "RuleBasedOffsets",
-    "RuleSettings",
+    "RuleOptions",
     "SafetySupervisor",
     "Status",
     "avoidance_reference",

@@ -60,7 +60,7 @@ if TYPE_CHECKING:
 
 Array = np.ndarray
 
-__all__ = ["RuleBasedOffsets", "RuleSettings", "elbow_index"]
+__all__ = ["RuleBasedOffsets", "RuleOptions", "elbow_index"]
 
 
 def elbow_index(robot: SerialRobot, q: Array) -> Array:
@@ -73,7 +73,7 @@ def elbow_index(robot: SerialRobot, q: Array) -> Array:
 
 
 @dataclass(frozen=True)
-class RuleSettings:
+class RuleOptions:
     """Thresholds and offsets of §6.5 (angles [rad], distances [m]).
 
     Attributes:
@@ -106,8 +106,8 @@ class RuleBasedOffsets:
     tracking = False
     uses_estimate = False
 
-    def __init__(self, settings: RuleSettings | None = None):
-        self.settings = settings or RuleSettings()
+    def __init__(self, options: RuleOptions | None = None) -> None:
+        self.options = options or RuleOptions()
 
     # ------------------------------------------------------------------ set-up
     def bind(self, cell: Cell, data: PlanData, dt: float) -> None:
@@ -118,7 +118,7 @@ class RuleBasedOffsets:
         lim = cell.robot.limits
         self.lower, self.upper = lim.lower.copy(), lim.upper.copy()
         self.Mdiag = np.diag(lim.M).copy()
-        S = self.settings
+        S = self.options
         J = data.J
         self._plan_near_upper = J >= self.upper - S.joint_threshold  # (N, 6)
         self._plan_near_lower = J <= self.lower + S.joint_threshold
@@ -186,7 +186,7 @@ class RuleBasedOffsets:
     def _fit_cranks(self, base: Array, target: Array) -> Array:
         """Scale the offset ``target - base`` down until the cranks are inside the range with margin."""
         P = self.cell.platform
-        lim = P.params.theta_limit - self.settings.crank_margin
+        lim = P.params.theta_limit - self.options.crank_margin
         for f in (1.0, 0.75, 0.5, 0.25, 0.0):
             cand = base + f * (target - base)
             res = P.ik_detail(cand)
@@ -196,7 +196,7 @@ class RuleBasedOffsets:
 
     def _offset_for(self, state: CellState, kind: str, joint: int) -> Array:
         """Eq. 6-22 / 6-30 / 6-34 / 6-37 from the current measured state."""
-        S = self.settings
+        S = self.options
         F = self.robot.frames(state.q)  # DH frames 1..6 + flange, robot base
         R_wr = self.T_world_robot[:3, :3]
         pose = state.pose_cmd  # the platform pose the offset starts from
@@ -231,7 +231,7 @@ class RuleBasedOffsets:
         return cands[int(np.argmax(s))]
 
     def _fired(self, state: CellState) -> tuple[str, int]:
-        S = self.settings
+        S = self.options
         J = state.J.tolist()
         up, lo = self._upper_thr, self._lower_thr
         for i in range(6):
@@ -292,5 +292,5 @@ class RuleBasedOffsets:
         from constraints.singularity import shoulder_trigger
 
         return bool(
-            shoulder_trigger(self.robot, state.q, self.settings.shoulder_threshold, mode="thesis").active
+            shoulder_trigger(self.robot, state.q, self.options.shoulder_threshold, mode="thesis").active
         )

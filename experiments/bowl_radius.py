@@ -51,8 +51,16 @@ import numpy as np
 
 from constraints.platform_singularity import tangency_margins
 from kinematics import Cell
+from kinematics.errors import InvalidInputError
 from kinematics.transforms import from_chapter3_offset
-from planner.decompose import InfeasiblePlanError, NlpOptions, optimal, rule_based, task_from_frames
+from planner.decompose import (
+    InfeasiblePlanError,
+    NlpOptions,
+    SolveStats,
+    optimal,
+    rule_based,
+    task_from_frames,
+)
 from planner.decompose.result import Decomposition, TaskTrajectory
 from planner.decompose.rule_based import _azimuth_of_robot
 from planner.mandrels import Bowl
@@ -224,6 +232,8 @@ def _rule(
             return d, v
         if best is None or len(v) < len(best[1]):
             best = (d, v)
+    if best is None:
+        raise InvalidInputError("setup.rim_phases: expected at least one phase, got none")
     return best
 
 
@@ -256,7 +266,10 @@ def feasible_detail(
         except InfeasiblePlanError as e:
             i, c, a = e.violations[0] if e.violations else (-1, "nlp", float("nan"))
             return False, Violation(task.name, int(i), "nlp", str(c), float(a)), extra
-        extra["global_starts"] += int(dn.stats.start is not None and dn.stats.start.won == "candidate")
+        st = dn.stats
+        extra["global_starts"] += int(
+            isinstance(st, SolveStats) and st.start is not None and st.start.won == "candidate"
+        )
         vs = violations(cell, dn, "strict")
         extra["strict_violations"] += len(vs)
         if violations(cell, dn, setup.criterion):

@@ -186,12 +186,14 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--truths", default=None, help="comma-separated subset of calibrated,uncalibrated")
     a = ap.parse_args(argv)
     pick = {"policies": (a.policies, POLICIES), "truths": (a.truths, TRUTHS)}
-    sel = {}
+    sel: dict[str, tuple[str, ...] | None] = {}
     for k, (v, allowed) in pick.items():
-        sel[k] = None if v is None else tuple(v.split(","))
-        if sel[k] is not None and not set(sel[k]) <= set(allowed):
+        chosen = None if v is None else tuple(v.split(","))
+        if chosen is not None and not set(chosen) <= set(allowed):
             ap.error(f"--{k}: expected a subset of {','.join(allowed)}, got {v!r}")
-    res = run(out_dir=a.out or "results/closed_loop", seed=a.seed, quick=a.quick, **sel)
+        sel[k] = chosen
+    res = run(out_dir=a.out or "results/closed_loop", seed=a.seed, quick=a.quick, policies=sel["policies"],
+              truths=sel["truths"])
     print(table(res["cases"]), end="")
     if a.json:
         keys = (

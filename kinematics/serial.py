@@ -669,8 +669,8 @@ class SerialRobot:
             inside, empty = True, False
             for i, ci, terms in rows:
                 s = 0.0
-                for a, m in terms:
-                    s += m * x[a]
+                for a, mult in terms:
+                    s += mult * x[a]
                 s += ci
                 if inside and not lo[i] <= s <= hi[i]:
                     inside = False

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 import warnings
 from collections import deque
-from typing import NamedTuple
+from typing import NamedTuple, TypedDict
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -245,7 +245,8 @@ def pose_covariance_from_targets(p_body: ArrayLike, T: ArrayLike, noise_std: flo
     A[:3, 3:] = -S.sum(axis=0)
     A[3:, :3] = A[:3, 3:].T
     A[3:, 3:] = np.einsum("nji,njk->ik", S, S)
-    return noise_std**2 * np.linalg.inv(A)
+    cov: Array = noise_std**2 * np.linalg.inv(A)
+    return cov
 
 
 def predicted_position_rms(p_body: ArrayLike, noise_std: float, point: ArrayLike | None = None) -> float:
@@ -269,7 +270,15 @@ def default_targets(n: int = 8, radius: float = 0.15, height: float = 0.02) -> A
     return np.stack([radius * np.cos(a), radius * np.sin(a), z], axis=1)
 
 
-SERIAL_TOOL_TARGETS = dict(n=6, radius=0.06, height=0.015)
+class TargetLayout(TypedDict):
+    """The arguments of :func:`default_targets`."""
+
+    n: int
+    radius: float
+    height: float
+
+
+SERIAL_TOOL_TARGETS: TargetLayout = {"n": 6, "radius": 0.06, "height": 0.015}
 """The reflectors on the serial robot's tool (the roller holder, F_t^S) for :meth:`PhotogrammetrySensor.
 measure_pair`: 6 on a 60 mm circle (ASSUMPTION: a tool is smaller than the platform's 0.15 m top; the thesis
 gives no layout)."""
@@ -393,7 +402,7 @@ class PhotogrammetrySensor:
         n = tb.shape[0]
         if self._blacked_out(t) or (whole_frame and rng.random() < self.dropout_prob):
             return None
-        vis = rng.random(n) < self.target_visibility if self.target_visibility < 1.0 else np.ones(n, bool)
+        vis = np.ones(n, bool) if self.target_visibility >= 1.0 else rng.random(n) < self.target_visibility
         k = int(vis.sum())
         if k < self.min_targets:
             return None

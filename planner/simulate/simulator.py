@@ -54,7 +54,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from kinematics.tracking import PhotogrammetrySensor
+from kinematics.tracking import DEFAULT_NOISE_STD, PhotogrammetrySensor
 from kinematics.transforms import T_from_pose, inv_T, pose_error, pose_from_T, so3_exp
 
 from .log import Metrics, SimLog
@@ -62,6 +62,7 @@ from .servo import WRIST_ZONE, Fault, JointServo, SerialController
 
 if TYPE_CHECKING:
     from kinematics.cell import Cell
+    from kinematics.platform import Rss6Platform
     from kinematics.serial import SerialRobot
     from planner.online import Command, Measurement, OnlineCorrector, Policy
     from planner.plan import Plan
@@ -142,8 +143,8 @@ class Truth:
     """
 
     name: str = "calibrated"
-    platform: object | None = None
-    robot: object | None = None
+    platform: Rss6Platform | None = None
+    robot: SerialRobot | None = None
     platform_error: tuple[float, ...] = (0.0,) * 6
     blackout: tuple[float, float] | None = None
 
@@ -299,14 +300,13 @@ class _Dpm:
 
 def default_sensor(seed: int, options: SimOptions) -> PhotogrammetrySensor:
     """The C-Track model with the options' noise, latency and dropouts, seeded."""
-    kw = {} if options.noise_std is None else {"noise_std": options.noise_std}
     return PhotogrammetrySensor(
+        noise_std=DEFAULT_NOISE_STD if options.noise_std is None else options.noise_std,
         latency_frames=options.latency_frames,
         dropout_prob=options.dropout_prob,
         target_visibility=options.target_visibility,
         outlier_prob=options.outlier_prob,
         seed=seed,
-        **kw,
     )
 
 
@@ -384,7 +384,7 @@ def simulate(
     psi = plan.T_mandrel_roller
     T_wp = cell.T_world_platform
 
-    def record(k: int, J_cmd: Array, pose_cmd: Array, cmd: Command) -> None:
+    def log_cycle(k: int, J_cmd: Array, pose_cmd: Array, cmd: Command | None) -> None:
         log.t[k] = plan.t[k]
         log.J[k] = robot.controller_from_dh(q)
         log.J_cmd[k] = J_cmd
@@ -406,8 +406,8 @@ def simulate(
             log.trigger[k] = cmd.trigger
         log.length = k + 1
 
-    record(0, robot.controller_from_dh(q), pose, None)
-    recorded: list | None = [] if record else None
+    log_cycle(0, robot.controller_from_dh(q), pose, None)
+    recorded: list[Measurement] | None = [] if record else None
     fault = None
     held = 0
     for k in range(n - 1):
@@ -436,7 +436,7 @@ def simulate(
         pose_fk, pose = real_pose(theta, pose_fk)
         phi = float(sservo.step([plan.phi[k + 1]])[0])
         J_cmd = robot.controller_from_dh(serial.q) if serial.stopped else log.J[k]
-        record(k + 1, J_cmd, cmd.platform_pose, cmd)
+        log_cycle(k + 1, J_cmd, cmd.platform_pose, cmd)
         if serial.stopped:
             fault = serial.fault
             break

@@ -118,7 +118,7 @@ WRIST_CROSSING = CourseSpec(
 """Beyond the thesis: J5 from +12.4 deg through 0 to about -15.6 deg (the wrist flips sides)."""
 
 
-def start_configuration(cell: Cell, spec: CourseSpec) -> Array:
+def start_configuration(spec: CourseSpec, cell: Cell) -> Array:
     """DH joints ``q0 (6,)`` with J5 = ``spec.j5_start``, the roller at the mandrel origin + ``spec.offset``
     pressing along ``spec.press_dir`` and heading along ``spec.tangent_dir`` (weighted least squares over
     the six joints, J5 and the position weighted most; best of fixed initial guesses)."""
@@ -189,14 +189,14 @@ def _arclength_law(spec: CourseSpec, dt: float) -> Array:
 @lru_cache(maxsize=8)
 def default_course_plan(spec: CourseSpec) -> Plan:
     """:func:`course_plan` of ``spec`` for ``Cell.default()``, cached (plans are read-only by convention)."""
-    return course_plan(Cell.default(), spec)
+    return course_plan(spec, Cell.default())
 
 
-def course_plan(cell: Cell, spec: CourseSpec, dt: float = CONTROL_PERIOD) -> Plan:
+def course_plan(spec: CourseSpec, cell: Cell, dt: float = CONTROL_PERIOD) -> Plan:
     """The stationary :class:`Plan` of ``spec`` for ``cell`` (platform at home, spindle at 0)."""
     robot = cell.robot
     pose = np.asarray(cell.pose_home, float)
-    q0 = start_configuration(cell, spec)
+    q0 = start_configuration(spec, cell)
     T_wm = cell.T_world_mandrel(pose, 0.0)
     T_w_r0 = cell.T_world_robot @ cell.T_robot_roller(q0)
     R0 = T_w_r0[:3, :3]
@@ -319,7 +319,7 @@ def run_course_experiment(
     import json
     from pathlib import Path
 
-    from planner.online import NoCorrection, OnlineCorrector, QpOffsets, RuleBasedOffsets
+    from planner.online import NoCorrection, Policy, QpOffsets, RuleBasedOffsets
     from planner.simulate import simulate
 
     cell = Cell.default()
@@ -329,13 +329,16 @@ def run_course_experiment(
         k0, k1 = critical_window(plan, cell, critical(J_plan))
         plan = crop_plan(plan, k0, k1)
         J_plan = J_plan[k0:k1]
-    policies = {"none": NoCorrection(), "rule": RuleBasedOffsets(rule_options), "qp": QpOffsets()}
+    policies: dict[str, Policy] = {
+        "none": NoCorrection(),
+        "rule": RuleBasedOffsets(rule_options),
+        "qp": QpOffsets(),
+    }
     results, summary = {}, {}
     for key, pol in policies.items():
         r = simulate(cell, plan, pol, seed=seed)
         results[key] = r
         rec = r.metrics.to_json()
-        assert isinstance(r.corrector, OnlineCorrector)  # SimResult types it as object
         rec["fallback_cycles"] = r.corrector.counts["FALLBACK"]
         rec["hold_cycles"] = r.corrector.counts["HOLD"]
         L = r.log

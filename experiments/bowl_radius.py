@@ -159,7 +159,7 @@ class Violation:
         }
 
 
-def violations(cell: Cell, d: Decomposition, criterion: str) -> list[Violation]:
+def violations(d: Decomposition, cell: Cell, criterion: str) -> list[Violation]:
     """Every violation of ``criterion`` by the decomposition ``d`` (worst first within each kind)."""
     if criterion not in CRITERIA:
         raise ValueError(f"criterion must be one of {CRITERIA}, got {criterion!r}")
@@ -222,12 +222,12 @@ def _rule(
         d = rule_based(
             task, cell, platform_pose=pose, spindle="follow", contact_azimuth=setup.contact_azimuth
         )
-        return d, violations(cell, d, criterion)
+        return d, violations(d, cell, criterion)
     best = None
     face = _azimuth_of_robot(cell, pose)
     for ph in setup.rim_phases:
         d = rule_based(task, cell, platform_pose=pose, spindle="fixed", phi0=face + ph)
-        v = violations(cell, d, criterion)
+        v = violations(d, cell, criterion)
         if not v:
             return d, v
         if best is None or len(v) < len(best[1]):
@@ -258,7 +258,7 @@ def feasible_detail(
             if v:
                 return False, v[0], extra
             continue
-        if not v and not violations(cell, d, "strict"):
+        if not v and not violations(d, cell, "strict"):
             continue
         extra["nlp_courses"] += 1
         try:
@@ -270,10 +270,10 @@ def feasible_detail(
         extra["global_starts"] += int(
             isinstance(st, SolveStats) and st.start is not None and st.start.won == "candidate"
         )
-        vs = violations(cell, dn, "strict")
+        vs = violations(dn, cell, "strict")
         extra["strict_violations"] += len(vs)
-        if violations(cell, dn, setup.criterion):
-            return False, violations(cell, dn, setup.criterion)[0], extra
+        if violations(dn, cell, setup.criterion):
+            return False, violations(dn, cell, setup.criterion)[0], extra
     return True, None, extra
 
 

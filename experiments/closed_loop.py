@@ -83,7 +83,7 @@ def thesis_plans(speeds: Sequence[float] = SPEEDS_MM_S) -> list[Case]:
     from kinematics.cell import Cell
 
     cell = Cell.default()
-    return [(spec.name, v, cell, course_plan(cell, dataclasses.replace(spec, speed=v * 1e-3)))
+    return [(spec.name, v, cell, course_plan(dataclasses.replace(spec, speed=v * 1e-3), cell))
             for spec in (JOINT_LIMIT, WRIST_DIP) for v in speeds]
 
 

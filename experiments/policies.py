@@ -53,9 +53,15 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from kinematics.cell import Cell
+    from planner.decompose import Decomposition
+    from planner.paths.course import Course
+    from planner.simulate import SimLog, SimResult
 
 OUT_DEFAULT = Path("results/policies")
 POLICIES = ("none", "rule", "qp", "nlp")
@@ -63,7 +69,7 @@ LAYUP_SPEED = 0.05  # [m/s]
 POLE_CLEARANCE = 0.005  # [m] bowl courses end this close to the mandrel axis (see bowl_course)
 
 
-def y_course(rng: np.random.Generator, length: float, step: float) -> tuple[Any, dict[str, Any]]:
+def y_course(rng: np.random.Generator, length: float, step: float) -> tuple[Course, dict[str, Any]]:
     """A random constant-angle course over a route of the Y-shape (see the module docstring)."""
     from planner.mandrels import YShape
     from planner.paths.constant_angle import constant_angle
@@ -93,7 +99,7 @@ def y_course(rng: np.random.Generator, length: float, step: float) -> tuple[Any,
     }
 
 
-def bowl_course(rng: np.random.Generator, length: float, step: float) -> tuple[Any, dict[str, Any]]:
+def bowl_course(rng: np.random.Generator, length: float, step: float) -> tuple[Course, dict[str, Any]]:
     """A random constant-angle course on the shell of a random bowl (see the module docstring)."""
     from planner.mandrels import Bowl
     from planner.paths.constant_angle import constant_angle
@@ -129,12 +135,12 @@ def bowl_course(rng: np.random.Generator, length: float, step: float) -> tuple[A
     }
 
 
-def _excursion_mm(log: Any, home: np.ndarray) -> float:
+def _excursion_mm(log: SimLog, home: np.ndarray) -> float:
     n = max(int(log.length), 1)
     return float(np.linalg.norm(log.pose[:n, :3] - home[:3], axis=1).max() * 1e3)
 
 
-def _record(res: Any, home: np.ndarray) -> dict[str, Any]:
+def _record(res: SimResult, home: np.ndarray) -> dict[str, Any]:
     m = res.metrics.to_json()
     joint = None if res.fault is None or res.fault.joint is None else f"J{res.fault.joint}"
     return {
@@ -148,13 +154,13 @@ def _record(res: Any, home: np.ndarray) -> dict[str, Any]:
     }
 
 
-def _cell(kind: str) -> Any:
+def _cell(kind: str) -> Cell:
     from kinematics.cell import Cell
 
     return Cell.default() if kind == "yshape" else Cell.denso_bowl()
 
 
-def starts_inside(kind: str, course: Any) -> bool:
+def starts_inside(kind: str, course: Course) -> bool:
     """True when the rule-based plan of ``course`` is inside reach and limits over its first 20 %."""
     from constraints.safe_set import IssueKind
     from planner.decompose import rule_based, task_trajectory
@@ -165,7 +171,7 @@ def starts_inside(kind: str, course: Any) -> bool:
     return not any(i.index <= head and IssueKind(i.kind).blocking for i in rule.issues)
 
 
-def diagnose(cell: Any, rule: Any) -> dict[str, Any]:
+def diagnose(rule: Decomposition, cell: Cell) -> dict[str, Any]:
     """What stands in the way of the rule-based plan ``rule`` (a :class:`Decomposition`) on ``cell``.
 
     Returns ``{"beyond_deg": {joint: largest excursion past its limit [deg]}, "wrist_crossing": J5 changes
@@ -207,7 +213,7 @@ def diagnose(cell: Any, rule: Any) -> dict[str, Any]:
     }
 
 
-def run_course(kind: str, course: Any, seed: int) -> dict[str, Any]:
+def run_course(kind: str, course: Course, seed: int) -> dict[str, Any]:
     """Every policy on one course; returns ``{policy: record}`` plus the rule plan's issues and diagnosis."""
     from kinematics.errors import CoafpError
     from planner.decompose import InfeasiblePlanError, optimal, rule_based, task_trajectory
@@ -224,7 +230,7 @@ def run_course(kind: str, course: Any, seed: int) -> dict[str, Any]:
         "samples": plan.n,
         "length_mm": round(task.length * 1e3, 1),
         "rule_issues": sorted({i.kind for i in rule.issues}),
-        "diagnosis": diagnose(cell, rule),
+        "diagnosis": diagnose(rule, cell),
     }
     for key, pol in (("none", NoCorrection), ("rule", RuleBasedOffsets), ("qp", QpOffsets)):
         out[key] = _record(simulate(cell, plan, pol(), seed=seed), home)

@@ -92,21 +92,21 @@ def test_strict_criterion_names_joint_and_the_denso_wrist_only_while_the_arm_mov
     J0 = J.copy()
     J0[:, 4] = math.radians(0.5)
     still = with_q(CELL.robot.dh_from_controller(J0))
-    assert not [x for x in violations(CELL, still, "strict") if x.kind == "wrist"]
+    assert not [x for x in violations(still, CELL, "strict") if x.kind == "wrist"]
     # the same J5 while the arm moves (J1 sweeps): a wrist violation on every waypoint, by 0.5 deg
     J1 = J0.copy()
     J1[:, 0] += np.linspace(0.0, 0.1, task.n)
-    moving = [x for x in violations(CELL, with_q(CELL.robot.dh_from_controller(J1)), "strict") if x.kind == "wrist"]
+    moving = [x for x in violations(with_q(CELL.robot.dh_from_controller(J1)), CELL, "strict") if x.kind == "wrist"]
     assert len(moving) == task.n and moving[0].amount == pytest.approx(math.radians(0.5))
     # J2 past its upper limit by 0.1 rad: named as joint J2 with that amount, and not at all under "thesis"
     J2 = J.copy()
     J2[:, 1] = CELL.robot.limits.upper[1] + 0.1
     over = with_q(CELL.robot.dh_from_controller(J2))
-    j = [x for x in violations(CELL, over, "strict") if x.kind == "joint"]
+    j = [x for x in violations(over, CELL, "strict") if x.kind == "joint"]
     assert {x.joint for x in j} == {"J2"} and j[0].amount == pytest.approx(0.1)
-    assert not [x for x in violations(CELL, over, "thesis") if x.kind == "joint"]
+    assert not [x for x in violations(over, CELL, "thesis") if x.kind == "joint"]
     with pytest.raises(ValueError, match="criterion"):
-        violations(CELL, d, "lenient")
+        violations(d, CELL, "lenient")
 
 
 def test_contact_azimuth_moves_the_contact_point_round_the_hoop():

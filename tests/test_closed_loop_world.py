@@ -19,7 +19,7 @@ from planner.simulate import SimOptions, Truth, simulate
 @pytest.mark.parametrize("speed_mm_s", [30, 50])
 def test_the_qp_meets_the_noise_floor_in_the_uncalibrated_world(speed_mm_s):
     cell = Cell.default()
-    plan = course_plan(cell, dataclasses.replace(WRIST_DIP, speed=speed_mm_s * 1e-3))
+    plan = course_plan(dataclasses.replace(WRIST_DIP, speed=speed_mm_s * 1e-3), cell)
     truth = Truth.uncalibrated(cell)
     r = simulate(cell, plan, QpOffsets(), seed=0, truth=truth, options=SimOptions(settle_s=SETTLE_S))
     assert r.metrics.completed, r.fault

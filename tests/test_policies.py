@@ -126,13 +126,13 @@ def test_diagnose_names_joints_past_their_limits_and_a_wrist_crossing():
     rule = SimpleNamespace(q=robot.dh_from_controller(J), task=SimpleNamespace(n=n),
                            issues=[WaypointIssue(2, "wrist_zone", "J5", -2.0), WaypointIssue(3, "outside_limits",
                                                                                           "J2", hi[1] + 10.0)])
-    d = diagnose(cell, rule)
+    d = diagnose(rule, cell)
     assert d["beyond_deg"] == {"J2": pytest.approx(10.0, abs=1e-6)}
     assert d["wrist_crossing"] and d["min_abs_j5_deg"] == pytest.approx(2.0, abs=1e-9)
     assert d["first_issue"] == pytest.approx(2 / (n - 1))
     assert "J2 10.0 deg past its limit (> 4 deg offset)" in d["reason"] and "wrist crossing" in d["reason"]
     clean = SimpleNamespace(q=robot.dh_from_controller(np.tile(J[0], (n, 1))), task=rule.task, issues=[])
-    assert diagnose(cell, clean) == {"beyond_deg": {}, "wrist_crossing": False, "min_abs_j5_deg": 30.0,
+    assert diagnose(clean, cell) == {"beyond_deg": {}, "wrist_crossing": False, "min_abs_j5_deg": 30.0,
                                      "out_of_reach": 0, "first_issue": None, "reason": "-"}
 
 

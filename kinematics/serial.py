@@ -647,15 +647,15 @@ class SerialRobot:
         """
         c = list(q)
         floor = math.floor
-        for k, i, m, ci in self._free:
-            a, b = (lo[i] - ci, hi[i] - ci) if m > 0 else (ci - hi[i], ci - lo[i])  # the range of q_k
-            x = c[k]
-            if a <= x <= b:
+        for k, i, mi, ci in self._free:
+            a, b = (lo[i] - ci, hi[i] - ci) if mi > 0 else (ci - hi[i], ci - lo[i])  # the range of q_k
+            xk = c[k]
+            if a <= xk <= b:
                 continue
             n = near[k]
             p = min(max(n, a), b)  # the point of [a, b] nearest near_k
-            j = floor((p - x) / TWO_PI)
-            x0, x1 = x + TWO_PI * j, x + TWO_PI * (j + 1)  # the equivalents just below and above p
+            j = floor((p - xk) / TWO_PI)
+            x0, x1 = xk + TWO_PI * j, xk + TWO_PI * (j + 1)  # the equivalents just below and above p
             in0, in1 = a <= x0 <= b, a <= x1 <= b
             if in1 and (not in0 or abs(x1 - n) < abs(x0 - n)):
                 c[k] = x1

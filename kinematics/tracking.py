@@ -245,8 +245,7 @@ def pose_covariance_from_targets(p_body: ArrayLike, T: ArrayLike, noise_std: flo
     A[:3, 3:] = -S.sum(axis=0)
     A[3:, :3] = A[:3, 3:].T
     A[3:, 3:] = np.einsum("nji,njk->ik", S, S)
-    cov: Array = noise_std**2 * np.linalg.inv(A)
-    return cov
+    return np.asarray(noise_std**2 * np.linalg.inv(A), dtype=np.float64)
 
 
 def predicted_position_rms(p_body: ArrayLike, noise_std: float, point: ArrayLike | None = None) -> float:
@@ -402,7 +401,10 @@ class PhotogrammetrySensor:
         n = tb.shape[0]
         if self._blacked_out(t) or (whole_frame and rng.random() < self.dropout_prob):
             return None
-        vis = np.ones(n, bool) if self.target_visibility >= 1.0 else rng.random(n) < self.target_visibility
+        if self.target_visibility >= 1.0:
+            vis = np.ones(n, bool)
+        else:
+            vis = np.less(rng.random(n), self.target_visibility)
         k = int(vis.sum())
         if k < self.min_targets:
             return None

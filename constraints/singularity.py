@@ -80,7 +80,7 @@ __all__ = [
 
 DEFAULT_WRIST_THRESHOLD = WRIST_TRIGGER  # Δθ5min, thesis §7.3.2 (constraints.safe_set)
 # Δθ3min and Δdmin: defaults of the free-standing trigger functions only (the online rule passes its
-# RuleSettings). They are not the safe set's elbow / shoulder margins and do not read them: Δθ3min bounds
+# RuleOptions). They are not the safe set's elbow / shoulder margins and do not read them: Δθ3min bounds
 # an angle (|J3 - 90°|, or the exact elbow angle) where safe_set.PLAN bounds the elbow *factor* [m] (the
 # wrist centre's distance from the stretched arm) and POLICY the exact angle as a keep-out margin; Δdmin
 # is the half-width of the thesis's box on the wrist centre's (x, y) (Eq. 6-32), where the margins bound

@@ -23,11 +23,20 @@ import dataclasses
 import json
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from kinematics.tracking import VOLUMETRIC_ACCURACY
+
+if TYPE_CHECKING:
+    from kinematics.cell import Cell
+    from planner.plan import Plan
+
+Case = tuple[str, float, "Cell", "Plan"]
+"""``(course name, speed [mm/s], cell, plan)``."""
 
 SPEEDS_MM_S = (15, 30, 50, 80)
 POLICIES = ("none", "rule", "qp")
@@ -48,13 +57,15 @@ def _policy(name: str):
     return {"none": NoCorrection, "rule": RuleBasedOffsets, "qp": QpOffsets}[name]()
 
 
-def job_plans(jobs=JOBS, speeds=SPEEDS_MM_S, max_courses: int | None = None):
+def job_plans(
+    jobs: Sequence[str] = JOBS, speeds: Sequence[float] = SPEEDS_MM_S, max_courses: int | None = None
+) -> list[Case]:
     """``[(course name, speed [mm/s], cell, plan)]``: every course of each job re-timed at each speed."""
     from planner.jobs import load_job
     from planner.pipeline import plan_job
     from planner.timing import time_parameterize
 
-    out = []
+    out: list[Case] = []
     for path in jobs:
         job = load_job(ROOT / path)
         planned = plan_job(job)
@@ -66,17 +77,17 @@ def job_plans(jobs=JOBS, speeds=SPEEDS_MM_S, max_courses: int | None = None):
     return out
 
 
-def thesis_plans(speeds=SPEEDS_MM_S):
+def thesis_plans(speeds: Sequence[float] = SPEEDS_MM_S) -> list[Case]:
     """Test One and Test Two (:mod:`experiments._courses`) at each lay-up speed."""
     from experiments._courses import JOINT_LIMIT, WRIST_DIP, course_plan
     from kinematics.cell import Cell
 
     cell = Cell.default()
-    return [(spec.name, v, cell, course_plan(cell, dataclasses.replace(spec, speed=v * 1e-3)))
+    return [(spec.name, v, cell, course_plan(dataclasses.replace(spec, speed=v * 1e-3), cell))
             for spec in (JOINT_LIMIT, WRIST_DIP) for v in speeds]
 
 
-def run_case(course: str, speed: float, cell, plan, policy: str, truth: str, seed: int) -> dict:
+def run_case(course: str, speed: float, cell: Cell, plan: Plan, policy: str, truth: str, seed: int) -> dict:
     """One simulation: the case's record (see the module docstring)."""
     from planner.simulate import SimOptions, simulate
 
@@ -85,21 +96,40 @@ def run_case(course: str, speed: float, cell, plan, policy: str, truth: str, see
     rel = np.linalg.norm(L.rel_err[:L.length, :3], axis=1) * 1e3
     holds = r.corrector.holds
     f = r.fault
-    return {"course": course, "policy": policy, "truth": truth, "speed_mm_s": speed,
-            "completed": bool(r.metrics.completed), "plan_feasible": bool(plan.feasible) if plan.check else None,
-            "rel_err_median_mm": round(float(np.median(rel)), 4), "rel_err_p95_mm": round(float(np.percentile(rel, 95)), 4),
-            "rel_err_max_mm": round(float(rel.max()), 4), "supervisor_holds": int(sum(holds.values())),
-            "holds_by_check": {k: v for k, v in holds.items() if v},
-            "stop": None if f is None else {"t_s": round(f.t, 3), "kind": f.kind, "joint": f.joint, "source": f.source},
-            "fallback_cycles": int(r.corrector.counts["FALLBACK"]), "cycles": int(L.length)}
+    return {
+        "course": course,
+        "policy": policy,
+        "truth": truth,
+        "speed_mm_s": speed,
+        "completed": bool(r.metrics.completed),
+        "plan_feasible": bool(plan.feasible) if plan.check else None,
+        "rel_err_median_mm": round(float(np.median(rel)), 4),
+        "rel_err_p95_mm": round(float(np.percentile(rel, 95)), 4),
+        "rel_err_max_mm": round(float(rel.max()), 4),
+        "supervisor_holds": int(sum(holds.values())),
+        "holds_by_check": {k: v for k, v in holds.items() if v},
+        "stop": None
+        if f is None
+        else {"t_s": round(f.t, 3), "kind": f.kind, "joint": f.joint, "source": f.source},
+        "fallback_cycles": int(r.corrector.counts["FALLBACK"]),
+        "cycles": int(L.length),
+    }
 
 
-def run(out_dir=None, seed: int = 0, quick: bool = False, policies=None, truths=None) -> dict:
+def run(
+    out_dir: str | Path | None = None,
+    seed: int = 0,
+    quick: bool = False,
+    policies: Sequence[str] | None = None,
+    truths: Sequence[str] | None = None,
+) -> dict:
     """The grid (``quick``: the demo's last course and Test Two, 50 mm/s, none / qp, uncalibrated);
     ``policies`` / ``truths`` restrict it."""
     t0 = time.time()
     if quick:
-        plans = job_plans(jobs=JOBS[:1], speeds=(50,))[-1:] + [p for p in thesis_plans((50,)) if "wrist" in p[0]]
+        plans = job_plans(jobs=JOBS[:1], speeds=(50,))[-1:] + [
+            p for p in thesis_plans((50,)) if "wrist" in p[0]
+        ]
         policies, truths = ("none", "qp"), ("uncalibrated",)
     else:
         plans = job_plans() + thesis_plans()
@@ -109,9 +139,15 @@ def run(out_dir=None, seed: int = 0, quick: bool = False, policies=None, truths=
         for pol in policies:
             for tr in truths:
                 cases.append(run_case(c, v, cell, plan, pol, tr, seed))
-                print(json.dumps(cases[-1]), file=sys.stderr, flush=True)      # progress of a long grid
-    res = {"cases": cases, "seed": seed, "quick": quick, "noise_floor_mm": NOISE_FLOOR_MM, "settle_s": SETTLE_S,
-           "run_time_s": round(time.time() - t0, 1)}
+                print(json.dumps(cases[-1]), file=sys.stderr, flush=True)  # progress of a long grid
+    res = {
+        "cases": cases,
+        "seed": seed,
+        "quick": quick,
+        "noise_floor_mm": NOISE_FLOOR_MM,
+        "settle_s": SETTLE_S,
+        "run_time_s": round(time.time() - t0, 1),
+    }
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
@@ -122,14 +158,19 @@ def run(out_dir=None, seed: int = 0, quick: bool = False, policies=None, truths=
 
 def table(cases: list[dict]) -> str:
     """A markdown table of the cases."""
-    lines = ["| course | speed [mm/s] | truth | policy | plan feasible | completed | rel. err median / p95 / max [mm] "
-             "| stop | supervisor holds | fallback |", "|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| course | speed [mm/s] | truth | policy | plan feasible | completed "
+        "| rel. err median / p95 / max [mm] | stop | supervisor holds | fallback |",
+        "|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for c in cases:
         s = c["stop"]
         stop = "" if s is None else f"{s['kind']} ({s['source']}) at {s['t_s']} s"
-        lines.append(f"| {c['course']} | {c['speed_mm_s']} | {c['truth']} | {c['policy']} | {c['plan_feasible']} "
-                     f"| {c['completed']} | {c['rel_err_median_mm']} / {c['rel_err_p95_mm']} / {c['rel_err_max_mm']} "
-                     f"| {stop} | {c['supervisor_holds']} | {c['fallback_cycles']} |")
+        lines.append(
+            f"| {c['course']} | {c['speed_mm_s']} | {c['truth']} | {c['policy']} | {c['plan_feasible']} "
+            f"| {c['completed']} | {c['rel_err_median_mm']} / {c['rel_err_p95_mm']} / {c['rel_err_max_mm']} "
+            f"| {stop} | {c['supervisor_holds']} | {c['fallback_cycles']} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -145,16 +186,26 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--truths", default=None, help="comma-separated subset of calibrated,uncalibrated")
     a = ap.parse_args(argv)
     pick = {"policies": (a.policies, POLICIES), "truths": (a.truths, TRUTHS)}
-    sel = {}
+    sel: dict[str, tuple[str, ...] | None] = {}
     for k, (v, allowed) in pick.items():
-        sel[k] = None if v is None else tuple(v.split(","))
-        if sel[k] is not None and not set(sel[k]) <= set(allowed):
+        chosen = None if v is None else tuple(v.split(","))
+        if chosen is not None and not set(chosen) <= set(allowed):
             ap.error(f"--{k}: expected a subset of {','.join(allowed)}, got {v!r}")
-    res = run(out_dir=a.out or "results/closed_loop", seed=a.seed, quick=a.quick, **sel)
+        sel[k] = chosen
+    res = run(out_dir=a.out or "results/closed_loop", seed=a.seed, quick=a.quick, policies=sel["policies"],
+              truths=sel["truths"])
     print(table(res["cases"]), end="")
     if a.json:
-        keys = ("course", "policy", "truth", "speed_mm_s", "completed", "rel_err_p95_mm", "rel_err_max_mm",
-                "supervisor_holds")
+        keys = (
+            "course",
+            "policy",
+            "truth",
+            "speed_mm_s",
+            "completed",
+            "rel_err_p95_mm",
+            "rel_err_max_mm",
+            "supervisor_holds",
+        )
         print(json.dumps({"cases": [{k: c[k] for k in keys} for c in res["cases"]]}))
 
 

@@ -22,6 +22,7 @@ loop on what the platform really did, the command supplies the timing.
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -32,10 +33,20 @@ from kinematics.transforms import T_from_pose, inv_T
 from ._fast import rot_exp_into
 from .policy import PlanData
 
+if TYPE_CHECKING:
+    from kinematics.cell import Cell
+
 Array = np.ndarray
 
-__all__ = ["PLATFORM_MODEL_ERROR_GRADIENT", "SERIAL_MODEL_ERROR_GRADIENT", "CompensationPose", "PlatformPoseEstimator",
-           "ToolFrameEstimator", "compensation_constant", "compensation_planned"]
+__all__ = [
+    "PLATFORM_MODEL_ERROR_GRADIENT",
+    "SERIAL_MODEL_ERROR_GRADIENT",
+    "CompensationPose",
+    "PlatformPoseEstimator",
+    "ToolFrameEstimator",
+    "compensation_constant",
+    "compensation_planned",
+]
 
 
 def compensation_constant(T_b_po: ArrayLike, T_b_p_prev: ArrayLike, T_b_s_prev: ArrayLike) -> Array:
@@ -47,7 +58,9 @@ def compensation_constant(T_b_po: ArrayLike, T_b_p_prev: ArrayLike, T_b_s_prev: 
     return np.asarray(T_b_po, float) @ inv_T(T_b_p_prev) @ np.asarray(T_b_s_prev, float)
 
 
-def compensation_planned(T_b_po: ArrayLike, T_b_p_prev: ArrayLike, T_b_s_prev: ArrayLike, dT: ArrayLike) -> Array:
+def compensation_planned(
+    T_b_po: ArrayLike, T_b_p_prev: ArrayLike, T_b_s_prev: ArrayLike, dT: ArrayLike
+) -> Array:
     """Eq. 6-47/6-48 (erratum fixed, see the module docstring): ``T_b_po T_b_p_prev^-1 T_b_s_prev dT``.
 
     ``dT (..., 4, 4)`` is the planned change of the relation, ``psi(k-1)^-1 psi(k)``.
@@ -71,13 +84,23 @@ def _angle_between(m: list, R9: list) -> float:
     """The rotation angle between the rotation of ``m`` (nested lists of a 4x4) and ``R9`` (its 9 entries
     row by row) [rad] (from the trace of ``R_m^T R``)."""
     a0, a1, a2 = m[0], m[1], m[2]
-    tr = (a0[0] * R9[0] + a0[1] * R9[1] + a0[2] * R9[2] + a1[0] * R9[3] + a1[1] * R9[4] + a1[2] * R9[5]
-          + a2[0] * R9[6] + a2[1] * R9[7] + a2[2] * R9[8])
+    tr = (
+        a0[0] * R9[0]
+        + a0[1] * R9[1]
+        + a0[2] * R9[2]
+        + a1[0] * R9[3]
+        + a1[1] * R9[4]
+        + a1[2] * R9[5]
+        + a2[0] * R9[6]
+        + a2[1] * R9[7]
+        + a2[2] * R9[8]
+    )
     return math.acos(max(-1.0, min(1.0, 0.5 * (tr - 1.0))))
 
 
 class ToolFrameEstimator:
-    """One tool frame ``T_world_tool`` every cycle from its commands (feed-forward) and sensor frames (a bias).
+    """One tool frame ``T_world_tool`` every cycle from its commands (feed-forward) and sensor frames (a
+    bias).
 
     The command issued at cycle ``k`` is reached at ``k + delay`` (the machine's link and servo). The bias
     ``b = [dp; dw]`` (world frame) maps the modelled frame onto the measured one, ``T = (exp(dw) R, p + dp)``:
@@ -86,7 +109,8 @@ class ToolFrameEstimator:
     (``process_std`` per cycle) and with the commanded frame's motion (``model_error_gradient``: a
     pose-dependent model error changes as the pose moves, so the bias may change by ``gradient x travel``
     between two frames). Every covariance involved is diagonal (diagonal prior, process noise and floored
-    frame variances), so the filter is six independent scalar Kalman filters: no matrix is allocated per frame.
+    frame variances), so the filter is six independent scalar Kalman filters: no matrix is allocated per
+    frame.
     Each frame:
 
     - is rejected if non-finite, stamped in the future, older than the history, or not later than the last
@@ -113,24 +137,48 @@ class ToolFrameEstimator:
         bias_rate: the applied bias follows the learnt one at most this fast per cycle ``(m, rad)``.
     """
 
-    def __init__(self, dt: float, *, delay: int = 1, history: int = 64,
-                 prior_std: tuple[float, float] = (5e-3, 0.01), process_std: tuple[float, float] = (3e-6, 6e-6),
-                 model_error_gradient: tuple[float, float] = (0.0, 0.0), lever: float = 0.1,
-                 frame_std: tuple[float, float] = (3e-5, 6e-5), gate: float = 22.46, reacquire: int = 3,
-                 bias_rate: tuple[float, float] = (5e-5, 1e-4)):
+    def __init__(
+        self,
+        dt: float,
+        *,
+        delay: int = 1,
+        history: int = 64,
+        prior_std: tuple[float, float] = (5e-3, 0.01),
+        process_std: tuple[float, float] = (3e-6, 6e-6),
+        model_error_gradient: tuple[float, float] = (0.0, 0.0),
+        lever: float = 0.1,
+        frame_std: tuple[float, float] = (3e-5, 6e-5),
+        gate: float = 22.46,
+        reacquire: int = 3,
+        bias_rate: tuple[float, float] = (5e-5, 1e-4),
+    ):
         if delay < 0 or history < delay + 8:
-            raise InvalidInputError(f"delay/history: need delay >= 0 and history >= delay + 8, got {delay}, {history}")
-        for nm, v in (("prior_std", prior_std), ("process_std", process_std), ("frame_std", frame_std),
-                      ("bias_rate", bias_rate)):
+            raise InvalidInputError(
+                f"delay/history: need delay >= 0 and history >= delay + 8, got {delay}, {history}"
+            )
+        for nm, v in (
+            ("prior_std", prior_std),
+            ("process_std", process_std),
+            ("frame_std", frame_std),
+            ("bias_rate", bias_rate),
+        ):
             if len(v) != 2 or not all(math.isfinite(x) and x > 0 for x in v):
-                raise InvalidInputError(f"{nm}: expected two positive finite stds (position [m], rotation [rad]), got {v}")
-        if len(model_error_gradient) != 2 or not all(math.isfinite(x) and x >= 0 for x in model_error_gradient):
-            raise InvalidInputError(f"model_error_gradient: expected two non-negative finite values (position [m/m], "
-                                    f"rotation [rad/m]), got {model_error_gradient}")
+                raise InvalidInputError(
+                    f"{nm}: expected two positive finite stds (position [m], rotation [rad]), got {v}"
+                )
+        if len(model_error_gradient) != 2 or not all(
+            math.isfinite(x) and x >= 0 for x in model_error_gradient
+        ):
+            raise InvalidInputError(
+                f"model_error_gradient: expected two non-negative finite values (position [m/m], "
+                f"rotation [rad/m]), got {model_error_gradient}"
+            )
         if not (math.isfinite(lever) and lever >= 0):
             raise InvalidInputError(f"lever: expected a non-negative length [m], got {lever}")
         if not gate > 0 or reacquire < 2:
-            raise InvalidInputError(f"gate/reacquire: need gate > 0 and reacquire >= 2, got {gate}, {reacquire}")
+            raise InvalidInputError(
+                f"gate/reacquire: need gate > 0 and reacquire >= 2, got {gate}, {reacquire}"
+            )
         self.dt = float(dt)
         self.delay = int(delay)
         self._P0 = [prior_std[0] ** 2] * 3 + [prior_std[1] ** 2] * 3
@@ -141,7 +189,7 @@ class ToolFrameEstimator:
         self.gate = float(gate)
         self.n_reacquire = int(reacquire)
         self._hist = np.zeros((int(history), 4, 4))
-        self._hist_k = np.full(int(history), -10**9, dtype=np.int64)
+        self._hist_k = np.full(int(history), -(10**9), dtype=np.int64)
         self._H = int(history)
         self.bias = np.zeros(6)
         self.applied = np.zeros(6)
@@ -160,7 +208,7 @@ class ToolFrameEstimator:
     def reset_frames(self, T0: Array, k0: int = 0) -> None:
         """Forget the history; the tool is at ``T0 (4, 4)`` (world) at cycle ``k0``; zero bias, the prior."""
         self._hist[:] = T0
-        self._hist_k[:] = -10**9
+        self._hist_k[:] = -(10**9)
         for j in range(self.delay + 1):
             self._record(k0 - j, T0)
         self.bias[:] = 0.0
@@ -192,25 +240,26 @@ class ToolFrameEstimator:
         self._hist_k[i] = k
 
     def model(self, k: int) -> Array:
-        """Modelled (bias-free) ``T_world_tool`` at cycle ``k``: the command of ``k - delay``, or of the nearest
-        older cycle that has one (a view)."""
+        """Modelled (bias-free) ``T_world_tool`` at cycle ``k``: the command of ``k - delay``, or of the
+        nearest older cycle that has one (a view)."""
         j = k - self.delay
         hk = self._hist_k
         i = j % self._H
         if hk[i] != j:
-            best, bi, oldest, oi = -10**18, -1, 10**18, 0
+            best, bi, oldest, oi = -(10**18), -1, 10**18, 0
             for ii, v in enumerate(hk.tolist()):
                 if v <= j and v > best:
                     best, bi = v, ii
-                if -10**9 < v < oldest:
+                if -(10**9) < v < oldest:
                     oldest, oi = v, ii
-            i = bi if bi >= 0 else oi            # everything kept is newer: the oldest kept
+            i = bi if bi >= 0 else oi  # everything kept is newer: the oldest kept
         return self._hist[i]
 
     # ------------------------------------------------------------------ frames
     def feed(self, T_meas: Array, stamp: float, k_now: int, cov: Array | None = None) -> bool:
-        """Use one sensor frame ``T_meas (4, 4)`` (world) captured at ``stamp`` [s] with covariance ``cov (6, 6)``
-        of ``[dp; dtheta]`` (or ``None``: the floor); False if rejected (see the class docstring)."""
+        """Use one sensor frame ``T_meas (4, 4)`` (world) captured at ``stamp`` [s] with covariance
+        ``cov (6, 6)`` of ``[dp; dtheta]`` (or ``None``: the floor); False if rejected (see the class
+        docstring)."""
         if not math.isfinite(stamp) or stamp <= self._last_stamp:
             self.rejected += 1
             return False
@@ -278,7 +327,7 @@ class ToolFrameEstimator:
     def _set_rotation(self) -> None:
         w0, w1, w2 = self.applied[3:].tolist()
         rot_exp_into(w0, w1, w2, self._Rb)
-        self._bias_rot = w0 * w0 + w1 * w1 + w2 * w2 > 1e-24      # below 1e-12 rad: no rotation
+        self._bias_rot = w0 * w0 + w1 * w1 + w2 * w2 > 1e-24  # below 1e-12 rad: no rotation
 
     def advance(self, k: int) -> None:
         """Move the applied bias (:attr:`applied`) towards the learnt one (:attr:`bias`) up to cycle ``k``, at
@@ -310,7 +359,8 @@ class ToolFrameEstimator:
 
     def remove_bias(self, T_target: Array, out: Array) -> Array:
         """``out (4, 4)``: the frame to command so that the applied bias lands the tool on ``T_target``
-        (the inverse of :meth:`apply_bias`: ``R = exp(-dw) R_target``, ``p = p_target - dp``); returns ``out``."""
+        (the inverse of :meth:`apply_bias`: ``R = exp(-dw) R_target``, ``p = p_target - dp``); returns
+        ``out``."""
         b = self.applied
         if not self._bias_rot:
             out[:] = T_target
@@ -342,42 +392,78 @@ uncalibrated arm, ~1 mm / 1 mrad at the tool, change over ~0.5 m of the tool's t
 
 
 class PlatformPoseEstimator(ToolFrameEstimator):
-    """``T_world_top`` every cycle from the commands and the sensor frames (a :class:`ToolFrameEstimator` of the
-    platform tool frame F_t^P, world frame), and, in :attr:`serial`, the serial tool frame F_t^S in the robot
-    base when the sensor sees it too (thesis §6.6, Eq. 6-40/6-41): the bias of the serial robot's tool, learnt
-    the same way, that the compensation pose removes from the flange target.
+    """``T_world_top`` every cycle from the commands and the sensor frames (a :class:`ToolFrameEstimator` of
+    the platform tool frame F_t^P, world frame), and, in :attr:`serial`, the serial tool frame F_t^S in the
+    robot base when the sensor sees it too (thesis §6.6, Eq. 6-40/6-41): the bias of the serial robot's tool,
+    learnt the same way, that the compensation pose removes from the flange target.
 
     Args:
         T_world_platform: ``(4, 4)`` platform base in the world.
         dt, delay, history, gate, reacquire: as :class:`ToolFrameEstimator` (both frames).
-        prior_std: ``(position [m], rotation [rad])`` prior std of the bias (default 5 mm / 0.01 rad: above the
-            platform's stated accuracy 1 mm / 0.004 rad and the uncalibrated 3.3 mm; assumption).
-        process_std: bias random-walk std per cycle (default 3 um / 6 urad: a steady-state gain near 0.2 at 29 Hz; assumption).
+        prior_std: ``(position [m], rotation [rad])`` prior std of the bias (default 5 mm / 0.01 rad: above
+            the platform's stated accuracy 1 mm / 0.004 rad and the uncalibrated 3.3 mm; assumption).
+        process_std: bias random-walk std per cycle (default 3 um / 6 urad: a steady-state gain near 0.2 at
+            29 Hz; assumption).
         model_error_gradient: :data:`PLATFORM_MODEL_ERROR_GRADIENT` (assumption).
         frame_std: floor of a frame's per-axis std (default 30 um / 60 urad: the sensor's 0.085 mm volumetric
             accuracy spread over 3 axes, about; assumption).
         bias_rate: the applied bias follows the learnt one at most this fast per cycle (default 0.05 mm /
             0.1 mrad: 6 mm/s, within what the DPM correction may change; assumption).
-        T_world_robot: ``(4, 4)`` the serial robot's base in the world (turns the serial frames into its base).
+        T_world_robot: ``(4, 4)`` the serial robot's base in the world (turns the serial frames into its
+            base).
         serial: the serial tool frame's estimator (default: the same settings with
             :data:`SERIAL_MODEL_ERROR_GRADIENT`, a 0.1 m lever).
     """
 
-    def __init__(self, T_world_platform: ArrayLike, dt: float, *, delay: int = 1, history: int = 64,
-                 prior_std: tuple[float, float] = (5e-3, 0.01), process_std: tuple[float, float] = (3e-6, 6e-6),
-                 model_error_gradient: tuple[float, float] = PLATFORM_MODEL_ERROR_GRADIENT,
-                 frame_std: tuple[float, float] = (3e-5, 6e-5), gate: float = 22.46, reacquire: int = 3,
-                 bias_rate: tuple[float, float] = (2.5e-4, 5e-4), T_world_robot: ArrayLike | None = None,
-                 serial: ToolFrameEstimator | None = None):
-        super().__init__(dt, delay=delay, history=history, prior_std=prior_std, process_std=process_std,
-                         model_error_gradient=model_error_gradient, lever=0.1, frame_std=frame_std, gate=gate,
-                         reacquire=reacquire, bias_rate=bias_rate)
+    def __init__(
+        self,
+        T_world_platform: ArrayLike,
+        dt: float,
+        *,
+        delay: int = 1,
+        history: int = 64,
+        prior_std: tuple[float, float] = (5e-3, 0.01),
+        process_std: tuple[float, float] = (3e-6, 6e-6),
+        model_error_gradient: tuple[float, float] = PLATFORM_MODEL_ERROR_GRADIENT,
+        frame_std: tuple[float, float] = (3e-5, 6e-5),
+        gate: float = 22.46,
+        reacquire: int = 3,
+        bias_rate: tuple[float, float] = (2.5e-4, 5e-4),
+        T_world_robot: ArrayLike | None = None,
+        serial: ToolFrameEstimator | None = None,
+    ):
+        super().__init__(
+            dt,
+            delay=delay,
+            history=history,
+            prior_std=prior_std,
+            process_std=process_std,
+            model_error_gradient=model_error_gradient,
+            lever=0.1,
+            frame_std=frame_std,
+            gate=gate,
+            reacquire=reacquire,
+            bias_rate=bias_rate,
+        )
         self.T_wp = np.asarray(T_world_platform, float)
         self.T_robot_world = inv_T(np.eye(4) if T_world_robot is None else np.asarray(T_world_robot, float))
-        self.serial = serial if serial is not None else ToolFrameEstimator(
-            dt, delay=delay, history=history, prior_std=prior_std, process_std=process_std,
-            model_error_gradient=SERIAL_MODEL_ERROR_GRADIENT, lever=0.1, frame_std=frame_std, gate=gate,
-            reacquire=reacquire, bias_rate=bias_rate)
+        self.serial = (
+            serial
+            if serial is not None
+            else ToolFrameEstimator(
+                dt,
+                delay=delay,
+                history=history,
+                prior_std=prior_std,
+                process_std=process_std,
+                model_error_gradient=SERIAL_MODEL_ERROR_GRADIENT,
+                lever=0.1,
+                frame_std=frame_std,
+                gate=gate,
+                reacquire=reacquire,
+                bias_rate=bias_rate,
+            )
+        )
         self._T_rs = np.eye(4)
 
     def reset(self, pose0: ArrayLike, k0: int = 0) -> None:
@@ -406,7 +492,7 @@ class CompensationPose:
     the mandrel frame estimate is ``T_world_top_est · Rz(phi_encoder) · T_top_mandrel``.
     """
 
-    def __init__(self, cell, data: PlanData):
+    def __init__(self, cell: Cell, data: PlanData) -> None:
         self.T_robot_world = inv_T(cell.T_world_robot)
         self.T_roller_flange = inv_T(cell.T_flange_roller)
         self.T_top_mandrel = np.asarray(cell.T_top_mandrel, float)
@@ -414,16 +500,18 @@ class CompensationPose:
         # psi · T_roller_flange, precomputed per sample
         self._psi_rf = self.psi @ self.T_roller_flange
         self._Rz = np.eye(4)
-        self._RzT = np.array(self.T_top_mandrel)        # Rz(phi) @ T_top_mandrel, cached for _phi
+        self._RzT = np.array(self.T_top_mandrel)  # Rz(phi) @ T_top_mandrel, cached for _phi
         self._phi = 0.0
         self._A = np.eye(4)
         self._B = np.eye(4)
 
-    def flange_target(self, k: int, T_world_top: Array, phi: float, serial: ToolFrameEstimator | None = None) -> Array:
+    def flange_target(
+        self, k: int, T_world_top: Array, phi: float, serial: ToolFrameEstimator | None = None
+    ) -> Array:
         """``T_robot_flange (4, 4)`` that keeps the roller at ``psi(k)`` on the mandrel at ``T_world_top``
-        (world) and spindle angle ``phi`` [rad]; with ``serial`` (the serial tool frame's estimator, robot base,
-        tool = roller) the target is corrected by the serial tool's learnt bias (its applied bias at cycle
-        ``k``): the flange is commanded where the real robot puts the roller on ``psi(k)``."""
+        (world) and spindle angle ``phi`` [rad]; with ``serial`` (the serial tool frame's estimator, robot
+        base, tool = roller) the target is corrected by the serial tool's learnt bias (its applied bias at
+        cycle ``k``): the flange is commanded where the real robot puts the roller on ``psi(k)``."""
         if phi != self._phi:
             c, s = math.cos(phi), math.sin(phi)
             Rz = self._Rz

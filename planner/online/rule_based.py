@@ -32,7 +32,8 @@ moved in with a jerk-limited move and held — composed on the plan's pose every
 platform motion goes on under the offset; when the trigger clears, "return" drives ``dT`` to the identity.
 The wrist offset's direction is ``sign(J5)`` (push J5 away from zero on the side it is on); the thesis's
 direction indicator ``J5(k) - J5(k-1)`` (Eq. 6-20/6-23) gives the same direction on an approach but pushes
-J5 *through* zero when the trigger fires on a receding J5. **Release (Eq. 6-24, 6-31, 6-35, 6-39) is tested on the offline plan's value at
+J5 *through* zero when the trigger fires on a receding J5. **Release (Eq. 6-24, 6-31, 6-35, 6-39) is tested
+on the offline plan's value at
 the current sample** — what the joint would be without the offset. The thesis does not say on which value;
 on the measured joint the release would fire at once (the offset itself moved the joint out of the
 trigger band) and the platform would chatter in and out. The shoulder release is the complement of its
@@ -43,6 +44,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -52,12 +54,16 @@ from kinematics.transforms import T_from_pose, euler_zyx_from_matrix, inv_T, so3
 from ._fast import ArmFactors
 from .policy import CellState, PlanData, PolicyOutput
 
+if TYPE_CHECKING:
+    from kinematics.cell import Cell
+    from kinematics.serial import SerialRobot
+
 Array = np.ndarray
 
-__all__ = ["RuleBasedOffsets", "RuleSettings", "elbow_index"]
+__all__ = ["RuleBasedOffsets", "RuleOptions", "elbow_index"]
 
 
-def elbow_index(robot, q: Array) -> Array:
+def elbow_index(robot: SerialRobot, q: Array) -> Array:
     """Angular distance ``(...)`` [rad] of the elbow angle ``q3 + atan2(d4, a3)`` (DH ``q (..., 6)``) from the
     elbow singularity {0, pi}: ``|elbow_trigger(robot, q, mode="exact").value|`` of
     :mod:`constraints.singularity`. In the factor's unit: ``|elbow| = hypot(a3, d4) · sin(index)`` [m]."""
@@ -67,7 +73,7 @@ def elbow_index(robot, q: Array) -> Array:
 
 
 @dataclass(frozen=True)
-class RuleSettings:
+class RuleOptions:
     """Thresholds and offsets of §6.5 (angles [rad], distances [m]).
 
     Attributes:
@@ -100,11 +106,11 @@ class RuleBasedOffsets:
     tracking = False
     uses_estimate = False
 
-    def __init__(self, settings: RuleSettings | None = None):
-        self.settings = settings or RuleSettings()
+    def __init__(self, options: RuleOptions | None = None) -> None:
+        self.options = options or RuleOptions()
 
     # ------------------------------------------------------------------ set-up
-    def bind(self, cell, data: PlanData, dt: float) -> None:
+    def bind(self, cell: Cell, data: PlanData, dt: float) -> None:
         """Precompute the plan's trigger indices (release tests) and the limits."""
         self.cell = cell
         self.robot = cell.robot
@@ -112,9 +118,9 @@ class RuleBasedOffsets:
         lim = cell.robot.limits
         self.lower, self.upper = lim.lower.copy(), lim.upper.copy()
         self.Mdiag = np.diag(lim.M).copy()
-        S = self.settings
+        S = self.options
         J = data.J
-        self._plan_near_upper = J >= self.upper - S.joint_threshold          # (N, 6)
+        self._plan_near_upper = J >= self.upper - S.joint_threshold  # (N, 6)
         self._plan_near_lower = J <= self.lower + S.joint_threshold
         from constraints.singularity import elbow_trigger, shoulder_trigger, wrist_trigger
 
@@ -126,7 +132,7 @@ class RuleBasedOffsets:
         self.T_platform_world = inv_T(self.T_world_platform)
         self.T_world_robot = np.asarray(cell.T_world_robot, float)
         self._zero6 = np.zeros(6)
-        self._arm = ArmFactors.from_robot(self.robot)      # scalar twin of the constraints' elbow angle
+        self._arm = ArmFactors.from_robot(self.robot)  # scalar twin of the constraints' elbow angle
         self._upper_thr = (self.upper - S.joint_threshold).tolist()
         self._lower_thr = (self.lower + S.joint_threshold).tolist()
         self.reset(None)
@@ -135,10 +141,10 @@ class RuleBasedOffsets:
         """Idle, target offset zero (the plan)."""
         from ._fast import PoseAlgebra
 
-        self.mode = "idle"            # idle | hold | return
+        self.mode = "idle"  # idle | hold | return
         self.trigger = ""
         self.joint = -1
-        self.target = np.zeros(6)     # offset relative to the plan's platform pose
+        self.target = np.zeros(6)  # offset relative to the plan's platform pose
         self._alg = PoseAlgebra()
 
     # ------------------------------------------------------------------ helpers (trigger cycles only)
@@ -165,7 +171,13 @@ class RuleBasedOffsets:
         d = self.data
         T_wt = self.T_world_platform @ T_from_pose(pose)
         T_wt_plan = self.T_world_platform @ T_from_pose(d.plan.pose[state.k_next])
-        T_rf = inv_T(self.T_world_robot) @ T_wt @ inv_T(T_wt_plan) @ self.T_world_robot @ d.T_robot_flange[state.k_next]
+        T_rf = (
+            inv_T(self.T_world_robot)
+            @ T_wt
+            @ inv_T(T_wt_plan)
+            @ self.T_world_robot
+            @ d.T_robot_flange[state.k_next]
+        )
         try:
             return nearest_ik(self.robot, T_rf, state.q)
         except UnreachableError:
@@ -174,7 +186,7 @@ class RuleBasedOffsets:
     def _fit_cranks(self, base: Array, target: Array) -> Array:
         """Scale the offset ``target - base`` down until the cranks are inside the range with margin."""
         P = self.cell.platform
-        lim = P.params.theta_limit - self.settings.crank_margin
+        lim = P.params.theta_limit - self.options.crank_margin
         for f in (1.0, 0.75, 0.5, 0.25, 0.0):
             cand = base + f * (target - base)
             res = P.ik_detail(cand)
@@ -184,41 +196,50 @@ class RuleBasedOffsets:
 
     def _offset_for(self, state: CellState, kind: str, joint: int) -> Array:
         """Eq. 6-22 / 6-30 / 6-34 / 6-37 from the current measured state."""
-        S = self.settings
-        F = self.robot.frames(state.q)                      # DH frames 1..6 + flange, robot base
+        S = self.options
+        F = self.robot.frames(state.q)  # DH frames 1..6 + flange, robot base
         R_wr = self.T_world_robot[:3, :3]
-        pose = state.pose_cmd                               # the platform pose the offset starts from
+        pose = state.pose_cmd  # the platform pose the offset starts from
         if kind in ("joint", "wrist"):
             i = joint
             z_i = R_wr @ F[i, :3, 2]
             if kind == "wrist":
-                dJ = S.wrist_offset if state.J[4] >= 0.0 else -S.wrist_offset   # sign(J5): away from zero
+                dJ = S.wrist_offset if state.J[4] >= 0.0 else -S.wrist_offset  # sign(J5): away from zero
             else:
                 dJ = -S.joint_offset if state.J[i] >= self.upper[i] - S.joint_threshold else S.joint_offset
             return self._rotated(pose, z_i, dJ / self.Mdiag[i])
         if kind == "elbow":
             y3 = R_wr @ F[2, :3, 1]
             cands = [self._translated(pose, y3, -S.elbow_offset), self._translated(pose, y3, S.elbow_offset)]
-            score = lambda q: -1.0 if q is None else float(elbow_index(self.robot, q))
         else:  # shoulder
             x = np.array([1.0, 0.0, 0.0])
-            cands = [self._translated(pose, x, S.shoulder_offset), self._translated(pose, x, -S.shoulder_offset)]
+            cands = [
+                self._translated(pose, x, S.shoulder_offset),
+                self._translated(pose, x, -S.shoulder_offset),
+            ]
+
+        def score(q: Array | None) -> float:
+            if q is None:
+                return -1.0
+            if kind == "elbow":
+                return float(elbow_index(self.robot, q))
             from constraints.singularity import singularity_factors
 
-            score = lambda q: -1.0 if q is None else abs(float(singularity_factors(self.robot, q).shoulder))
+            return abs(float(singularity_factors(self.robot, q).shoulder))
+
         s = [score(self._predict_q(state, c)) for c in cands]
         return cands[int(np.argmax(s))]
 
     def _fired(self, state: CellState) -> tuple[str, int]:
-        S = self.settings
+        S = self.options
         J = state.J.tolist()
         up, lo = self._upper_thr, self._lower_thr
         for i in range(6):
             if J[i] >= up[i] or J[i] <= lo[i]:
                 return "joint", i
-        if abs(J[4]) <= S.wrist_threshold:                  # wrist_trigger on the encoders
+        if abs(J[4]) <= S.wrist_threshold:  # wrist_trigger on the encoders
             return "wrist", 4
-        if self._arm.elbow_distance(float(state.q[2])) <= S.elbow_threshold:   # elbow_trigger(mode="exact")
+        if self._arm.elbow_distance(float(state.q[2])) <= S.elbow_threshold:  # elbow_trigger(mode="exact")
             return "elbow", 2
         return "", -1
 
@@ -254,7 +275,11 @@ class RuleBasedOffsets:
             elif self.mode == "return" and float(np.abs(state.offset_cmd).max()) < 1e-10:
                 self.mode = "idle"
                 self.trigger = ""
-        label = "" if self.mode == "idle" else (f"joint{self.joint + 1}" if self.trigger == "joint" else self.trigger)
+        label = (
+            ""
+            if self.mode == "idle"
+            else (f"joint{self.joint + 1}" if self.trigger == "joint" else self.trigger)
+        )
         if self.mode == "return":
             label += ":return"
         return PolicyOutput(self.target, self._zero6, label)
@@ -262,8 +287,10 @@ class RuleBasedOffsets:
     def _shoulder_fired(self, state: CellState) -> bool:
         # shoulder_trigger(mode="thesis") on the measured joints; only evaluated when the plan itself comes
         # near the axis, which the precomputed plan index tells
-        if not self._plan_shoulder[max(state.k - 1, 0): state.k + 2].any():
+        if not self._plan_shoulder[max(state.k - 1, 0) : state.k + 2].any():
             return False
         from constraints.singularity import shoulder_trigger
 
-        return bool(shoulder_trigger(self.robot, state.q, self.settings.shoulder_threshold, mode="thesis").active)
+        return bool(
+            shoulder_trigger(self.robot, state.q, self.options.shoulder_threshold, mode="thesis").active
+        )

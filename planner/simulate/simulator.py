@@ -50,14 +50,22 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from kinematics.tracking import PhotogrammetrySensor
+from kinematics.tracking import DEFAULT_NOISE_STD, PhotogrammetrySensor
 from kinematics.transforms import T_from_pose, inv_T, pose_error, pose_from_T, so3_exp
 
 from .log import Metrics, SimLog
 from .servo import WRIST_ZONE, Fault, JointServo, SerialController
+
+if TYPE_CHECKING:
+    from kinematics.cell import Cell
+    from kinematics.platform import Rss6Platform
+    from kinematics.serial import SerialRobot
+    from planner.online import Command, Measurement, OnlineCorrector, Policy
+    from planner.plan import Plan
 
 Array = np.ndarray
 
@@ -86,8 +94,12 @@ DPM_MAX_STEP = (1.0e-3, math.radians(0.1))
 1 mm / 0.1 deg per cycle = 125 mm/s / 12.5 deg/s, about a third of the arm's Cartesian speed at lay-up."""
 
 
-def perturbed_robot(robot, seed: int = UNCALIBRATED_ROBOT_SEED, length_mm: tuple[float, float] = ROBOT_LENGTH_ERROR_MM,
-                    offset_deg: tuple[float, float] = ROBOT_OFFSET_ERROR_DEG):
+def perturbed_robot(
+    robot: SerialRobot,
+    seed: int = UNCALIBRATED_ROBOT_SEED,
+    length_mm: tuple[float, float] = ROBOT_LENGTH_ERROR_MM,
+    offset_deg: tuple[float, float] = ROBOT_OFFSET_ERROR_DEG,
+) -> SerialRobot:
     """The real arm of an uncalibrated ``robot`` (:class:`kinematics.serial.SerialRobot`): its DH lengths
     ``a_1..a_4, d_1, d_4, d_6`` and every joint's zero offset moved by errors of random sign whose size is
     uniform in ``length_mm`` [mm] / ``offset_deg`` [deg] (ASSUMPTIONS, :data:`ROBOT_LENGTH_ERROR_MM`,
@@ -125,14 +137,14 @@ class Truth:
         platform: the real platform (a :class:`kinematics.platform.Rss6Platform`), or ``None`` = the model's.
         robot: the real serial arm (a :class:`kinematics.serial.SerialRobot`, e.g. :func:`perturbed_robot`),
             or ``None`` = the model's. Its controller still uses the model for the IK.
-        platform_error: ``(6,)`` constant pose error of the real top, ``T_real = T_fk(theta) T(platform_error)``
-            [m, rad] (pose vector, Eq. 5-3).
+        platform_error: ``(6,)`` constant pose error of the real top,
+            ``T_real = T_fk(theta) T(platform_error)`` [m, rad] (pose vector, Eq. 5-3).
         blackout: ``(t0, t1)`` [s]: the sensor delivers no frame in that interval, or ``None``.
     """
 
     name: str = "calibrated"
-    platform: object | None = None
-    robot: object | None = None
+    platform: Rss6Platform | None = None
+    robot: SerialRobot | None = None
     platform_error: tuple[float, ...] = (0.0,) * 6
     blackout: tuple[float, float] | None = None
 
@@ -142,7 +154,7 @@ class Truth:
         return cls("calibrated")
 
     @classmethod
-    def uncalibrated(cls, cell, robot_seed: int = UNCALIBRATED_ROBOT_SEED) -> Truth:
+    def uncalibrated(cls, cell: Cell, robot_seed: int = UNCALIBRATED_ROBOT_SEED) -> Truth:
         """The real platform has the per-leg rod lengths of Table 5-1 and crank radii of Table 5-2 (their
         deviations from the tables' averages added to the model's per-leg values), the model the averages;
         the real serial arm is :func:`perturbed_robot` of the model (``robot_seed``)."""
@@ -151,11 +163,13 @@ class Truth:
         dL = (L - L.mean()) * 1e-3
         rm = [v for v in TABLE_5_2_R_MM if v is not None]
         dr = np.array([0.0 if v is None else (v - float(np.mean(rm))) * 1e-3 for v in TABLE_5_2_R_MM])
-        real = type(cell.platform)(P.replace(L=np.asarray(P.L) + dL, r=np.asarray(P.r) + dr, name=f"{P.name}-uncalibrated"))
+        real = type(cell.platform)(
+            P.replace(L=np.asarray(P.L) + dL, r=np.asarray(P.r) + dr, name=f"{P.name}-uncalibrated")
+        )
         return cls("uncalibrated", platform=real, robot=perturbed_robot(cell.robot, robot_seed))
 
     @classmethod
-    def named(cls, name: str, cell) -> Truth:
+    def named(cls, name: str, cell: Cell) -> Truth:
         """``"calibrated"`` or ``"uncalibrated"``; anything else raises naming the choices."""
         from kinematics.errors import InvalidInputError
 
@@ -221,20 +235,28 @@ class SimResult:
     log: SimLog
     metrics: Metrics
     fault: Fault | None
-    corrector: object
-    measurements: list | None = None
+    corrector: OnlineCorrector
+    measurements: list[Measurement] | None = None
 
 
-def _with_settle(plan, n: int):
+def _with_settle(plan: Plan, n: int) -> Plan:
     """``plan`` with its first sample held for ``n`` more cycles before it (time from 0)."""
     from dataclasses import replace as dc_replace
 
     def pad(a: Array) -> Array:
         return np.concatenate([np.repeat(a[:1], n, axis=0), a])
 
-    return dc_replace(plan, t=np.arange(plan.n + n) * plan.dt, s=pad(plan.s), q=pad(plan.q), pose=pad(plan.pose),
-                      phi=pad(plan.phi), theta=pad(plan.theta), T_mandrel_roller=pad(plan.T_mandrel_roller),
-                      check=None)
+    return dc_replace(
+        plan,
+        t=np.arange(plan.n + n) * plan.dt,
+        s=pad(plan.s),
+        q=pad(plan.q),
+        pose=pad(plan.pose),
+        phi=pad(plan.phi),
+        theta=pad(plan.theta),
+        T_mandrel_roller=pad(plan.T_mandrel_roller),
+        check=None,
+    )
 
 
 class _Dpm:
@@ -242,12 +264,18 @@ class _Dpm:
     (relative to the plan's flange pose ``T_plan (N, 4, 4)``, ``[dp; dw]`` in the robot base) limited in size
     (``max_correction``) and in change per cycle (``max_step``), as (position [m], rotation [rad]) norms."""
 
-    def __init__(self, T_plan: Array, c0: Array, max_correction, max_step):
+    def __init__(
+        self,
+        T_plan: Array,
+        c0: Array,
+        max_correction: tuple[float, float] | None,
+        max_step: tuple[float, float] | None,
+    ) -> None:
         self.T_plan = T_plan
         self.c = np.array(c0, float)
         self.max_correction, self.max_step = max_correction, max_step
 
-    def apply(self, cmd) -> tuple[Array, bool]:
+    def apply(self, cmd: Command) -> tuple[Array, bool]:
         """The flange target the arm follows for ``cmd`` and whether the DPM clipped its correction."""
         c = np.array(cmd.correction, float)
         clipped = False
@@ -272,16 +300,30 @@ class _Dpm:
 
 def default_sensor(seed: int, options: SimOptions) -> PhotogrammetrySensor:
     """The C-Track model with the options' noise, latency and dropouts, seeded."""
-    kw = {} if options.noise_std is None else {"noise_std": options.noise_std}
-    return PhotogrammetrySensor(latency_frames=options.latency_frames, dropout_prob=options.dropout_prob,
-                                target_visibility=options.target_visibility, outlier_prob=options.outlier_prob,
-                                seed=seed, **kw)
+    return PhotogrammetrySensor(
+        noise_std=DEFAULT_NOISE_STD if options.noise_std is None else options.noise_std,
+        latency_frames=options.latency_frames,
+        dropout_prob=options.dropout_prob,
+        target_visibility=options.target_visibility,
+        outlier_prob=options.outlier_prob,
+        seed=seed,
+    )
 
 
-def simulate(cell, plan, policy, *, seed: int = 0, options: SimOptions | None = None, sensor=None,
-             corrector=None, record: bool = False, truth: Truth | str | None = None) -> SimResult:
-    """Run ``plan`` on the simulated ``cell`` with ``policy`` (or a ready ``corrector``) in the world ``truth``
-    (a :class:`Truth`, its name, or ``None`` = calibrated); see the module docstring. Returns a
+def simulate(
+    cell: Cell,
+    plan: Plan,
+    policy: Policy,
+    *,
+    seed: int = 0,
+    options: SimOptions | None = None,
+    sensor: PhotogrammetrySensor | None = None,
+    corrector: OnlineCorrector | None = None,
+    record: bool = False,
+    truth: Truth | str | None = None,
+) -> SimResult:
+    """Run ``plan`` on the simulated ``cell`` with ``policy`` (or a ready ``corrector``) in the world
+    ``truth`` (a :class:`Truth`, its name, or ``None`` = calibrated); see the module docstring. Returns a
     :class:`SimResult` (with the measurements if ``record``)."""
     from planner.online import Measurement, OnlineCorrector, Status
     from planner.online.policy import PlanData
@@ -313,12 +355,22 @@ def simulate(cell, plan, policy, *, seed: int = 0, options: SimOptions | None = 
         """(the real fk pose (the next guess), the real top's pose with the error)."""
         fk = real.fk(theta_now, guess=guess)
         return fk, (fk if err_free else pose_from_T(T_from_pose(fk) @ T_err))
+
     serial = SerialController(robot, dt, opt.serial_tau, opt.wrist_zone, feedforward=opt.serial_feedforward)
-    dpm = _Dpm(PlanData.build(cell, plan).T_robot_flange, corr.last.correction, opt.dpm_max_correction,
-               opt.dpm_max_step)
+    dpm = _Dpm(
+        PlanData.build(cell, plan).T_robot_flange,
+        corr.last.correction,
+        opt.dpm_max_correction,
+        opt.dpm_max_step,
+    )
     pair = opt.see_serial and hasattr(sensor, "measure_pair")
-    pservo = JointServo(opt.platform_tau, np.full(6, P.velocity), np.full(6, P.acceleration), dt,
-                        feedforward=opt.platform_feedforward)
+    pservo = JointServo(
+        opt.platform_tau,
+        np.full(6, P.velocity),
+        np.full(6, P.acceleration),
+        dt,
+        feedforward=opt.platform_feedforward,
+    )
     sservo = JointServo(opt.spindle_tau, [cell.spindle.velocity], [cell.spindle.acceleration], dt)
     n = plan.n if opt.max_cycles is None else min(plan.n, int(opt.max_cycles) + n_settle)
     q = plan.q[0].copy()
@@ -332,7 +384,7 @@ def simulate(cell, plan, policy, *, seed: int = 0, options: SimOptions | None = 
     psi = plan.T_mandrel_roller
     T_wp = cell.T_world_platform
 
-    def record(k: int, J_cmd: Array, pose_cmd: Array, cmd) -> None:
+    def log_cycle(k: int, J_cmd: Array, pose_cmd: Array, cmd: Command | None) -> None:
         log.t[k] = plan.t[k]
         log.J[k] = robot.controller_from_dh(q)
         log.J_cmd[k] = J_cmd
@@ -344,7 +396,7 @@ def simulate(cell, plan, policy, *, seed: int = 0, options: SimOptions | None = 
         log.phi[k] = phi
         if truth.robot is None:
             log.rel_err[k] = pose_error(cell.roller_in_mandrel(q, pose, phi), psi[k])
-        else:                         # the real arm's roller on the real mandrel
+        else:  # the real arm's roller on the real mandrel
             T = inv_T(cell.T_platform_mandrel(pose, phi)) @ T_pr @ real_robot.fk(q) @ T_fr
             log.rel_err[k] = pose_error(T, psi[k])
         log.correction_applied[k] = dpm.c
@@ -354,8 +406,8 @@ def simulate(cell, plan, policy, *, seed: int = 0, options: SimOptions | None = 
             log.trigger[k] = cmd.trigger
         log.length = k + 1
 
-    record(0, robot.controller_from_dh(q), pose, None)
-    recorded: list | None = [] if record else None
+    log_cycle(0, robot.controller_from_dh(q), pose, None)
+    recorded: list[Measurement] | None = [] if record else None
     fault = None
     held = 0
     for k in range(n - 1):
@@ -384,7 +436,7 @@ def simulate(cell, plan, policy, *, seed: int = 0, options: SimOptions | None = 
         pose_fk, pose = real_pose(theta, pose_fk)
         phi = float(sservo.step([plan.phi[k + 1]])[0])
         J_cmd = robot.controller_from_dh(serial.q) if serial.stopped else log.J[k]
-        record(k + 1, J_cmd, cmd.platform_pose, cmd)
+        log_cycle(k + 1, J_cmd, cmd.platform_pose, cmd)
         if serial.stopped:
             fault = serial.fault
             break
@@ -394,10 +446,18 @@ def simulate(cell, plan, policy, *, seed: int = 0, options: SimOptions | None = 
             check = reason.split(";")[0].split(":", 1)[1].strip()
             Jn = robot.controller_from_dh(q)
             kind = {"wrist": "wrist_singularity", "serial_unreachable": "unreachable"}.get(check, check)
-            joint = 5 if check == "wrist" else (int(np.argmin(np.minimum(Jn - robot.limits.lower,
-                                                                         robot.limits.upper - Jn))) + 1
-                                                 if check == "joint_limit" else None)
-            fault = Fault(float(t + dt), kind, joint, float(Jn[joint - 1]) if joint else math.nan, "supervisor")
+            joint = (
+                5
+                if check == "wrist"
+                else (
+                    int(np.argmin(np.minimum(Jn - robot.limits.lower, robot.limits.upper - Jn))) + 1
+                    if check == "joint_limit"
+                    else None
+                )
+            )
+            fault = Fault(
+                float(t + dt), kind, joint, float(Jn[joint - 1]) if joint else math.nan, "supervisor"
+            )
             break
     completed = fault is None and log.length == plan.n
     if n_settle:
@@ -405,5 +465,7 @@ def simulate(cell, plan, policy, *, seed: int = 0, options: SimOptions | None = 
         if fault is not None:
             fault = replace(fault, t=fault.t - n_settle * dt)
         plan = course
-    metrics = log.metrics(completed, None if fault is None else fault.t, None if fault is None else fault.kind)
+    metrics = log.metrics(
+        completed, None if fault is None else fault.t, None if fault is None else fault.kind
+    )
     return SimResult(log, metrics, fault, corr, recorded)

@@ -31,9 +31,9 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from experiments._courses import JOINT_LIMIT, WRIST_CROSSING, WRIST_DIP, default_course_plan
 from kinematics.cell import Cell
 from planner.online import NoCorrection, QpOffsets, RuleBasedOffsets
+from planner.scenarios import JOINT_LIMIT, WRIST_CROSSING, WRIST_DIP, default_course_plan
 from planner.simulate import simulate
 
 

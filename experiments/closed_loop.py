@@ -67,9 +67,9 @@ def job_plans(jobs=JOBS, speeds=SPEEDS_MM_S, max_courses: int | None = None):
 
 
 def thesis_plans(speeds=SPEEDS_MM_S):
-    """Test One and Test Two (:mod:`experiments._courses`) at each lay-up speed."""
-    from experiments._courses import JOINT_LIMIT, WRIST_DIP, course_plan
+    """Test One and Test Two (:mod:`planner.scenarios`) at each lay-up speed."""
     from kinematics.cell import Cell
+    from planner.scenarios import JOINT_LIMIT, WRIST_DIP, course_plan
 
     cell = Cell.default()
     return [(spec.name, v, cell, course_plan(cell, dataclasses.replace(spec, speed=v * 1e-3)))

@@ -2,7 +2,7 @@
 
 ``python -m experiments.joint_limit [--json] [--out results/joint_limit] [--seed 0] [--quick]``
 
-The pre-planned course over the Y-shape's crotch (:data:`experiments._courses.JOINT_LIMIT`: J5 from 110 deg
+The pre-planned course over the Y-shape's crotch (:data:`planner.scenarios.JOINT_LIMIT`: J5 from 110 deg
 to about 121.4 deg and back, 15 mm/s) runs on the simulated cell three times with the same sensor noise,
 latency and seed: without correction (the Fanuc stops at the limit), with the thesis's rule-based offsets
 (trigger 0.2 deg before the limit, Eq. 6-36..6-39: a rotation of the platform about joint 5's axis) and
@@ -15,8 +15,9 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from experiments._courses import JOINT_LIMIT, experiment_main, run_course_experiment
+from experiments._courses import experiment_main, run_course_experiment
 from planner.online import RuleSettings
+from planner.scenarios import JOINT_LIMIT
 
 OUT_DEFAULT = Path("results") / "joint_limit"
 J5_LIMIT = 120.0

@@ -2,7 +2,7 @@
 
 ``python -m experiments.wrist_crossing [--json] [--out results/wrist_crossing] [--seed 0] [--quick]``
 
-The course (:data:`experiments._courses.WRIST_CROSSING`: J5 from +12.4 deg through 0 to -15.6 deg) runs
+The course (:data:`planner.scenarios.WRIST_CROSSING`: J5 from +12.4 deg through 0 to -15.6 deg) runs
 without correction, with the thesis's rule-based offsets and with the QP offsets. A rotation of the
 platform about joint 5's axis (Eq. 6-22) only shifts J5: the offset holds J5 away from zero while the
 plan's |J5| is below the trigger, but once the plan has crossed and left the band the release sends the
@@ -19,8 +19,9 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments._courses import WRIST_CROSSING, experiment_main, run_course_experiment
+from experiments._courses import experiment_main, run_course_experiment
 from planner.online import RuleSettings
+from planner.scenarios import WRIST_CROSSING
 
 OUT_DEFAULT = Path("results") / "wrist_crossing"
 ZONE = 3.5

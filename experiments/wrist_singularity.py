@@ -2,7 +2,7 @@
 
 ``python -m experiments.wrist_singularity [--json] [--out results/wrist_singularity] [--seed 0] [--quick]``
 
-The course (:data:`experiments._courses.WRIST_DIP`: J5 from 12.4 deg down to 2.4 deg and back up on the
+The course (:data:`planner.scenarios.WRIST_DIP`: J5 from 12.4 deg down to 2.4 deg and back up on the
 same side) runs without correction (the Fanuc stops inside |J5| <= 3.5 deg), with the rule-based offsets
 (trigger |J5| <= 4.0 deg, Eq. 6-13..6-24: the platform turns about joint 5's axis by -+4 deg chosen by the
 direction indicator) and with the QP offsets, under the same sensor noise, latency and seed. Writes
@@ -17,8 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from experiments._courses import WRIST_DIP, experiment_main, run_course_experiment
+from experiments._courses import experiment_main, run_course_experiment
 from planner.online import RuleSettings
+from planner.scenarios import WRIST_DIP
 
 OUT_DEFAULT = Path("results") / "wrist_singularity"
 ZONE = 3.5

@@ -7,11 +7,11 @@ import dataclasses
 import numpy as np
 import pytest
 
-from experiments._courses import WRIST_DIP, course_plan
 from experiments.closed_loop import NOISE_FLOOR_MM, SETTLE_S
 from kinematics.cell import Cell
 from kinematics.transforms import inv_T
 from planner.online import QpOffsets
+from planner.scenarios import WRIST_DIP, course_plan
 from planner.simulate import SimOptions, Truth, simulate
 
 

@@ -6,23 +6,18 @@ import math
 import numpy as np
 import pytest
 
-from experiments._courses import WRIST_DIP, crop_plan, default_course_plan
 from kinematics.cell import Cell
 from kinematics.errors import InvalidInputError
 from kinematics.transforms import inv_T
 from planner.online import Measurement, NoCorrection, OnlineCorrector, QpOffsets, RuleBasedOffsets, Status
 from planner.plan import Plan
+from planner.scenarios import WRIST_DIP, crop_plan, default_course_plan
 from planner.simulate import SimOptions, Truth, nearest_ik, simulate
 
 POLICIES = [NoCorrection, RuleBasedOffsets, QpOffsets]
 EXACT = SimOptions(serial_tau=1e-9, platform_tau=1e-9, spindle_tau=1e-9, platform_feedforward=True,
                    serial_feedforward=1.0, noise_std=1e-9, dropout_prob=0.0, target_visibility=1.0)
 """A plant that reaches every set-point one cycle later, and a perfect sensor."""
-
-
-@pytest.fixture(scope="module")
-def cell():
-    return Cell.default()
 
 
 def _moving_plan(cell, n=400):

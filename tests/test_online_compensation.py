@@ -4,8 +4,6 @@
 import numpy as np
 import pytest
 
-from experiments._courses import WRIST_DIP, default_course_plan
-from kinematics.cell import Cell
 from kinematics.errors import InvalidInputError
 from kinematics.transforms import T_from_pose, inv_T, make_T, pose_error, so3_exp
 from planner.online import (
@@ -44,10 +42,8 @@ def test_eq_6_48_with_a_planned_change():
 
 
 @pytest.fixture(scope="module")
-def setup():
-    cell = Cell.default()
-    plan = default_course_plan(WRIST_DIP)
-    return cell, plan, PlanData.build(cell, plan)
+def setup(cell, wrist_dip_plan):
+    return cell, wrist_dip_plan, PlanData.build(cell, wrist_dip_plan)
 
 
 def test_compensated_flange_target_keeps_the_roller_on_the_plan(setup):

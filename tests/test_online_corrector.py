@@ -6,22 +6,16 @@ import math
 import numpy as np
 import pytest
 
-from experiments._courses import WRIST_DIP, crop_plan, default_course_plan
-from kinematics.cell import Cell
 from kinematics.errors import InvalidInputError
 from kinematics.tracking import Measurement as Frame
 from kinematics.transforms import T_from_pose, make_T, so3_exp
 from planner.online import Measurement, NoCorrection, OnlineCorrector, QpOffsets, RuleBasedOffsets, Status
+from planner.scenarios import crop_plan
 
 
 @pytest.fixture(scope="module")
-def cell():
-    return Cell.default()
-
-
-@pytest.fixture(scope="module")
-def plan():
-    return crop_plan(default_course_plan(WRIST_DIP), 0, 1400)
+def plan(wrist_dip_plan):
+    return crop_plan(wrist_dip_plan, 0, 1400)
 
 
 def _random_measurement(rng, cell, plan, k, corr):

@@ -4,16 +4,10 @@ import numpy as np
 import pytest
 
 from constraints.limits import crank_angles_and_gradient
-from kinematics.cell import Cell
 from kinematics.errors import InvalidInputError
 from planner.online import PlatformMover, crank_sensitivity
 
 DT = 0.008
-
-
-@pytest.fixture(scope="module")
-def cell():
-    return Cell.default()
 
 
 def test_crank_sensitivity_bounds_the_jacobian(cell):

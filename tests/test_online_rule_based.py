@@ -5,21 +5,15 @@ import math
 import numpy as np
 import pytest
 
-from experiments._courses import WRIST_DIP, critical_window, crop_plan, default_course_plan
-from kinematics.cell import Cell
 from planner.online import PlanData, RuleBasedOffsets, RuleSettings, elbow_index
 from planner.online.policy import CellState
+from planner.scenarios import critical_window, crop_plan
 from planner.simulate import simulate
 
 
 @pytest.fixture(scope="module")
-def cell():
-    return Cell.default()
-
-
-@pytest.fixture(scope="module")
-def dip_plan(cell):
-    plan = default_course_plan(WRIST_DIP)
+def dip_plan(cell, wrist_dip_plan):
+    plan = wrist_dip_plan
     J = cell.robot.controller_from_dh(plan.q)
     k0, k1 = critical_window(plan, cell, np.abs(J[:, 4]) < math.radians(8.0))
     return crop_plan(plan, k0, k1)
@@ -130,8 +124,7 @@ def test_elbow_trigger_and_offset_improve_the_index(cell, dip_plan):
     q2 = q.copy()
     q2[2] = -math.atan2(p.d[3], p.a[3]) + math.radians(2.0)
     st2 = _state(cell, data, q2, q2, k)
-    kind, _ = pol._fired(st2)
-    assert kind == "elbow"
+    assert pol.decide(st2).trigger == "elbow"                # the idle policy fires on it
 
 
 def test_release_on_the_plan_gives_one_episode(cell, dip_plan):
@@ -146,7 +139,7 @@ def test_release_on_the_plan_gives_one_episode(cell, dip_plan):
     assert np.abs(r.log.trimmed("pose")[-1] - cell.pose_home).max() < 1e-6
 
 
-def test_plan_indices_are_the_constraints_triggers(cell):
+def test_plan_indices_are_the_constraints_triggers(cell, wrist_dip_plan):
     """The bound policy's plan trigger indices equal the constraints' triggers (wrist, elbow exact, shoulder
     thesis) and elbow_index is |elbow_trigger(mode="exact").value| — checked against the old closed forms."""
     from constraints.singularity import elbow_trigger
@@ -158,14 +151,15 @@ def test_plan_indices_are_the_constraints_triggers(cell):
     a = np.abs(np.remainder(q[:, 2] + p.theta_offset[2] + math.atan2(p.d[3], p.a[3]) + np.pi, 2 * np.pi) - np.pi)
     assert np.allclose(elbow_index(robot, q), np.minimum(a, np.pi - a), atol=1e-12)
     assert np.allclose(elbow_index(robot, q), np.abs(elbow_trigger(robot, q, mode="exact").value), atol=0)
-    plan = default_course_plan(WRIST_DIP)
+    plan = wrist_dip_plan
     pol = RuleBasedOffsets()
     pol.bind(cell, PlanData.build(cell, plan), 0.008)
     S = pol.settings
     J = robot.controller_from_dh(plan.q)
     wc = robot.wrist_center(plan.q)
-    assert np.array_equal(pol._plan_wrist, np.abs(J[:, 4]) <= S.wrist_threshold)
-    assert pol._plan_wrist.any()
-    assert np.array_equal(pol._plan_elbow, elbow_index(robot, plan.q) <= S.elbow_threshold)
-    assert np.array_equal(pol._plan_shoulder, (np.abs(wc[:, 0]) <= S.shoulder_threshold)
+    tr = pol.plan_triggers
+    assert np.array_equal(tr.wrist, np.abs(J[:, 4]) <= S.wrist_threshold)
+    assert tr.wrist.any()
+    assert np.array_equal(tr.elbow, elbow_index(robot, plan.q) <= S.elbow_threshold)
+    assert np.array_equal(tr.shoulder, (np.abs(wc[:, 0]) <= S.shoulder_threshold)
                           & (np.abs(wc[:, 1]) <= S.shoulder_threshold))

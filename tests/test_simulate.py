@@ -6,10 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from experiments._courses import WRIST_DIP, crop_plan, default_course_plan
-from kinematics.cell import Cell
 from kinematics.transforms import pose_error
 from planner.online import NoCorrection, PolicyOutput, RuleBasedOffsets
+from planner.scenarios import crop_plan
 from planner.simulate import SimOptions, simulate
 
 EXACT = SimOptions(noise_std=0.0, dropout_prob=0.0, target_visibility=1.0, platform_feedforward=True,
@@ -42,13 +41,8 @@ class KnownOffset:
 
 
 @pytest.fixture(scope="module")
-def cell():
-    return Cell.default()
-
-
-@pytest.fixture(scope="module")
-def plan():
-    return crop_plan(default_course_plan(WRIST_DIP), 0, 500)
+def plan(wrist_dip_plan):
+    return crop_plan(wrist_dip_plan, 0, 500)
 
 
 def test_compensation_keeps_the_roller_on_the_plan_exactly_without_noise(cell, plan):

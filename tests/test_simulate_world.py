@@ -7,26 +7,20 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from experiments._courses import WRIST_DIP, crop_plan, default_course_plan
-from kinematics.cell import Cell
 from kinematics.serial import SerialRobot
 from kinematics.tracking import PhotogrammetrySensor
 from kinematics.transforms import inv_T, make_T, pose_error, so3_exp
 from planner.jobs import JobFileError, parse_job
 from planner.online import NoCorrection, QpOffsets, RuleBasedOffsets
 from planner.online.compensation import ToolFrameEstimator
+from planner.scenarios import crop_plan
 from planner.simulate import SimOptions, Truth, perturbed_robot, simulate
 from planner.simulate.simulator import ROBOT_LENGTH_ERROR_MM, ROBOT_OFFSET_ERROR_DEG
 
 
 @pytest.fixture(scope="module")
-def cell():
-    return Cell.default()
-
-
-@pytest.fixture(scope="module")
-def plan():
-    return crop_plan(default_course_plan(WRIST_DIP), 0, 300)
+def plan(wrist_dip_plan):
+    return crop_plan(wrist_dip_plan, 0, 300)
 
 
 # ------------------------------------------------------------------ the truth robot

@@ -54,7 +54,7 @@ from .policy import CellState, PlanData, PolicyOutput
 
 Array = np.ndarray
 
-__all__ = ["RuleBasedOffsets", "RuleSettings", "elbow_index"]
+__all__ = ["PlanTriggers", "RuleBasedOffsets", "RuleSettings", "elbow_index"]
 
 
 def elbow_index(robot, q: Array) -> Array:
@@ -90,6 +90,16 @@ class RuleSettings:
     shoulder_threshold: float = 0.05
     shoulder_offset: float = 0.010
     crank_margin: float = 0.02
+
+
+@dataclass(frozen=True)
+class PlanTriggers:
+    """Per sample of the bound plan, ``(N,) bool``: the plan itself inside the wrist, elbow (exact) and
+    shoulder (thesis) trigger bands; a held offset is released once the plan leaves its trigger's band."""
+
+    wrist: Array
+    elbow: Array
+    shoulder: Array
 
 
 class RuleBasedOffsets:
@@ -130,6 +140,11 @@ class RuleBasedOffsets:
         self._upper_thr = (self.upper - S.joint_threshold).tolist()
         self._lower_thr = (self.lower + S.joint_threshold).tolist()
         self.reset(None)
+
+    @property
+    def plan_triggers(self) -> PlanTriggers:
+        """The trigger bands of the plan given to :meth:`bind` (the release tests)."""
+        return PlanTriggers(self._plan_wrist, self._plan_elbow, self._plan_shoulder)
 
     def reset(self, state: CellState | None) -> None:
         """Idle, target offset zero (the plan)."""

@@ -56,6 +56,7 @@ __all__ = [
     "is_done",
     "run_batch",
     "run_one",
+    "seen_here",
 ]
 
 DONE_MARKER = "job.json"
@@ -482,15 +483,16 @@ def _run_dask(address: str, items: list[tuple[int, Job]], out: Path, plan_fn: Pl
                 except Exception as exc:  # noqa: BLE001 - a lost worker, a cancelled task...
                     o = JobOutcome(job.name, str(job.source or ""), JobStatus.FAILED, job.content_hash,
                                    message=f"{type(exc).__name__}: {exc}")
-                finish(i, _seen_here(o, out))
+                finish(i, seen_here(o, out))
         except KeyboardInterrupt:
             client.cancel(list(futs), force=True)
             raise
 
 
-def _seen_here(o: JobOutcome, out: Path) -> JobOutcome:
-    """A worker's outcome, ``failed`` when the folder it reports is not visible from this process (the
-    worker's file system is not this one: ``out_dir`` must be on a folder every worker shares)."""
+def seen_here(o: JobOutcome, out: Path) -> JobOutcome:
+    """A worker's outcome ``o`` as this process sees it under ``out``: ``failed`` when the folder it reports
+    is not visible from here (the worker's file system is not this one: ``out_dir`` must be on a folder
+    every worker shares); ``o`` itself otherwise."""
     if o.status in (JobStatus.DONE, JobStatus.INFEASIBLE) and o.out_dir and not (Path(o.out_dir) / DONE_MARKER).is_file():
         return JobOutcome(o.job, o.source, JobStatus.FAILED, o.content_hash, None,
                           f"the worker wrote {o.out_dir}, which this machine cannot see: give -o a folder every "

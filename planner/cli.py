@@ -15,12 +15,16 @@ import json
 import sys
 from enum import Enum
 from pathlib import Path
-from typing import Any, Optional
+from typing import TYPE_CHECKING, Any, Optional
 
 import typer
 
+if TYPE_CHECKING:
+    from .plan import Plan
+    from .simulate import SimResult
+
 __all__ = ["app", "main", "demo_job_path", "EXIT_OK", "EXIT_FAILED", "EXIT_BAD_INPUT", "EXIT_INTERRUPTED",
-           "plan_status"]
+           "plan_status", "sim_verdict"]
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -494,7 +498,7 @@ def simulate(plan_path: Path = typer.Argument(..., metavar="PLAN", help="plan fi
                 prog.update(task, description=name)
                 cell = _cell_of(p, plan_path)
                 r = run(cell, p, make(), seed=seed, truth=truth)
-                d = {"plan": name, "truth": truth, **_sim_verdict(p, r), **r.metrics.to_json(),
+                d = {"plan": name, "truth": truth, **sim_verdict(p, r), **r.metrics.to_json(),
                      "supervisor_holds": int(sum(r.corrector.holds.values()))}
                 ok = ok and d["status"] == "ok"
                 results.append(d)
@@ -523,7 +527,7 @@ def _job_truth(path: Path, quiet: bool, as_json: bool) -> str:
         _fail(str(exc), EXIT_BAD_INPUT, quiet, as_json)
 
 
-def _sim_verdict(plan, r) -> dict[str, Any]:
+def sim_verdict(plan: Plan, r: SimResult) -> dict[str, Any]:
     """A simulation's status: ``ok`` only when the plan is feasible (its typed check) and the run completed
     with no cycle on the policy's fallback nor held by the supervisor; else ``infeasible`` (the plan),
     ``stopped`` (the controller stopped the run) or ``degraded`` (fallback or held cycles)."""

@@ -244,8 +244,16 @@ def test_ctrl_c_stops_the_batch_command_exit_130_and_the_next_run_resumes(tmp_pa
         signal.signal(signal.SIGINT, signal.default_int_handler)   # as in a terminal
         sys.path.insert(0, {str(HERE)!r})
         from test_batch import sleepy_plan
-        import planner.batch
-        planner.batch._default_plan_fn = sleepy_plan
+        import planner.pipeline
+
+        class Run:                                   # what run_job returns, as far as the batch reads it
+            def __init__(self, summary):
+                self.summary = summary
+
+            def to_dict(self):
+                return self.summary
+
+        planner.pipeline.run_job = lambda job, out_dir, **kw: Run(sleepy_plan(job, out_dir))
         from planner.cli import main
         sys.exit(main(["batch", *{[str(j) for j in jobs]!r}, "-o", {str(out)!r}, "--workers", "0", "--json"]))
     """)
@@ -358,15 +366,15 @@ def test_a_job_folder_with_the_users_files_is_updated_not_replaced(tmp_path):
 
 
 def test_an_outcome_whose_folder_this_machine_cannot_see_is_failed(tmp_path):
-    from planner.batch import JobOutcome, _seen_here
+    from planner.batch import JobOutcome, seen_here
 
     ghost = JobOutcome("j", "j.toml", "done", "h", str(tmp_path / "nowhere" / "j"))
-    o = _seen_here(ghost, tmp_path)
+    o = seen_here(ghost, tmp_path)
     assert o.status == "failed" and "cannot see" in o.message and "shared" in o.message
     (tmp_path / "j").mkdir()
     (tmp_path / "j" / DONE_MARKER).write_text("{}")
     seen = JobOutcome("j", "j.toml", "done", "h", str(tmp_path / "j"))
-    assert _seen_here(seen, tmp_path) is seen
+    assert seen_here(seen, tmp_path) is seen
 
 
 def test_stages_left_by_a_killed_run_are_removed(tmp_path):

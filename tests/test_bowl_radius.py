@@ -33,6 +33,23 @@ def test_bowl_courses_lie_on_the_bowl_with_roller_frames():
     np.testing.assert_allclose(np.diff(xs), 8 * 3.175e-3, atol=1e-9)
 
 
+def test_the_tests_bowl_hoops_and_nlp_options_are_the_experiments():
+    from helpers import BOWL_COURSE_WIDTH, BOWL_NLP_OPTIONS, bowl_hoop
+
+    from experiments.bowl_radius import COURSE_WIDTH, NLP_OPTIONS
+
+    assert BOWL_NLP_OPTIONS == NLP_OPTIONS and BOWL_COURSE_WIDTH == COURSE_WIDTH
+    for radius in (0.05, 0.065):
+        bowl = Bowl(radius=radius)
+        hoops = [c for c in bowl_courses(bowl) if c.name.startswith("hoop")]
+        assert len(hoops) > 1
+        for k, h in enumerate(hoops):
+            mine = bowl_hoop(bowl, k)
+            assert mine.name == h.name
+            np.testing.assert_allclose(mine.s, h.s, atol=1e-15)
+            np.testing.assert_allclose(mine.T_mandrel_roller, h.T_mandrel_roller, atol=1e-15)
+
+
 def test_the_chapter3_mapping_round_trips_and_is_a_rotation():
     rng = np.random.default_rng(0)
     v = rng.normal(size=(20, 3))

@@ -434,19 +434,21 @@ def test_read_only_output_folder_exits_2(tmp_path, monkeypatch):
         ro.chmod(0o700)
 
 
-def test_version_and_markup_in_tables(tmp_path):
+def test_version_and_markup_in_tables(tmp_path, monkeypatch):
     r = invoke("--version")
     assert r.exit_code == 0 and re.match(r"coafp \d+\.\d+", r.stdout)
-    from rich.console import Console
-
-    from planner.cli import _print_run
+    from planner import pipeline
     from planner.pipeline import CourseResult, JobRun
 
-    con = Console(record=True, width=200)
     run = JobRun("j[red]x[/red]", "h", Path("out"), [CourseResult("c[b]0", 0, 0, "infeasible", message="J5 [deg] [s]")],
                  Path("report.html"))
-    _print_run(con, run)
-    text = con.export_text()
+    monkeypatch.setattr(pipeline, "run_job", lambda *a, **k: run)    # `coafp plan` prints this run's table
+    monkeypatch.setenv("COLUMNS", "200")
+    job = tmp_path / "j.toml"
+    job.write_text(TINY.format(name="j", first=1, report="false"))
+    r = invoke("plan", job, "-o", tmp_path / "out")
+    assert r.exit_code == 1                                           # the course is infeasible
+    text = r.stderr
     assert "duration [s]" in text and "length [mm]" in text and "J5 [deg] [s]" in text and "j[red]x[/red]" in text
     assert "c[b]0" in text
 
@@ -478,12 +480,12 @@ def test_denso_gets_no_fanuc_program(tmp_path):
 SOLVE_SPY = r"""
 import signal, sys, pathlib
 signal.signal(signal.SIGINT, signal.default_int_handler)   # as in a terminal (a background shell ignores it)
-from planner.decompose import nlp
+import casadi
 flag, status = pathlib.Path(sys.argv[1]), pathlib.Path(sys.argv[2])
-real = nlp._solver
+real = casadi.nlpsol                                         # the NLP's IPOPT solver is built by casadi.nlpsol
 
 def spy(*a, **k):
-    s, nx = real(*a, **k)
+    s = real(*a, **k)
 
     class Solver:
         def __call__(self, **kw):
@@ -496,9 +498,9 @@ def spy(*a, **k):
         def stats(self):
             return s.stats()
 
-    return Solver(), nx
+    return Solver()
 
-nlp._solver = spy
+casadi.nlpsol = spy
 from planner.cli import main
 sys.exit(main(sys.argv[3:]))
 """
@@ -582,16 +584,16 @@ def test_simulate_verdict_counts_fallbacks_and_holds():
     import dataclasses
     from types import SimpleNamespace
 
-    from planner.cli import _sim_verdict
+    from planner.cli import sim_verdict
     from planner.online import Status
 
     plan = synthetic_plan()
     log = SimpleNamespace(trimmed=lambda name: np.array([Status.OK] * 5 + [Status.FALLBACK] * 3 + [Status.HOLD]))
     done = SimpleNamespace(log=log, metrics=SimpleNamespace(completed=True))
-    v = _sim_verdict(plan, done)
+    v = sim_verdict(plan, done)
     assert v["status"] == "degraded" and v["fallback_cycles"] == 3 and v["held_cycles"] == 1 and v["cycles"] == 9
     clean = SimpleNamespace(log=SimpleNamespace(trimmed=lambda name: np.zeros(9, np.int8)), metrics=done.metrics)
-    assert _sim_verdict(plan, clean)["status"] == "ok"
-    assert _sim_verdict(dataclasses.replace(plan, check=None), clean)["status"] == "infeasible"
+    assert sim_verdict(plan, clean)["status"] == "ok"
+    assert sim_verdict(dataclasses.replace(plan, check=None), clean)["status"] == "infeasible"
     stopped = SimpleNamespace(log=clean.log, metrics=SimpleNamespace(completed=False))
-    assert _sim_verdict(plan, stopped)["status"] == "stopped"
+    assert sim_verdict(plan, stopped)["status"] == "stopped"

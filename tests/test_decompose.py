@@ -257,10 +257,11 @@ def _old_denso_cell():
 
 @pytest.fixture(scope="module")
 def bowl65():
-    from experiments.bowl_radius import bowl_courses
+    from helpers import bowl_hoop
+
     from planner.mandrels import Bowl
     cell = _old_denso_cell()
-    hoop0 = bowl_courses(Bowl(radius=0.065))[0]
+    hoop0 = bowl_hoop(Bowl(radius=0.065), 0)
     return cell, hoop0, rule_based(hoop0, cell, spindle="follow")
 
 
@@ -307,7 +308,7 @@ def test_global_start_is_an_exact_feasible_start_on_another_branch_and_phase(bow
 @pytest.mark.slow
 def test_the_nlp_from_the_bad_warm_start_is_solved_through_the_global_start(bowl65):
     from constraints.safe_set import joint_issues
-    from experiments.bowl_radius import NLP_OPTIONS
+    from helpers import BOWL_NLP_OPTIONS as NLP_OPTIONS
     from planner.decompose import Decomposition, RuleStats
     cell, task, _ = bowl65
     # the bad warm start of issue 14 (1): the former rule_based fallback, the branch nearest the controller's

@@ -151,7 +151,7 @@ def test_margin_and_domain():
 def test_scalar_kernel_equals_vectorised(m):
     q = _near_surface(m, 50)
     sp = m.project(q)
-    k = m._kernel()
+    k = m.kernel()
     t = RNG.normal(size=q.shape)
     _, kn = m.normal_curvature(sp.points, t)
     for i in range(len(q)):
@@ -268,7 +268,7 @@ def test_mesh_projection_against_trimesh_and_kernel():
     sp = m.project(q)
     _, d_tm, _ = trimesh.proximity.closest_point(m.mesh, q)
     assert np.all(np.abs(sp.distance) <= d_tm + 1e-12)  # at least as close as trimesh finds
-    k = m._kernel()
+    k = m.kernel()
     for i in range(0, 300, 10):
         r = k.project(*q[i])
         assert np.linalg.norm(np.array(r[:3]) - q[i]) <= abs(sp.distance[i]) + 1e-9

@@ -57,15 +57,17 @@ def test_every_layer_reads_the_one_safe_set():
     assert DEFAULT_WRIST_THRESHOLD == S.WRIST_TRIGGER
 
 
-def test_a_missing_or_bad_table_is_named():
+def test_a_missing_or_bad_table_is_named(monkeypatch):
     with pytest.raises(InvalidInputError, match=r"\[denso_bowl.safe_set\]"):
         safe_set_data("denso_bowl")
-    from kinematics.params import _si_table
+    from kinematics import params
 
-    with pytest.raises(InvalidInputError, match="plan.*'crank_margin_rad' must be a number"):
-        _si_table({"plan": {"crank_margin_rad": "0.02"}}, "cells.toml [x.safe_set]")
-    assert _si_table({"a_deg": 90.0, "b_mm": 5.0, "c_m": 0.1, "d": 2.0}, "t") == \
-        {"a": math.pi / 2, "b": 0.005, "c": 0.1, "d": 2.0}
+    cells = {"x": {"safe_set": {"plan": {"crank_margin_rad": "0.02"}}},
+             "t": {"safe_set": {"a_deg": 90.0, "b_mm": 5.0, "c_m": 0.1, "d": 2.0}}}
+    monkeypatch.setattr(params, "load_data", lambda name: cells)      # a cells.toml with these two tables
+    with pytest.raises(InvalidInputError, match=r"cells.toml \[x.safe_set\].plan: 'crank_margin_rad' must be a number"):
+        safe_set_data("x")
+    assert safe_set_data("t") == {"a": math.pi / 2, "b": 0.005, "c": 0.1, "d": 2.0}
 
 
 def controller_joints(j5_deg, j1_deg=0.0):

@@ -294,11 +294,17 @@ def test_scalar_ik_twin_equals_ik_all_branch_by_branch(robot):
     T = robot.fk(q)
     T[::4, 2, 3] += 2.0  # out of reach
     Q, ok = robot.ik_all(T)
+    near = robot.random_q(len(T), rng)
+    # one pose goes through the pure-math twin of ik_all, a batch of one through ik_all itself
     for i in range(len(T)):
-        rows = robot._ik_one(robot._T06_rows(T[i]))
-        assert [r is not None for r in rows] == ok[i].tolist()
-        for b in np.flatnonzero(ok[i]):
-            assert np.abs(wrap_angle(np.array(rows[b]) - Q[i, b])).max() < 1e-9
+        if not ok[i].any():
+            with pytest.raises(UnreachableError):
+                robot.ik(T[i], near=near[i], apply_limits=False)
+            continue
+        for b in np.flatnonzero(ok[i]):    # every branch ik_all finds, the twin finds (nearest to itself)
+            assert np.abs(wrap_angle(robot.ik(T[i], near=Q[i, b], apply_limits=False) - Q[i, b])).max() < 1e-9
+        one = robot.ik(T[i], near=near[i], apply_limits=False)
+        assert np.abs(one - robot.ik(T[i][None], near=near[i], apply_limits=False)[0]).max() < 1e-9
     assert 0 < ok.any(axis=1).mean() < 1
 
 

@@ -14,7 +14,7 @@ Conventions (every mandrel):
 - **regions** label parts of the surface (``"rim"``/``"fillet"``/``"shell"`` on a bowl, branches
   ``"A"``, ``"B"``, ``"C"`` and ``"junction"`` on the Y-shape, ``"surface"`` otherwise).
 
-Vectorised methods take ``(N, 3)`` (or ``(3,)``) points; the private ``_kernel()`` gives the scalar
+Vectorised methods take ``(N, 3)`` (or ``(3,)``) points; ``kernel()`` gives the scalar
 fast path that the path marchers use (pure-Python floats, one point at a time).
 """
 
@@ -359,7 +359,9 @@ class Mandrel(abc.ABC):
     def _default_resolution(self) -> float:
         return 0.004
 
-    def _kernel(self) -> _Kernel:
+    def kernel(self) -> _Kernel:
+        """The scalar fast path of this mandrel (one point per call, plain floats; cached): what the path
+        marchers use; it agrees with the vectorised methods."""
         k = self.__dict__.get("_kernel_cache")
         if k is None:
             k = self._make_kernel()

@@ -110,7 +110,7 @@ def constant_angle(
         order = 4 if mandrel.smooth else 1
     if order not in (1, 4):
         raise PathError(f"order: must be 1 or 4, got {order!r}")
-    kernel = mandrel._kernel()
+    kernel = mandrel.kernel()
     f = angle_field(kernel.project, ref.at, psi)
     try:
         f(*p0)

@@ -110,7 +110,7 @@ def curvature_limited(mandrel: Mandrel, start: ArrayLike, angle: float,
     tref = as_reference(mandrel, target_reference, p0) if target_reference is not None else ref
     kmax = 1.0 / float(min_radius)
     kcap = safety * kmax
-    kern = mandrel._kernel()
+    kern = mandrel.kernel()
     proj, margin = kern.project, kern.margin
     order4 = mandrel.smooth
     stepper = rk4_step if order4 else euler_step

@@ -43,7 +43,7 @@ def geodesic(mandrel: Mandrel, start: ArrayLike, direction: ArrayLike, length: f
         return _mesh_geodesic(mandrel, p0, t0, L, h, name)
     from scipy.integrate import solve_ivp
 
-    kern = mandrel._kernel()
+    kern = mandrel.kernel()
 
     def rhs(s: float, y: Array) -> Array:
         q = kern.project_kn(y[0], y[1], y[2], y[3], y[4], y[5])

@@ -186,7 +186,7 @@ def extend_to_boundary(mandrel: Mandrel, course: Course, max_extension: float, t
     if course.closed or max_extension <= 0:
         return course
     h = float(course.meta.get("step") or np.median(np.diff(course.s)))
-    kern = mandrel._kernel()
+    kern = mandrel.kernel()
     parts: list[Course] = []
     m = mandrel.margin(course.points[[0, -1]])
 

@@ -55,6 +55,7 @@ __all__ = [
     "identifiability",
     "identify",
     "load_thesis_tables",
+    "loop_jacobian",
     "loop_residuals",
     "measure_joint_centres",
     "parameter_errors",
@@ -261,6 +262,14 @@ def loop_residuals(params: PlatformParams, theta: ArrayLike, T_base_top: ArrayLi
     th, T = _check_data(theta, T_base_top)
     _, n, *_ = _legs(params, T, th)
     return n - params.L
+
+
+def loop_jacobian(layout: ParameterLayout, params: PlatformParams, theta: ArrayLike,
+                  T_base_top: ArrayLike) -> tuple[Array, Array]:
+    """The stacked loop residuals ``(6K,)`` [m] of poses ``(K, 4, 4)`` at ``theta (K, 6)`` and their Jacobian
+    ``(6K, layout.size)`` in ``layout``'s parameters (what :func:`identify` and :func:`identifiability` use)."""
+    th, T = _check_data(theta, T_base_top)
+    return _jacobian(layout, params, T, th)
 
 
 def _jacobian(layout: ParameterLayout, params: PlatformParams, T: Array, theta: Array) -> tuple[Array, Array]:

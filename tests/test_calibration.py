@@ -12,10 +12,10 @@ from kinematics.calibration import (
     GROUPS,
     JointCentrePrior,
     ParameterLayout,
-    _jacobian,
     identifiability,
     identify,
     load_thesis_tables,
+    loop_jacobian,
     loop_residuals,
     measure_joint_centres,
     parameter_errors,
@@ -103,7 +103,7 @@ def test_jacobian_finite_differences():
     truth = perturb_params(NOM, np.random.default_rng(2), groups=GROUPS)
     theta, T, _ = _data(truth, 6)
     x = lay.pack(truth)
-    _, J = _jacobian(lay, truth, T, theta)
+    _, J = loop_jacobian(lay, truth, theta, T)
     h = 1e-7
     Jn = np.empty_like(J)
     for j in range(lay.size):
@@ -111,8 +111,8 @@ def test_jacobian_finite_differences():
         xp[j] += h
         xm[j] -= h
         Jn[:, j] = (
-            _jacobian(lay, lay.unpack(xp, truth), T, theta)[0]
-            - _jacobian(lay, lay.unpack(xm, truth), T, theta)[0]
+            loop_jacobian(lay, lay.unpack(xp, truth), theta, T)[0]
+            - loop_jacobian(lay, lay.unpack(xm, truth), theta, T)[0]
         ) / (2 * h)
     assert np.abs(J - Jn).max() < 1e-7
 
@@ -159,7 +159,7 @@ def test_identifiability_finds_the_translation_gauge():
     poses = home + np.c_[rng.uniform(-0.015, 0.015, (40, 3)), np.zeros((40, 3))]
     theta = PLAT.ik(poses)
     lay = ParameterLayout()
-    _, J = _jacobian(lay, NOM, T_from_pose(poses), theta)
+    _, J = loop_jacobian(lay, NOM, theta, T_from_pose(poses))
     rep = identifiability(J, lay, lay.scale(NOM), 1e-5)
     assert rep.rank == lay.size - 18
     assert len(rep.weak) >= 18
@@ -181,7 +181,7 @@ def test_select_poses_is_better_than_random():
     lay = ParameterLayout()
 
     def logdet(idx):
-        _, J = _jacobian(lay, NOM, T_from_pose(cand[idx]), PLAT.ik(cand[idx]))
+        _, J = loop_jacobian(lay, NOM, PLAT.ik(cand[idx]), T_from_pose(cand[idx]))
         J = (J / lay.scale(NOM)).reshape(len(idx), 6, -1)
         return sum(
             np.linalg.slogdet(J[:, i, 9 * i : 9 * i + 9].T @ J[:, i, 9 * i : 9 * i + 9])[1] for i in range(6)

@@ -78,9 +78,9 @@ def job_plans(
 
 
 def thesis_plans(speeds: Sequence[float] = SPEEDS_MM_S) -> list[Case]:
-    """Test One and Test Two (:mod:`experiments._courses`) at each lay-up speed."""
-    from experiments._courses import JOINT_LIMIT, WRIST_DIP, course_plan
+    """Test One and Test Two (:mod:`planner.scenarios`) at each lay-up speed."""
     from kinematics.cell import Cell
+    from planner.scenarios import JOINT_LIMIT, WRIST_DIP, course_plan
 
     cell = Cell.default()
     return [(spec.name, v, cell, course_plan(dataclasses.replace(spec, speed=v * 1e-3), cell))

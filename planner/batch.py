@@ -56,6 +56,7 @@ __all__ = [
     "is_done",
     "run_batch",
     "run_one",
+    "seen_here",
 ]
 
 DONE_MARKER = "job.json"
@@ -596,15 +597,16 @@ def _run_dask(
                         job.content_hash,
                         message=f"{type(exc).__name__}: {exc}",
                     )
-                finish(i, _seen_here(o, out))
+                finish(i, seen_here(o, out))
         except KeyboardInterrupt:
             client.cancel(list(futs), force=True)
             raise
 
 
-def _seen_here(o: JobOutcome, out: Path) -> JobOutcome:
-    """A worker's outcome, ``failed`` when the folder it reports is not visible from this process (the
-    worker's file system is not this one: ``out_dir`` must be on a folder every worker shares)."""
+def seen_here(o: JobOutcome, out: Path) -> JobOutcome:
+    """A worker's outcome ``o`` as this process sees it under ``out``: ``failed`` when the folder it reports
+    is not visible from here (the worker's file system is not this one: ``out_dir`` must be on a folder
+    every worker shares); ``o`` itself otherwise."""
     if (
         o.status in (JobStatus.DONE, JobStatus.INFEASIBLE)
         and o.out_dir

@@ -33,7 +33,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from .simulate import SimResult
 
 __all__ = ["app", "main", "demo_job_path", "EXIT_OK", "EXIT_FAILED", "EXIT_BAD_INPUT", "EXIT_INTERRUPTED",
-           "plan_status"]
+           "plan_status", "sim_verdict"]
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
 
@@ -668,7 +668,7 @@ def simulate(
                 d = {
                     "plan": name,
                     "truth": truth,
-                    **_sim_verdict(p, r),
+                    **sim_verdict(p, r),
                     **r.metrics.to_json(),
                     "supervisor_holds": int(sum(cast("OnlineCorrector", r.corrector).holds.values())),
                 }
@@ -712,7 +712,7 @@ def _job_truth(path: Path, quiet: bool, as_json: bool) -> str:
         _fail(str(exc), EXIT_BAD_INPUT, quiet, as_json)
 
 
-def _sim_verdict(plan: Plan, r: SimResult) -> dict[str, Any]:
+def sim_verdict(plan: Plan, r: SimResult) -> dict[str, Any]:
     """A simulation's status: ``ok`` only when the plan is feasible (its typed check) and the run completed
     with no cycle on the policy's fallback nor held by the supervisor; else ``infeasible`` (the plan),
     ``stopped`` (the controller stopped the run) or ``degraded`` (fallback or held cycles)."""

@@ -16,6 +16,11 @@ problem in the same run (``osqp_p50_us``: OSQP's own ``info.run_time`` of each c
 ``ratio_p50`` = step p50 / solve p50). Last line with ``--json``: ``{"qp": {"p50_us", "p99_us",
 "cpu_p50_us", "cpu_p99_us", "in_sim_p50_us", "in_sim_p99_us", "supervisor_p50_us", "osqp_p50_us",
 "osqp_p99_us", "ratio_p50", "ratio_p99"}, "rule": {...}, "cycles"}``.
+
+``--commands FILE`` (a check of a pure optimisation, not a benchmark): if FILE does not exist, the recorded
+measurement streams and the commands computed from them (platform pose, flange target) are written to it
+(pickle); if it exists, its streams are replayed through fresh correctors of this code and every command is
+compared with the stored one (max difference printed; exit status 1 above ``--tol``, default 1e-9).
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import pickle
 import sys
 import time
 from pathlib import Path
@@ -93,11 +99,57 @@ def bench(policy_cls, cycles: int) -> dict:
             "runs": seed}
 
 
+def _commands(cell, plan, policy_cls, measurements) -> np.ndarray:
+    """``(n, 22)``: each cycle's commanded platform pose (6) and flange target (16) of a fresh corrector."""
+    from planner.online import OnlineCorrector
+
+    corr = OnlineCorrector(cell, plan, policy_cls())
+    out = np.empty((len(measurements), 22))
+    for i, m in enumerate(measurements):
+        cmd = corr.step(m)
+        out[i, :6] = cmd.platform_pose
+        out[i, 6:] = cmd.T_robot_flange.reshape(-1)
+    return out
+
+
+def check_commands(path: Path, cycles: int, tol: float) -> bool:
+    """Record (``path`` missing) or compare (``path`` present) the commands of replayed streams; see above."""
+    cell = Cell.default()
+    specs = [WRIST_DIP, WRIST_CROSSING, JOINT_LIMIT]
+    if not path.exists():
+        runs = []
+        for name, cls in (("qp", QpOffsets), ("rule", RuleBasedOffsets)):
+            n, seed = 0, 0
+            while n < cycles:
+                spec = specs[seed % len(specs)]
+                r = simulate(cell, default_course_plan(spec), cls(), seed=seed, record=True)
+                runs.append((name, spec, seed, r.measurements, _commands(cell, default_course_plan(spec), cls,
+                                                                         r.measurements)))
+                n += len(r.measurements)
+                seed += 1
+        path.write_bytes(pickle.dumps(runs))
+        print(f"recorded {len(runs)} runs, {sum(len(x[3]) for x in runs)} cycles -> {path}")
+        return True
+    runs = pickle.loads(path.read_bytes())
+    classes = {"qp": QpOffsets, "rule": RuleBasedOffsets}
+    worst = 0.0
+    for name, spec, seed, meas, ref in runs:
+        d = float(np.abs(_commands(cell, default_course_plan(spec), classes[name], meas) - ref).max())
+        worst = max(worst, d)
+        print(f"{name:5s} seed {seed}: {len(meas)} cycles, max |command - recorded| = {d:.3e}")
+    print(f"max difference {worst:.3e} (tolerance {tol:g})")
+    return worst <= tol
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--cycles", type=int, default=10_000)
+    ap.add_argument("--commands", type=Path, default=None)
+    ap.add_argument("--tol", type=float, default=1e-9)
     a = ap.parse_args(argv)
+    if a.commands is not None:
+        sys.exit(0 if check_commands(a.commands, a.cycles, a.tol) else 1)
     out = {}
     n_min = None
     for name, cls in (("qp", QpOffsets), ("rule", RuleBasedOffsets), ("none", NoCorrection)):

@@ -189,10 +189,10 @@ def test_one_safe_set_is_nested_and_read_by_the_nlp_the_qp_and_the_supervisor(ce
 
     from constraints import safe_set as S
     from planner.decompose.nlp import NlpOptions
-    from planner.online import QpSettings, SafetySupervisor
+    from planner.online import QpOptions, SafetySupervisor
 
     S.check_nested()
-    o, q = NlpOptions(), QpSettings()
+    o, q = NlpOptions(), QpOptions()
     assert (o.joint_margin, o.crank_margin, o.wrist_margin, o.min_tangency) == \
         (S.PLAN.joint_margin, S.PLAN.crank_margin, S.PLAN.wrist_margin, S.PLAN.min_tangency)
     assert (q.joint_margin, q.crank_margin, q.wrist_margin, q.min_tangency) == \

@@ -1,4 +1,4 @@
-"""planner.online._fast: the scalar twins equal the batched kinematics.transforms functions."""
+"""planner.online.scalar: the scalar twins equal the batched kinematics.transforms functions."""
 
 import math
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from kinematics.transforms import T_from_pose, euler_zyx_from_matrix, pose_error, so3_exp, so3_log
-from planner.online._fast import T_from_pose_into, all_finite, euler_zyx, pose_error_into, rot_exp_into, rot_log
+from planner.online.scalar import T_from_pose_into, all_finite, euler_zyx, pose_error_into, rot_exp_into, rot_log
 
 rng = np.random.default_rng(2)
 
@@ -40,7 +40,7 @@ def test_arm_factors_equal_the_constraints_definitions():
     """ArmFactors (the 8 ms loop's elbow angle and shoulder distance) = constraints.singularity on random q."""
     from constraints.singularity import elbow_trigger, factor_gradients, singularity_factors
     from kinematics.cell import Cell
-    from planner.online._fast import ArmFactors
+    from planner.online.scalar import ArmFactors
 
     robot = Cell.default().robot
     arm = ArmFactors.from_robot(robot)

@@ -8,7 +8,7 @@ import pytest
 from experiments._courses import WRIST_CROSSING, WRIST_DIP, default_course_plan
 from kinematics.cell import Cell
 from kinematics.transforms import pose_error
-from planner.online import OnlineCorrector, QpOffsets, QpSettings, avoidance_reference
+from planner.online import OnlineCorrector, QpOffsets, QpOptions, avoidance_reference
 from planner.online.policy import CellState
 
 
@@ -63,8 +63,7 @@ def test_solution_keeps_the_equality_and_every_row(cell, dip):
     out = pol.decide(st)
     assert out.ok
     prob = pol.problem
-    A = prob.A.copy()
-    A.data[:] = prob._Ax
+    A = prob.constraint_matrix()
     v = np.r_[prob.x, prob.slack] / pol.dt
     net = prob.sigma * prob.slack
     assert np.abs(net).max() < 1e-3 * pol.dt   # inside every margin no row is relaxed (to the rows' tolerance below)
@@ -131,7 +130,7 @@ def test_sparsity_is_fixed_and_solver_set_up_once(cell, dip):
 def test_reference_goes_around_the_pole_for_a_crossing(cell):
     plan = default_course_plan(WRIST_CROSSING)
     r = cell.robot
-    S = QpSettings()
+    S = QpOptions()
     q_ref = avoidance_reference(r, plan.q, S)
     J_ref, J_plan = r.controller_from_dh(q_ref), r.controller_from_dh(plan.q)
     assert np.any(np.sign(J_plan[:, 4]) < 0) and np.any(np.sign(J_plan[:, 4]) > 0)
@@ -147,7 +146,7 @@ def test_reference_goes_around_the_pole_for_a_crossing(cell):
 def test_reference_of_a_dip_only_lifts_j5(cell):
     plan = default_course_plan(WRIST_DIP)
     r = cell.robot
-    S = QpSettings()
+    S = QpOptions()
     q_ref = avoidance_reference(r, plan.q, S)
     J_ref, J_plan = r.controller_from_dh(q_ref), r.controller_from_dh(plan.q)
     assert np.abs(J_ref[:, 4]).min() >= S.wrist_detour

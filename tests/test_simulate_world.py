@@ -143,15 +143,8 @@ def _rel_mm(log):
     return np.linalg.norm(log.rel_err[:n, :3], axis=1) * 1e3
 
 
-QP_FIGHTS_THE_SERIAL_CORRECTION = (
-    "QpOffsets.linearise computes the relative error from the nominal FK of the serial encoders, without the "
-    "serial tool bias the compensation removes, so it moves the platform against the serial correction "
-    "(planner/online/qp/policy.py, engineer A: apply the corrector's estimator.serial bias to the roller frame)")
-
-
 @pytest.mark.slow
-@pytest.mark.parametrize("policy", [RuleBasedOffsets, pytest.param(QpOffsets, marks=pytest.mark.xfail(
-    strict=True, reason=QP_FIGHTS_THE_SERIAL_CORRECTION))])
+@pytest.mark.parametrize("policy", [RuleBasedOffsets, QpOffsets])
 def test_a_constant_serial_tool_error_is_learnt(cell, plan, policy):
     """The real arm's base 1.56 mm / 1 mrad off its model (a tool error in the world, near constant), noise,
     2 % dropouts and a 0.5 s blackout: after 1 s the correcting policy's relative error (p95) is < 20 % of

@@ -14,7 +14,7 @@ from .corrector import OnlineCorrector
 from .moves import PlatformMover, crank_sensitivity
 from .no_correction import NoCorrection
 from .policy import CellState, Command, Measurement, PlanData, Policy, PolicyOutput, Status
-from .qp_offsets import QpOffsets, QpSettings, avoidance_reference, build_qp
+from .qp_offsets import QpOffsets, QpOptions, avoidance_reference, build_qp
 from .rule_based import RuleBasedOffsets, RuleSettings, elbow_index
 from .supervisor import SafetySupervisor
 
@@ -31,7 +31,7 @@ __all__ = [
     "Policy",
     "PolicyOutput",
     "QpOffsets",
-    "QpSettings",
+    "QpOptions",
     "RuleBasedOffsets",
     "RuleSettings",
     "SafetySupervisor",

@@ -29,7 +29,7 @@ from numpy.typing import ArrayLike
 from kinematics.errors import InvalidInputError
 from kinematics.transforms import T_from_pose, inv_T
 
-from ._fast import rot_exp_into
+from .scalar import rot_exp_into
 from .policy import PlanData
 
 Array = np.ndarray

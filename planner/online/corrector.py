@@ -40,7 +40,7 @@ import numpy as np
 from kinematics.errors import InvalidInputError
 from kinematics.transforms import inv_T, pose_error
 
-from ._fast import PoseAlgebra, T_from_pose_into, all_finite, euler_zyx, pose_error_into
+from .scalar import PoseAlgebra, T_from_pose_into, all_finite, euler_zyx, pose_error_into
 from .compensation import CompensationPose, PlatformPoseEstimator
 from .moves import PlatformMover
 from .policy import CellState, Command, Measurement, PlanData, Policy, Status
@@ -96,6 +96,9 @@ class OnlineCorrector:
         self.estimator = estimator or PlatformPoseEstimator(cell.T_world_platform, self.dt, delay=platform_delay,
                                                             T_world_robot=cell.T_world_robot)
         self._T_fr = np.asarray(cell.T_flange_roller, float)      # the serial tool frame F_t^S = the roller
+        attach = getattr(policy, "attach_serial_estimator", None)
+        if callable(attach) and policy.compensate:
+            attach(self.estimator.serial)      # a policy that linearises the roller sees the bias removed
         self.supervisor = supervisor or SafetySupervisor(cell, self.dt)
         self.comp = CompensationPose(cell, self.data)
         self.T_world_platform = np.asarray(cell.T_world_platform, float)

@@ -18,7 +18,7 @@ Triggers are tested on the encoders (controller convention, as the thesis's Fanu
   (``mode="thesis"``) [m].
 
 The measures are the :mod:`constraints.singularity` ones; the per-cycle elbow test uses their scalar twin
-:class:`planner.online._fast.ArmFactors` (tested equal), the J5 test reads the encoders (the value of
+:class:`planner.online.scalar.ArmFactors` (tested equal), the J5 test reads the encoders (the value of
 :func:`constraints.singularity.wrist_trigger`).
 
 Angles ``Delta`` are changes of the *controller* joint (the thesis's convention); the platform rotation
@@ -49,7 +49,7 @@ import numpy as np
 from constraints.safe_set import LIMIT_TRIGGER, WRIST_TRIGGER
 from kinematics.transforms import T_from_pose, euler_zyx_from_matrix, inv_T, so3_exp
 
-from ._fast import ArmFactors
+from .scalar import ArmFactors
 from .policy import CellState, PlanData, PolicyOutput
 
 Array = np.ndarray
@@ -133,7 +133,7 @@ class RuleBasedOffsets:
 
     def reset(self, state: CellState | None) -> None:
         """Idle, target offset zero (the plan)."""
-        from ._fast import PoseAlgebra
+        from .scalar import PoseAlgebra
 
         self.mode = "idle"            # idle | hold | return
         self.trigger = ""

@@ -48,12 +48,12 @@ detour is made possible by the platform's other rotations, which the equality su
 from .context import NX, QpContext
 from .limits import (CrankRangeLimit, CrankRateLimit, ElbowLimit, Limit, PlatformBoxLimit, RelativePoseLimit,
                      SerialBoxLimit, SerialRateLimit, ShoulderLimit, TangencyLimit)
-from .policy import QpOffsets, QpSettings
+from .policy import QpOffsets, QpOptions
 from .problem import QpProblem, build_qp
 from .reference import avoidance_reference
 from .tasks import PlanTrackingTask, PlatformHomeTask, PlatformRateTask, Task
 
 __all__ = ["NX", "CrankRangeLimit", "CrankRateLimit", "ElbowLimit", "Limit", "PlanTrackingTask", "PlatformBoxLimit",
-           "PlatformHomeTask", "PlatformRateTask", "QpContext", "QpOffsets", "QpProblem", "QpSettings",
+           "PlatformHomeTask", "PlatformRateTask", "QpContext", "QpOffsets", "QpProblem", "QpOptions",
            "RelativePoseLimit", "SerialBoxLimit", "SerialRateLimit", "ShoulderLimit", "TangencyLimit", "Task",
            "avoidance_reference", "build_qp"]

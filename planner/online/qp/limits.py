@@ -7,7 +7,7 @@ from typing import Protocol
 
 import numpy as np
 
-from .._fast import ArmFactors
+from ..scalar import ArmFactors
 from .context import NX, QpContext
 
 Array = np.ndarray
@@ -105,7 +105,7 @@ class ElbowLimit:
     """The elbow angle ``q3 + atan2(d4, a3)`` kept ``elbow_margin`` [rad] inside its branch's open interval.
 
     The angle is the unfolded value of :func:`constraints.singularity.elbow_trigger` (``mode="exact"``), its
-    phase from :class:`planner.online._fast.ArmFactors`. It is kept in [rad] (linear in q3, one row
+    phase from :class:`planner.online.scalar.ArmFactors`. It is kept in [rad] (linear in q3, one row
     ``dq3``) rather than as the constraints' ``elbow_margin`` [m] on the factor ``hypot(a3, d4) · sin(angle)``,
     whose linearisation differs; the margin ``m`` [rad] is the factor margin ``hypot(a3, d4) · sin(m)`` [m].
     """

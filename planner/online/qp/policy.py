@@ -4,26 +4,29 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from constraints.safe_set import POLICY
 from kinematics.transforms import inv_T
 
-from .._fast import ArmFactors, T_from_pose_into, rot_log
+from ..scalar import ArmFactors, T_from_pose_into, rot_log
 from ..policy import CellState, PlanData, PolicyOutput
 from .context import QpContext
 from .problem import build_qp
 from .reference import avoidance_reference
 
+if TYPE_CHECKING:  # pragma: no cover
+    from ..compensation import ToolFrameEstimator
+
 Array = np.ndarray
 
-__all__ = ["QpOffsets", "QpSettings"]
+__all__ = ["QpOffsets", "QpOptions"]
 
 
 @dataclass(frozen=True)
-class QpSettings:
+class QpOptions:
     """Weights, margins and solver settings of :class:`QpOffsets` (angles [rad], lengths [m]).
 
     Attributes:
@@ -78,8 +81,15 @@ class QpOffsets:
     tracking = True
     uses_estimate = True
 
-    def __init__(self, settings: QpSettings | None = None):
-        self.settings = settings or QpSettings()
+    def __init__(self, settings: QpOptions | None = None):
+        self.settings = settings or QpOptions()
+        self._serial: ToolFrameEstimator | None = None
+
+    def attach_serial_estimator(self, serial: ToolFrameEstimator | None) -> None:
+        """Use ``serial`` (the corrector's serial tool frame estimator, robot base, tool = roller) in the
+        linearisation: the roller frame is the model's with its applied bias, the frame the compensation
+        pose's flange target puts on the plan (None: the model's)."""
+        self._serial = serial
 
     def bind(self, cell, data: PlanData, dt: float) -> None:
         """Set up everything once: reference, kinematic constants, the QP and its solver."""
@@ -120,6 +130,7 @@ class QpOffsets:
         self._R6[:3, :3] = self.R_pr
         self._R6[3:, 3:] = self.R_pr
         self._T_pro = np.eye(4)
+        self._T_roller = np.eye(4)
         self.T_fr = np.asarray(cell.T_flange_roller, float)
         self.T_tm = np.asarray(cell.T_top_mandrel, float)
         self.T_mt = inv_T(self.T_tm)
@@ -131,7 +142,7 @@ class QpOffsets:
         self.ctx = QpContext()
         self._pose_plan = data.plan.pose
         self._dp_plan = np.vstack([np.diff(data.plan.pose, axis=0), np.zeros((1, 6))])
-        from .._fast import PoseAlgebra
+        from ..scalar import PoseAlgebra
         self._alg = PoseAlgebra()
         self._off = np.zeros(6)
         self._vel_prev = np.zeros(6)
@@ -188,7 +199,16 @@ class QpOffsets:
         Jr = ctx.relative_jacobian
         # serial columns: the roller frame's Jacobian, rotated into the platform base
         np.matmul(self._R6, pin.getFrameJacobian(model, data, self._fid_roller, self._LWA), out=Jr[:, :6])
-        T_pro = np.matmul(self.T_pr, data.oMf[self._fid_roller].homogeneous, out=self._T_pro)
+        T_roller = data.oMf[self._fid_roller].homogeneous
+        ser = self._serial
+        if ser is not None:
+            # the real roller: the serial tool's learnt bias (robot base) on the model's, as the compensation
+            # pose removes it from the flange target (the same applied bias: cycle k_next). The Jacobian stays
+            # the model's (the bias rotation, ~1 mrad, turns it by as much)
+            ser.advance(kn)
+            if ser.applied.any():
+                T_roller = ser.apply_bias(T_roller, self._T_roller)
+        T_pro = np.matmul(self.T_pr, T_roller, out=self._T_pro)
         # shoulder index: |shoulder factor| (wrist centre distance from joint 1's axis) and its gradient,
         # the scalar twin of constraints.singularity.singularity_factors / factor_gradients
         q2, q3 = q.tolist()[1:3]

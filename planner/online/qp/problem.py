@@ -14,7 +14,7 @@ from .limits import (CrankRangeLimit, CrankRateLimit, ElbowLimit, PlatformBoxLim
 from .tasks import PlanTrackingTask, PlatformHomeTask, PlatformRateTask
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .policy import QpSettings
+    from .policy import QpOptions
 
 Array = np.ndarray
 
@@ -34,7 +34,7 @@ class QpProblem:
     joint box or of a crank). One-sided rows (``u`` = OSQP's infinity) always relax ``l``. Only the value
     ``sigma`` changes in ``A``; the pattern is fixed."""
 
-    def __init__(self, tasks: list, limits: list, settings: QpSettings, dt: float):
+    def __init__(self, tasks: list, limits: list, settings: QpOptions, dt: float):
         import osqp
 
         self.dt = float(dt)
@@ -174,6 +174,13 @@ class QpProblem:
         self.fill(ctx)
         self.push()
 
+    def constraint_matrix(self) -> sp.csc_matrix:
+        """A copy of ``A`` (``(m, nx)``, CSC) with the values OSQP has now (the last :meth:`push`, or the set-up's);
+        its columns are ``[dq; dp; slacks]``, in the rates ``v = x / dt`` (``l <= A v <= u``)."""
+        A = self.A.copy()
+        A.data[:] = self._Ax
+        return A
+
     def solve(self) -> tuple[bool, dict[str, Any]]:
         """Solve; returns (solved, info) with info = status, iter, run_time [s]; :attr:`x` = increments."""
         if self._ext is not None:
@@ -196,7 +203,7 @@ class QpProblem:
         return ok, {"status": info.status, "iter": info.iter, "run_time": info.run_time}
 
 
-def build_qp(robot, platform, dt: float, settings: QpSettings, box: Array, elbow_interval: tuple[float, float],
+def build_qp(robot, platform, dt: float, settings: QpOptions, box: Array, elbow_interval: tuple[float, float],
              w_track: Array) -> QpProblem:
     """Assemble the tasks and limits of the module docstring into a :class:`QpProblem` (set up once)."""
     S = settings

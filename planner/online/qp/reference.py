@@ -9,7 +9,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
-    from .policy import QpSettings
+    from .policy import QpOptions
 
 Array = np.ndarray
 
@@ -25,7 +25,7 @@ def _smax(x: Array, c: float, w: float) -> Array:
     return c + w * np.logaddexp(0.0, (x - c) / w)
 
 
-def avoidance_reference(robot, q_plan: Array, settings: QpSettings) -> Array:
+def avoidance_reference(robot, q_plan: Array, settings: QpOptions) -> Array:
     """``q_ref (N, 6)`` DH: the plan with the wrist taken around the J5 = 0 pole and the joints softly
     clamped inside their box (see the module docstring)."""
     S = settings

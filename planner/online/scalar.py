@@ -1,7 +1,8 @@
-"""Scalar (``math``) twins of a few :mod:`kinematics.transforms` functions for the 8 ms loop.
+"""Scalar twins of the pose helpers: ``math`` versions of a few :mod:`kinematics.transforms` functions for
+the 8 ms loop, with preallocated outputs.
 
-Same formulas and conventions (tested equal to the batched versions); they exist only because numpy's
-per-call overhead dominates for single 3x3/4x4 objects.
+Same formulas and conventions (tested equal to the batched versions in ``tests/test_online_fast.py``); they
+exist only because numpy's per-call overhead dominates for single 3x3/4x4 objects.
 
 :class:`ArmFactors` is the scalar twin of :mod:`constraints.singularity`'s elbow angle
 (``elbow_trigger(mode="exact")``) and shoulder factor with its gradient (``singularity_factors``,

@@ -21,6 +21,8 @@ problem in the same run (``osqp_p50_us``: OSQP's own ``info.run_time`` of each c
 measurement streams and the commands computed from them (platform pose, flange target) are written to it
 (pickle); if it exists, its streams are replayed through fresh correctors of this code and every command is
 compared with the stored one (max difference printed; exit status 1 above ``--tol``, default 1e-9).
+``--replay FILE`` times each step of the streams stored by ``--commands`` (wall and thread CPU p50/p99,
+per policy, with the load average): the same inputs for two versions of the code, run back to back.
 """
 
 from __future__ import annotations
@@ -62,12 +64,12 @@ def bench(policy_cls, cycles: int) -> dict:
         for nm in ("check_platform", "check_serial"):
             f = getattr(sup, nm)
 
-            def timed(*a, _f=f):
+            def timed(*a, _f=f, _t=sup_t):
                 t0 = time.perf_counter()
                 try:
                     return _f(*a)
                 finally:
-                    sup_t[0] += time.perf_counter() - t0
+                    _t[0] += time.perf_counter() - t0
             setattr(sup, nm, timed)
         svt = np.empty(len(r.measurements))
         osq = np.full(len(r.measurements), np.nan)
@@ -141,13 +143,48 @@ def check_commands(path: Path, cycles: int, tol: float) -> bool:
     return worst <= tol
 
 
+def replay_times(path: Path, repeat: int) -> dict:
+    """Step times [us] (wall, thread CPU) over the streams stored in ``path``, ``repeat`` passes each."""
+    from planner.online import OnlineCorrector
+
+    cell = Cell.default()
+    classes = {"qp": QpOffsets, "rule": RuleBasedOffsets}
+    wall: dict[str, list] = {"qp": [], "rule": []}
+    cpu: dict[str, list] = {"qp": [], "rule": []}
+    clock, tcpu = time.perf_counter, time.thread_time
+    for _ in range(repeat):
+        for name, spec, _seed, meas, _ref in pickle.loads(path.read_bytes()):
+            corr = OnlineCorrector(cell, default_course_plan(spec), classes[name]())
+            for m in meas:
+                c0 = tcpu()
+                t0 = clock()
+                corr.step(m)
+                t1 = clock()
+                cpu[name].append(tcpu() - c0)
+                wall[name].append(t1 - t0)
+    out = {}
+    for name in wall:
+        w, c = np.array(wall[name]) * 1e6, np.array(cpu[name]) * 1e6
+        out[name] = {"cycles": len(w), "p50_us": round(float(np.percentile(w, 50)), 1),
+                     "p99_us": round(float(np.percentile(w, 99)), 1),
+                     "cpu_p50_us": round(float(np.percentile(c, 50)), 1),
+                     "cpu_p99_us": round(float(np.percentile(c, 99)), 1)}
+    out["load"] = round(os.getloadavg()[0], 2)
+    return out
+
+
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--cycles", type=int, default=10_000)
     ap.add_argument("--commands", type=Path, default=None)
     ap.add_argument("--tol", type=float, default=1e-9)
+    ap.add_argument("--replay", type=Path, default=None)
+    ap.add_argument("--repeat", type=int, default=1)
     a = ap.parse_args(argv)
+    if a.replay is not None:
+        print(json.dumps(replay_times(a.replay, a.repeat)))
+        return
     if a.commands is not None:
         sys.exit(0 if check_commands(a.commands, a.cycles, a.tol) else 1)
     out = {}
@@ -170,12 +207,16 @@ def main(argv: list[str] | None = None) -> None:
         if osq.size:
             o50, o99 = np.percentile(osq, [50, 99])
             out[name].update({"osqp_p50_us": round(float(o50), 1), "osqp_p99_us": round(float(o99), 1),
-                              "ratio_p50": round(float(p50 / o50), 2), "ratio_p99": round(float(p99 / o99), 2)})
-            extra += f" | raw OSQP solve p50={o50:6.1f} p99={o99:6.1f} us, step/solve p50 {p50 / o50:.2f}x p99 {p99 / o99:.2f}x"
+                              "ratio_p50": round(float(p50 / o50), 2),
+                              "ratio_p99": round(float(p99 / o99), 2)})
+            extra += (f" | raw OSQP solve p50={o50:6.1f} p99={o99:6.1f} us, step/solve p50 {p50 / o50:.2f}x"
+                      f" p99 {p99 / o99:.2f}x")
         n_min = len(ts) if n_min is None else min(n_min, len(ts))
-        print(f"{name:5s} cycles={len(ts):6d} wall p50={p50:6.1f} p90={p90:6.1f} p99={p99:7.1f} max={ts.max():8.1f} us"
+        print(f"{name:5s} cycles={len(ts):6d} wall p50={p50:6.1f} p90={p90:6.1f} p99={p99:7.1f}"
+              f" max={ts.max():8.1f} us"
               f" | thread CPU p50={c50:6.1f} p99={c99:6.1f} us | in the simulator loop p50={s50:6.1f}"
-              f" p99={s99:7.1f} us | fallback cycles={b['fallback_cycles']}{extra} ({time.time() - t0:.0f} s)")
+              f" p99={s99:7.1f} us | fallback cycles={b['fallback_cycles']}{extra}"
+              f" ({time.time() - t0:.0f} s)")
     try:
         load = os.getloadavg()[0]
     except OSError:

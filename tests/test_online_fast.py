@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from kinematics.transforms import T_from_pose, euler_zyx_from_matrix, pose_error, so3_exp, so3_log
-from planner.online.scalar import T_from_pose_into, all_finite, euler_zyx, pose_error_into, rot_exp_into, rot_log
+from planner.online.scalar import (
+    T_from_pose_into,
+    all_finite,
+    euler_zyx,
+    pose_error_into,
+    rot_exp_into,
+    rot_log,
+)
 
 rng = np.random.default_rng(2)
 
@@ -37,7 +44,8 @@ def test_all_finite():
 
 
 def test_arm_factors_equal_the_constraints_definitions():
-    """ArmFactors (the 8 ms loop's elbow angle and shoulder distance) = constraints.singularity on random q."""
+    """ArmFactors (the 8 ms loop's elbow angle and shoulder distance) = constraints.singularity on random
+    q."""
     from constraints.singularity import elbow_trigger, factor_gradients, singularity_factors
     from kinematics.cell import Cell
     from planner.online.scalar import ArmFactors
@@ -46,7 +54,8 @@ def test_arm_factors_equal_the_constraints_definitions():
     arm = ArmFactors.from_robot(robot)
     grad = np.full(6, np.nan)
     qs = robot.random_q(300, np.random.default_rng(7))
-    qs[:20, 2] = -arm.phase + rng.choice([0.0, math.pi], 20) + rng.normal(scale=1e-3, size=20)   # near the elbow
+    # near the elbow
+    qs[:20, 2] = -arm.phase + rng.choice([0.0, math.pi], 20) + rng.normal(scale=1e-3, size=20)
     for q in qs:
         f = singularity_factors(robot, q)
         G = factor_gradients(robot, q)

@@ -1,4 +1,5 @@
-"""planner.online.qp (the QP policy; planner.online.qp_offsets is its old name): linearisation (oracle: Cell.roller_jacobian), the QP's rows, the reference."""
+"""planner.online.qp (the QP policy; planner.online.qp_offsets is its old name): linearisation (oracle:
+Cell.roller_jacobian), the QP's rows, the reference."""
 
 import math
 
@@ -32,6 +33,9 @@ def _state(cell, corr, q, pose, phi, k):
 
 
 def test_linearisation_matches_the_cell_jacobian(cell, dip):
+    def r(qq):
+        return math.hypot(*cell.robot.wrist_center(qq)[:2])
+
     plan, pol, corr = dip
     rng = np.random.default_rng(5)
     for k in (50, 700, 1500):
@@ -51,7 +55,6 @@ def test_linearisation_matches_the_cell_jacobian(cell, dip):
         for j in range(6):
             dq = np.zeros(6)
             dq[j] = h
-            r = lambda qq: math.hypot(*cell.robot.wrist_center(qq)[:2])
             assert ctx.shoulder_gradient[j] == pytest.approx((r(q + dq) - r(q - dq)) / (2 * h), abs=1e-6)
 
 
@@ -66,7 +69,8 @@ def test_solution_keeps_the_equality_and_every_row(cell, dip):
     A = prob.constraint_matrix()
     v = np.r_[prob.x, prob.slack] / pol.dt
     net = prob.sigma * prob.slack
-    assert np.abs(net).max() < 1e-3 * pol.dt   # inside every margin no row is relaxed (to the rows' tolerance below)
+    # inside every margin no row is relaxed (to the rows' tolerance below)
+    assert np.abs(net).max() < 1e-3 * pol.dt
     Av = A @ v
     assert np.all(Av >= prob.l - 1e-3) and np.all(Av <= prob.u + 1e-3)        # rates: eps 1e-4
     # the relative-pose step is met to the tolerance (per cycle: < 1e-5 of a metre/radian)

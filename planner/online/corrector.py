@@ -34,17 +34,22 @@ from __future__ import annotations
 
 import math
 import weakref
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from kinematics.errors import InvalidInputError
 from kinematics.transforms import inv_T, pose_error
 
-from .scalar import PoseAlgebra, T_from_pose_into, all_finite, euler_zyx, pose_error_into
 from .compensation import CompensationPose, PlatformPoseEstimator
 from .moves import PlatformMover
 from .policy import CellState, Command, Measurement, PlanData, Policy, Status
+from .scalar import PoseAlgebra, T_from_pose_into, all_finite, euler_zyx, pose_error_into
 from .supervisor import SafetySupervisor
+
+if TYPE_CHECKING:  # pragma: no cover
+    from kinematics.cell import Cell
+    from planner.plan import Plan
 
 Array = np.ndarray
 
@@ -75,7 +80,7 @@ class OnlineCorrector:
             policy already bound to another corrector.
     """
 
-    def __init__(self, cell, plan, policy: Policy, *, platform_delay: int = 1,
+    def __init__(self, cell: Cell, plan: Plan, policy: Policy, *, platform_delay: int = 1,
                  supervisor: SafetySupervisor | None = None, estimator: PlatformPoseEstimator | None = None):
         if not isinstance(policy, Policy):
             raise InvalidInputError(f"policy: expected a Policy (NoCorrection, RuleBasedOffsets, QpOffsets), "
@@ -85,15 +90,17 @@ class OnlineCorrector:
         self._check_plan(cell, plan)
         owner = getattr(policy, "_coafp_corrector", None)
         if owner is not None and owner() is not None:
-            raise InvalidInputError(f"policy: this {type(policy).__name__} object is already bound to another "
+            raise InvalidInputError(f"policy: this {type(policy).__name__} object is already bound to "
+                                    f"another "
                                     f"OnlineCorrector; give each corrector its own policy object")
         self.cell, self.plan, self.policy = cell, plan, policy
         self.dt = plan.dt
         self.data = PlanData.build(cell, plan)
         policy.bind(cell, self.data, self.dt)
-        policy._coafp_corrector = weakref.ref(self)
+        setattr(policy, "_coafp_corrector", weakref.ref(self))  # noqa: B010 - a marker the Policy protocol lacks
         self.mover = PlatformMover(cell.platform, self.dt)
-        self.estimator = estimator or PlatformPoseEstimator(cell.T_world_platform, self.dt, delay=platform_delay,
+        self.estimator = estimator or PlatformPoseEstimator(cell.T_world_platform, self.dt,
+                                                            delay=platform_delay,
                                                             T_world_robot=cell.T_world_robot)
         self._T_fr = np.asarray(cell.T_flange_roller, float)      # the serial tool frame F_t^S = the roller
         attach = getattr(policy, "attach_serial_estimator", None)
@@ -125,7 +132,7 @@ class OnlineCorrector:
         self.reset()
 
     @staticmethod
-    def _check_plan(cell, plan) -> None:
+    def _check_plan(cell: Cell, plan: Plan) -> None:
         name = (plan.meta.get("cell") or {}).get("name") if isinstance(plan.meta.get("cell"), dict) else None
         if name is not None and getattr(cell, "name", None) is not None and name != cell.name:
             raise InvalidInputError(f"plan: made for cell {name!r}, the corrector's cell is {cell.name!r}")
@@ -137,8 +144,8 @@ class OnlineCorrector:
             if dp > PLAN_CELL_TOL[0] or dw > PLAN_CELL_TOL[1]:
                 raise InvalidInputError(
                     f"plan: sample {int(i)}: the cell's kinematics puts the roller {dp * 1e3:.3f} mm / "
-                    f"{math.degrees(dw):.3f} deg from the plan's T_mandrel_roller (a plan for another cell, or "
-                    f"joints in another convention?)")
+                    f"{math.degrees(dw):.3f} deg from the plan's T_mandrel_roller (a plan for another "
+                    f"cell, or joints in another convention?)")
 
     # ------------------------------------------------------------------ run control
     def reset(self, q0: Array | None = None, pose0: Array | None = None, phi0: float | None = None) -> None:
@@ -162,7 +169,8 @@ class OnlineCorrector:
         self._safe_pose = pose.copy()
         self._safe_theta = st.theta.copy()
         self._safe_offset = st.offset_cmd.copy()
-        self._safe_T_rf = self.comp.flange_target(0, self.T_world_platform @ T_from_pose_into(pose, np.eye(4)),
+        self._safe_T_rf = self.comp.flange_target(0,
+                                                  self.T_world_platform @ T_from_pose_into(pose, np.eye(4)),
                                                   st.phi) if self.policy.compensate else \
             self.data.T_robot_flange[0].copy()
         self._T_wt_cmd[:] = self.T_world_platform @ T_from_pose_into(pose, self._T_top)
@@ -177,7 +185,8 @@ class OnlineCorrector:
         self._phi_good = st.phi
         self._theta_good = st.theta.copy()
         pose_error_into(self.data.T_robot_flange[0], self._safe_T_rf, self._corr)
-        self.last: Command = Command(0.0, 0, self._safe_pose.copy(), self._safe_theta.copy(), self._safe_T_rf.copy(),
+        self.last: Command = Command(0.0, 0, self._safe_pose.copy(), self._safe_theta.copy(),
+                                     self._safe_T_rf.copy(),
                                      self._corr.copy(), Status.OK, "", None)
         self._first = True
         self._counts = [0] * len(Status)
@@ -193,7 +202,7 @@ class OnlineCorrector:
         return dict(self.supervisor.holds)
 
     # ------------------------------------------------------------------ plausibility
-    def _implausible(self, m) -> str:
+    def _implausible(self, m: Measurement) -> str:
         """``""`` if ``m`` is usable, else why not."""
         if not isinstance(m, Measurement):
             return f"measurement: expected a Measurement, got {type(m).__name__}"
@@ -244,14 +253,17 @@ class OnlineCorrector:
         self._J_good = (self._MT_q @ self._q_good + self._c_J).tolist()
 
     def _repeat(self, status: Status, reason: str) -> Command:
-        """The last safe command again (its correction unchanged), the held platform recorded for this cycle."""
+        """The last safe command again (its correction unchanged), the held platform recorded for this
+        cycle."""
         self._since += 1
         self.estimator.push_command(self._k_good + self._since, self._T_wt_cmd)
-        self.estimator.serial.push_command_product(self._k_good + self._since, self.last.T_robot_flange, self._T_fr)
+        self.estimator.serial.push_command_product(self._k_good + self._since, self.last.T_robot_flange,
+                                                   self._T_fr)
         self._counts[status] += 1
         last = self.last
         return Command(last.t, last.k, last.platform_pose.copy(), last.platform_theta.copy(),
-                       last.T_robot_flange.copy(), last.correction.copy(), status, last.trigger, {"reason": reason})
+                       last.T_robot_flange.copy(), last.correction.copy(), status, last.trigger, {"reason":
+                       reason})
 
     # ------------------------------------------------------------------ the cycle
     def step(self, m: Measurement) -> Command:
@@ -310,14 +322,16 @@ class OnlineCorrector:
         mover = self.mover
         if k >= n - 1:
             status, trigger, info = Status.FINISHED, "", None
-            off = mover.move_to(self._safe_offset) if not pol.tracking else mover.track(self._safe_offset, self._zero6)
+            off = (mover.move_to(self._safe_offset) if not pol.tracking
+                   else mover.track(self._safe_offset, self._zero6))
         else:
             out = pol.decide(st)
             trigger, info = out.trigger, out.info
             status = Status.OK
             if not (all_finite(out.target) and all_finite(out.target_velocity)):
                 status = Status.FALLBACK
-                off = mover.track(self._safe_offset, self._zero6) if pol.tracking else mover.move_to(self._safe_offset)
+                off = (mover.track(self._safe_offset, self._zero6) if pol.tracking
+                       else mover.move_to(self._safe_offset))
             else:
                 if not out.ok:
                     status = Status.FALLBACK    # the policy's own fallback (QP: its last rate, decaying)
@@ -343,7 +357,8 @@ class OnlineCorrector:
                 self._alg.relative(plan_pose, pose, self._off)
                 mover.reset(self._off)
         reason = ""
-        prev_pose, prev_theta, prev_off = self._safe_pose.copy(), self._safe_theta.copy(), self._safe_offset.copy()
+        prev_pose, prev_theta = self._safe_pose.copy(), self._safe_theta.copy()
+        prev_off = self._safe_offset.copy()
         if failed:
             reason = f"platform: {failed}"
             sup.count(failed)
@@ -352,6 +367,7 @@ class OnlineCorrector:
             theta = self._safe_theta.copy()
             self._alg.relative(plan_pose, pose, self._off)
             mover.reset(self._off)
+        assert theta is not None              # the supervisor's (passed) or the last safe one
         self._set_platform(k, pose, theta, plan_pose)
         # ---- the serial target for the platform just commanded
         T_rf = self._flange_target(k, kn)
@@ -367,6 +383,7 @@ class OnlineCorrector:
             mover.reset(self._alg.relative(plan_pose, prev_pose, self._off))
             T_rf = self._safe_T_rf
         else:
+            assert q_cmd is not None
             sup.accept(q_cmd, self._safe_pose, self._safe_theta)
             self._safe_T_rf = T_rf
         est.serial.push_command_product(k, T_rf, self._T_fr)
@@ -375,7 +392,8 @@ class OnlineCorrector:
         self._phi_good = st.phi
         if m.theta is not None:
             self._theta_good[:] = m.theta
-        return self._emit(status, kn, t, trigger, {"reason": reason, **(info or {})} if reason else info, T_rf)
+        info = {"reason": reason, **(info or {})} if reason else info
+        return self._emit(status, kn, t, trigger, info, T_rf)
 
     def _set_platform(self, k: int, pose: Array, theta: Array, plan_pose: Array) -> None:
         self._safe_pose[:] = pose
@@ -393,10 +411,12 @@ class OnlineCorrector:
             return self.comp.flange_target(kn, T_wt, phi, self.estimator.serial)
         return self.data.T_robot_flange[kn].copy()
 
-    def _emit(self, status: Status, kn: int, t: float, trigger: str, info, T_rf: Array) -> Command:
+    def _emit(self, status: Status, kn: int, t: float, trigger: str, info: dict | None,
+              T_rf: Array) -> Command:
         pose_error_into(self.data.T_robot_flange[kn], T_rf, self._corr)
         self._counts[status] += 1
-        cmd = Command(float(t), kn, self._safe_pose.copy(), self._safe_theta.copy(), T_rf.copy(), self._corr.copy(),
+        cmd = Command(float(t), kn, self._safe_pose.copy(), self._safe_theta.copy(), T_rf.copy(),
+                      self._corr.copy(),
                       status, trigger, info)
         self.last = cmd
         return cmd

@@ -13,18 +13,23 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from kinematics.transforms import so3_exp_one
 
+if TYPE_CHECKING:  # pragma: no cover
+    from kinematics.serial import SerialRobot
+
 Array = np.ndarray
 
-__all__ = ["ArmFactors", "PoseAlgebra", "T_from_pose_into", "all_finite", "euler_zyx", "pose_error_into", "pose_from_T_into",
+__all__ = ["ArmFactors", "PoseAlgebra", "T_from_pose_into", "all_finite", "euler_zyx", "pose_error_into",
+           "pose_from_T_into",
            "rot_exp_into", "rot_log"]
 
 
-def all_finite(a) -> bool:
+def all_finite(a: Array) -> bool:
     """True if every element of the small 1-D array ``a`` is finite (no NaN/inf): the sum of finite
     floats is finite unless it overflows, which the element check then settles."""
     lst = a.tolist()
@@ -108,12 +113,13 @@ class ArmFactors:
     phase: float
 
     @classmethod
-    def from_robot(cls, robot) -> ArmFactors:
+    def from_robot(cls, robot: SerialRobot) -> ArmFactors:
         """The constants of ``robot`` (a :class:`kinematics.serial.SerialRobot`)."""
         p = robot.params
         a3, w = float(p.a[3]), float(-math.sin(p.alpha[3]) * p.d[3])
         off3 = float(p.theta_offset[2])
-        return cls(float(p.a[1]), float(p.a[2]), a3, w, float(p.theta_offset[1]), off3, off3 + math.atan2(w, a3))
+        return cls(float(p.a[1]), float(p.a[2]), a3, w, float(p.theta_offset[1]), off3,
+                   off3 + math.atan2(w, a3))
 
     def elbow_distance(self, q3: float) -> float:
         """Angular distance [rad] of the elbow angle ``q3 + phase`` from {0, π} (= ``|elbow_trigger(mode=
@@ -122,7 +128,8 @@ class ArmFactors:
         return min(a, math.pi - a)
 
     def shoulder_into(self, q2: float, q3: float, grad: Array) -> float:
-        """``|shoulder|`` [m] (distance of the wrist centre from axis 1); writes its gradient ``d|shoulder|/dq``
+        """``|shoulder|`` [m] (distance of the wrist centre from axis 1); writes its gradient
+        ``d|shoulder|/dq``
         into ``grad (6,)`` (``sign(shoulder) · factor_gradients(robot, q)[1]``, + at 0)."""
         t2, t3 = q2 + self.off2, q3 + self.off3
         c2, s2, c3, s3 = math.cos(t2), math.sin(t2), math.cos(t3), math.sin(t3)

@@ -18,12 +18,16 @@ holds the last safe pair and reports the failed check by name (:attr:`Check`).
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from constraints.cell_margins import CellMargins
 from constraints.safe_set import SUPERVISOR, SafeSet
 from kinematics.errors import UnreachableError
+
+if TYPE_CHECKING:  # pragma: no cover
+    from kinematics.cell import Cell
 
 Array = np.ndarray
 
@@ -49,7 +53,7 @@ class SafetySupervisor:
     CHECKS = ("platform_unreachable", "crank_range", "crank_rate", "tangency", "serial_unreachable",
               "joint_limit", "joint_rate", "wrist", "nonfinite")
 
-    def __init__(self, cell, dt: float, safe: SafeSet = SUPERVISOR):
+    def __init__(self, cell: Cell, dt: float, safe: SafeSet = SUPERVISOR):
         self.cell, self.robot, self.platform = cell, cell.robot, cell.platform
         self.safe = safe
         self.dt = float(dt)
@@ -61,7 +65,8 @@ class SafetySupervisor:
         self._theta_lim = float(P.theta_limit - safe.crank_margin)
         self._crate = float(P.velocity * self.dt * safe.rate_fraction)
         self._wrist = float(safe.wrist_margin)
-        # crank and tangency rows in one compiled call (constraints.cell_margins); serial rows are checked here
+        # crank and tangency rows in one compiled call (constraints.cell_margins); serial rows are checked
+        # here
         self._margins = CellMargins(cell, min_tangency=safe.min_tangency)
         names = self._margins.names
         self._ic = names.index("crank1_lower")
@@ -97,7 +102,8 @@ class SafetySupervisor:
             return "platform_unreachable", None
         v = mg.value
         lim = self.platform.params.theta_limit
-        th = v[self._ic:self._ic + 12:2] - lim                                  # crank_i_lower = theta_i + lim
+        # crank_i_lower = theta_i + lim
+        th = v[self._ic:self._ic + 12:2] - lim
         tl = th.tolist()
         if max(abs(t) for t in tl) > self._theta_lim + _TOL:
             return "crank_range", None

@@ -20,7 +20,8 @@ serial columns come from pinocchio (the robot's model with a roller frame), test
 
 Tasks (objective): :class:`PlanTrackingTask` (the serial joints follow a reference built once from the
 offline plan, :func:`avoidance_reference`), :class:`PlatformHomeTask` (small excursion from the plan's
-platform pose), :class:`PlatformRateTask` (platform rates near the plan's, smooth). Limits (rows): :class:`RelativePoseLimit`
+platform pose), :class:`PlatformRateTask` (platform rates near the plan's, smooth). Limits (rows):
+:class:`RelativePoseLimit`
 (the equality), :class:`SerialBoxLimit` (Table 4-1 box with margins, rate limits, and the wrist margin
 ``s (J5 + dJ5) >= m`` with ``s`` the branch sign), :class:`ElbowLimit`, :class:`ShoulderLimit`,
 :class:`CrankLimit` (crank range with margin, crank rates and accelerations through ``d theta / d pose``;
@@ -46,14 +47,24 @@ detour is made possible by the platform's other rotations, which the equality su
 """
 
 from .context import NX, QpContext
-from .limits import (CrankRangeLimit, CrankRateLimit, ElbowLimit, Limit, PlatformBoxLimit, RelativePoseLimit,
-                     SerialBoxLimit, SerialRateLimit, ShoulderLimit, TangencyLimit)
+from .limits import (
+                     CrankRangeLimit,
+                     CrankRateLimit,
+                     ElbowLimit,
+                     Limit,
+                     PlatformBoxLimit,
+                     RelativePoseLimit,
+                     SerialBoxLimit,
+                     SerialRateLimit,
+                     ShoulderLimit,
+                     TangencyLimit,
+)
 from .policy import QpOffsets, QpOptions
 from .problem import QpProblem, build_qp
 from .reference import avoidance_reference
 from .tasks import PlanTrackingTask, PlatformHomeTask, PlatformRateTask, Task
 
-__all__ = ["NX", "CrankRangeLimit", "CrankRateLimit", "ElbowLimit", "Limit", "PlanTrackingTask", "PlatformBoxLimit",
-           "PlatformHomeTask", "PlatformRateTask", "QpContext", "QpOffsets", "QpProblem", "QpOptions",
-           "RelativePoseLimit", "SerialBoxLimit", "SerialRateLimit", "ShoulderLimit", "TangencyLimit", "Task",
-           "avoidance_reference", "build_qp"]
+__all__ = ["NX", "CrankRangeLimit", "CrankRateLimit", "ElbowLimit", "Limit", "PlanTrackingTask",
+           "PlatformBoxLimit", "PlatformHomeTask", "PlatformRateTask", "QpContext", "QpOffsets", "QpProblem",
+           "QpOptions", "RelativePoseLimit", "SerialBoxLimit", "SerialRateLimit", "ShoulderLimit",
+           "TangencyLimit", "Task", "avoidance_reference", "build_qp"]

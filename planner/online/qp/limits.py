@@ -1,19 +1,24 @@
 """The online QP's rows (mink style: one object per constraint): ``l <= A x <= u`` with a fixed pattern;
-soft rows (margins) get exact L1 slacks in :class:`planner.online.qp.problem.QpProblem`, hard rows are physical."""
+soft rows (margins) get exact L1 slacks in :class:`planner.online.qp.problem.QpProblem`, hard rows are
+physical."""
 
 from __future__ import annotations
 
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from ..scalar import ArmFactors
 from .context import NX, QpContext
 
+if TYPE_CHECKING:  # pragma: no cover
+    from kinematics.platform import Rss6Platform
+    from kinematics.serial import SerialRobot
+
 Array = np.ndarray
 
-__all__ = ["CrankRangeLimit", "CrankRateLimit", "ElbowLimit", "Limit", "PlatformBoxLimit", "RelativePoseLimit",
-           "SerialBoxLimit", "SerialRateLimit", "ShoulderLimit", "TangencyLimit"]
+__all__ = ["CrankRangeLimit", "CrankRateLimit", "ElbowLimit", "Limit", "PlatformBoxLimit",
+           "RelativePoseLimit", "SerialBoxLimit", "SerialRateLimit", "ShoulderLimit", "TangencyLimit"]
 
 
 class Limit(Protocol):
@@ -58,7 +63,7 @@ class SerialBoxLimit:
     constant = True
     soft = True
 
-    def __init__(self, robot, dt: float, margin: float, wrist_margin: float):
+    def __init__(self, robot: SerialRobot, dt: float, margin: float, wrist_margin: float):
         lim = robot.limits
         self.M = lim.M
         self.cols = [[j for j in range(6) if lim.M[i, j] != 0.0] for i in range(6)]
@@ -87,7 +92,7 @@ class SerialRateLimit:
     constant = True
     soft = False
 
-    def __init__(self, robot, dt: float):
+    def __init__(self, robot: SerialRobot, dt: float):
         lim = robot.limits
         self.cols = [[j for j in range(6) if lim.M[i, j] != 0.0] for i in range(6)]
         self._vals = np.concatenate([[lim.M[i, j] for j in c] for i, c in enumerate(self.cols)])
@@ -106,7 +111,8 @@ class ElbowLimit:
 
     The angle is the unfolded value of :func:`constraints.singularity.elbow_trigger` (``mode="exact"``), its
     phase from :class:`planner.online.scalar.ArmFactors`. It is kept in [rad] (linear in q3, one row
-    ``dq3``) rather than as the constraints' ``elbow_margin`` [m] on the factor ``hypot(a3, d4) · sin(angle)``,
+    ``dq3``) rather than as the constraints' ``elbow_margin`` [m] on the factor ``hypot(a3, d4) ·
+    sin(angle)``,
     whose linearisation differs; the margin ``m`` [rad] is the factor margin ``hypot(a3, d4) · sin(m)`` [m].
     """
 
@@ -115,7 +121,7 @@ class ElbowLimit:
     constant = True
     soft = True
 
-    def __init__(self, robot, branch_lo: float, branch_hi: float, margin: float):
+    def __init__(self, robot: SerialRobot, branch_lo: float, branch_hi: float, margin: float):
         self.phi = ArmFactors.from_robot(robot).phase
         self.lo, self.hi = branch_lo + margin, branch_hi - margin
         self.cols = [[2]]
@@ -159,7 +165,7 @@ class CrankRangeLimit:
     constant = False
     soft = True
 
-    def __init__(self, platform, margin: float):
+    def __init__(self, platform: Rss6Platform, margin: float):
         self.lim = platform.params.theta_limit - margin
         self.cols = [list(range(6, 12)) for _ in range(6)]
 
@@ -180,30 +186,34 @@ class CrankRateLimit:
     constant = False
     soft = False
 
-    def __init__(self, platform, dt: float, safety: float = 1.0):
+    def __init__(self, platform: Rss6Platform, dt: float, safety: float = 1.0):
         P = platform.params
         self.rate = P.velocity * dt * safety
         self.acc = P.acceleration * dt * dt * safety
         self.cols = [list(range(6, 12)) for _ in range(6)]
         self._t = np.zeros(6)
+        self._ra = list(zip(np.broadcast_to(self.rate, 6).tolist(), np.broadcast_to(self.acc, 6).tolist()))
 
     def values(self, ctx: QpContext) -> Array:
         return ctx.crank_jacobian.reshape(-1)
 
     def bounds(self, ctx: QpContext, l: Array, u: Array) -> None:
-        prev = np.dot(ctx.crank_jacobian, ctx.dp_prev, out=self._t)
-        np.maximum(prev - self.acc, -self.rate, out=l)
-        np.minimum(prev + self.acc, self.rate, out=u)
-        bad = l > u
-        if bad.any():
-            l[bad] = np.clip(prev[bad], -self.rate, self.rate)
-            u[bad] = l[bad]
+        lo, hi = [], []
+        for p, (r, a) in zip(np.dot(ctx.crank_jacobian, ctx.dp_prev, out=self._t).tolist(), self._ra):
+            lo_i, hi_i = max(p - a, -r), min(p + a, r)
+            if lo_i > hi_i:
+                lo_i = hi_i = min(max(p, -r), r)
+            lo.append(lo_i)
+            hi.append(hi_i)
+        l[:] = lo
+        u[:] = hi
 
 
 class TangencyLimit:
     """Soft: every platform leg's tangency ``sqrt(D_i) / L_i`` at least ``min_tangency`` (linearised at the
     commanded pose: ``value + grad dp >= 0``, the rows of
-    :func:`constraints.platform_singularity.tangency_margins` via :class:`constraints.cell_margins.CellMargins`).
+    :func:`constraints.platform_singularity.tangency_margins` via
+    :class:`constraints.cell_margins.CellMargins`).
     Inside ±0.9948 rad a leg can still reach tangency (53 of 64 corner paths do), so the crank box alone is
     not singularity-free."""
 

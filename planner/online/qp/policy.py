@@ -11,13 +11,15 @@ import numpy as np
 from constraints.safe_set import POLICY
 from kinematics.transforms import inv_T
 
-from ..scalar import ArmFactors, T_from_pose_into, rot_log
 from ..policy import CellState, PlanData, PolicyOutput
-from .context import QpContext
+from ..scalar import ArmFactors, T_from_pose_into, rot_log
+from .context import NX, QpContext
 from .problem import build_qp
 from .reference import avoidance_reference
 
 if TYPE_CHECKING:  # pragma: no cover
+    from kinematics.cell import Cell
+
     from ..compensation import ToolFrameEstimator
 
 Array = np.ndarray
@@ -36,14 +38,16 @@ class QpOptions:
         crank_margin: inside ±theta_limit; min_tangency: every leg's sqrt(D)/L at least this.
         slack_weight: the L1 price of a soft (margin) row's violation, per unit of the row (rad or m);
             exact (no margin given up while it can be kept) while the rows' multipliers stay below it; larger
-            prices slow ADMM down (on the demo's second course 1: 0.25 % of cycles unsolved in 200 iterations, 10:
+            prices slow ADMM down (on the demo's second course 1: 0.25 % of cycles unsolved in 200 iterations,
+            10:
             2.3 %, 100: 15 %; assumption, 1).
         track_gain: fraction of the joints' deviation from the reference corrected per cycle (the serial
             joints' target step is the reference's own step plus this fraction of the deviation; 1 would
             be dead-beat, which the loop's delays (servo lag, platform link) turn into an oscillation of
             the nearly-singular wrist).
         w_track, w_track_wrist: reference tracking weights (per rad^2); w_home: platform excursion;
-        w_rate: platform rate; w_smooth: platform rate change (serial per rad^2; platform pose per its range, 5 mm ~ 0.1 rad).
+        w_rate: platform rate; w_smooth: platform rate change (serial per rad^2; platform pose per its range,
+        5 mm ~ 0.1 rad).
         max_iter, eps, rho, check_termination, time_limit [s]: OSQP settings (fixed; no adaptive rho, no
             polishing). ``eps`` is on the rates [rad/s, m/s]: 1e-4 m/s is 0.8 um a cycle. The solve budget
             is ``max_iter`` (deterministic: the same inputs give the same command); ``time_limit`` is a
@@ -91,7 +95,7 @@ class QpOffsets:
         pose's flange target puts on the plan (None: the model's)."""
         self._serial = serial
 
-    def bind(self, cell, data: PlanData, dt: float) -> None:
+    def bind(self, cell: Cell, data: PlanData, dt: float) -> None:
         """Set up everything once: reference, kinematic constants, the QP and its solver."""
         import pinocchio as pin
 
@@ -121,7 +125,8 @@ class QpOffsets:
         fl = self._model.frames[self._fid]
         T_fr = np.asarray(cell.T_flange_roller, float)
         M_roller = fl.placement * pin.SE3(T_fr[:3, :3], T_fr[:3, 3])
-        self._fid_roller = self._model.addFrame(pin.Frame("roller", fl.parentJoint, M_roller, pin.FrameType.OP_FRAME))
+        self._fid_roller = self._model.addFrame(pin.Frame("roller", fl.parentJoint, M_roller,
+                                                          pin.FrameType.OP_FRAME))
         self._pdata = self._model.createData()
         self._LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
         self.T_pr = inv_T(cell.T_world_platform) @ cell.T_world_robot
@@ -131,6 +136,8 @@ class QpOffsets:
         self._R6[3:, 3:] = self.R_pr
         self._T_pro = np.eye(4)
         self._T_roller = np.eye(4)
+        self._T_a, self._T_b = np.eye(4), np.eye(4)
+        self._R_pr_identity = bool(np.array_equal(self.R_pr, np.eye(3)))
         self.T_fr = np.asarray(cell.T_flange_roller, float)
         self.T_tm = np.asarray(cell.T_top_mandrel, float)
         self.T_mt = inv_T(self.T_tm)
@@ -152,7 +159,12 @@ class QpOffsets:
         self.ctx.relative_jacobian[:3, 6:9] = -np.eye(3)
         self.ctx.relative_jacobian[:, 9:] = 0.0
         self.ctx.relative_jacobian[5, 9] = -1.0
-        self._blk = self.ctx.relative_jacobian[:, 9:]
+        self._J_flat = self.ctx.relative_jacobian.reshape(-1)         # a view (C-contiguous (6, 12))
+        assert np.shares_memory(self._J_flat, self.ctx.relative_jacobian)
+        # flat positions in Jr of the platform angle columns' state-dependent entries, in linearise's order
+        self._blk_idx = np.array([NX * r + 9 + c for r, c in ((0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2),
+                                                              (2, 1), (2, 2), (3, 1), (3, 2), (4, 1), (4, 2),
+                                                              (5, 2))])
         self._dp, self._acc, self._tgt, self._vel = (np.zeros(6) for _ in range(4))
         self._inv_dt, self._inv_dt2 = 1.0 / dt, 1.0 / (dt * dt)
         self._zero6 = np.zeros(6)
@@ -162,7 +174,8 @@ class QpOffsets:
         self._it = self._margins.names.index("leg1_tangency")
         self._x13 = np.zeros(13)
         st = CellState(data, q=data.plan.q[0].copy(), J=data.J[0].copy(), pose=data.plan.pose[0].copy(),
-                       pose_cmd=data.plan.pose[0].copy(), theta=data.plan.theta[0].copy(), phi=float(data.plan.phi[0]),
+                       pose_cmd=data.plan.pose[0].copy(), theta=data.plan.theta[0].copy(),
+                       phi=float(data.plan.phi[0]),
                        theta_cmd=data.plan.theta[0].copy())
         self.problem.setup(self.linearise(st))
         self.reset(None)
@@ -193,13 +206,17 @@ class QpOffsets:
         ctx.pose_plan[:] = self._pose_plan[kn]
         ctx.dp_plan[:] = self._dp_plan[state.k]
         ctx.dp_plan_prev[:] = self._dp_plan[state.k - 1] if state.k > 0 else 0.0
-        model, data = self._model, self._pdata
-        pin.computeJointJacobians(model, data, q)
-        pin.updateFramePlacements(model, data)
         Jr = ctx.relative_jacobian
-        # serial columns: the roller frame's Jacobian, rotated into the platform base
-        np.matmul(self._R6, pin.getFrameJacobian(model, data, self._fid_roller, self._LWA), out=Jr[:, :6])
-        T_roller = data.oMf[self._fid_roller].homogeneous
+        # serial columns: the roller frame's Jacobian (robot base axes) in the platform base
+        fid = self._fid_roller
+        pin.computeJointJacobians(self._model, self._pdata, q)
+        pin.updateFramePlacements(self._model, self._pdata)
+        J6 = pin.getFrameJacobian(self._model, self._pdata, fid, self._LWA)
+        if self._R_pr_identity:
+            Jr[:, :6] = J6
+        else:
+            np.matmul(self._R6, J6, out=Jr[:, :6])
+        T_roller = self._pdata.oMf[fid].homogeneous
         ser = self._serial
         if ser is not None:
             # the real roller: the serial tool's learnt bias (robot base) on the model's, as the compensation
@@ -217,25 +234,14 @@ class QpOffsets:
         pose = state.pose
         T_top = T_from_pose_into(pose, self._T_top)
         x0, y0, z0, a, b = pose.tolist()[:5]
-        px, py, pz = T_pro[0, 3], T_pro[1, 3], T_pro[2, 3]
+        (_, _, _, px), (_, _, _, py), (_, _, _, pz), _ = T_pro.tolist()
         r0, r1, r2 = px - x0, py - y0, pz - z0
         ca, sa, cb, sb = math.cos(a), math.sin(a), math.cos(b), math.sin(b)
         # E columns: c0 = (0, 0, 1), c1 = (-sa, ca, 0), c2 = (ca cb, sa cb, -sb)
         e20, e21, e22 = ca * cb, sa * cb, -sb
-        B = self._blk                          # view Jr[:, 9:]; its zero entries never change
-        B[0, 0] = r1
-        B[0, 1] = -r2 * ca
-        B[0, 2] = r1 * e22 - r2 * e21
-        B[1, 0] = -r0
-        B[1, 1] = -r2 * sa
-        B[1, 2] = r2 * e20 - r0 * e22
-        B[2, 1] = r0 * ca + r1 * sa
-        B[2, 2] = r0 * e21 - r1 * e20
-        B[3, 1] = sa
-        B[3, 2] = -e20
-        B[4, 1] = -ca
-        B[4, 2] = -e21
-        B[5, 2] = -e22
+        # the entries of Jr[:, 9:] that change (its zeros never do), in one write
+        self._J_flat[self._blk_idx] = (r1, -r2 * ca, r1 * e22 - r2 * e21, -r0, -r2 * sa, r2 * e20 - r0 * e22,
+                                       r0 * ca + r1 * sa, r0 * e21 - r1 * e20, sa, -e20, -ca, -e21, -e22)
         # relative pose error to psi(k+1) in platform-base axes, minus the spindle's planned step
         c, s = math.cos(state.phi), math.sin(state.phi)
         Rz = self._Rz
@@ -243,22 +249,24 @@ class QpOffsets:
         Rz[0, 1] = -s
         Rz[1, 0] = s
         Rz[1, 1] = c
-        T_tgt = T_top @ (Rz @ self._T_tm_psi[kn])
-        e = ctx.relative_error
-        np.subtract(T_tgt[:3, 3], T_pro[:3, 3], out=e[:3])
-        e[3:] = rot_log(T_tgt[:3, :3] @ T_pro[:3, :3].T)
+        T_tgt = np.matmul(T_top, np.matmul(Rz, self._T_tm_psi[kn], out=self._T_a), out=self._T_b)
+        tt = T_tgt.tolist()
+        w0, w1, w2 = rot_log(T_tgt[:3, :3] @ T_pro[:3, :3].T)
+        e0, e1, e2 = tt[0][3] - px, tt[1][3] - py, tt[2][3] - pz
         dphi = float(self.phi_plan[kn]) - state.phi
         if dphi != 0.0:
-            zx, zy, zz = T_top[0, 2], T_top[1, 2], T_top[2, 2]
-            tx, ty, tz = px - T_top[0, 3], py - T_top[1, 3], pz - T_top[2, 3]
+            (_, _, zx, ox), (_, _, zy, oy), (_, _, zz, oz), _ = T_top.tolist()
+            tx, ty, tz = px - ox, py - oy, pz - oz
             # the roller moves relative to the mandrel by -(z x r_top, z) per unit spindle angle
-            e[0] += (zy * tz - zz * ty) * dphi
-            e[1] += (zz * tx - zx * tz) * dphi
-            e[2] += (zx * ty - zy * tx) * dphi
-            e[3] += zx * dphi
-            e[4] += zy * dphi
-            e[5] += zz * dphi
-        # crank Jacobian and leg tangencies at the commanded pose (one compiled call, constraints.cell_margins)
+            e0 += (zy * tz - zz * ty) * dphi
+            e1 += (zz * tx - zx * tz) * dphi
+            e2 += (zx * ty - zy * tx) * dphi
+            w0 += zx * dphi
+            w1 += zy * dphi
+            w2 += zz * dphi
+        ctx.relative_error[:] = (e0, e1, e2, w0, w1, w2)
+        # crank Jacobian and leg tangencies at the commanded pose (one compiled call,
+        # constraints.cell_margins)
         x13 = self._x13
         x13[6:12] = state.pose_cmd
         try:

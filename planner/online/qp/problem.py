@@ -9,11 +9,23 @@ import numpy as np
 import scipy.sparse as sp
 
 from .context import NX, QpContext
-from .limits import (CrankRangeLimit, CrankRateLimit, ElbowLimit, PlatformBoxLimit, RelativePoseLimit, SerialBoxLimit,
-                     SerialRateLimit, ShoulderLimit, TangencyLimit)
+from .limits import (
+    CrankRangeLimit,
+    CrankRateLimit,
+    ElbowLimit,
+    PlatformBoxLimit,
+    RelativePoseLimit,
+    SerialBoxLimit,
+    SerialRateLimit,
+    ShoulderLimit,
+    TangencyLimit,
+)
 from .tasks import PlanTrackingTask, PlatformHomeTask, PlatformRateTask
 
 if TYPE_CHECKING:  # pragma: no cover
+    from kinematics.platform import Rss6Platform
+    from kinematics.serial import SerialRobot
+
     from .policy import QpOptions
 
 Array = np.ndarray
@@ -96,10 +108,12 @@ class QpProblem:
         self._Ax[self._pos[const]] = self._vals[const]
         self._sigma_pos = self._pos[n_lim_ent:n_lim_ent + self.n_slack].copy()
         self._soft_rows = np.array(soft_rows, dtype=np.int64)
+        self._soft_lu = np.r_[self._soft_rows, self.m + self._soft_rows]   # their l, then their u, in _lu
         self.sigma = np.ones(self.n_slack)
         self.A = A
-        self.l = np.zeros(self.m)
-        self.u = np.zeros(self.m)
+        self._lu = np.zeros(2 * self.m)            # [l; u] in one array: one scaling and one clip a cycle
+        self.l = self._lu[:self.m]
+        self.u = self._lu[self.m:]
         self.l[m_lim:] = 0.0
         self.u[m_lim:] = 1e30
         self._m_lim = m_lim
@@ -113,7 +127,7 @@ class QpProblem:
             idx = None if lim.constant else self._pos[a:b].copy()
             self._plan.append((lim, idx, self.l[r0:r1], self.u[r0:r1]))
         self._osqp = osqp
-        self.solver = None
+        self.solver: Any = None
 
     def _fill(self, ctx: QpContext) -> None:
         qv = self.qv
@@ -127,26 +141,30 @@ class QpProblem:
             lim.bounds(ctx, lv, uv)
         if self.n_slack:
             qv[NX:] = self.slack_weight
-            ls, us = self.l[self._soft_rows], self.u[self._soft_rows]
+            lu = self._lu[self._soft_lu]
+            n = self.n_slack
             sg = self.sigma
-            np.copysign(1.0, us + ls, out=sg)           # +1 (relax l) when -l <= u: l is the nearer bound
+            # +1 (relax l) when -l <= u: l nearer
+            np.copysign(1.0, np.add(lu[n:], lu[:n], out=lu[:n]), out=sg)
             Ax[self._sigma_pos] = sg
         # solve for rates v = x / dt (well-scaled for the tolerances): A v in [l, u] / dt, cost q / dt
-        inv = 1.0 / self.dt
-        qv *= inv
-        m = self._m_lim
-        self.l[:m] *= inv
-        self.u[:m] *= inv
+        qv *= 1.0 / self.dt
 
     def fill(self, ctx: QpContext) -> None:
         """Fill ``q``, ``l``, ``u``, the state-dependent ``Ax`` values and the slacks' sides from ``ctx``."""
         self._fill(ctx)
-        np.clip(self.l, -1e30, 1e30, out=self.l)
-        np.clip(self.u, -1e30, 1e30, out=self.u)
+        lu = self._lu
+        # the slacks' rows too: 0 stays 0, 1e30 is clipped back to OSQP's infinity
+        lu *= 1.0 / self.dt
+        np.minimum(lu, 1e30, out=lu)
+        np.maximum(lu, -1e30, out=lu)
 
     def setup(self, ctx: QpContext) -> None:
         """Set OSQP up once, with the values of a representative linearisation ``ctx`` (for its scaling)."""
         self._fill(ctx)
+        inv, m = 1.0 / self.dt, self._m_lim
+        self.l[:m] *= inv
+        self.u[:m] *= inv
         self.A.data[:] = self._Ax
         self._Ax = self.A.data               # one array: A stays in sync with what OSQP has
         s = self.settings
@@ -158,7 +176,8 @@ class QpProblem:
         # the compiled solver object behind osqp's Python wrapper: its update/solve without the wrapper's
         # per-call bookkeeping (derivative cache, info namespace), ~30 us a cycle; public API as fallback
         self._ext = getattr(self.solver, "_solver", None)
-        if not all(hasattr(self._ext, a) for a in ("update_data_vec", "update_data_mat", "solve", "info", "solution")):
+        need = ("update_data_vec", "update_data_mat", "solve", "info", "solution")
+        if not all(hasattr(self._ext, a) for a in need):
             self._ext = None
 
     def push(self) -> None:
@@ -170,12 +189,14 @@ class QpProblem:
             self.solver.update(q=self.qv, l=self.l, u=self.u, Ax=self._Ax)
 
     def update(self, ctx: QpContext) -> None:
-        """Fill ``q``, ``l``, ``u`` and the state-dependent ``Ax`` values from ``ctx`` and hand them to OSQP."""
+        """Fill ``q``, ``l``, ``u`` and the state-dependent ``Ax`` values from ``ctx`` and hand them to
+        OSQP."""
         self.fill(ctx)
         self.push()
 
     def constraint_matrix(self) -> sp.csc_matrix:
-        """A copy of ``A`` (``(m, nx)``, CSC) with the values OSQP has now (the last :meth:`push`, or the set-up's);
+        """A copy of ``A`` (``(m, nx)``, CSC) with the values OSQP has now (the last :meth:`push`, or the
+        set-up's);
         its columns are ``[dq; dp; slacks]``, in the rates ``v = x / dt`` (``l <= A v <= u``)."""
         A = self.A.copy()
         A.data[:] = self._Ax
@@ -203,12 +224,14 @@ class QpProblem:
         return ok, {"status": info.status, "iter": info.iter, "run_time": info.run_time}
 
 
-def build_qp(robot, platform, dt: float, settings: QpOptions, box: Array, elbow_interval: tuple[float, float],
+def build_qp(robot: SerialRobot, platform: Rss6Platform, dt: float, settings: QpOptions, box: Array,
+             elbow_interval: tuple[float, float],
              w_track: Array) -> QpProblem:
     """Assemble the tasks and limits of the module docstring into a :class:`QpProblem` (set up once)."""
     S = settings
     limits = [RelativePoseLimit(), SerialBoxLimit(robot, dt, S.joint_margin, S.wrist_margin),
-              SerialRateLimit(robot, dt), ElbowLimit(robot, elbow_interval[0], elbow_interval[1], S.elbow_margin),
+              SerialRateLimit(robot, dt), ElbowLimit(robot, elbow_interval[0], elbow_interval[1],
+              S.elbow_margin),
               ShoulderLimit(S.shoulder_margin), CrankRangeLimit(platform, S.crank_margin),
               CrankRateLimit(platform, dt), TangencyLimit(), PlatformBoxLimit(box, dt)]
     tasks = [PlanTrackingTask(w_track), PlatformHomeTask(S.w_home), PlatformRateTask(S.w_rate, S.w_smooth)]

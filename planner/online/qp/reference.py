@@ -9,6 +9,8 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 if TYPE_CHECKING:  # pragma: no cover
+    from kinematics.serial import SerialRobot
+
     from .policy import QpOptions
 
 Array = np.ndarray
@@ -25,7 +27,7 @@ def _smax(x: Array, c: float, w: float) -> Array:
     return c + w * np.logaddexp(0.0, (x - c) / w)
 
 
-def avoidance_reference(robot, q_plan: Array, settings: QpOptions) -> Array:
+def avoidance_reference(robot: SerialRobot, q_plan: Array, settings: QpOptions) -> Array:
     """``q_ref (N, 6)`` DH: the plan with the wrist taken around the J5 = 0 pole and the joints softly
     clamped inside their box (see the module docstring)."""
     S = settings
@@ -66,6 +68,7 @@ def avoidance_reference(robot, q_plan: Array, settings: QpOptions) -> Array:
             margin = float(np.min(np.minimum(J - lim.lower, lim.upper - J)))
             if best is None or margin > best[0]:
                 best = (margin, cand)
+        assert best is not None
         q = best[1]
     else:
         s0 = 1.0 if np.median(tilt) >= 0 else -1.0

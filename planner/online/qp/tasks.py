@@ -34,12 +34,13 @@ class PlanTrackingTask:
 
     def __init__(self, w: Array):
         self.w = np.r_[w, np.zeros(6)]
+        self._m2w = -2.0 * self.w[:6]
 
     def weights(self) -> Array:
         return self.w
 
     def linear(self, ctx: QpContext, out: Array) -> None:
-        out[:6] += -2.0 * self.w[:6] * ctx.dq_ref
+        out[:6] += self._m2w * ctx.dq_ref
 
 
 class PlatformHomeTask:
@@ -49,12 +50,16 @@ class PlatformHomeTask:
 
     def __init__(self, w: float):
         self.w = np.r_[np.zeros(6), w * _SCALE]
+        self._m2w = -2.0 * self.w[6:]
+        self._d = np.zeros(6)
 
     def weights(self) -> Array:
         return self.w
 
     def linear(self, ctx: QpContext, out: Array) -> None:
-        out[6:NX] += -2.0 * self.w[6:] * (ctx.pose_plan - ctx.pose_cmd)
+        d = np.subtract(ctx.pose_plan, ctx.pose_cmd, out=self._d)
+        d *= self._m2w
+        out[6:NX] += d
 
 
 class PlatformRateTask:
@@ -66,9 +71,14 @@ class PlatformRateTask:
         self.w_smooth = w_smooth * _SCALE
         self.w_rate = w_rate * _SCALE
         self.w = np.r_[np.zeros(6), (w_rate + w_smooth) * _SCALE]
+        self._t, self._t2 = np.zeros(6), np.zeros(6)
 
     def weights(self) -> Array:
         return self.w
 
     def linear(self, ctx: QpContext, out: Array) -> None:
-        out[6:NX] += -2.0 * (self.w_smooth * ctx.dp_prev + self.w_rate * ctx.dp_plan)
+        t = self._t
+        np.multiply(self.w_smooth, ctx.dp_prev, out=t)
+        t += np.multiply(self.w_rate, ctx.dp_plan, out=self._t2)
+        t *= -2.0
+        out[6:NX] += t

@@ -14,36 +14,14 @@ import numpy as np
 from kinematics.cell import Cell
 
 # the course names are re-exported for the old import path (tests/test_online_qp.py still uses it)
-from planner.scenarios import (
-    JOINT_LIMIT,
-    WRIST_CROSSING,
-    WRIST_DIP,
-    CourseSpec,
-    course_plan,
-    critical_window,
-    crop_plan,
-    default_course_plan,
-    start_configuration,
-)
+from planner.scenarios import CourseSpec, critical_window, crop_plan, default_course_plan
 
 if TYPE_CHECKING:
     from pathlib import Path
 
     from planner.online.rule_based import RuleOptions
 
-__all__ = [
-    "JOINT_LIMIT",
-    "WRIST_CROSSING",
-    "WRIST_DIP",
-    "CourseSpec",
-    "course_plan",
-    "critical_window",
-    "crop_plan",
-    "default_course_plan",
-    "experiment_main",
-    "run_course_experiment",
-    "start_configuration",
-]
+__all__ = ["experiment_main", "run_course_experiment"]
 
 
 def run_course_experiment(

@@ -1,20 +1,15 @@
-"""planner.online.qp (the QP policy; planner.online.qp_offsets is its old name): linearisation (oracle: Cell.roller_jacobian), the QP's rows, the reference."""
+"""planner.online.qp (the QP policy; planner.online.qp_offsets is its old name): linearisation (oracle:
+Cell.roller_jacobian), the QP's rows, the reference."""
 
 import math
 
 import numpy as np
 import pytest
 
-from experiments._courses import WRIST_CROSSING, WRIST_DIP, default_course_plan
-from kinematics.cell import Cell
 from kinematics.transforms import pose_error
-from planner.online import OnlineCorrector, QpOffsets, QpSettings, avoidance_reference
+from planner.online import OnlineCorrector, QpOffsets, QpOptions, avoidance_reference
 from planner.online.policy import CellState
-
-
-@pytest.fixture(scope="module")
-def cell():
-    return Cell.default()
+from planner.scenarios import WRIST_CROSSING, WRIST_DIP, default_course_plan
 
 
 @pytest.fixture(scope="module")
@@ -32,6 +27,9 @@ def _state(cell, corr, q, pose, phi, k):
 
 
 def test_linearisation_matches_the_cell_jacobian(cell, dip):
+    def r(qq):
+        return math.hypot(*cell.robot.wrist_center(qq)[:2])
+
     plan, pol, corr = dip
     rng = np.random.default_rng(5)
     for k in (50, 700, 1500):
@@ -51,7 +49,6 @@ def test_linearisation_matches_the_cell_jacobian(cell, dip):
         for j in range(6):
             dq = np.zeros(6)
             dq[j] = h
-            r = lambda qq: math.hypot(*cell.robot.wrist_center(qq)[:2])
             assert ctx.shoulder_gradient[j] == pytest.approx((r(q + dq) - r(q - dq)) / (2 * h), abs=1e-6)
 
 
@@ -63,11 +60,11 @@ def test_solution_keeps_the_equality_and_every_row(cell, dip):
     out = pol.decide(st)
     assert out.ok
     prob = pol.problem
-    A = prob.A.copy()
-    A.data[:] = prob._Ax
+    A = prob.constraint_matrix()
     v = np.r_[prob.x, prob.slack] / pol.dt
     net = prob.sigma * prob.slack
-    assert np.abs(net).max() < 1e-3 * pol.dt   # inside every margin no row is relaxed (to the rows' tolerance below)
+    # inside every margin no row is relaxed (to the rows' tolerance below)
+    assert np.abs(net).max() < 1e-3 * pol.dt
     Av = A @ v
     assert np.all(Av >= prob.l - 1e-3) and np.all(Av <= prob.u + 1e-3)        # rates: eps 1e-4
     # the relative-pose step is met to the tolerance (per cycle: < 1e-5 of a metre/radian)
@@ -81,7 +78,7 @@ def test_solution_keeps_the_equality_and_every_row(cell, dip):
 def test_every_accepted_step_keeps_the_wrist_margin(cell):
     """Test Two, cropped, closed loop: whenever the QP reports a solution its J5 step keeps
     ``|J5 + dJ5| >= wrist_margin``; the realised J5 never enters the 3.5 deg zone."""
-    from experiments._courses import critical_window, crop_plan
+    from planner.scenarios import critical_window, crop_plan
     from planner.simulate import simulate
 
     plan = default_course_plan(WRIST_DIP)
@@ -131,7 +128,7 @@ def test_sparsity_is_fixed_and_solver_set_up_once(cell, dip):
 def test_reference_goes_around_the_pole_for_a_crossing(cell):
     plan = default_course_plan(WRIST_CROSSING)
     r = cell.robot
-    S = QpSettings()
+    S = QpOptions()
     q_ref = avoidance_reference(r, plan.q, S)
     J_ref, J_plan = r.controller_from_dh(q_ref), r.controller_from_dh(plan.q)
     assert np.any(np.sign(J_plan[:, 4]) < 0) and np.any(np.sign(J_plan[:, 4]) > 0)
@@ -147,7 +144,7 @@ def test_reference_goes_around_the_pole_for_a_crossing(cell):
 def test_reference_of_a_dip_only_lifts_j5(cell):
     plan = default_course_plan(WRIST_DIP)
     r = cell.robot
-    S = QpSettings()
+    S = QpOptions()
     q_ref = avoidance_reference(r, plan.q, S)
     J_ref, J_plan = r.controller_from_dh(q_ref), r.controller_from_dh(plan.q)
     assert np.abs(J_ref[:, 4]).min() >= S.wrist_detour

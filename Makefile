@@ -6,7 +6,7 @@ STAMP   := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1
 
 DOCS    ?= docs/api
 
-.PHONY: test demo bench venv clean docs browser
+.PHONY: test demo bench venv clean docs browser lint
 
 $(STAMP): pyproject.toml
 	test -x $(VPY) || $(PY) -m venv $(VENV)
@@ -28,7 +28,14 @@ browser:
 # the suite on both cores (pytest-xdist; a file's tests stay on one worker, so module fixtures are built once)
 TEST_WORKERS ?= 2
 
-test: $(STAMP) browser
+# the packages' lint and types (configured in pyproject.toml), part of `make test`
+PACKAGES := kinematics constraints planner experiments
+
+lint: $(STAMP)
+	$(VPY) -m ruff check $(PACKAGES)
+	$(VPY) -m mypy $(PACKAGES)
+
+test: $(STAMP) browser lint
 	$(VPY) -m pytest -n $(TEST_WORKERS) --dist loadfile
 
 # API documentation from the docstrings (pdoc), with the guide pages of docs/*.md -> $(DOCS)/index.html
@@ -43,4 +50,4 @@ bench: $(STAMP)
 		echo "== $$f"; $(VPY) $$f || exit 1; done
 
 clean:
-	rm -rf out results .pytest_cache $(DOCS)
+	rm -rf out results .pytest_cache .mypy_cache .ruff_cache $(DOCS)

@@ -266,8 +266,9 @@ def loop_residuals(params: PlatformParams, theta: ArrayLike, T_base_top: ArrayLi
 
 def loop_jacobian(layout: ParameterLayout, params: PlatformParams, theta: ArrayLike,
                   T_base_top: ArrayLike) -> tuple[Array, Array]:
-    """The stacked loop residuals ``(6K,)`` [m] of poses ``(K, 4, 4)`` at ``theta (K, 6)`` and their Jacobian
-    ``(6K, layout.size)`` in ``layout``'s parameters (what :func:`identify` and :func:`identifiability` use)."""
+    """The stacked loop residuals ``(6K,)`` [m] of poses ``(K, 4, 4)`` at ``theta (K, 6)`` and their
+    Jacobian ``(6K, layout.size)`` in ``layout``'s parameters (what :func:`identify` and
+    :func:`identifiability` use)."""
     th, T = _check_data(theta, T_base_top)
     return _jacobian(layout, params, T, th)
 

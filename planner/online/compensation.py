@@ -30,8 +30,8 @@ from numpy.typing import ArrayLike
 from kinematics.errors import InvalidInputError
 from kinematics.transforms import T_from_pose, inv_T
 
-from .scalar import rot_exp_into
 from .policy import PlanData
+from .scalar import rot_exp_into
 
 if TYPE_CHECKING:
     from kinematics.cell import Cell

@@ -51,8 +51,8 @@ import numpy as np
 from constraints.safe_set import LIMIT_TRIGGER, WRIST_TRIGGER
 from kinematics.transforms import T_from_pose, euler_zyx_from_matrix, inv_T, so3_exp
 
-from .scalar import ArmFactors
 from .policy import CellState, PlanData, PolicyOutput
+from .scalar import ArmFactors
 
 if TYPE_CHECKING:
     from kinematics.cell import Cell

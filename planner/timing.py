@@ -41,7 +41,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator
 
-from constraints.safe_set import joint_issues
+from constraints.safe_set import IssueKind, joint_issues
 from kinematics.errors import InvalidInputError, UnreachableError
 
 from .check import PlanCheck, Violation, ViolationKind
@@ -319,7 +319,7 @@ def _check(
                 )
             )
     for iss in joint_issues(q, theta, cell):
-        if iss.kind == "near_limit":
+        if not IssueKind(iss.kind).blocking:
             continue
         viol.append(
             Violation(
@@ -554,7 +554,7 @@ def time_parameterize(
     viol = [
         Violation(ViolationKind(i.kind), i.joint, waypoint=int(i.index), value=i.value)
         for i in decomp.issues
-        if i.kind != "near_limit"
+        if IssueKind(i.kind).blocking
     ] + viol
     viol += _grid_violations(t, opts.dt)
     check = PlanCheck.of(viol, least)

@@ -141,6 +141,8 @@ def test_content_hash_follows_content_not_formatting():
     assert parse_job(JOB_MM.replace('name = "units"', 'name = "other"')).content_hash == h
     assert parse_job(JOB_MM.replace("radius = 80", "radius = 81")).content_hash != h
     assert parse_job(JOB_MM.replace("angle = 45", "angle = 44")).content_hash != h
+    # the simulated world does not change the plans: a finished job is not re-planned for it
+    assert parse_job('truth = "uncalibrated"\n' + JOB_MM).content_hash == h
 
 
 def test_mesh_content_is_part_of_the_hash(tmp_path):

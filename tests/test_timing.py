@@ -223,3 +223,11 @@ def test_the_time_law_leaves_logging_configuration_to_the_application(plan):
     time_parameterize(rule_based(helix_task(n=60), CELL), CELL, layup_speed=0.05)
     time_parameterize(rule_based(helix_task(n=60), CELL), CELL, layup_speed=0.05)
     assert logging.getLogger("toppra").handlers == before      # no handler added per call
+
+
+def test_options_and_loose_arguments_are_not_both_accepted():
+    """``options`` used to win silently over ``layup_speed=``/``dt=``; now giving both is an error naming them."""
+    from kinematics.errors import InvalidInputError
+
+    with pytest.raises(InvalidInputError, match="layup_speed=/dt= or options="):
+        time_parameterize(None, CELL, layup_speed=0.05, options=TimingOptions())  # type: ignore[arg-type]

@@ -281,7 +281,7 @@ def job_hash(spec: JobSpec, cell_file: CellFileSpec | None = None) -> str:
     :data:`PIPELINE_VERSION`."""
     h = hashlib.sha256()
     h.update(f"coafp-job/{PIPELINE_VERSION}\n".encode())
-    h.update(spec.model_dump_json(exclude={"name", "description"}).encode())
+    h.update(spec.model_dump_json(exclude={"name", "description", "truth"}).encode())
     if cell_file is not None:
         h.update(cell_file.model_dump_json(exclude={"description", "sources"}).encode())
     if isinstance(spec.mandrel, MeshSpec):

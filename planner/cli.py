@@ -132,6 +132,15 @@ def _console(quiet: bool):
     return Console(stderr=True, quiet=quiet, highlight=False)
 
 
+def _count_progress(label: str, con: Console, quiet: bool) -> Progress:
+    """A transient ``label [bar] done/total elapsed item`` progress bar on ``con`` (off with ``quiet``): one
+    task per item of a batch or a simulation run, its description the current item."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    return Progress(TextColumn(label), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                    TextColumn("{task.description}"), console=con, transient=True, disable=quiet)
+
+
 def _fail(msg: str, code: int, quiet: bool = False, as_json: bool = False, **extra: Any) -> NoReturn:
     """Print ``msg`` to stderr (even with --quiet), the JSON summary when asked, and exit with ``code``."""
     print(f"error: {msg}", file=sys.stderr)
@@ -328,19 +337,8 @@ def batch(
     except OutputDirError as exc:
         _fail(str(exc), EXIT_BAD_INPUT, quiet, as_json, path=str(exc.path))
     con = _console(quiet)
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
     interrupted = False
-    with Progress(
-        TextColumn("batch"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TimeElapsedColumn(),
-        TextColumn("{task.description}"),
-        console=con,
-        transient=True,
-        disable=quiet,
-    ) as prog:
+    with _count_progress("batch", con, quiet) as prog:
         task = prog.add_task("", total=len(jobs))
 
         def on_outcome(o: JobOutcome) -> None:
@@ -643,23 +641,9 @@ def simulate(
     plans = _read_plans(plan_path, quiet, as_json)
     results = []
     ok = True
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
     con = _console(quiet)
     try:
-        with (
-            _interruptible(),
-            Progress(
-                TextColumn("simulate"),
-                BarColumn(),
-                MofNCompleteColumn(),
-                TimeElapsedColumn(),
-                TextColumn("{task.description}"),
-                console=con,
-                transient=True,
-                disable=quiet,
-            ) as prog,
-        ):
+        with _interruptible(), _count_progress("simulate", con, quiet) as prog:
             task = prog.add_task("", total=len(plans))
             for name, p in plans:
                 prog.update(task, description=name)

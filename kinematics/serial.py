@@ -211,6 +211,15 @@ class SerialRobot:
         # both machines place frame 0 and the flange by pure translations: then T06 is a shift of the rows
         pure = all(np.array_equal(T[:3, :3], np.eye(3)) for T in (self._T_0_base, self._T_flange_6))
         self._shifts_06 = (self._T_0_base[:3, 3].tolist(), self._T_flange_6[:3, 3].tolist()) if pure else None
+        # the compiled ik_nearest (numba; compiled on first use): its constants, scratch, the kernel
+        self._ik_kc = (
+            np.array(self._T_0_base[:3, 3].tolist() + self._T_flange_6[:3, 3].tolist()
+                     + list(self._ik_const[:15]) + list(self._ik_const.offset))
+            if pure else None
+        )
+        self._ik_qs = np.zeros((8, 6))
+        self._ik_cost = np.zeros(8)
+        self._ik_fn: object = None
 
     # ------------------------------------------------------------------ conventions and limits
     @property
@@ -610,7 +619,34 @@ class SerialRobot:
         """``ik(T_base_flange, near=near, apply_limits=False)`` for one pose ``(4, 4)``, ``near (6,)``: the
         same value and errors, faster. The shoulder group whose θ1 is nearer ``near`` is solved first; the
         other is solved only if it could still win or tie: each of its branches costs at least its unwrapped
-        ``|θ1 − near_1|`` (one term of the non-negative sum Σ|q − near|, same arithmetic)."""
+        ``|θ1 − near_1|`` (one term of the non-negative sum Σ|q − near|, same arithmetic).
+
+        A float64 ``(4, 4)`` array and a finite float64 ``(6,)`` go through one compiled call (numba, when
+        installed; the same formulas, tested equal to :meth:`ik_nearest_reference`: equal up to the last
+        bits of ``math.hypot``, which numba takes from the C library); anything else, and every error, goes
+        through :meth:`ik_nearest_reference`."""
+        kc = self._ik_kc
+        if (
+            kc is not None
+            and type(T_base_flange) is np.ndarray
+            and type(near) is np.ndarray
+            and T_base_flange.shape == (4, 4)
+            and near.shape == (6,)
+            and T_base_flange.dtype == np.float64
+            and near.dtype == np.float64
+        ):
+            fn = self._ik_fn
+            if fn is None:
+                fn = self._ik_fn = _ik_fast() or False
+            if fn and math.isfinite(near.sum()):
+                out = np.empty(6)
+                if fn(T_base_flange, kc, near, self._ik_qs, self._ik_cost, out) == 0:  # type: ignore[operator]
+                    return out
+        return self.ik_nearest_reference(T_base_flange, near)
+
+    def ik_nearest_reference(self, T_base_flange: ArrayLike, near: ArrayLike) -> Array:
+        """:meth:`ik_nearest` in pure Python (``math``): the oracle of its compiled path, and its path for
+        errors and other input types."""
         T = check_transform(T_base_flange, "T_base_flange")
         nl = as_array(near, "near", (6,)).tolist()
         if T.shape != (4, 4):
@@ -797,6 +833,167 @@ class SerialRobot:
         model.lowerPositionLimit = np.minimum(lo, hi) - 0.0
         model.upperPositionLimit = np.maximum(lo, hi)
         return model
+
+
+# ---------------------------------------------------------------------------------------------------------
+# compiled twin of SerialRobot.ik_nearest (numba, the constraints/cell_margins.py pattern): same formulas and
+# operation order as _T06_rows, _ik_shoulders, _ik_one, _unwrap_one and _lowest_within_tie (tested equal)
+
+
+def _rem2pi(x):  # noqa: ANN001, ANN202 - numba types it from the call
+    """``math.remainder(x, TWO_PI)`` (exact, as fdlibm's remainder: fmod by 2·2π, then at most two exact
+    subtractions; numba has no ``math.remainder``)."""
+    p = TWO_PI
+    neg = x < 0.0
+    r = abs(np.fmod(x, p + p))
+    if r + r > p:
+        r -= p
+        if r + r >= p:
+            r -= p
+    return -r if neg else r
+
+
+def _ik_nearest_kernel(T, c, near, qs, cost, out):  # noqa: ANN001, ANN202 - numba types it from the call
+    """``T (4, 4)`` flange in the base, ``c`` the constants (see ``SerialRobot._ik_kernel_const``), ``near
+    (6,)``; scratch ``qs (8, 6)``, ``cost (8,)``; writes ``out (6,)``. Returns 0 (solved), 1 (no branch
+    exists) or 2 (``T`` not finite or not rigid: the caller's reference path raises the error)."""
+    tol = 1e-6
+    a, b, cc_ = T[0, 0], T[0, 1], T[0, 2]
+    d, e, f = T[1, 0], T[1, 1], T[1, 2]
+    g, h, i = T[2, 0], T[2, 1], T[2, 2]
+    if not (math.isfinite(T[0, 3] + T[1, 3] + T[2, 3]) and abs(T[3, 0]) <= tol and abs(T[3, 1]) <= tol
+            and abs(T[3, 2]) <= tol and abs(T[3, 3] - 1.0) <= tol):
+        return 2
+    det = a * (e * i - f * h) - b * (d * i - f * g) + cc_ * (d * h - e * g)
+    if not (abs(a * a + d * d + g * g - 1.0) <= tol and abs(b * b + e * e + h * h - 1.0) <= tol
+            and abs(cc_ * cc_ + f * f + i * i - 1.0) <= tol and abs(a * b + d * e + g * h) <= tol
+            and abs(a * cc_ + d * f + g * i) <= tol and abs(b * cc_ + e * f + h * i) <= tol
+            and abs(det - 1.0) <= tol):
+        return 2
+    ax, ay, az, bx, by, bz = c[0], c[1], c[2], c[3], c[4], c[5]
+    d6, a1, a2, a3, d1, d4 = c[6], c[7], c[8], c[9], c[10], c[11]
+    l2, two_a2, R3, phi = c[12], c[13], c[14], c[15]
+    sg1, s4, ca1, ca3, sa3 = c[16], c[17], c[18], c[19], c[20]
+    o1, o2, o3, o4, o5, o6 = c[21], c[22], c[23], c[24], c[25], c[26]
+    r00, r01, r02 = T[0, 0], T[0, 1], T[0, 2]
+    r10, r11, r12 = T[1, 0], T[1, 1], T[1, 2]
+    r20, r21, r22 = T[2, 0], T[2, 1], T[2, 2]
+    t03 = r00 * bx + r01 * by + r02 * bz + T[0, 3] + ax
+    t13 = r10 * bx + r11 * by + r12 * bz + T[1, 3] + ay
+    t23 = r20 * bx + r21 * by + r22 * bz + T[2, 3] + az
+    px, py, pz = t03 - d6 * r02, t13 - d6 * r12, t23 - d6 * r22
+    th1a, rxy, w = math.atan2(py, px), math.hypot(px, py), (d1 - pz) * -sg1
+    pi = math.pi
+    n1 = near[0]
+    dd0 = 0.0
+    dd1 = 0.0
+    for gi in range(2):
+        t1 = th1a if gi == 0 else th1a + pi
+        dd = _rem(t1 - o1) - n1
+        if not -3.0 < dd < 3.0:
+            dd -= TWO_PI * math.ceil((dd - pi) / TWO_PI)
+        if gi == 0:
+            dd0 = abs(dd)
+        else:
+            dd1 = abs(dd)
+    first = 0 if dd0 <= dd1 else 1
+    other_d = dd1 if first == 0 else dd0
+    for bb in range(8):
+        cost[bb] = math.inf
+    n4 = near[3]
+    least = math.inf
+    for pas in range(2):
+        grp = first if pas == 0 else 1 - first
+        if pas == 1 and not (least == math.inf or other_d <= least + 1e-9):
+            break
+        if grp == 0:
+            t1, rho = th1a, rxy
+        else:
+            t1, rho = th1a + pi, -rxy
+        u = rho - a1
+        cs = (u * u + w * w - l2) / two_a2 / R3
+        if abs(cs) > 1.0 + 1e-12:
+            continue
+        acs = math.acos(max(-1.0, min(1.0, cs)))
+        c1, s1 = math.cos(t1), math.sin(t1)
+        s1ca1, c1ca1 = s1 * ca1, c1 * ca1
+        z0, z1 = s1 * sg1, -c1 * sg1
+        rz0 = z0 * r00 + z1 * r10 + ca1 * r20
+        rz1 = z0 * r01 + z1 * r11 + ca1 * r21
+        rz2 = z0 * r02 + z1 * r12 + ca1 * r22
+        atwu = math.atan2(w, u)
+        q1 = _rem(t1 - o1)
+        bb = 4 * grp
+        for el in range(2):
+            t3 = -phi + acs if el == 0 else -phi - acs
+            c3, s3 = math.cos(t3), math.sin(t3)
+            t2 = atwu - math.atan2(a3 * s3 + d4 * c3, a2 + a3 * c3 - d4 * s3)
+            c23, s23 = math.cos(t2 + t3), math.sin(t2 + t3)
+            x0, x1, x2 = c1 * c23 - s1ca1 * s23, s1 * c23 + c1ca1 * s23, sg1 * s23
+            y0, y1, y2 = -c1 * s23 - s1ca1 * c23, -s1 * s23 + c1ca1 * c23, sg1 * c23
+            m00, m02 = x0 * r00 + x1 * r10 + x2 * r20, x0 * r02 + x1 * r12 + x2 * r22
+            ry0 = y0 * r00 + y1 * r10 + y2 * r20
+            ry1 = y0 * r01 + y1 * r11 + y2 * r21
+            ry2 = y0 * r02 + y1 * r12 + y2 * r22
+            m10, m12 = ca3 * ry0 + sa3 * rz0, ca3 * ry2 + sa3 * rz2
+            m20, m21, m22 = -sa3 * ry0 + ca3 * rz0, -sa3 * ry1 + ca3 * rz1, -sa3 * ry2 + ca3 * rz2
+            sb = math.hypot(m02, m12)
+            q2, q3 = _rem(t2 - o2), _rem(t3 - o3)
+            for wr in range(2):
+                sig = 1.0 if wr == 0 else -1.0
+                if sb < 1e-12:
+                    aa, cc = 0.0, math.atan2(m10, m00)
+                else:
+                    aa, cc = math.atan2(sig * m12, sig * m02), math.atan2(sig * m21, -sig * m20)
+                q = qs[bb]
+                q[0] = q1
+                q[1] = q2
+                q[2] = q3
+                q[3] = _rem(aa - o4)
+                q[4] = _rem(-s4 * math.atan2(sig * sb, m22) - o5)
+                q[5] = _rem(cc - o6)
+                th5 = q[4] + o5
+                if abs(math.sin(th5)) < 1e-9:
+                    q[5] = q[5] + (1.0 if math.cos(th5) > 0 else -1.0) * (q[3] - n4)
+                    q[3] = n4
+                s = 0.0
+                for k in range(6):
+                    dk = q[k] - near[k]
+                    if not -3.0 < dk < 3.0:
+                        dk -= TWO_PI * math.ceil((dk - pi) / TWO_PI)
+                    q[k] = near[k] + dk
+                    s += abs(dk)
+                cost[bb] = s
+                if s < least:
+                    least = s
+                bb += 1
+    if least == math.inf:
+        return 1
+    for bb in range(8):
+        if cost[bb] <= least + 1e-9:
+            for k in range(6):
+                out[k] = qs[bb, k]
+            return 0
+    return 1
+
+
+_IK_COMPILED = None
+_rem = _rem2pi  # the compiled helper once _ik_compiled ran (the kernel's pure-Python run uses this one)
+
+
+def _ik_fast():  # noqa: ANN202
+    """The compiled :func:`_ik_nearest_kernel` (compiled once per process, cached on disk), or ``None``
+    without numba."""
+    global _IK_COMPILED
+    if _IK_COMPILED is None:
+        try:
+            import numba
+        except ImportError:
+            return None
+        global _rem
+        _rem = numba.njit(cache=True, fastmath=False)(_rem2pi)  # the kernel's calls resolve to it
+        _IK_COMPILED = numba.njit(cache=True, fastmath=False)(_ik_nearest_kernel)
+    return _IK_COMPILED
 
 
 def fanuc_m20ia() -> SerialRobot:

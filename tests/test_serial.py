@@ -324,7 +324,7 @@ def test_ik_nearest_is_ik_without_limits(robot):
     near[::9, 0] += np.pi
     seen = set()
     for i in range(n):
-        fast = _outcome(robot.ik_nearest, T[i], near[i])
+        fast = _outcome(robot.ik_nearest_reference, T[i], near[i])
         ref = _outcome(robot.ik, T[i], near=near[i], apply_limits=False)
         seen.add(fast if isinstance(fast, str) else "ok")
         if isinstance(fast, str) or isinstance(ref, str):
@@ -332,6 +332,63 @@ def test_ik_nearest_is_ik_without_limits(robot):
         else:
             assert np.array_equal(fast, ref), i
     assert seen == {"ok", "out_of_reach"}
+
+
+@pytest.mark.parametrize("robot", CHOICE, ids=CHOICE_IDS)
+def test_compiled_ik_nearest_equals_the_reference_and_pinocchio(robot):
+    # the numba kernel of ik_nearest: the same branch and errors as the pure-Python reference, the same
+    # values up to the last bits of math.hypot (numba's is the C library's); its q reproduces the pose in
+    # pinocchio's FK (an oracle independent of both)
+    pytest.importorskip("numba")
+    rng = np.random.default_rng(23)
+    n = 500
+    q = robot.random_q(n, rng)
+    q[::7, 4] = 0.0
+    T = robot.fk(q)
+    T[::11, 0, 3] += rng.uniform(0.0, 3.0, size=T[::11, 0, 3].shape)
+    near = robot.random_q(n, rng) + rng.uniform(-1, 1, (n, 6)) * np.pi * rng.integers(0, 3, (n, 1))
+    near[n // 2:] = q[n // 2:] + 1e-3 * rng.normal(size=(n - n // 2, 6))
+    near[::9, 0] += np.pi
+    model = robot.pinocchio_model()
+    data = model.createData()
+    fid = model.getFrameId("flange")
+    exact = 0
+    for i in range(n):
+        fast = _outcome(robot.ik_nearest, np.ascontiguousarray(T[i]), near[i].copy())
+        ref = _outcome(robot.ik_nearest_reference, T[i], near[i])
+        if isinstance(fast, str) or isinstance(ref, str):
+            assert fast == ref, i
+            continue
+        assert np.abs(fast - ref).max() < 1e-12, i
+        exact += bool(np.array_equal(fast, ref))
+        pin.framesForwardKinematics(model, data, fast)
+        assert np.abs(data.oMf[fid].homogeneous - T[i]).max() < 1e-9, i
+    assert exact > n // 2          # the values differ only where hypot's last bit does
+    # non-rigid and non-finite targets: the reference path's errors
+    bad = T[1].copy()
+    bad[0, 0] += 0.1
+    with pytest.raises(InvalidInputError):
+        robot.ik_nearest(bad, near[1])
+    bad = T[1].copy()
+    bad[0, 3] = np.nan
+    with pytest.raises(InvalidInputError):
+        robot.ik_nearest(bad, near[1])
+
+
+def test_rem2pi_is_math_remainder():
+    # the kernel's remainder (numba has no math.remainder), compiled, against math.remainder itself
+    numba = pytest.importorskip("numba")
+    import math
+
+    from kinematics.serial import TWO_PI, _rem2pi
+
+    rem = numba.njit(_rem2pi)
+    rng = np.random.default_rng(3)
+    x = np.r_[rng.normal(size=20000) * 10.0 ** rng.uniform(-6, 4, 20000), np.arange(-40, 41) * np.pi,
+              np.arange(-40, 41) * TWO_PI, np.nextafter(np.arange(-9, 10) * np.pi, np.inf),
+              np.nextafter(np.arange(-9, 10) * np.pi, -np.inf), 0.0, -0.0]
+    for v in x.tolist():
+        assert rem(v) == math.remainder(v, TWO_PI), v
 
 
 def test_ik_moves_j4_and_j6_both_by_a_turn_when_near_needs_it():

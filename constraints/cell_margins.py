@@ -33,6 +33,8 @@ if TYPE_CHECKING:  # pragma: no cover
 
 __all__ = ["CellMargins", "numba_available"]
 
+Array = np.ndarray
+
 
 # numba types the arguments from the call (float64 arrays, lim and tmin floats): ANN001 waived on the line
 def _kernel(
@@ -289,6 +291,19 @@ class CellMargins:
                 f"x: platform leg {status} out of reach at pose {x[6:12].tolist()}", legs=(int(status),)
             )
         return Margin(value, grad, self.names)
+
+    def evaluate_into(self, x: Array, value: Array, grad: Array) -> int:
+        """:meth:`evaluate` without allocation (the supervisor's per-cycle call): ``x (13,)`` float64 finite
+        (not checked), ``value (m,)`` receives the values, ``grad (m, 13)`` the gradient's non-constant
+        entries (start it from :meth:`gradient_template`). Returns 0, or ``1 + i`` if leg ``i`` is out of
+        reach. The same kernel as :meth:`evaluate` (numba backend only)."""
+        if self.backend != "numba":
+            raise InvalidInputError("CellMargins.evaluate_into: needs the numba backend")
+        return int(self._fn(x, value, grad, *self._args))
+
+    def gradient_template(self) -> Array:
+        """``(m, 13)`` the gradient's constant entries (the rest is written by each evaluation); a copy."""
+        return self._template.copy()
 
     def reference(self, x: ArrayLike) -> Margin:
         """The same rows computed by the reference producers (slow; the test oracle of the kernel)."""

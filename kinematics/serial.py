@@ -644,6 +644,14 @@ class SerialRobot:
                     return out
         return self.ik_nearest_reference(T_base_flange, near)
 
+    def ik_kernel_args(self) -> tuple[Array, Array, Array] | None:
+        """``(constants, branch scratch (8, 6), cost scratch (8,))`` of the compiled :meth:`ik_nearest` kernel
+        (for a caller that fuses it into its own compiled call), or ``None`` if this robot has no
+        compiled path."""
+        if self._ik_kc is None:
+            return None
+        return self._ik_kc, self._ik_qs, self._ik_cost
+
     def ik_nearest_reference(self, T_base_flange: ArrayLike, near: ArrayLike) -> Array:
         """:meth:`ik_nearest` in pure Python (``math``): the oracle of its compiled path, and its path for
         errors and other input types."""

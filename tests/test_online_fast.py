@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from kinematics.errors import UnreachableError
 from kinematics.transforms import T_from_pose, euler_zyx_from_matrix, pose_error, so3_exp, so3_log
 from planner.online.scalar import (
     T_from_pose_into,
@@ -70,3 +71,95 @@ def test_arm_factors_equal_the_constraints_definitions():
         assert np.abs(grad - s * G[1]).max() < 1e-12
         # independent cross-check: the wrist centre's distance from joint 1's axis (base z axis here)
         assert r == pytest.approx(math.hypot(*robot.wrist_center(q)[:2]), abs=1e-12)
+
+
+def test_compiled_serial_check_equals_the_reference(cell):
+    # SafetySupervisor.check_serial (IK + limits + wrist + rates in one numba call) against its Python
+    # reference: the same verdict on every target, the same joints up to the last bits of math.hypot; targets
+    # from random joints near the last command (passes, rate failures), near J5 = 0 (wrist), beyond the
+    # limits, out of reach and not rigid
+    pytest.importorskip("numba")
+    from planner.online.supervisor import SafetySupervisor
+
+    sup = SafetySupervisor(cell, 0.008)
+    robot = cell.robot
+    r = np.random.default_rng(5)
+    seen = set()
+    for i in range(1500):
+        q_last = robot.random_q(1, r)[0]
+        step = r.choice([1e-4, 3e-3, 2e-2, 0.3])
+        q = q_last + r.normal(size=6) * step
+        if i % 5 == 0:
+            J = robot.controller_from_dh(q)
+            J[4] = r.normal() * 0.05                        # near the wrist zone
+            q = robot.dh_from_controller(J)
+        T = robot.fk(q)
+        if i % 17 == 0:
+            T[0, 3] += 3.0                                  # out of reach
+        if i % 23 == 0:
+            T[0, 0] += 0.01                                 # not rigid
+        sup.q[:] = q_last
+        sup.J[:] = robot.controller_from_dh(q_last)
+        cycles = int(r.integers(1, 3))
+        fast = sup.check_serial(T, cycles)
+        ref = sup.check_serial_reference(T, cycles)
+        seen.add(ref[0])
+        assert fast[0] == ref[0], i
+        if ref[1] is not None:
+            assert np.abs(fast[1] - ref[1]).max() < 1e-12, i
+            assert np.abs(robot.fk(fast[1]) - T).max() < 1e-9, i
+    assert {"", "serial_unreachable", "joint_limit", "wrist", "joint_rate"} <= seen
+
+
+def test_supervisor_plan_checks_equal_the_per_cycle_check(cell, wrist_dip_plan):
+    # the pose-only platform checks precomputed per plan sample give what check_platform computes at that
+    # pose (cranks bitwise), for a last command near and far from it (the rate check stays per cycle)
+    from planner.online.supervisor import SafetySupervisor
+
+    sup = SafetySupervisor(cell, 0.008)
+    poses = np.array(wrist_dip_plan.pose[::40])
+    poses[1] += [0.3, 0.0, 0.0, 0.0, 0.0, 0.0]             # out of reach
+    poses[2, 2] += 0.03                                      # out of reach the other way
+    sup.plan_platform(poses)
+    seen = set()
+    for k in range(len(poses)):
+        for last in (poses[k], poses[0]):
+            sup.reset(wrist_dip_plan.q[0], poses[0])
+            try:
+                sup.theta[:] = cell.platform.ik(last)
+            except UnreachableError:
+                pass
+            a, b = sup.check_platform_plan(k, 1), sup.check_platform(poses[k], 1)
+            seen.add(b[0])
+            assert a[0] == b[0]
+            assert (a[1] is None and b[1] is None) or np.array_equal(a[1], b[1])
+    assert {"", "platform_unreachable"} <= seen
+
+
+def test_cell_margins_evaluate_into_equals_evaluate(cell):
+    pytest.importorskip("numba")
+    from constraints.cell_margins import CellMargins
+
+    cm = CellMargins(cell, backend="numba")
+    value, grad = np.empty(cm.size), cm.gradient_template()
+    for _ in range(50):
+        pose = np.asarray(cell.pose_home) + rng.normal(size=6) * 0.005
+        x = np.r_[cell.robot.random_q(1, rng)[0], pose, 0.1]
+        m = cm.evaluate(x)
+        assert cm.evaluate_into(x, value, grad) == 0
+        assert np.array_equal(value, m.value) and np.array_equal(grad, m.gradient)
+    far = x.copy()
+    far[6] += 1.0
+    assert cm.evaluate_into(far, value, grad) > 0
+
+
+def test_plan_data_frames_are_the_per_cycle_ones(cell, wrist_dip_plan):
+    from planner.online.policy import PlanData
+
+    d = PlanData.build(cell, wrist_dip_plan)
+    assert np.allclose(d.T_platform_top, T_from_pose(wrist_dip_plan.pose), atol=1e-15)
+    assert np.allclose(d.T_world_top, np.asarray(cell.T_world_platform) @ T_from_pose(wrist_dip_plan.pose),
+                       atol=1e-14)
+    out = np.empty((4, 4))
+    for k in (0, wrist_dip_plan.n // 2, wrist_dip_plan.n - 1):
+        assert np.array_equal(d.T_platform_top[k], T_from_pose_into(wrist_dip_plan.pose[k], out))

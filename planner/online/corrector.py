@@ -129,6 +129,15 @@ class OnlineCorrector:
         self._uses_estimate = bool(getattr(policy, "uses_estimate", True))
         self._phi_step = np.r_[np.diff(plan.phi), 0.0].tolist()
         self._plan_pose = plan.pose
+        # per plan sample: T(pose), T_world_top, the offset of the plan's pose from itself (what a cycle at
+        # the plan's pose computes: its rounding, not exactly zero), the supervisor's pose-only checks
+        self._T_plan = self.data.T_platform_top
+        self._T_wt_plan = self.data.T_world_top
+        self._off_plan = np.zeros((plan.n, 6))
+        for i in range(plan.n):
+            self._alg.relative(plan.pose[i], plan.pose[i], self._off_plan[i], T_a=self._T_plan[i])
+        self.supervisor.plan_platform(plan.pose)
+        self._J_m: list[float] = []
         self.reset()
 
     @staticmethod
@@ -228,7 +237,7 @@ class OnlineCorrector:
             return f"t: {t:.6f} s is more than one cycle from the expected {expected:.6f} s"
         n = max(round((t - self._t_good) / dt), 1)
         # scalar arithmetic on the 6-vectors (the same IEEE operations as numpy's elementwise ones)
-        J = (self._MT_q @ q + self._c_J).tolist()
+        J = self._J_m = (self._MT_q @ q + self._c_J).tolist()
         J_good = self._J_good
         f = 1.5 * n
         jump = [abs(a - b) - (f * r + ENCODER_TOL) for a, b, r in zip(J, J_good, self._jrate_l)]
@@ -340,21 +349,24 @@ class OnlineCorrector:
                 else:
                     off = mover.move_to(out.target)
         plan_pose = self._plan_pose[kn]
+        T_plan = self._T_plan[kn]
         pose = self._pose
-        if off.any():
-            self._alg.compose(plan_pose, off, pose)
-        else:
+        at_plan = not off.any()
+        if at_plan:
             pose[:] = plan_pose
+        else:
+            self._alg.compose(plan_pose, off, pose, T_a=T_plan)
         # ---- supervisor, platform: range, tangency, crank rate (a too fast step is shortened once)
         sup = self.supervisor
-        failed, theta = sup.check_platform(pose, cycles)
+        failed, theta = sup.check_platform_plan(kn, cycles) if at_plan else sup.check_platform(pose, cycles)
         if failed == "crank_rate":
+            at_plan = False
             step = float(np.abs(self.cell.platform.ik(pose) - sup.theta).max())
             f = 0.95 * self._crate * cycles / step
             pose[:] = self._safe_pose + f * (pose - self._safe_pose)
             failed, theta = sup.check_platform(pose, cycles)
             if not failed:
-                self._alg.relative(plan_pose, pose, self._off)
+                self._alg.relative(plan_pose, pose, self._off, T_a=T_plan)
                 mover.reset(self._off)
         reason = ""
         prev_pose, prev_theta = self._safe_pose.copy(), self._safe_theta.copy()
@@ -365,10 +377,11 @@ class OnlineCorrector:
             status = Status.HOLD
             pose[:] = self._safe_pose
             theta = self._safe_theta.copy()
-            self._alg.relative(plan_pose, pose, self._off)
+            at_plan = False
+            self._alg.relative(plan_pose, pose, self._off, T_a=T_plan)
             mover.reset(self._off)
         assert theta is not None              # the supervisor's (passed) or the last safe one
-        self._set_platform(k, pose, theta, plan_pose)
+        self._set_platform(k, kn, pose, theta, plan_pose, at_plan)
         # ---- the serial target for the platform just commanded
         T_rf = self._flange_target(k, kn)
         failed, q_cmd = sup.check_serial(T_rf, cycles)
@@ -380,7 +393,7 @@ class OnlineCorrector:
             sup.accept_platform(prev_pose, prev_theta)
             self._T_wt_cmd[:] = self.T_world_platform @ T_from_pose_into(prev_pose, self._T_top)
             est.push_command(k, self._T_wt_cmd)
-            mover.reset(self._alg.relative(plan_pose, prev_pose, self._off))
+            mover.reset(self._alg.relative(plan_pose, prev_pose, self._off, T_a=T_plan))
             T_rf = self._safe_T_rf
         else:
             assert q_cmd is not None
@@ -388,19 +401,26 @@ class OnlineCorrector:
             self._safe_T_rf = T_rf
         est.serial.push_command_product(k, T_rf, self._T_fr)
         self._t_good, self._k_good, self._since = t, k, 0
-        self._set_q_good(st.q)
+        self._q_good[:] = st.q
+        self._J_good = self._J_m              # _implausible's controller joints of these encoders
         self._phi_good = st.phi
         if m.theta is not None:
             self._theta_good[:] = m.theta
         info = {"reason": reason, **(info or {})} if reason else info
         return self._emit(status, kn, t, trigger, info, T_rf)
 
-    def _set_platform(self, k: int, pose: Array, theta: Array, plan_pose: Array) -> None:
+    def _set_platform(self, k: int, kn: int, pose: Array, theta: Array, plan_pose: Array,
+                      at_plan: bool) -> None:
         self._safe_pose[:] = pose
         self._safe_theta[:] = theta
-        self._alg.relative(plan_pose, pose, self._safe_offset, T_b=self._T_top)     # _T_top = T(pose)
+        if at_plan:                           # pose = plan.pose[kn]: its frames were computed once
+            self._safe_offset[:] = self._off_plan[kn]
+            self._T_wt_cmd[:] = self._T_wt_plan[kn]
+        else:
+            self._alg.relative(plan_pose, pose, self._safe_offset, T_b=self._T_top,  # _T_top = T(pose)
+                               T_a=self._T_plan[kn])
+            np.matmul(self.T_world_platform, self._T_top, out=self._T_wt_cmd)
         self.supervisor.accept_platform(pose, theta)
-        np.matmul(self.T_world_platform, self._T_top, out=self._T_wt_cmd)
         self.estimator.push_command(k, self._T_wt_cmd)
 
     def _flange_target(self, k: int, kn: int) -> Array:

@@ -84,6 +84,11 @@ class PlanData:
         T_world_mandrel: ``(N, 4, 4)`` planned mandrel frame in the world.
         T_world_roller: ``(N, 4, 4)`` planned roller pose in the world.
         T_robot_flange: ``(N, 4, 4)`` planned flange pose in the robot base.
+        T_platform_top: ``(N, 4, 4)`` ``T(plan.pose[k])``, the planned F_t^P in the platform base, computed by
+            the corrector's scalar :func:`planner.online.scalar.T_from_pose_into` (the very values the
+            per-cycle code would compute from the pose vector; ``None`` if built without it).
+        T_world_top: ``(N, 4, 4)`` ``T_world_platform @ T_platform_top[k]`` (one 4x4 product each, as the
+            corrector computes it per cycle; ``None`` if built without it).
     """
 
     plan: Plan
@@ -91,16 +96,28 @@ class PlanData:
     T_world_mandrel: Array
     T_world_roller: Array
     T_robot_flange: Array
+    T_platform_top: Array | None = None
+    T_world_top: Array | None = None
 
     @classmethod
     def build(cls, cell: Cell, plan: Plan) -> PlanData:
-        """Precompute the plan's frames for ``cell`` (vectorised)."""
+        """Precompute the plan's frames for ``cell`` (vectorised, except the two per-cycle twins above, built
+        sample by sample with the per-cycle functions so that they are bitwise what a cycle computes)."""
         from kinematics.transforms import inv_T
+
+        from .scalar import T_from_pose_into
 
         T_wm = cell.T_world_mandrel(plan.pose, plan.phi)
         T_wr = T_wm @ plan.T_mandrel_roller
         T_rf = inv_T(cell.T_world_robot) @ T_wr @ inv_T(cell.T_flange_roller)
-        return cls(plan, cell.robot.controller_from_dh(plan.q), T_wm, T_wr, T_rf)
+        T_wp = np.asarray(cell.T_world_platform, float)
+        T_top = np.empty((plan.n, 4, 4))
+        T_wt = np.empty((plan.n, 4, 4))
+        pose = np.asarray(plan.pose, float)
+        for k in range(plan.n):
+            T_from_pose_into(pose[k], T_top[k])
+            np.matmul(T_wp, T_top[k], out=T_wt[k])
+        return cls(plan, cell.robot.controller_from_dh(plan.q), T_wm, T_wr, T_rf, T_top, T_wt)
 
     @property
     def n(self) -> int:

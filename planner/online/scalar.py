@@ -164,16 +164,19 @@ class PoseAlgebra:
         self._B = np.eye(4)
         self._C = np.eye(4)
 
-    def compose(self, a: Array, o: Array, out: Array) -> Array:
-        """``out (6,)`` = ``pose(T(a) T(o))``; returns ``out``."""
-        A = T_from_pose_into(a, self._A)
+    def compose(self, a: Array, o: Array, out: Array, T_a: Array | None = None) -> Array:
+        """``out (6,)`` = ``pose(T(a) T(o))``; returns ``out``. ``T_a (4, 4)``, if given, is ``T(a)`` already
+        computed (by :func:`T_from_pose_into`: e.g. :attr:`PlanData.T_platform_top`)."""
+        A = T_from_pose_into(a, self._A) if T_a is None else T_a
         B = T_from_pose_into(o, self._B)
         return pose_from_T_into(np.matmul(A, B, out=self._C), out)
 
-    def relative(self, a: Array, b: Array, out: Array, T_b: Array | None = None) -> Array:
+    def relative(self, a: Array, b: Array, out: Array, T_b: Array | None = None,
+                 T_a: Array | None = None) -> Array:
         """``out (6,)`` = ``pose(T(a)^-1 T(b))``; returns ``out``. ``T_b (4, 4)``, if given, receives ``T(b)``
-        (the caller's copy of it, not computed twice)."""
-        A = T_from_pose_into(a, self._A)
+        (the caller's copy of it, not computed twice); ``T_a (4, 4)``, if given, is ``T(a)`` already computed
+        (by :func:`T_from_pose_into`)."""
+        A = T_from_pose_into(a, self._A) if T_a is None else T_a
         B = T_from_pose_into(b, self._B if T_b is None else T_b)
         C = self._C
         R = A[:3, :3].T

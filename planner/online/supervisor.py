@@ -34,6 +34,55 @@ Array = np.ndarray
 __all__ = ["SafetySupervisor"]
 
 _TOL = 1e-9
+_SERIAL_CHECKS = ("", "serial_unreachable", "", "joint_limit", "wrist", "joint_rate")
+
+
+def _serial_kernel(T, kc, near, qs, cost, q, sc, J_last, n, J):  # noqa: ANN001, ANN202 - numba types it
+    """:meth:`SafetySupervisor.check_serial` in one compiled call: the nearest-branch IK of ``T (4, 4)``
+    from ``near (6,)`` into ``q (6,)`` (the compiled ``SerialRobot.ik_nearest``), ``J (6,) = M q + c``, and
+    the checks; ``sc = [M (36, row-major), c, lo, hi, rate (6 each), wrist, tol]``. Returns an index of
+    ``_SERIAL_CHECKS``: 0 passed, 1 out of reach, 2 ``T`` not rigid or not finite (the caller decides), 3-5
+    the failed check."""
+    st = _IK(T, kc, near, qs, cost, q)
+    if st:
+        return st
+    tol = sc[61]
+    for i in range(6):
+        s = sc[6 * i] * q[0]
+        for k in range(1, 6):
+            s += sc[6 * i + k] * q[k]
+        J[i] = s + sc[36 + i]
+    for i in range(6):
+        if not sc[42 + i] - tol <= J[i] <= sc[48 + i] + tol:
+            return 3
+    if abs(J[4]) < sc[60] - tol:
+        return 4
+    for i in range(6):
+        if abs(J[i] - J_last[i]) > sc[54 + i] * n + tol:
+            return 5
+    return 0
+
+
+_SERIAL_COMPILED = None
+
+
+def _serial_fast():  # noqa: ANN202
+    """The compiled :func:`_serial_kernel` (once per process, cached on disk), or ``None`` without numba."""
+    global _SERIAL_COMPILED, _IK
+    if _SERIAL_COMPILED is None:
+        from kinematics.serial import _ik_fast
+
+        ik = _ik_fast()
+        if ik is None:
+            return None
+        import numba
+
+        _IK = ik                               # the kernel's call resolves to the compiled IK
+        _SERIAL_COMPILED = numba.njit(cache=True, fastmath=False)(_serial_kernel)
+    return _SERIAL_COMPILED
+
+
+_IK = None
 
 
 class SafetySupervisor:
@@ -72,8 +121,16 @@ class SafetySupervisor:
         self._ic = names.index("crank1_lower")
         self._it = names.index("leg1_tangency")
         self._x = np.zeros(13)
+        self._fast = self._margins.backend == "numba"
+        self._val = np.zeros(self._margins.size)
+        self._grad = self._margins.gradient_template()
         self._MT = np.asarray(lim.M, float)
         self._c = np.asarray(lim.c, float)
+        # the compiled check_serial (IK + checks in one call; compiled on first use)
+        self._sc = np.r_[self._MT.ravel(), self._c, self._lo, self._hi, self._jrate, self._wrist, _TOL]
+        self._serial_fn: object = None
+        self._q_out = np.zeros(6)
+        self._J_out = np.zeros(6)
         self.q = np.zeros(6)
         self.J = np.zeros(6)
         self.theta = np.zeros(6)
@@ -91,31 +148,77 @@ class SafetySupervisor:
     # ------------------------------------------------------------------ checks
     def check_platform(self, pose: Array, cycles: int = 1) -> tuple[str, Array | None]:
         """``("", theta)`` if the platform ``pose (6,)`` passes, else ``(failed check, None)``."""
+        failed, tl = self._platform_static(pose)
+        return self._platform_rate(failed, tl, cycles)
+
+    def plan_platform(self, poses: Array) -> None:
+        """Precompute the pose-only checks of :meth:`check_platform` (reach, crank range, tangency) at every
+        pose of ``poses (N, 6)`` (the plan's), for :meth:`check_platform_plan`."""
+        self._plan_static = [self._platform_static(p) for p in np.asarray(poses, float)]
+
+    def check_platform_plan(self, k: int, cycles: int = 1) -> tuple[str, Array | None]:
+        """:meth:`check_platform` of ``poses[k]`` of :meth:`plan_platform` (the same result; only the crank
+        rate is checked now)."""
+        failed, tl = self._plan_static[k]
+        return self._platform_rate(failed, tl, cycles)
+
+    def _platform_rate(self, failed: str, tl: list[float] | None, cycles: int) -> tuple[str, Array | None]:
+        if failed or tl is None:
+            return failed, None
+        step = self._crate * max(int(cycles), 1) + _TOL
+        if max(abs(a - b) for a, b in zip(tl, self.theta.tolist())) > step:
+            return "crank_rate", None
+        return "", np.array(tl)
+
+    def _platform_static(self, pose: Array) -> tuple[str, list[float] | None]:
+        """``("", cranks)`` or ``(failed check, None)``: the checks of ``pose (6,)`` that depend on it
+        alone."""
         pl = pose.tolist()
         if not math.isfinite(sum(pl)):
             return "nonfinite", None
         x = self._x
         x[6:12] = pose
-        try:
-            mg = self._margins.evaluate(x)
-        except UnreachableError:
-            return "platform_unreachable", None
-        v = mg.value
         lim = self.platform.params.theta_limit
+        if self._fast:                        # the same kernel, into preallocated buffers
+            if self._margins.evaluate_into(x, self._val, self._grad):
+                return "platform_unreachable", None
+            v = self._val.tolist()
+        else:
+            try:
+                v = self._margins.evaluate(x).value.tolist()
+            except UnreachableError:
+                return "platform_unreachable", None
         # crank_i_lower = theta_i + lim
-        th = v[self._ic:self._ic + 12:2] - lim
-        tl = th.tolist()
+        ic, it = self._ic, self._it
+        tl = [v[ic + 2 * i] - lim for i in range(6)]
         if max(abs(t) for t in tl) > self._theta_lim + _TOL:
             return "crank_range", None
-        if float(v[self._it:self._it + 6].min()) < -_TOL:                        # leg tangency - min_tangency
+        if min(v[it:it + 6]) < -_TOL:                                      # leg tangency - min_tangency
             return "tangency", None
-        step = self._crate * max(int(cycles), 1) + _TOL
-        if max(abs(a - b) for a, b in zip(tl, self.theta.tolist())) > step:
-            return "crank_rate", None
-        return "", th
+        return "", tl
 
     def check_serial(self, T_robot_flange: Array, cycles: int = 1) -> tuple[str, Array | None]:
-        """``("", q)`` if the flange target ``(4, 4)`` (robot base, [m]) passes, else ``(failed, None)``."""
+        """``("", q)`` if the flange target ``(4, 4)`` (robot base, [m]) passes, else ``(failed, None)``.
+
+        A float64 ``(4, 4)`` array goes through one compiled call (IK and checks, numba; the same checks as
+        :meth:`check_serial_reference`, tested equal; ``q`` equal up to the last bits of ``math.hypot``)."""
+        fn = self._serial_fn
+        if fn is None:
+            args = self.robot.ik_kernel_args()
+            fn = self._serial_fn = (_serial_fast() if args is not None else None) or False
+            self._ik_args = args
+        if fn and type(T_robot_flange) is np.ndarray and T_robot_flange.shape == (4, 4) \
+                and T_robot_flange.dtype == np.float64:
+            kc, qs, cost = self._ik_args
+            code = fn(T_robot_flange, kc, self.q, qs, cost, self._q_out,  # type: ignore[operator]
+                      self._sc, self.J, max(int(cycles), 1), self._J_out)
+            if code != 2:
+                return (_SERIAL_CHECKS[code], None) if code else ("", self._q_out.copy())
+        return self.check_serial_reference(T_robot_flange, cycles)
+
+    def check_serial_reference(self, T_robot_flange: Array, cycles: int = 1) -> tuple[str, Array | None]:
+        """:meth:`check_serial` in Python (``SerialRobot.ik_nearest`` and list arithmetic): the oracle of
+        its compiled path, and its path for non-finite or non-rigid targets."""
         if not math.isfinite(float(T_robot_flange.sum())):
             return "nonfinite", None
         try:

@@ -524,7 +524,7 @@ class CompensationPose:
         A = np.matmul(self.T_robot_world, T_world_top, out=self._A)
         if serial is not None:
             serial.advance(k)
-            if serial.applied.any():
+            if any(serial.applied.tolist()):
                 T_rr = serial.remove_bias((A @ self._RzT) @ self.psi[k], self._B)
                 return T_rr @ self.T_roller_flange
         return (A @ self._RzT) @ self._psi_rf[k]

@@ -295,8 +295,7 @@ class OnlineCorrector:
         st.t, st.k, st.k_next = t, k, kn
         st.J_prev[:] = st.J
         st.q[:] = m.q
-        np.dot(self._MT_q, st.q, out=st.J)
-        st.J += self._c_J
+        st.J[:] = self._J_m                   # _implausible's M q + c of these encoders
         st.phi = float(m.phi)
         est = self.estimator
         fr = m.frame
@@ -351,7 +350,7 @@ class OnlineCorrector:
         plan_pose = self._plan_pose[kn]
         T_plan = self._T_plan[kn]
         pose = self._pose
-        at_plan = not off.any()
+        at_plan = not any(off.tolist())
         if at_plan:
             pose[:] = plan_pose
         else:

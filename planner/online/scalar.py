@@ -85,8 +85,9 @@ def rot_log(R: Array) -> tuple[float, float, float]:
 
 def pose_error_into(T: Array, T_target: Array, out: Array) -> Array:
     """``out (6,)`` = ``[p_target - p; log(R_target R^T)]`` (:func:`kinematics.transforms.pose_error`)."""
-    out[:3] = T_target[:3, 3] - T[:3, 3]
-    out[3:] = rot_log(T_target[:3, :3] @ T[:3, :3].T)
+    a, b = T_target.tolist(), T.tolist()
+    out[0], out[1], out[2] = a[0][3] - b[0][3], a[1][3] - b[1][3], a[2][3] - b[2][3]
+    out[3], out[4], out[5] = rot_log(T_target[:3, :3] @ T[:3, :3].T)
     return out
 
 

@@ -64,7 +64,8 @@ def test_estimator_is_the_delayed_command_without_frames(setup):
     cell, _, _ = setup
     est = PlatformPoseEstimator(cell.T_world_platform, 0.008, delay=1)
     est.reset(cell.pose_home, 0)
-    Ts = [cell.T_world_platform @ T_from_pose(cell.pose_home + np.r_[0, 0, 0, 0, 0.001 * k, 0]) for k in range(10)]
+    Ts = [cell.T_world_platform @ T_from_pose(cell.pose_home + np.r_[0, 0, 0, 0, 0.001 * k, 0])
+          for k in range(10)]
     out = np.eye(4)
     for k, T in enumerate(Ts):
         est.push_command(k, T)
@@ -109,7 +110,8 @@ def test_estimator_history_takes_the_nearest_older_command_and_reacquires(setup)
     cell, _, _ = setup
     est = PlatformPoseEstimator(cell.T_world_platform, 0.008, delay=1)
     est.reset(cell.pose_home, 0)
-    Ts = [cell.T_world_platform @ T_from_pose(cell.pose_home + np.r_[0.001 * k, 0, 0, 0, 0, 0]) for k in range(12)]
+    Ts = [cell.T_world_platform @ T_from_pose(cell.pose_home + np.r_[0.001 * k, 0, 0, 0, 0, 0])
+          for k in range(12)]
     for k in range(12):
         if k != 6:
             est.push_command(k, Ts[k])
@@ -127,7 +129,60 @@ def test_estimator_history_takes_the_nearest_older_command_and_reacquires(setup)
     assert seen[0] is False and est.reacquired == 1 and any(seen)
     assert np.allclose(est.bias[:3], bias, atol=1e-6)
     out = np.eye(4)
-    for k in range(40, 1000):                           # the applied bias ramps (0.05 mm a cycle) to the learnt one
+    for k in range(40, 1000):               # the applied bias ramps (0.05 mm a cycle) to the learnt one
         est.push_command(k, T_cmd)
         est.estimate(k, out)
     assert np.allclose(out[:3, 3], T_cmd[:3, 3] + bias, atol=1e-6)
+
+
+def test_compiled_flange_target_is_the_python_path(cell, wrist_dip_plan):
+    # CompensationPose.flange_target_model (one numba call: the platform bias, Eq. 6-45, the serial bias,
+    # the command's pose error) against the Python path it replaces (estimate, flange_target,
+    # pose_error_into), for no bias, translation-only and rotating biases: bitwise equal here (numpy's 4x4
+    # products are FMA chains in k order on this machine; elsewhere equal to rounding), and the target keeps
+    # the roller on psi(k) (the relation itself, an independent check)
+    pytest.importorskip("numba")
+    from planner.online.compensation import CompensationPose, PlatformPoseEstimator
+    from planner.online.policy import PlanData
+    from planner.online.scalar import pose_error_into
+
+    data = PlanData.build(cell, wrist_dip_plan)
+    comp = CompensationPose(cell, data)
+    r = np.random.default_rng(8)
+    exact = 0
+    for i in range(60):
+        est = PlatformPoseEstimator(cell.T_world_platform, 0.008, T_world_robot=cell.T_world_robot)
+        k = int(r.integers(1, wrist_dip_plan.n - 1))
+        Tm = np.asarray(cell.T_world_platform) @ T_from_pose(wrist_dip_plan.pose[k] + r.normal(size=6) * 1e-3)
+        for e, kind in ((est, i % 3), (est.serial, (i // 3) % 3)):
+            e.bias[:] = 0.0
+            if kind >= 1:
+                e.bias[:3] = r.normal(size=3) * 1e-3
+            if kind == 2:
+                e.bias[3:] = r.normal(size=3) * 1e-3
+            e.advance(1000)                          # ramp the applied bias to the learnt one
+            e.advance(10**6)
+        phi = float(wrist_dip_plan.phi[k]) + r.normal() * 1e-3
+        T_plan = data.T_robot_flange[k]
+        corr = np.empty(6)
+        fast = comp.flange_target_model(k, Tm, est, phi, est.serial, T_plan, corr)
+        ref = comp.flange_target(k, est.apply_bias(Tm, np.empty((4, 4))), phi, est.serial)
+        ref_corr = pose_error_into(T_plan, ref, np.empty(6))
+        assert np.abs(fast - ref).max() < 1e-14 and np.abs(corr - ref_corr).max() < 1e-14, i
+        exact += bool(np.array_equal(fast, ref) and np.array_equal(corr, ref_corr))
+        # the roller lands on psi(k) on the mandrel of the estimated top (Eq. 6-45), serial bias removed
+        T_wt = est.apply_bias(Tm, np.empty((4, 4)))
+        Rz = np.eye(4)
+        Rz[:2, :2] = [[np.cos(phi), -np.sin(phi)], [np.sin(phi), np.cos(phi)]]
+        T_wm = T_wt @ Rz @ cell.T_top_mandrel
+        roller = est.serial.apply_bias(fast @ np.asarray(cell.T_flange_roller), np.empty((4, 4)))
+        e6 = pose_error(T_wm @ wrist_dip_plan.T_mandrel_roller[k], np.asarray(cell.T_world_robot) @ roller)
+        assert np.abs(e6).max() < 1e-12
+    # bitwise wherever numpy's 4x4 products are the kernel's FMA chains (this machine's OpenBLAS: yes)
+    import planner.online.compensation as cm
+
+    A, B, C = r.normal(size=(4, 4)), r.normal(size=(4, 4)), np.empty((4, 4))
+    cm._mm(A, B, C, 4)
+    assert np.abs(C - A @ B).max() < 1e-14
+    if np.array_equal(C, A @ B):
+        assert exact == 60

@@ -49,6 +49,111 @@ __all__ = [
 ]
 
 
+# ---------------------------------------------------------------------------------------------------------
+# The flange target of one cycle in one compiled call (numba; the constraints/cell_margins.py pattern). Each
+# entry of a 4x4 or 3x3 product is one chain of fused multiply-adds in k order, which is what numpy's BLAS
+# computes for these products on an FMA machine (checked bitwise in tests/test_online_compensation.py); the
+# rest is the Python methods' IEEE arithmetic in their order, so the result is the Python path's.
+
+_fma = None  # llvm.fma.f64 as a numba intrinsic, set by _flange_fast
+_mm = None  # the compiled _matmul_fma, set by _flange_fast
+
+
+def _matmul_fma(P, Q, R, n):  # noqa: ANN001, ANN202 - numba types it from the call
+    """``R[:n, :n] = P[:n, :n] @ Q[:n, :n]`` (``R`` aliases neither), each entry ``fma`` in k order."""
+    for i in range(n):
+        for j in range(n):
+            s = P[i, 0] * Q[0, j]
+            for k in range(1, n):
+                s = _fma(P[i, k], Q[k, j], s)
+            R[i, j] = s
+
+
+def _flange_kernel(Tm, pb, prot, Rp, T_rw, RzT, psi, psi_rf, T_rfl, sb, smode, Rs,  # noqa: ANN001, ANN202
+                   T_plan, W, A, X, out, corr):  # noqa: ANN001
+    """``out (4, 4)`` = ``CompensationPose.flange_target(k, T_world_top, phi, serial)`` with ``T_world_top`` =
+    the platform estimator's ``apply_bias(Tm)`` (bias ``pb (6,)``, its rotation ``Rp (3, 3)`` applied if
+    ``prot``), the serial estimator's bias ``sb``, ``Rs`` (``smode`` 0: none, 1: translation, 2: with the
+    rotation); ``corr (6,)`` = ``pose_error(T_plan, out)``. ``W, A, X (4, 4)``: scratch."""
+    if prot == 0:
+        for i in range(4):
+            for j in range(4):
+                W[i, j] = Tm[i, j]
+    else:
+        _mm(Rp, Tm, W, 3)
+        W[3, 0] = 0.0
+        W[3, 1] = 0.0
+        W[3, 2] = 0.0
+        W[3, 3] = 1.0
+    for i in range(3):
+        W[i, 3] = Tm[i, 3] + pb[i]
+    _mm(T_rw, W, A, 4)
+    _mm(A, RzT, X, 4)
+    if smode == 0:
+        _mm(X, psi_rf, out, 4)
+    else:
+        _mm(X, psi, A, 4)
+        if smode == 1:
+            for i in range(4):
+                for j in range(4):
+                    W[i, j] = A[i, j]
+        else:
+            _mm(Rs.T, A, W, 3)
+            W[3, 0] = 0.0
+            W[3, 1] = 0.0
+            W[3, 2] = 0.0
+            W[3, 3] = 1.0
+        for i in range(3):
+            W[i, 3] = A[i, 3] - sb[i]
+        _mm(W, T_rfl, out, 4)
+    for i in range(3):
+        corr[i] = out[i, 3] - T_plan[i, 3]
+    _mm(out, T_plan.T, X, 3)
+    v0, v1, v2 = X[2, 1] - X[1, 2], X[0, 2] - X[2, 0], X[1, 0] - X[0, 1]
+    s = 0.5 * math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    c = max(-1.0, min(1.0, 0.5 * (X[0, 0] + X[1, 1] + X[2, 2] - 1.0)))
+    th = math.atan2(s, c)
+    f = 0.5 + th * th / 12.0 if th < 1e-6 else th / (2.0 * math.sin(th))
+    corr[3] = f * v0
+    corr[4] = f * v1
+    corr[5] = f * v2
+    return 0
+
+
+_FLANGE_COMPILED = None
+
+
+def _flange_fast():  # noqa: ANN202
+    """The compiled :func:`_flange_kernel` (once per process, cached on disk), or ``None`` without numba."""
+    global _FLANGE_COMPILED, _fma, _mm
+    if _FLANGE_COMPILED is None:
+        try:
+            import numba
+            from llvmlite import ir
+            from numba import types
+            from numba.core import cgutils
+            from numba.extending import intrinsic
+        except ImportError:
+            return None
+
+        @intrinsic
+        def fma(typingctx, a, b, c):  # noqa: ANN001, ANN202, ARG001 - numba's intrinsic signature
+            sig = types.float64(types.float64, types.float64, types.float64)
+
+            def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202, ARG001
+                d = ir.DoubleType()
+                fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(d, [d, d, d]),
+                                                    "llvm.fma.f64")
+                return builder.call(fn, args)
+
+            return sig, codegen
+
+        _fma = fma
+        _mm = numba.njit(cache=True, fastmath=False)(_matmul_fma)
+        _FLANGE_COMPILED = numba.njit(cache=True, fastmath=False)(_flange_kernel)
+    return _FLANGE_COMPILED
+
+
 def compensation_constant(T_b_po: ArrayLike, T_b_p_prev: ArrayLike, T_b_s_prev: ArrayLike) -> Array:
     """Eq. 6-45/6-46: ``T_b_po · T_b_p_prev^-1 · T_b_s_prev`` ``(..., 4, 4)``.
 
@@ -504,14 +609,11 @@ class CompensationPose:
         self._phi = 0.0
         self._A = np.eye(4)
         self._B = np.eye(4)
+        self._W = np.eye(4)
+        self._X = np.eye(4)
+        self._fast: object = None
 
-    def flange_target(
-        self, k: int, T_world_top: Array, phi: float, serial: ToolFrameEstimator | None = None
-    ) -> Array:
-        """``T_robot_flange (4, 4)`` that keeps the roller at ``psi(k)`` on the mandrel at ``T_world_top``
-        (world) and spindle angle ``phi`` [rad]; with ``serial`` (the serial tool frame's estimator, robot
-        base, tool = roller) the target is corrected by the serial tool's learnt bias (its applied bias at
-        cycle ``k``): the flange is commanded where the real robot puts the roller on ``psi(k)``."""
+    def _set_phi(self, phi: float) -> None:
         if phi != self._phi:
             c, s = math.cos(phi), math.sin(phi)
             Rz = self._Rz
@@ -521,6 +623,35 @@ class CompensationPose:
             Rz[1, 1] = c
             np.matmul(Rz, self.T_top_mandrel, out=self._RzT)
             self._phi = phi
+
+    def flange_target_model(self, k: int, T_model: Array, platform: ToolFrameEstimator, phi: float,
+                            serial: ToolFrameEstimator, T_plan: Array, corr: Array) -> Array | None:
+        """:meth:`flange_target` ``(k, platform.apply_bias(T_model), phi, serial)`` in one compiled call
+        (``platform.advance`` done by the caller), and ``corr (6,)`` = ``pose_error(T_plan, target)``
+        (robot base, the :class:`Command` correction); ``None`` without numba (then use
+        :meth:`flange_target`). The same arithmetic, bitwise the Python path's on this machine (tested)."""
+        fn = self._fast
+        if fn is None:
+            fn = self._fast = _flange_fast() or False
+        if not fn:
+            return None
+        self._set_phi(phi)
+        serial.advance(k)
+        smode = (2 if serial._bias_rot else 1) if any(serial.applied.tolist()) else 0
+        out = np.empty((4, 4))
+        fn(T_model, platform.applied, 1 if platform._bias_rot else 0, platform._Rb,  # type: ignore[operator]
+           self.T_robot_world, self._RzT, self.psi[k], self._psi_rf[k], self.T_roller_flange, serial.applied,
+           smode, serial._Rb, T_plan, self._W, self._A, self._X, out, corr)
+        return out
+
+    def flange_target(
+        self, k: int, T_world_top: Array, phi: float, serial: ToolFrameEstimator | None = None
+    ) -> Array:
+        """``T_robot_flange (4, 4)`` that keeps the roller at ``psi(k)`` on the mandrel at ``T_world_top``
+        (world) and spindle angle ``phi`` [rad]; with ``serial`` (the serial tool frame's estimator, robot
+        base, tool = roller) the target is corrected by the serial tool's learnt bias (its applied bias at
+        cycle ``k``): the flange is commanded where the real robot puts the roller on ``psi(k)``."""
+        self._set_phi(phi)
         A = np.matmul(self.T_robot_world, T_world_top, out=self._A)
         if serial is not None:
             serial.advance(k)

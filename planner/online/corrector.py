@@ -117,6 +117,8 @@ class OnlineCorrector:
         self._T_pt = np.eye(4)
         self._T_wt_cmd = np.eye(4)
         self._corr = np.zeros(6)
+        self._corr_t = np.zeros(6)
+        self._corr_for: Array | None = None
         self._pose = np.zeros(6)
         self._off = np.zeros(6)
         self._MT_q = np.ascontiguousarray(cell.robot.limits.M)
@@ -131,8 +133,10 @@ class OnlineCorrector:
         self._plan_pose = plan.pose
         # per plan sample: T(pose), T_world_top, the offset of the plan's pose from itself (what a cycle at
         # the plan's pose computes: its rounding, not exactly zero), the supervisor's pose-only checks
-        self._T_plan = self.data.T_platform_top
-        self._T_wt_plan = self.data.T_world_top
+        T_top, T_wt = self.data.T_platform_top, self.data.T_world_top
+        assert T_top is not None and T_wt is not None       # PlanData.build fills them
+        self._T_plan: Array = T_top
+        self._T_wt_plan: Array = T_wt
         self._off_plan = np.zeros((plan.n, 6))
         for i in range(plan.n):
             self._alg.relative(plan.pose[i], plan.pose[i], self._off_plan[i], T_a=self._T_plan[i])
@@ -423,16 +427,29 @@ class OnlineCorrector:
         self.estimator.push_command(k, self._T_wt_cmd)
 
     def _flange_target(self, k: int, kn: int) -> Array:
+        """The flange target for sample ``kn``; when computed by the compiled path its correction (the
+        command's ``pose_error``) is in ``self._corr_t`` and ``self._corr_for`` is the target."""
         st = self.state
         if self.policy.compensate:
-            T_wt = self.estimator.estimate(k + 1, self._T_wt)
+            est = self.estimator
             phi = st.phi + (self._phi_step[k] if kn > k else 0.0)
-            return self.comp.flange_target(kn, T_wt, phi, self.estimator.serial)
+            est.advance(k + 1)
+            T_rf = self.comp.flange_target_model(kn, est.model(k + 1), est, phi, est.serial,
+                                                 self.data.T_robot_flange[kn], self._corr_t)
+            if T_rf is not None:
+                self._corr_for = T_rf
+                return T_rf
+            T_wt = est.estimate(k + 1, self._T_wt)
+            return self.comp.flange_target(kn, T_wt, phi, est.serial)
         return self.data.T_robot_flange[kn].copy()
 
     def _emit(self, status: Status, kn: int, t: float, trigger: str, info: dict | None,
               T_rf: Array) -> Command:
-        pose_error_into(self.data.T_robot_flange[kn], T_rf, self._corr)
+        if T_rf is self._corr_for:            # computed with the target by the compiled path
+            self._corr[:] = self._corr_t
+        else:
+            pose_error_into(self.data.T_robot_flange[kn], T_rf, self._corr)
+        self._corr_for = None
         self._counts[status] += 1
         cmd = Command(float(t), kn, self._safe_pose.copy(), self._safe_theta.copy(), T_rf.copy(),
                       self._corr.copy(),

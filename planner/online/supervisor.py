@@ -129,6 +129,7 @@ class SafetySupervisor:
         # the compiled check_serial (IK + checks in one call; compiled on first use)
         self._sc = np.r_[self._MT.ravel(), self._c, self._lo, self._hi, self._jrate, self._wrist, _TOL]
         self._serial_fn: object = None
+        self._ik_args: tuple[Array, Array, Array] | None = None
         self._q_out = np.zeros(6)
         self._J_out = np.zeros(6)
         self.q = np.zeros(6)
@@ -209,6 +210,7 @@ class SafetySupervisor:
             self._ik_args = args
         if fn and type(T_robot_flange) is np.ndarray and T_robot_flange.shape == (4, 4) \
                 and T_robot_flange.dtype == np.float64:
+            assert self._ik_args is not None
             kc, qs, cost = self._ik_args
             code = fn(T_robot_flange, kc, self.q, qs, cost, self._q_out,  # type: ignore[operator]
                       self._sc, self.J, max(int(cycles), 1), self._J_out)

@@ -138,6 +138,12 @@ class RuleBasedOffsets:
         self._plan_wrist = wrist_trigger(self.robot, q_plan, S.wrist_threshold).active
         self._plan_elbow = elbow_trigger(self.robot, q_plan, S.elbow_threshold, mode="exact").active
         self._plan_shoulder = shoulder_trigger(self.robot, q_plan, S.shoulder_threshold, mode="thesis").active
+        # per sample k: the plan near the shoulder axis in samples k-1 .. k+1 (the per-cycle test's window)
+        sh = np.asarray(self._plan_shoulder, bool)
+        near_sh = sh.copy()
+        near_sh[1:] |= sh[:-1]
+        near_sh[:-1] |= sh[1:]
+        self._plan_shoulder_near = near_sh.tolist()
         self.T_world_platform = np.asarray(cell.T_world_platform, float)
         self.T_platform_world = inv_T(self.T_world_platform)
         self.T_world_robot = np.asarray(cell.T_world_robot, float)
@@ -287,7 +293,7 @@ class RuleBasedOffsets:
                 target = self._fit_cranks(state.pose_cmd, self._offset_for(state, kind, i))
                 # the offset as a relative transform of the plan's pose of the commanded sample
                 self.target = self._alg.relative(self.data.plan.pose[state.k], target, np.zeros(6))
-            elif self.mode == "return" and float(np.abs(state.offset_cmd).max()) < 1e-10:
+            elif self.mode == "return" and max(map(abs, state.offset_cmd.tolist())) < 1e-10:
                 self.mode = "idle"
                 self.trigger = ""
         label = (
@@ -302,7 +308,7 @@ class RuleBasedOffsets:
     def _shoulder_fired(self, state: CellState) -> bool:
         # shoulder_trigger(mode="thesis") on the measured joints; only evaluated when the plan itself comes
         # near the axis, which the precomputed plan index tells
-        if not self._plan_shoulder[max(state.k - 1, 0) : state.k + 2].any():
+        if not self._plan_shoulder_near[state.k]:       # = self._plan_shoulder[k-1 : k+2].any()
             return False
         from constraints.singularity import shoulder_trigger
 

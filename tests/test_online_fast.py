@@ -163,3 +163,47 @@ def test_plan_data_frames_are_the_per_cycle_ones(cell, wrist_dip_plan):
     out = np.empty((4, 4))
     for k in (0, wrist_dip_plan.n // 2, wrist_dip_plan.n - 1):
         assert np.array_equal(d.T_platform_top[k], T_from_pose_into(wrist_dip_plan.pose[k], out))
+
+
+def test_compiled_pose_algebra_is_the_python_path():
+    # PoseAlgebra.compose / relative with T(a) given go through numba kernels (CPython's hypot, numpy's
+    # products as FMA chains); bitwise the Python twins wherever numpy's 4x4 products are FMA chains (this
+    # machine), within rounding elsewhere; compose(a, relative(a, b)) = b (an identity, independent check)
+    pytest.importorskip("numba")
+    from planner.online.scalar import PoseAlgebra
+
+    fast, ref = PoseAlgebra(), PoseAlgebra(compiled=False)
+    exact = 0
+    for _ in range(3000):
+        a = np.r_[rng.normal(size=3) * 0.5, rng.uniform(-3, 3), rng.uniform(-1.5, 1.5), rng.uniform(-3, 3)]
+        o = rng.normal(size=6) * 1e-2 * 10 ** rng.uniform(-6, 0)
+        Ta = T_from_pose_into(a, np.empty((4, 4)))
+        c1, c2 = fast.compose(a, o, np.empty(6), T_a=Ta), ref.compose(a, o, np.empty(6), T_a=Ta)
+        Tb1, Tb2 = np.empty((4, 4)), np.empty((4, 4))
+        r1 = fast.relative(a, c1, np.empty(6), T_b=Tb1, T_a=Ta)
+        r2 = ref.relative(a, c1, np.empty(6), T_b=Tb2, T_a=Ta)
+        assert np.abs(c1 - c2).max() < 1e-14 and np.abs(r1 - r2).max() < 1e-14
+        assert np.abs(r1 - o).max() < 1e-12
+        exact += bool(np.array_equal(c1, c2) and np.array_equal(r1, r2) and np.array_equal(Tb1, Tb2))
+    A, B = rng.normal(size=(4, 4)), rng.normal(size=(4, 4))
+    C = np.empty((4, 4))
+    import planner.online.compensation as cm
+
+    cm._mm(A, B, C, 4)
+    if np.array_equal(C, A @ B):
+        assert exact == 3000
+
+
+def test_compiled_hypot_is_cpythons():
+    pytest.importorskip("numba")
+    import numba
+
+    from planner.online import scalar
+
+    scalar._pose_kernels()
+    h = scalar._hyp
+    x = rng.normal(size=(20000, 2)) * 10.0 ** rng.uniform(-8, 4, (20000, 2))
+    x = np.r_[x, [[0.0, 0.0], [0.0, -3.0], [5e-324, 1e-310], [np.inf, 1.0], [1e308, 1e308]]]
+    assert isinstance(h, numba.core.registry.CPUDispatcher)
+    for a, b in x.tolist():
+        assert h(a, b) == math.hypot(a, b), (a, b)

@@ -160,14 +160,28 @@ class PoseAlgebra:
     ``relative(a, b) = pose(T(a)^-1 T(b))``, so ``compose(a, relative(a, b)) = b``.
     """
 
-    def __init__(self) -> None:
+    def __init__(self, compiled: bool = True) -> None:
         self._A = np.eye(4)
         self._B = np.eye(4)
         self._C = np.eye(4)
+        self._compiled = compiled
+        self._k: tuple | None = None
+
+    def _kernels(self) -> tuple | None:
+        """The compiled ``(compose, relative)`` if enabled and available (looked up once)."""
+        if self._k is None:
+            self._k = (_pose_kernels() if self._compiled else None) or ()
+        return self._k or None
 
     def compose(self, a: Array, o: Array, out: Array, T_a: Array | None = None) -> Array:
         """``out (6,)`` = ``pose(T(a) T(o))``; returns ``out``. ``T_a (4, 4)``, if given, is ``T(a)`` already
-        computed (by :func:`T_from_pose_into`: e.g. :attr:`PlanData.T_platform_top`)."""
+        computed (by :func:`T_from_pose_into`: e.g. :attr:`PlanData.T_platform_top`); then, with numba, one
+        compiled call (bitwise the Python path's, tested)."""
+        if T_a is not None and o.dtype == np.float64 and out.dtype == np.float64:
+            kern = self._kernels()
+            if kern is not None:
+                kern[0](T_a, o, self._B, self._C, out)
+                return out
         A = T_from_pose_into(a, self._A) if T_a is None else T_a
         B = T_from_pose_into(o, self._B)
         return pose_from_T_into(np.matmul(A, B, out=self._C), out)
@@ -176,7 +190,12 @@ class PoseAlgebra:
                  T_a: Array | None = None) -> Array:
         """``out (6,)`` = ``pose(T(a)^-1 T(b))``; returns ``out``. ``T_b (4, 4)``, if given, receives ``T(b)``
         (the caller's copy of it, not computed twice); ``T_a (4, 4)``, if given, is ``T(a)`` already computed
-        (by :func:`T_from_pose_into`)."""
+        (by :func:`T_from_pose_into`); then, with numba, one compiled call (bitwise the Python path's)."""
+        if T_a is not None and b.dtype == np.float64 and out.dtype == np.float64:
+            kern = self._kernels()
+            if kern is not None:
+                kern[1](T_a, b, self._B if T_b is None else T_b, self._C, out)
+                return out
         A = T_from_pose_into(a, self._A) if T_a is None else T_a
         B = T_from_pose_into(b, self._B if T_b is None else T_b)
         C = self._C
@@ -184,3 +203,132 @@ class PoseAlgebra:
         np.matmul(R, B[:3, :3], out=C[:3, :3])
         C[:3, 3] = R @ (B[:3, 3] - A[:3, 3])
         return pose_from_T_into(C, out)
+
+
+# ---------------------------------------------------------------------------------------------------------
+# PoseAlgebra's compiled path (numba; the constraints/cell_margins.py pattern): the same IEEE arithmetic in
+# the same order as the Python twins above, the 4x4/3x3 products and the 3x3-by-vector product as numpy's BLAS
+# computes them here (one FMA chain per entry, k in order) and math.hypot as CPython computes it (its
+# vector_norm: correctly rounded), so the compiled results are the Python path's bitwise (tested).
+
+_fma = None  # set by _pose_kernels (the fused multiply-add of planner.online.compensation)
+_mm = None
+_hyp = None
+_tfp = None
+_pft = None
+
+
+def _hypot(a, b):  # noqa: ANN001, ANN202 - numba types it from the call
+    """CPython's ``math.hypot(a, b)`` (Modules/mathmodule.c ``vector_norm``, n = 2)."""
+    x0, x1 = abs(a), abs(b)
+    mx = x0 if x0 > x1 else x1
+    if math.isinf(x0) or math.isinf(x1):
+        return math.inf
+    if math.isnan(x0) or math.isnan(x1):
+        return math.nan
+    if mx == 0.0:
+        return mx
+    e = math.frexp(mx)[1]
+    unit = 1.0
+    if e < -1023:                           # subnormal: scale to normal numbers first
+        unit = 2.2250738585072014e-308
+        x0, x1, mx = x0 / unit, x1 / unit, mx / unit
+        e = math.frexp(mx)[1]
+    scale = math.ldexp(1.0, -e)
+    csum, frac1, frac2 = 1.0, 0.0, 0.0
+    for x in (x0 * scale, x1 * scale):
+        z = x * x
+        zz = _fma(x, x, -z)
+        s = csum + z
+        frac2 += (csum - s) + z
+        csum = s
+        frac1 += zz
+    h = math.sqrt(csum - 1.0 + (frac1 + frac2))
+    z = -h * h
+    zz = _fma(-h, h, -z)
+    s = csum + z
+    frac2 += (csum - s) + z
+    csum = s
+    frac1 += zz
+    x = csum - 1.0 + (frac1 + frac2)
+    h += x / (2.0 * h)
+    return unit * (h / scale)
+
+
+def _T_from_pose_k(p, out):  # noqa: ANN001, ANN202
+    """:func:`T_from_pose_into`."""
+    a, b, g = p[3], p[4], p[5]
+    ca, sa, cb, sb, cg, sg = math.cos(a), math.sin(a), math.cos(b), math.sin(b), math.cos(g), math.sin(g)
+    out[0, 0] = ca * cb
+    out[0, 1] = ca * sb * sg - sa * cg
+    out[0, 2] = ca * sb * cg + sa * sg
+    out[1, 0] = sa * cb
+    out[1, 1] = sa * sb * sg + ca * cg
+    out[1, 2] = sa * sb * cg - ca * sg
+    out[2, 0] = -sb
+    out[2, 1] = cb * sg
+    out[2, 2] = cb * cg
+    out[0, 3] = p[0]
+    out[1, 3] = p[1]
+    out[2, 3] = p[2]
+    out[3, 0] = 0.0
+    out[3, 1] = 0.0
+    out[3, 2] = 0.0
+    out[3, 3] = 1.0
+
+
+def _pose_from_T_k(C, out):  # noqa: ANN001, ANN202
+    """:func:`pose_from_T_into`."""
+    out[0], out[1], out[2] = C[0, 3], C[1, 3], C[2, 3]
+    sb = max(-1.0, min(1.0, -C[2, 0]))
+    cb = _hyp(C[2, 1], C[2, 2])
+    out[3] = math.atan2(C[1, 0], C[0, 0])
+    out[4] = math.atan2(sb, cb)
+    out[5] = math.atan2(C[2, 1], C[2, 2])
+
+
+def _compose_kernel(A, o, B, C, out):  # noqa: ANN001, ANN202
+    """:meth:`PoseAlgebra.compose` with ``A = T(a)`` given."""
+    _tfp(o, B)
+    _mm(A, B, C, 4)
+    _pft(C, out)
+    return 0
+
+
+def _relative_kernel(A, b, B, C, out):  # noqa: ANN001, ANN202
+    """:meth:`PoseAlgebra.relative` with ``A = T(a)`` given; ``B`` receives ``T(b)``."""
+    _tfp(b, B)
+    for i in range(3):
+        for j in range(3):
+            s = A[0, i] * B[0, j]
+            s = _fma(A[1, i], B[1, j], s)
+            C[i, j] = _fma(A[2, i], B[2, j], s)
+    v0, v1, v2 = B[0, 3] - A[0, 3], B[1, 3] - A[1, 3], B[2, 3] - A[2, 3]
+    for i in range(3):
+        s = A[0, i] * v0
+        s = _fma(A[1, i], v1, s)
+        C[i, 3] = _fma(A[2, i], v2, s)
+    _pft(C, out)
+    return 0
+
+
+_POSE_KERNELS: tuple | None = None
+
+
+def _pose_kernels() -> tuple | None:
+    """``(compose, relative)`` compiled (once per process, cached on disk), or ``None`` without numba."""
+    global _POSE_KERNELS, _fma, _mm, _hyp, _tfp, _pft
+    if _POSE_KERNELS is None:
+        from . import compensation
+
+        if compensation._flange_fast() is None:
+            return None
+        import numba
+
+        _fma, _mm = compensation._fma, compensation._mm
+        jit = numba.njit(cache=True, fastmath=False)
+        _hyp = jit(_hypot)
+        _tfp = jit(_T_from_pose_k)
+        _pft = jit(_pose_from_T_k)
+        _POSE_KERNELS = (jit(_compose_kernel), jit(_relative_kernel))
+    return _POSE_KERNELS

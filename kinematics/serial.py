@@ -217,9 +217,6 @@ class SerialRobot:
                      + list(self._ik_const[:15]) + list(self._ik_const.offset))
             if pure else None
         )
-        self._ik_qs = np.zeros((8, 6))
-        self._ik_cost = np.zeros(8)
-        self._ik_fn: object = None
 
     # ------------------------------------------------------------------ conventions and limits
     @property
@@ -635,22 +632,20 @@ class SerialRobot:
             and T_base_flange.dtype == np.float64
             and near.dtype == np.float64
         ):
-            fn = self._ik_fn
-            if fn is None:
-                fn = self._ik_fn = _ik_fast() or False
-            if fn and math.isfinite(near.sum()):
+            fn = _IK_COMPILED if _IK_COMPILED is not None else _ik_fast()
+            if fn is not None and math.isfinite(near.sum()):
                 out = np.empty(6)
-                if fn(T_base_flange, kc, near, self._ik_qs, self._ik_cost, out) == 0:  # type: ignore[operator]
+                if fn(T_base_flange, kc, near, np.empty((8, 6)), np.empty(8), out) == 0:
                     return out
         return self.ik_nearest_reference(T_base_flange, near)
 
     def ik_kernel_args(self) -> tuple[Array, Array, Array] | None:
-        """``(constants, branch scratch (8, 6), cost scratch (8,))`` of the compiled :meth:`ik_nearest` kernel
-        (for a caller that fuses it into its own compiled call), or ``None`` if this robot has no
-        compiled path."""
+        """``(constants, branch scratch (8, 6), cost scratch (8,))`` for the compiled :meth:`ik_nearest`
+        kernel (for a caller that fuses it into its own compiled call; the scratch arrays are new, the
+        caller's own), or ``None`` if this robot has no compiled path."""
         if self._ik_kc is None:
             return None
-        return self._ik_kc, self._ik_qs, self._ik_cost
+        return self._ik_kc, np.zeros((8, 6)), np.zeros(8)
 
     def ik_nearest_reference(self, T_base_flange: ArrayLike, near: ArrayLike) -> Array:
         """:meth:`ik_nearest` in pure Python (``math``): the oracle of its compiled path, and its path for

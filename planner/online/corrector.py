@@ -117,6 +117,8 @@ class OnlineCorrector:
         self._T_pt = np.eye(4)
         self._T_wt_cmd = np.eye(4)
         self._corr = np.zeros(6)
+        self._corr_t = np.zeros(6)
+        self._corr_for: Array | None = None
         self._pose = np.zeros(6)
         self._off = np.zeros(6)
         self._MT_q = np.ascontiguousarray(cell.robot.limits.M)
@@ -129,6 +131,17 @@ class OnlineCorrector:
         self._uses_estimate = bool(getattr(policy, "uses_estimate", True))
         self._phi_step = np.r_[np.diff(plan.phi), 0.0].tolist()
         self._plan_pose = plan.pose
+        # per plan sample: T(pose), T_world_top, the offset of the plan's pose from itself (what a cycle at
+        # the plan's pose computes: its rounding, not exactly zero), the supervisor's pose-only checks
+        T_top, T_wt = self.data.T_platform_top, self.data.T_world_top
+        assert T_top is not None and T_wt is not None       # PlanData.build fills them
+        self._T_plan: Array = T_top
+        self._T_wt_plan: Array = T_wt
+        self._off_plan = np.zeros((plan.n, 6))
+        for i in range(plan.n):
+            self._alg.relative(plan.pose[i], plan.pose[i], self._off_plan[i], T_a=self._T_plan[i])
+        self.supervisor.plan_platform(plan.pose)
+        self._J_m: list[float] = []
         self.reset()
 
     @staticmethod
@@ -228,7 +241,7 @@ class OnlineCorrector:
             return f"t: {t:.6f} s is more than one cycle from the expected {expected:.6f} s"
         n = max(round((t - self._t_good) / dt), 1)
         # scalar arithmetic on the 6-vectors (the same IEEE operations as numpy's elementwise ones)
-        J = (self._MT_q @ q + self._c_J).tolist()
+        J = self._J_m = (self._MT_q @ q + self._c_J).tolist()
         J_good = self._J_good
         f = 1.5 * n
         jump = [abs(a - b) - (f * r + ENCODER_TOL) for a, b, r in zip(J, J_good, self._jrate_l)]
@@ -286,8 +299,7 @@ class OnlineCorrector:
         st.t, st.k, st.k_next = t, k, kn
         st.J_prev[:] = st.J
         st.q[:] = m.q
-        np.dot(self._MT_q, st.q, out=st.J)
-        st.J += self._c_J
+        st.J[:] = self._J_m                   # _implausible's M q + c of these encoders
         st.phi = float(m.phi)
         est = self.estimator
         fr = m.frame
@@ -340,21 +352,24 @@ class OnlineCorrector:
                 else:
                     off = mover.move_to(out.target)
         plan_pose = self._plan_pose[kn]
+        T_plan = self._T_plan[kn]
         pose = self._pose
-        if off.any():
-            self._alg.compose(plan_pose, off, pose)
-        else:
+        at_plan = not any(off.tolist())
+        if at_plan:
             pose[:] = plan_pose
+        else:
+            self._alg.compose(plan_pose, off, pose, T_a=T_plan)
         # ---- supervisor, platform: range, tangency, crank rate (a too fast step is shortened once)
         sup = self.supervisor
-        failed, theta = sup.check_platform(pose, cycles)
+        failed, theta = sup.check_platform_plan(kn, cycles) if at_plan else sup.check_platform(pose, cycles)
         if failed == "crank_rate":
+            at_plan = False
             step = float(np.abs(self.cell.platform.ik(pose) - sup.theta).max())
             f = 0.95 * self._crate * cycles / step
             pose[:] = self._safe_pose + f * (pose - self._safe_pose)
             failed, theta = sup.check_platform(pose, cycles)
             if not failed:
-                self._alg.relative(plan_pose, pose, self._off)
+                self._alg.relative(plan_pose, pose, self._off, T_a=T_plan)
                 mover.reset(self._off)
         reason = ""
         prev_pose, prev_theta = self._safe_pose.copy(), self._safe_theta.copy()
@@ -365,10 +380,11 @@ class OnlineCorrector:
             status = Status.HOLD
             pose[:] = self._safe_pose
             theta = self._safe_theta.copy()
-            self._alg.relative(plan_pose, pose, self._off)
+            at_plan = False
+            self._alg.relative(plan_pose, pose, self._off, T_a=T_plan)
             mover.reset(self._off)
         assert theta is not None              # the supervisor's (passed) or the last safe one
-        self._set_platform(k, pose, theta, plan_pose)
+        self._set_platform(k, kn, pose, theta, plan_pose, at_plan)
         # ---- the serial target for the platform just commanded
         T_rf = self._flange_target(k, kn)
         failed, q_cmd = sup.check_serial(T_rf, cycles)
@@ -380,7 +396,7 @@ class OnlineCorrector:
             sup.accept_platform(prev_pose, prev_theta)
             self._T_wt_cmd[:] = self.T_world_platform @ T_from_pose_into(prev_pose, self._T_top)
             est.push_command(k, self._T_wt_cmd)
-            mover.reset(self._alg.relative(plan_pose, prev_pose, self._off))
+            mover.reset(self._alg.relative(plan_pose, prev_pose, self._off, T_a=T_plan))
             T_rf = self._safe_T_rf
         else:
             assert q_cmd is not None
@@ -388,32 +404,52 @@ class OnlineCorrector:
             self._safe_T_rf = T_rf
         est.serial.push_command_product(k, T_rf, self._T_fr)
         self._t_good, self._k_good, self._since = t, k, 0
-        self._set_q_good(st.q)
+        self._q_good[:] = st.q
+        self._J_good = self._J_m              # _implausible's controller joints of these encoders
         self._phi_good = st.phi
         if m.theta is not None:
             self._theta_good[:] = m.theta
         info = {"reason": reason, **(info or {})} if reason else info
         return self._emit(status, kn, t, trigger, info, T_rf)
 
-    def _set_platform(self, k: int, pose: Array, theta: Array, plan_pose: Array) -> None:
+    def _set_platform(self, k: int, kn: int, pose: Array, theta: Array, plan_pose: Array,
+                      at_plan: bool) -> None:
         self._safe_pose[:] = pose
         self._safe_theta[:] = theta
-        self._alg.relative(plan_pose, pose, self._safe_offset, T_b=self._T_top)     # _T_top = T(pose)
+        if at_plan:                           # pose = plan.pose[kn]: its frames were computed once
+            self._safe_offset[:] = self._off_plan[kn]
+            self._T_wt_cmd[:] = self._T_wt_plan[kn]
+        else:
+            self._alg.relative(plan_pose, pose, self._safe_offset, T_b=self._T_top,  # _T_top = T(pose)
+                               T_a=self._T_plan[kn])
+            np.matmul(self.T_world_platform, self._T_top, out=self._T_wt_cmd)
         self.supervisor.accept_platform(pose, theta)
-        np.matmul(self.T_world_platform, self._T_top, out=self._T_wt_cmd)
         self.estimator.push_command(k, self._T_wt_cmd)
 
     def _flange_target(self, k: int, kn: int) -> Array:
+        """The flange target for sample ``kn``; when computed by the compiled path its correction (the
+        command's ``pose_error``) is in ``self._corr_t`` and ``self._corr_for`` is the target."""
         st = self.state
         if self.policy.compensate:
-            T_wt = self.estimator.estimate(k + 1, self._T_wt)
+            est = self.estimator
             phi = st.phi + (self._phi_step[k] if kn > k else 0.0)
-            return self.comp.flange_target(kn, T_wt, phi, self.estimator.serial)
+            est.advance(k + 1)
+            T_rf = self.comp.flange_target_model(kn, est.model(k + 1), est, phi, est.serial,
+                                                 self.data.T_robot_flange[kn], self._corr_t)
+            if T_rf is not None:
+                self._corr_for = T_rf
+                return T_rf
+            T_wt = est.estimate(k + 1, self._T_wt)
+            return self.comp.flange_target(kn, T_wt, phi, est.serial)
         return self.data.T_robot_flange[kn].copy()
 
     def _emit(self, status: Status, kn: int, t: float, trigger: str, info: dict | None,
               T_rf: Array) -> Command:
-        pose_error_into(self.data.T_robot_flange[kn], T_rf, self._corr)
+        if T_rf is self._corr_for:            # computed with the target by the compiled path
+            self._corr[:] = self._corr_t
+        else:
+            pose_error_into(self.data.T_robot_flange[kn], T_rf, self._corr)
+        self._corr_for = None
         self._counts[status] += 1
         cmd = Command(float(t), kn, self._safe_pose.copy(), self._safe_theta.copy(), T_rf.copy(),
                       self._corr.copy(),

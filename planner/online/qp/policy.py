@@ -75,6 +75,7 @@ class QpOptions:
     rho: float = 1.0
     check_termination: int = 5
     time_limit: float = 1.0
+    scaling: int = 10
 
 
 class QpOffsets:
@@ -173,6 +174,8 @@ class QpOffsets:
         self._ic = self._margins.names.index("crank1_lower")
         self._it = self._margins.names.index("leg1_tangency")
         self._x13 = np.zeros(13)
+        self._scal = np.zeros(1)
+        self._lin_args = self._kernel_constants()
         st = CellState(data, q=data.plan.q[0].copy(), J=data.J[0].copy(), pose=data.plan.pose[0].copy(),
                        pose_cmd=data.plan.pose[0].copy(), theta=data.plan.theta[0].copy(),
                        phi=float(data.plan.phi[0]),
@@ -189,10 +192,91 @@ class QpOffsets:
         self.problem.solver.warm_start(x=np.zeros(self.problem.nx), y=np.zeros(self.problem.m))
         self.last_info: dict[str, Any] = {}
 
+    def _kernel_constants(self) -> tuple | None:
+        """The constants of :func:`planner.online.qp.kernel.linearise_kernel` (None: numba missing, the
+        reference is used): the pinocchio model's joint placements and roller frame, the plan's arrays."""
+        from . import kernel
+
+        if not kernel.numba_available():
+            return None
+        model = self._model
+        PL = np.ascontiguousarray([model.jointPlacements[i + 1].homogeneous for i in range(6)], dtype=float)
+        if model.njoints != 7 or any(model.joints[i + 1].shortname() != "JointModelRZ" for i in range(6)):
+            return None
+        M_tool = np.ascontiguousarray(model.frames[self._fid_roller].placement.homogeneous, dtype=float)
+        a = self._arm
+        arm = np.array([a.a1, a.a2, a.a3, a.w, a.off2, a.off3], float)
+        c = np.ascontiguousarray
+        self._B, self._I4 = np.eye(4), np.eye(4)
+        self._applied, self._has_bias = [0.0] * 6, False
+        cm = self._margins
+        self._mval, self._mgrad = np.zeros(cm.size), np.zeros((cm.size, 13))
+        self._cm_fn = getattr(cm, "_fn", None) if cm.backend == "numba" else None
+        self._cm_args: tuple = getattr(cm, "_args", ())
+        if not self._cm_args:
+            self._cm_fn = None
+        return (kernel.kernels()[0], PL, M_tool, c(self.T_pr, dtype=float), c(self._T_tm_psi, dtype=float),
+                c(self.phi_plan, dtype=float), c(self.q_ref, dtype=float), c(self._q_ref_step, dtype=float),
+                float(self.settings.track_gain), c(self._pose_plan, dtype=float),
+                c(self._dp_plan, dtype=float), arm)
+
     # ------------------------------------------------------------------ linearisation
     def linearise(self, state: CellState) -> QpContext:
         """Fill :attr:`ctx` at the measured state (see the module docstring). The relative-pose rows are in
-        the platform base's axes (``e`` likewise), which needs no rotation of the Jacobian blocks."""
+        the platform base's axes (``e`` likewise), which needs no rotation of the Jacobian blocks. The
+        compiled kernel (:mod:`planner.online.qp.kernel`) when numba is installed, else
+        :meth:`linearise_reference` (tested equal)."""
+        args = self._lin_args
+        if args is None:
+            return self.linearise_reference(state)
+        fn, PL, M_tool, T_pr, T_tm_psi, phi_plan, q_ref, q_ref_step, gain, poses, dps, arm = args
+        ctx = self.ctx
+        q = state.q
+        ctx.joints = q
+        ctx.controller_joints = state.J
+        ctx.pose_estimate = state.pose
+        ctx.pose_cmd = state.pose_cmd
+        ctx.crank_angles_cmd = state.theta_cmd
+        kn = state.k_next
+        ctx.k_next = kn
+        ser = self._serial
+        if ser is not None:
+            ser.advance(kn)
+            a = ser.applied.tolist()
+            if a != self._applied:
+                # [R_b, b]: the bias as applied to a frame (recomputed only when the applied bias moved)
+                ser.apply_bias(self._I4, self._B)
+                self._applied = a
+                self._has_bias = any(a)
+        elif self._has_bias:
+            self._has_bias, self._applied = False, [0.0] * 6
+        x13 = self._x13
+        x13[6:12] = state.pose_cmd
+        mval, mgrad = self._mval, self._mgrad
+        cm = self._margins
+        if self._cm_fn is not None:
+            # CellMargins' compiled kernel on preallocated rows (its evaluate() less the Margin around them;
+            # its crank and tangency rows are written whole each call); 0 or 1 + the leg out of reach
+            m_ok = math.isfinite(x13.sum()) and self._cm_fn(x13, mval, mgrad, *self._cm_args) == 0
+        else:
+            try:
+                mg = cm.evaluate(x13)
+                mval[:], mgrad[:] = mg.value, mg.gradient
+                m_ok = True
+            except Exception:  # noqa: BLE001 - a pose out of reach: keep the last crank/tangency rows
+                m_ok = False
+        fn(q, state.pose, float(state.phi), state.k, kn, self._B, self._has_bias, PL, M_tool, T_pr, T_tm_psi,
+           phi_plan, q_ref, q_ref_step, gain, poses, dps, arm, mval, mgrad, m_ok, self._ic, self._it,
+           ctx.relative_jacobian, ctx.relative_error, ctx.shoulder_gradient, self._scal, ctx.crank_jacobian,
+           ctx.leg_tangency, ctx.leg_tangency_gradient, ctx.dq_ref, ctx.pose_plan, ctx.dp_plan,
+           ctx.dp_plan_prev)
+        ctx.shoulder_distance = float(self._scal[0])
+        ctx.wrist_side = self._s5_list[kn]
+        return ctx
+
+    def linearise_reference(self, state: CellState) -> QpContext:
+        """:meth:`linearise` by pinocchio, numpy and :class:`constraints.cell_margins.CellMargins` (the
+        definition; the kernel is tested equal to it)."""
         pin = self._pin
         ctx = self.ctx
         q = state.q

@@ -128,6 +128,30 @@ class QpProblem:
             self._plan.append((lim, idx, self.l[r0:r1], self.u[r0:r1]))
         self._osqp = osqp
         self.solver: Any = None
+        self._sd = np.zeros(1)
+        self._kernel = self._kernel_layout()
+
+    def _kernel_layout(self) -> tuple[Any, tuple] | None:
+        """The compiled fill (:func:`planner.online.qp.kernel.fill_kernel`) and its constants, read from the
+        limit and task objects; None (the reference fill) unless they are :func:`build_qp`'s, in its order,
+        and numba is installed."""
+        from . import kernel
+
+        kinds = [RelativePoseLimit, SerialBoxLimit, SerialRateLimit, ElbowLimit, ShoulderLimit,
+                 CrankRangeLimit, CrankRateLimit, TangencyLimit, PlatformBoxLimit]
+        if [type(lim) for lim in self.limits] != kinds or not kernel.numba_available():
+            return None
+        if [type(t) for t in self.tasks] != [PlanTrackingTask, PlatformHomeTask, PlatformRateTask]:
+            return None
+        rel, sbox, srate, elbow, shoulder, crange, crate, _tang, pbox = self.limits
+        track, home, rate = self.tasks
+        V = np.ascontiguousarray(np.array([np.broadcast_to(v, 6) for v in (
+            sbox.lo, sbox.hi, srate.rate, crate.rate, crate.acc, pbox.v, pbox.a, track._m2w, home._m2w,
+            rate.w_smooth, rate.w_rate)], float))
+        S = np.array([sbox.wrist, elbow.phi, elbow.lo, elbow.hi, shoulder.margin, crange.lim,
+                      self.slack_weight, 1.0 / self.dt, self.m, self._m_lim], float)
+        dyn = np.concatenate([idx for _lim, idx, _l, _u in self._plan if idx is not None]).astype(np.int64)
+        return kernel.kernels()[1], (V, S, dyn, self._sigma_pos.astype(np.int64), self._soft_rows)
 
     def _fill(self, ctx: QpContext) -> None:
         qv = self.qv
@@ -151,7 +175,23 @@ class QpProblem:
         qv *= 1.0 / self.dt
 
     def fill(self, ctx: QpContext) -> None:
-        """Fill ``q``, ``l``, ``u``, the state-dependent ``Ax`` values and the slacks' sides from ``ctx``."""
+        """Fill ``q``, ``l``, ``u``, the state-dependent ``Ax`` values and the slacks' sides from ``ctx`` (the
+        compiled kernel if the rows are :func:`build_qp`'s, else :meth:`fill_reference`)."""
+        if self._kernel is None:
+            self.fill_reference(ctx)
+            return
+        fn, (V, S, dyn, sig, soft) = self._kernel
+        c = ctx
+        sd = self._sd
+        sd[0] = c.shoulder_distance
+        fn(c.relative_jacobian, c.relative_error, c.shoulder_gradient, sd,
+           c.crank_jacobian, c.leg_tangency, c.leg_tangency_gradient, c.controller_joints, c.joints,
+           c.crank_angles_cmd, c.dp_prev, c.dp_plan, c.dp_plan_prev, c.pose_plan, c.pose_cmd, c.dq_ref,
+           float(c.wrist_side), V, S, dyn, sig, soft, self.qv, self._lu, self._Ax, self.sigma)
+
+    def fill_reference(self, ctx: QpContext) -> None:
+        """:meth:`fill` by the task and limit objects' ``linear``, ``values`` and ``bounds`` (the definition
+        of the rows; the kernel is tested equal to it)."""
         self._fill(ctx)
         lu = self._lu
         # the slacks' rows too: 0 stays 0, 1e30 is clipped back to OSQP's infinity
@@ -172,7 +212,7 @@ class QpProblem:
         self.solver.setup(self.P, self.qv, self.A, self.l, self.u, verbose=False,
                           polishing=False, warm_starting=True, adaptive_rho=False, rho=s.rho, sigma=1e-6,
                           max_iter=s.max_iter, eps_abs=s.eps, eps_rel=s.eps,
-                          check_termination=s.check_termination, time_limit=s.time_limit, scaling=10)
+                          check_termination=s.check_termination, time_limit=s.time_limit, scaling=s.scaling)
         # the compiled solver object behind osqp's Python wrapper: its update/solve without the wrapper's
         # per-call bookkeeping (derivative cache, info namespace), ~30 us a cycle; public API as fallback
         self._ext = getattr(self.solver, "_solver", None)

@@ -1,0 +1,318 @@
+"""Compiled hot path of the online QP: the linearisation and the fill of ``q, l, u, Ax`` as two scalar kernels
+(numba, ``cache=True``, compiled lazily once per process; the pattern of :mod:`constraints.cell_margins`).
+
+The reference definitions stay where they are: :meth:`QpOffsets.linearise_reference` (pinocchio, the
+platform columns, :class:`constraints.cell_margins.CellMargins`) and the task/limit classes' ``linear``,
+``values`` and ``bounds`` (:meth:`QpProblem.fill_reference`); the kernels are tested equal to them
+(``tests/test_online_qp_kernel.py``), so a change of a row's meaning there shows up as a failing test.
+
+:func:`linearise_kernel` — the roller frame's forward kinematics and geometric Jacobian of the serial arm
+(the pinocchio model's joint placements, revolute z joints; the Jacobian's columns ``[z_i x (p - o_i); z_i]``
+in robot-base axes, pinocchio's ``LOCAL_WORLD_ALIGNED``), the serial tool's applied bias, the platform
+columns, the relative-pose error (and the spindle's planned step), the shoulder index, the reference step
+``dq_ref`` and the crank/tangency rows copied from one ``CellMargins`` evaluation.
+
+:func:`fill_kernel` — the rows of :func:`planner.online.qp.problem.build_qp`'s nine limits in their order,
+the L1 slacks' sides, the tasks' linear terms, everything scaled to rates (``1 / dt``) and clipped to OSQP's
+infinity.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+__all__ = ["fill_kernel", "kernels", "linearise_kernel", "numba_available"]
+
+INF = 1e30
+"""OSQP's infinity (as the limits write it)."""
+
+
+# numba types the arguments from the call (float64 arrays, ints and floats): ANN001 waived on the line
+def linearise_kernel(
+    q, pose, phi, k, kn, B, has_bias, PL, M_tool, T_pr, T_tm_psi, phi_plan, q_ref, q_ref_step, gain,  # noqa: ANN001
+    poses_plan, dps_plan, arm, mval, mgrad, m_ok, ic, it, Jr, err, sgrad, scal, crank_jac, tang,  # noqa: ANN001
+    tang_grad, dq_ref, pose_plan, dp_plan, dp_plan_prev,  # noqa: ANN001
+) -> int:
+    """Fill the context arrays of one cycle (see the module docstring); returns 0."""
+    # ---- serial FK: T = prod_i PL_i Rz(q_i); joint i's axis z_i and origin o_i in the robot base
+    t00, t01, t02, t03 = 1.0, 0.0, 0.0, 0.0
+    t10, t11, t12, t13 = 0.0, 1.0, 0.0, 0.0
+    t20, t21, t22, t23 = 0.0, 0.0, 1.0, 0.0
+    zs = np.empty((6, 3))
+    os_ = np.empty((6, 3))
+    for i in range(6):
+        P = PL[i]
+        n00 = t00 * P[0, 0] + t01 * P[1, 0] + t02 * P[2, 0]
+        n01 = t00 * P[0, 1] + t01 * P[1, 1] + t02 * P[2, 1]
+        n02 = t00 * P[0, 2] + t01 * P[1, 2] + t02 * P[2, 2]
+        n03 = t00 * P[0, 3] + t01 * P[1, 3] + t02 * P[2, 3] + t03
+        n10 = t10 * P[0, 0] + t11 * P[1, 0] + t12 * P[2, 0]
+        n11 = t10 * P[0, 1] + t11 * P[1, 1] + t12 * P[2, 1]
+        n12 = t10 * P[0, 2] + t11 * P[1, 2] + t12 * P[2, 2]
+        n13 = t10 * P[0, 3] + t11 * P[1, 3] + t12 * P[2, 3] + t13
+        n20 = t20 * P[0, 0] + t21 * P[1, 0] + t22 * P[2, 0]
+        n21 = t20 * P[0, 1] + t21 * P[1, 1] + t22 * P[2, 1]
+        n22 = t20 * P[0, 2] + t21 * P[1, 2] + t22 * P[2, 2]
+        n23 = t20 * P[0, 3] + t21 * P[1, 3] + t22 * P[2, 3] + t23
+        zs[i, 0], zs[i, 1], zs[i, 2] = n02, n12, n22
+        os_[i, 0], os_[i, 1], os_[i, 2] = n03, n13, n23
+        c, s = math.cos(q[i]), math.sin(q[i])
+        t00, t01, t02, t03 = n00 * c + n01 * s, n01 * c - n00 * s, n02, n03
+        t10, t11, t12, t13 = n10 * c + n11 * s, n11 * c - n10 * s, n12, n13
+        t20, t21, t22, t23 = n20 * c + n21 * s, n21 * c - n20 * s, n22, n23
+    M = M_tool
+    r00 = t00 * M[0, 0] + t01 * M[1, 0] + t02 * M[2, 0]
+    r01 = t00 * M[0, 1] + t01 * M[1, 1] + t02 * M[2, 1]
+    r02 = t00 * M[0, 2] + t01 * M[1, 2] + t02 * M[2, 2]
+    px = t00 * M[0, 3] + t01 * M[1, 3] + t02 * M[2, 3] + t03
+    r10 = t10 * M[0, 0] + t11 * M[1, 0] + t12 * M[2, 0]
+    r11 = t10 * M[0, 1] + t11 * M[1, 1] + t12 * M[2, 1]
+    r12 = t10 * M[0, 2] + t11 * M[1, 2] + t12 * M[2, 2]
+    py = t10 * M[0, 3] + t11 * M[1, 3] + t12 * M[2, 3] + t13
+    r20 = t20 * M[0, 0] + t21 * M[1, 0] + t22 * M[2, 0]
+    r21 = t20 * M[0, 1] + t21 * M[1, 1] + t22 * M[2, 1]
+    r22 = t20 * M[0, 2] + t21 * M[1, 2] + t22 * M[2, 2]
+    pz = t20 * M[0, 3] + t21 * M[1, 3] + t22 * M[2, 3] + t23
+    # ---- the Jacobian (model's roller frame, robot-base axes), rotated into the platform base
+    R = T_pr
+    for i in range(6):
+        zx, zy, zz = zs[i, 0], zs[i, 1], zs[i, 2]
+        dx, dy, dz = px - os_[i, 0], py - os_[i, 1], pz - os_[i, 2]
+        vx, vy, vz = zy * dz - zz * dy, zz * dx - zx * dz, zx * dy - zy * dx
+        for a in range(3):
+            Jr[a, i] = R[a, 0] * vx + R[a, 1] * vy + R[a, 2] * vz
+            Jr[3 + a, i] = R[a, 0] * zx + R[a, 1] * zy + R[a, 2] * zz
+    # ---- the serial tool's applied bias (B = the bias applied to the identity: [R_b, b])
+    if has_bias:
+        b00 = B[0, 0] * r00 + B[0, 1] * r10 + B[0, 2] * r20
+        b01 = B[0, 0] * r01 + B[0, 1] * r11 + B[0, 2] * r21
+        b02 = B[0, 0] * r02 + B[0, 1] * r12 + B[0, 2] * r22
+        b10 = B[1, 0] * r00 + B[1, 1] * r10 + B[1, 2] * r20
+        b11 = B[1, 0] * r01 + B[1, 1] * r11 + B[1, 2] * r21
+        b12 = B[1, 0] * r02 + B[1, 1] * r12 + B[1, 2] * r22
+        b20 = B[2, 0] * r00 + B[2, 1] * r10 + B[2, 2] * r20
+        b21 = B[2, 0] * r01 + B[2, 1] * r11 + B[2, 2] * r21
+        b22 = B[2, 0] * r02 + B[2, 1] * r12 + B[2, 2] * r22
+        r00, r01, r02, r10, r11, r12, r20, r21, r22 = b00, b01, b02, b10, b11, b12, b20, b21, b22
+        px, py, pz = px + B[0, 3], py + B[1, 3], pz + B[2, 3]
+    # ---- the roller in the platform base: T_pro = T_pr T_roller
+    a00 = R[0, 0] * r00 + R[0, 1] * r10 + R[0, 2] * r20
+    a01 = R[0, 0] * r01 + R[0, 1] * r11 + R[0, 2] * r21
+    a02 = R[0, 0] * r02 + R[0, 1] * r12 + R[0, 2] * r22
+    a10 = R[1, 0] * r00 + R[1, 1] * r10 + R[1, 2] * r20
+    a11 = R[1, 0] * r01 + R[1, 1] * r11 + R[1, 2] * r21
+    a12 = R[1, 0] * r02 + R[1, 1] * r12 + R[1, 2] * r22
+    a20 = R[2, 0] * r00 + R[2, 1] * r10 + R[2, 2] * r20
+    a21 = R[2, 0] * r01 + R[2, 1] * r11 + R[2, 2] * r21
+    a22 = R[2, 0] * r02 + R[2, 1] * r12 + R[2, 2] * r22
+    qx = R[0, 0] * px + R[0, 1] * py + R[0, 2] * pz + R[0, 3]
+    qy = R[1, 0] * px + R[1, 1] * py + R[1, 2] * pz + R[1, 3]
+    qz = R[2, 0] * px + R[2, 1] * py + R[2, 2] * pz + R[2, 3]
+    # ---- shoulder index |a1 + cos t2 u - sin t2 v| and its gradient (ArmFactors.shoulder_into)
+    t2, t3 = q[1] + arm[4], q[2] + arm[5]
+    c2, s2, c3, s3 = math.cos(t2), math.sin(t2), math.cos(t3), math.sin(t3)
+    dv3 = arm[2] * c3 - arm[3] * s3
+    u = arm[1] + dv3
+    v = arm[2] * s3 + arm[3] * c3
+    sh = arm[0] + c2 * u - s2 * v
+    sg = 1.0 if sh >= 0.0 else -1.0
+    sgrad[0] = sgrad[3] = sgrad[4] = sgrad[5] = 0.0
+    sgrad[1] = sg * (-s2 * u - c2 * v)
+    sgrad[2] = sg * (-c2 * v - s2 * dv3)
+    scal[0] = sg * sh
+    # ---- platform columns: -I for the position, [skew(r_top) E; -E] for the Euler angles
+    x0, y0, z0 = pose[0], pose[1], pose[2]
+    ca, sa, cb, sb = math.cos(pose[3]), math.sin(pose[3]), math.cos(pose[4]), math.sin(pose[4])
+    cg, sgm = math.cos(pose[5]), math.sin(pose[5])
+    r0, r1, r2 = qx - x0, qy - y0, qz - z0
+    e20, e21, e22 = ca * cb, sa * cb, -sb
+    for a in range(6):
+        for b in range(6, 12):
+            Jr[a, b] = 0.0
+    Jr[0, 6] = Jr[1, 7] = Jr[2, 8] = Jr[5, 9] = -1.0
+    Jr[0, 9], Jr[0, 10], Jr[0, 11] = r1, -r2 * ca, r1 * e22 - r2 * e21
+    Jr[1, 9], Jr[1, 10], Jr[1, 11] = -r0, -r2 * sa, r2 * e20 - r0 * e22
+    Jr[2, 10], Jr[2, 11] = r0 * ca + r1 * sa, r0 * e21 - r1 * e20
+    Jr[3, 10], Jr[3, 11] = sa, -e20
+    Jr[4, 10], Jr[4, 11] = -ca, -e21
+    Jr[5, 11] = -e22
+    # ---- relative pose error to psi(k+1) in platform-base axes: T_tgt = T_top Rz(phi) T_tm_psi[kn]
+    u00, u01, u02 = ca * cb, ca * sb * sgm - sa * cg, ca * sb * cg + sa * sgm
+    u10, u11, u12 = sa * cb, sa * sb * sgm + ca * cg, sa * sb * cg - ca * sgm
+    u20, u21, u22 = -sb, cb * sgm, cb * cg
+    cp, sp = math.cos(phi), math.sin(phi)
+    W = T_tm_psi[kn]
+    g = np.empty((3, 4))
+    for b in range(4):
+        w0 = cp * W[0, b] - sp * W[1, b]
+        w1 = sp * W[0, b] + cp * W[1, b]
+        w2 = W[2, b]
+        g[0, b] = u00 * w0 + u01 * w1 + u02 * w2
+        g[1, b] = u10 * w0 + u11 * w1 + u12 * w2
+        g[2, b] = u20 * w0 + u21 * w1 + u22 * w2
+    g[0, 3] += x0
+    g[1, 3] += y0
+    g[2, 3] += z0
+    # rot_log(R_tgt R_pro^T)
+    m00 = g[0, 0] * a00 + g[0, 1] * a01 + g[0, 2] * a02
+    m01 = g[0, 0] * a10 + g[0, 1] * a11 + g[0, 2] * a12
+    m02 = g[0, 0] * a20 + g[0, 1] * a21 + g[0, 2] * a22
+    m10 = g[1, 0] * a00 + g[1, 1] * a01 + g[1, 2] * a02
+    m11 = g[1, 0] * a10 + g[1, 1] * a11 + g[1, 2] * a12
+    m12 = g[1, 0] * a20 + g[1, 1] * a21 + g[1, 2] * a22
+    m20 = g[2, 0] * a00 + g[2, 1] * a01 + g[2, 2] * a02
+    m21 = g[2, 0] * a10 + g[2, 1] * a11 + g[2, 2] * a12
+    m22 = g[2, 0] * a20 + g[2, 1] * a21 + g[2, 2] * a22
+    v0, v1, v2 = m21 - m12, m02 - m20, m10 - m01
+    s = 0.5 * math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    c = max(-1.0, min(1.0, 0.5 * (m00 + m11 + m22 - 1.0)))
+    th = math.atan2(s, c)
+    f = 0.5 + th * th / 12.0 if th < 1e-6 else th / (2.0 * math.sin(th))
+    w0, w1, w2 = f * v0, f * v1, f * v2
+    e0, e1, e2 = g[0, 3] - qx, g[1, 3] - qy, g[2, 3] - qz
+    dphi = phi_plan[kn] - phi
+    if dphi != 0.0:
+        # the roller moves relative to the mandrel by -(z x r_top, z) per unit spindle angle
+        tx, ty, tz = qx - x0, qy - y0, qz - z0
+        e0 += (u12 * tz - u22 * ty) * dphi
+        e1 += (u22 * tx - u02 * tz) * dphi
+        e2 += (u02 * ty - u12 * tx) * dphi
+        w0 += u02 * dphi
+        w1 += u12 * dphi
+        w2 += u22 * dphi
+    err[0], err[1], err[2], err[3], err[4], err[5] = e0, e1, e2, w0, w1, w2
+    # ---- crank Jacobian and leg tangencies at the commanded pose (CellMargins' rows; kept if unreachable)
+    if m_ok:
+        for i in range(6):
+            tang[i] = mval[it + i]
+            for j in range(6):
+                crank_jac[i, j] = mgrad[ic + 2 * i, 6 + j]
+                tang_grad[i, j] = mgrad[it + i, 6 + j]
+    # ---- the plan's samples and the serial joints' target step
+    for j in range(6):
+        pose_plan[j] = poses_plan[kn, j]
+        dp_plan[j] = dps_plan[k, j]
+        dp_plan_prev[j] = dps_plan[k - 1, j] if k > 0 else 0.0
+        dq_ref[j] = (q_ref[k, j] - q[j]) * gain + q_ref_step[k, j]
+    return 0
+
+
+def fill_kernel(
+    Jr, err, sgrad, sdist, crank_jac, tang, tang_grad, J, q, theta_cmd, dp_prev, dp_plan,  # noqa: ANN001
+    dp_plan_prev, pose_plan, pose_cmd, dq_ref, wrist_side, V, S, dyn_pos, sigma_pos, soft_rows,  # noqa: ANN001
+    qv, lu, Ax, sigma,  # noqa: ANN001
+) -> int:
+    """Fill ``qv``, ``lu = [l; u]`` (in rates), ``Ax`` and the slacks' sides ``sigma`` (see the module
+    docstring); returns 0.
+
+    ``V (11, 6)``: serial box lo, hi; serial rate; crank rate, crank acceleration; platform box v, a; the
+    tasks' ``-2 w`` (tracking, home), ``w_smooth``, ``w_rate``; ``S``: wrist margin, elbow phase, lo, hi,
+    shoulder margin, crank range limit, slack weight, ``1 / dt``, m (rows, the slacks' included), the first
+    slack row."""
+    m = int(S[8])
+    inv = S[7]
+    # ---- Ax: the state-dependent entries in the limits' order (relative pose, shoulder, crank range,
+    # crank rate, tangency)
+    n = 0
+    for a in range(6):
+        for b in range(12):
+            Ax[dyn_pos[n]] = Jr[a, b]
+            n += 1
+    Ax[dyn_pos[n]] = sgrad[1]
+    Ax[dyn_pos[n + 1]] = sgrad[2]
+    n += 2
+    for _rep in range(2):
+        for a in range(6):
+            for b in range(6):
+                Ax[dyn_pos[n]] = crank_jac[a, b]
+                n += 1
+    for a in range(6):
+        for b in range(6):
+            Ax[dyn_pos[n]] = tang_grad[a, b]
+            n += 1
+    # ---- bounds (lu[r] = l, lu[m + r] = u), rows in build_qp's order
+    for i in range(6):
+        lu[i] = err[i]                                        # relative pose: equality
+        lu[m + i] = err[i]
+        lu[6 + i] = V[0, i] - J[i]                            # serial box (soft)
+        lu[m + 6 + i] = V[1, i] - J[i]
+        lu[12 + i] = -V[2, i]                                 # serial rate
+        lu[m + 12 + i] = V[2, i]
+    if wrist_side > 0:
+        lu[10] = max(lu[10], S[0] - J[4])
+    else:
+        lu[m + 10] = min(lu[m + 10], -S[0] - J[4])
+    a = q[2] + S[1]                                           # elbow
+    lu[18] = S[2] - a
+    lu[m + 18] = S[3] - a
+    lu[19] = S[4] - sdist[0]                                  # shoulder
+    lu[m + 19] = 1e30
+    for i in range(6):
+        lu[20 + i] = -S[5] - theta_cmd[i]                     # crank range
+        lu[m + 20 + i] = S[5] - theta_cmd[i]
+        p = 0.0                                               # crank rate and acceleration
+        for j in range(6):
+            p += crank_jac[i, j] * dp_prev[j]
+        r, ac = V[3, i], V[4, i]
+        lo_i, hi_i = max(p - ac, -r), min(p + ac, r)
+        if lo_i > hi_i:
+            lo_i = hi_i = min(max(p, -r), r)
+        lu[26 + i] = lo_i
+        lu[m + 26 + i] = hi_i
+        lu[32 + i] = -tang[i]                                 # tangency
+        lu[m + 32 + i] = 1e30
+        prev_off = dp_prev[i] - dp_plan_prev[i]               # platform box
+        lo = max(-V[5, i], prev_off - V[6, i])
+        hi = min(V[5, i], prev_off + V[6, i])
+        hi = max(hi, lo)
+        lu[38 + i] = lo + dp_plan[i]
+        lu[m + 38 + i] = hi + dp_plan[i]
+    # ---- the slacks' sides: +1 (relax l) when -l <= u (l nearer the row's value)
+    ns = soft_rows.shape[0]
+    for j in range(ns):
+        r = soft_rows[j]
+        sg = math.copysign(1.0, lu[m + r] + lu[r])
+        Ax[sigma_pos[j]] = sg
+        sigma[j] = sg
+    # ---- costs: the tasks' linear terms, the slacks' price; all in rates
+    for i in range(6):
+        qv[i] = (0.0 + V[7, i] * dq_ref[i]) * inv
+        d = (pose_plan[i] - pose_cmd[i]) * V[8, i]
+        t = (V[9, i] * dp_prev[i] + V[10, i] * dp_plan[i]) * -2.0
+        qv[6 + i] = ((0.0 + d) + t) * inv
+    for j in range(12, qv.shape[0]):
+        qv[j] = S[6] * inv
+    for r in range(2 * m):
+        x = lu[r] * inv
+        lu[r] = -INF if x < -INF else (INF if x > INF else x)
+    s0 = int(S[9])
+    for r in range(s0, m):
+        lu[r] = 0.0
+        lu[m + r] = INF
+    return 0
+
+
+_KERNELS: Any = None
+
+
+def numba_available() -> bool:
+    """True if numba can be imported (else the reference paths are used)."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def kernels() -> tuple[Any, Any]:
+    """The compiled ``(linearise_kernel, fill_kernel)`` (compiled on first use, cached on disk)."""
+    global _KERNELS
+    if _KERNELS is None:
+        import numba
+
+        _KERNELS = (numba.njit(cache=True, fastmath=False)(linearise_kernel),
+                    numba.njit(cache=True, fastmath=False)(fill_kernel))
+    return _KERNELS

@@ -1,0 +1,146 @@
+"""planner.online.qp.kernel: the compiled linearisation and fill equal their reference definitions
+(`QpOffsets.linearise_reference`: pinocchio + CellMargins; `QpProblem.fill_reference`: the task and limit
+classes), so a change of a row's meaning there fails here."""
+
+import numpy as np
+import pytest
+
+from planner.online import OnlineCorrector, QpOffsets
+from planner.online.policy import CellState
+from planner.online.qp import build_qp
+from planner.online.qp.kernel import numba_available
+from planner.scenarios import WRIST_DIP, default_course_plan
+
+pytestmark = pytest.mark.skipif(not numba_available(), reason="numba is not installed")
+
+FIELDS = ("relative_jacobian", "relative_error", "shoulder_gradient", "shoulder_distance", "crank_jacobian",
+          "leg_tangency", "leg_tangency_gradient", "dq_ref", "pose_plan", "dp_plan", "dp_plan_prev",
+          "wrist_side", "k_next")
+
+
+@pytest.fixture(scope="module")
+def dip(cell):
+    plan = default_course_plan(WRIST_DIP)
+    pol = QpOffsets()
+    corr = OnlineCorrector(cell, plan, pol)
+    return plan, pol, corr
+
+
+def _state(cell, corr, rng, k, near_plan=True):
+    plan = corr.plan
+    q = plan.q[k] + rng.normal(scale=0.02 if near_plan else 0.3, size=6)
+    pose = cell.pose_home + np.r_[rng.uniform(-0.005, 0.005, 3), rng.uniform(-0.03, 0.03, 3)]
+    pose_cmd = pose + np.r_[rng.normal(scale=5e-4, size=3), rng.normal(scale=5e-3, size=3)]
+    J = cell.robot.controller_from_dh(q)
+    return CellState(corr.data, t=k * 0.008, k=k, k_next=k + 1, q=q, J=J, J_prev=J.copy(),
+                     phi=float(rng.uniform(-0.3, 0.3)), pose=pose, pose_cmd=pose_cmd,
+                     theta=cell.platform.ik(pose), theta_cmd=cell.platform.ik(pose_cmd))
+
+
+def _snapshot(ctx):
+    return {f: np.array(getattr(ctx, f), float) for f in FIELDS}
+
+
+def _compare(pol, st, tol=1e-12, scramble=True):
+    ctx = pol.ctx
+    pol.linearise_reference(st)
+    ref = _snapshot(ctx)
+    # scramble the outputs: the kernel must write every one of them
+    for f in FIELDS[:-2] if scramble else ():
+        a = getattr(ctx, f)
+        if isinstance(a, np.ndarray):
+            a[...] = np.nan
+    pol.linearise(st)
+    got = _snapshot(ctx)
+    for f in FIELDS:
+        np.testing.assert_allclose(got[f], ref[f], rtol=0, atol=tol, err_msg=f)
+
+
+def test_linearise_kernel_equals_the_reference(cell, dip):
+    plan, pol, corr = dip
+    assert pol._lin_args is not None                     # the compiled path is the one in use
+    rng = np.random.default_rng(3)
+    for k in list(range(0, plan.n - 1, 97)) + [plan.n - 2]:
+        pol.ctx.dp_prev[:] = rng.normal(scale=1e-4, size=6)
+        _compare(pol, _state(cell, corr, rng, k, near_plan=k % 2 == 0))
+
+
+@pytest.mark.parametrize("bias", [np.r_[1.5e-3, -0.7e-3, 0.9e-3, 0.0, 0.0, 0.0],
+                                  np.r_[1.5e-3, -0.7e-3, 0.9e-3, 1e-3, -2e-3, 0.5e-3]])
+def test_linearise_kernel_applies_the_serial_bias_as_the_reference(cell, bias):
+    """The serial tool's applied bias (translation only, and with a rotation) enters the roller frame the
+    same way in both; the relative error moves by about the bias."""
+    plan = default_course_plan(WRIST_DIP)
+    pol = QpOffsets()
+    corr = OnlineCorrector(cell, plan, pol)
+    rng = np.random.default_rng(11)
+    st = _state(cell, corr, rng, 400)
+    pol.linearise(st)
+    e0 = pol.ctx.relative_error.copy()
+    ser = corr.estimator.serial
+    ser.bias[:] = bias
+    ser.advance(10**6)                                    # the applied bias reaches the learnt one
+    np.testing.assert_array_equal(ser.applied, bias)
+    _compare(pol, st)
+    de = pol.ctx.relative_error[:3] - e0[:3]
+    assert 0.3 * np.linalg.norm(bias[:3]) < np.linalg.norm(de) < 3 * np.linalg.norm(bias[:3]) + 1e-3
+
+
+def test_unreachable_commanded_pose_keeps_the_last_crank_rows_like_the_reference(cell, dip):
+    plan, pol, corr = dip
+    rng = np.random.default_rng(4)
+    st = _state(cell, corr, rng, 300)
+    far = _state(cell, corr, np.random.default_rng(4), 300)
+    far.pose_cmd = st.pose_cmd + np.r_[0.0, 0.0, 0.5, 0.0, 0.0, 0.0]
+    with pytest.raises(Exception, match="out of reach"):
+        pol._margins.evaluate(np.r_[np.zeros(6), far.pose_cmd, 0.0])
+    pol.linearise(st)
+    _compare(pol, far, scramble=False)
+    pol.linearise(st)
+    kept = pol.ctx.crank_jacobian.copy()
+    pol.linearise(far)
+    np.testing.assert_array_equal(pol.ctx.crank_jacobian, kept)
+
+
+def test_fill_kernel_equals_the_limit_and_task_classes(cell, dip):
+    """q, l, u, Ax and the slacks' sides of the kernel are those of the classes' linear/values/bounds, for
+    both wrist sides, crank rates whose rate and acceleration bounds do not intersect, and rows beyond
+    either bound."""
+    plan, pol, corr = dip
+    prob = pol.problem
+    assert prob._kernel is not None
+    rng = np.random.default_rng(7)
+    ctx = pol.ctx
+    for i, k in enumerate(range(5, plan.n - 2, 61)):
+        pol.linearise(_state(cell, corr, rng, k, near_plan=i % 3 != 0))
+        ctx.dp_prev[:] = rng.normal(scale=3e-4 if i % 4 else 3e-2, size=6)
+        ctx.dp_plan_prev[:] = rng.normal(scale=1e-4, size=6)
+        ctx.wrist_side = 1.0 if i % 2 else -1.0
+        ctx.leg_tangency[:] = rng.normal(scale=0.05, size=6)
+        ctx.shoulder_distance = float(rng.uniform(0.0, 0.3))
+        prob.fill_reference(ctx)
+        ref = [a.copy() for a in (prob.qv, prob.l, prob.u, prob._Ax, prob.sigma)]
+        for a in (prob.qv, prob._lu, prob.sigma):
+            a[:] = np.nan
+        _fn, (_V, _S, dyn, sig, _soft) = prob._kernel
+        prob._Ax[dyn] = np.nan                  # the state-dependent entries and the slacks' sides
+        prob._Ax[sig] = np.nan
+        prob.fill(ctx)
+        for name, got, want in zip(("q", "l", "u", "Ax", "sigma"), (prob.qv, prob.l, prob.u, prob._Ax,
+                                                                      prob.sigma), ref):
+            np.testing.assert_allclose(got, want, rtol=1e-14, atol=1e-15, err_msg=name)
+        assert set(np.unique(prob.sigma)) <= {-1.0, 1.0}
+
+
+def test_other_rows_use_the_reference_fill(cell, dip):
+    """A problem whose limits are not build_qp's (here: no tangency rows) is filled by the classes."""
+    plan, pol, corr = dip
+    P = pol.problem
+    limits = [lim for lim in P.limits if lim.name != "tangency"]
+    from planner.online.qp import QpProblem
+
+    other = QpProblem(P.tasks, limits, pol.settings, pol.dt)
+    assert other._kernel is None
+    full = build_qp(cell.robot, cell.platform, pol.dt, pol.settings, pol.mover_box, (0.0, np.pi),
+                    np.full(6, 1.0))
+    assert full._kernel is not None

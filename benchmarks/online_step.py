@@ -13,9 +13,13 @@ printed too: on a shared machine the wall-clock p99 is set by the scheduler (the
 core), the CPU time is the step's own. The step includes the safety supervisor (its share is timed
 separately, ``supervisor_p50_us``) and, for the QP, is given as a ratio to the raw OSQP solve of the same
 problem in the same run (``osqp_p50_us``: OSQP's own ``info.run_time`` of each cycle's solve;
-``ratio_p50`` = step p50 / solve p50). Last line with ``--json``: ``{"qp": {"p50_us", "p99_us",
-"cpu_p50_us", "cpu_p99_us", "in_sim_p50_us", "in_sim_p99_us", "supervisor_p50_us", "osqp_p50_us",
-"osqp_p99_us", "ratio_p50", "ratio_p99"}, "rule": {...}, "cycles"}``.
+``ratio_p50`` = step p50 / solve p50). The QP's own part of the step is timed
+per cycle too (``linearise``, ``fill`` of ``q, l, u, Ax``, ``push`` = OSQP's ``update_data_*`` with the
+KKT refactor, ``solve``: ``*_p50_us``, and their sum ``qp_part_p50_us`` / ``qp_part_p99_us``). Last line
+with ``--json``: ``{"qp": {"p50_us", "p99_us", "cpu_p50_us", "cpu_p99_us", "in_sim_p50_us", "in_sim_p99_us",
+"supervisor_p50_us", "osqp_p50_us", "osqp_p99_us", "ratio_p50", "ratio_p99", "linearise_p50_us",
+"fill_p50_us", "push_p50_us", "solve_p50_us", "qp_part_p50_us", "qp_part_p99_us"}, "rule": {...},
+"cycles", "load"}``.
 
 ``--commands FILE`` (a check of a pure optimisation, not a benchmark): if FILE does not exist, the recorded
 measurement streams and the commands computed from them (platform pose, flange target) are written to it
@@ -44,6 +48,9 @@ from planner.online import NoCorrection, QpOffsets, RuleBasedOffsets
 from planner.scenarios import JOINT_LIMIT, WRIST_CROSSING, WRIST_DIP, default_course_plan
 from planner.simulate import simulate
 
+PARTS = ("linearise", "fill", "push", "solve")
+"""The QP's own parts of a step (``QpOffsets.linearise``, ``QpProblem.fill``, ``.push``, ``.solve``)."""
+
 
 def bench(policy_cls, cycles: int) -> dict:
     """Step times [us] of at least ``cycles`` recorded cycles: replayed alone (``replay``) and as timed
@@ -53,6 +60,7 @@ def bench(policy_cls, cycles: int) -> dict:
     cell = Cell.default()
     specs = [WRIST_DIP, WRIST_CROSSING, JOINT_LIMIT]
     replay, cpu_t, in_sim, sv, solve, fallbacks, seed = [], [], [], [], [], 0, 0
+    part_all: dict[str, list] = {nm: [] for nm in PARTS}
     while sum(len(t) for t in replay) < cycles:
         plan = default_course_plan(specs[seed % len(specs)])
         r = simulate(cell, plan, policy_cls(), seed=seed, record=True)
@@ -71,6 +79,23 @@ def bench(policy_cls, cycles: int) -> dict:
                 finally:
                     _t[0] += time.perf_counter() - t0
             setattr(sup, nm, timed)
+        # the QP's own parts, timed per cycle: linearise, fill (q, l, u, Ax), push (OSQP's update_data_*:
+        # the KKT refactor), solve
+        parts = {nm: np.zeros(len(r.measurements)) for nm in PARTS}
+        part_t = {nm: [0.0] for nm in PARTS}
+        pol = corr.policy
+        prob = getattr(pol, "problem", None)
+        if prob is not None:
+            for nm, obj in (("linearise", pol), ("fill", prob), ("push", prob), ("solve", prob)):
+                f = getattr(obj, nm)
+
+                def timed_part(*a, _f=f, _t=part_t[nm]):
+                    t0 = time.perf_counter()
+                    try:
+                        return _f(*a)
+                    finally:
+                        _t[0] += time.perf_counter() - t0
+                setattr(obj, nm, timed_part)
         svt = np.empty(len(r.measurements))
         osq = np.full(len(r.measurements), np.nan)
         ts = np.empty(len(r.measurements))
@@ -79,6 +104,8 @@ def bench(policy_cls, cycles: int) -> dict:
         clock, cpu = time.perf_counter, time.thread_time
         for i, m in enumerate(r.measurements):
             sup_t[0] = 0.0
+            for t in part_t.values():
+                t[0] = 0.0
             c0 = cpu()
             t0 = clock()
             cmd = corr.step(m)
@@ -86,6 +113,8 @@ def bench(policy_cls, cycles: int) -> dict:
             cs[i] = cpu() - c0
             ts[i] = t1 - t0
             svt[i] = sup_t[0]
+            for nm, t in part_t.items():
+                parts[nm][i] = t[0]
             if cmd.info and "run_time" in cmd.info:
                 osq[i] = cmd.info["run_time"]
             poses[i] = cmd.platform_pose
@@ -95,8 +124,11 @@ def bench(policy_cls, cycles: int) -> dict:
         cpu_t.append(cs * 1e6)
         sv.append(svt * 1e6)
         solve.append(osq * 1e6)
+        for nm in PARTS:
+            part_all[nm].append(parts[nm] * 1e6)
         seed += 1
-    return {"replay": np.concatenate(replay), "cpu": np.concatenate(cpu_t), "in_sim": np.concatenate(in_sim),
+    return {**{f"part_{nm}": np.concatenate(part_all[nm]) for nm in PARTS},
+            "replay": np.concatenate(replay), "cpu": np.concatenate(cpu_t), "in_sim": np.concatenate(in_sim),
             "supervisor": np.concatenate(sv), "osqp": np.concatenate(solve), "fallback_cycles": fallbacks,
             "runs": seed}
 
@@ -211,6 +243,15 @@ def main(argv: list[str] | None = None) -> None:
                               "ratio_p99": round(float(p99 / o99), 2)})
             extra += (f" | raw OSQP solve p50={o50:6.1f} p99={o99:6.1f} us, step/solve p50 {p50 / o50:.2f}x"
                       f" p99 {p99 / o99:.2f}x")
+        if b["part_solve"].any():
+            qp_part = sum(b[f"part_{nm}"] for nm in PARTS)
+            for nm in PARTS:
+                out[name][f"{nm}_p50_us"] = round(float(np.percentile(b[f"part_{nm}"], 50)), 1)
+            q50, q99 = np.percentile(qp_part, [50, 99])
+            out[name]["qp_part_p50_us"] = round(float(q50), 1)
+            out[name]["qp_part_p99_us"] = round(float(q99), 1)
+            extra += (" | QP part (linearise + fill + push + solve) p50=" + f"{q50:6.1f} p99={q99:6.1f} us ("
+                      + ", ".join(f"{nm} {out[name][nm + '_p50_us']}" for nm in PARTS) + ")")
         n_min = len(ts) if n_min is None else min(n_min, len(ts))
         print(f"{name:5s} cycles={len(ts):6d} wall p50={p50:6.1f} p90={p90:6.1f} p99={p99:7.1f}"
               f" max={ts.max():8.1f} us"
@@ -224,7 +265,8 @@ def main(argv: list[str] | None = None) -> None:
     print(f"goals: qp p50 <= 200 us, p99 <= 500 us; rule p50 <= 50 us  (load average {load:.2f}, "
           f"{os.cpu_count()} cores)")
     if a.json:
-        print(json.dumps({"qp": out["qp"], "rule": out["rule"], "cycles": int(n_min)}))
+        print(json.dumps({"qp": out["qp"], "rule": out["rule"], "cycles": int(n_min),
+                          "load": round(load, 2)}))
 
 
 if __name__ == "__main__":

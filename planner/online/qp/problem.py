@@ -3,6 +3,7 @@ solver object's update/solve); the assembly of tasks and limits (:func:`build_qp
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -252,7 +253,7 @@ class QpProblem:
             res = self.solver.solve(raise_error=False)
             info, x = res.info, res.x
         sv = info.status_val
-        ok = (sv == 1 or sv == 2) and x is not None and bool(np.isfinite(x).all())
+        ok = (sv == 1 or sv == 2) and x is not None and math.isfinite(x.sum())     # (|x| << 1e308)
         if ok and sv == 2:
             # "solved inaccurate" (iteration or time budget): accept only if every row holds to 10 eps
             Av = self.A @ x

@@ -2,7 +2,9 @@
 
 One module each: :mod:`.context` (the per-cycle linearisation), :mod:`.tasks` (costs), :mod:`.limits` (rows),
 :mod:`.problem` (the OSQP wrapper, the only place that touches OSQP), :mod:`.reference` (the avoidance
-reference), :mod:`.policy` (:class:`QpOffsets`).
+reference), :mod:`.policy` (:class:`QpOffsets`), :mod:`.kernel` (the linearisation and the fill of
+``q, l, u, Ax`` compiled with numba; the task/limit classes and :meth:`QpOffsets.linearise_reference` stay
+the definitions, the kernels are tested equal to them).
 
 Decision variables ``x = [dq (6); dp (6)]``: the increments of the serial DH joints and of the platform
 pose over the next cycle. With the cell linearised at the measured state (encoders ``q``, platform pose

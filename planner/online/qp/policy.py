@@ -53,6 +53,9 @@ class QpOptions:
             is ``max_iter`` (deterministic: the same inputs give the same command); ``time_limit`` is a
             wall-clock guard only (1 s by default) — a tight one would make the output depend on the
             machine's load.
+        scaling: OSQP's Ruiz equilibration iterations, redone on every matrix update (~3 us each here);
+            10 (OSQP's default): fewer changed the closed-loop outcomes (2 and 4 mixed on the crossing, 1
+            failed Test Two uncalibrated; benchmarks/RESULTS.md).
     """
 
     joint_margin: float = POLICY.joint_margin          # margins: constraints.safe_set.POLICY (one safe set)
@@ -211,6 +214,8 @@ class QpOffsets:
         self._applied, self._has_bias = [0.0] * 6, False
         cm = self._margins
         self._mval, self._mgrad = np.zeros(cm.size), np.zeros((cm.size, 13))
+        # CellMargins' compiled kernel without the Margin around its rows: its kernel object directly (its
+        # evaluate() is the fallback)
         self._cm_fn = getattr(cm, "_fn", None) if cm.backend == "numba" else None
         self._cm_args: tuple = getattr(cm, "_args", ())
         if not self._cm_args:

@@ -170,7 +170,7 @@ class QpOffsets:
                                                               (2, 1), (2, 2), (3, 1), (3, 2), (4, 1), (4, 2),
                                                               (5, 2))])
         self._dp, self._acc, self._tgt, self._vel = (np.zeros(6) for _ in range(4))
-        self._inv_dt, self._inv_dt2 = 1.0 / dt, 1.0 / (dt * dt)
+        self._inv_dt = 1.0 / dt
         self._zero6 = np.zeros(6)
         from constraints.cell_margins import CellMargins
         self._margins = CellMargins(cell, min_tangency=S.min_tangency)
@@ -393,8 +393,6 @@ class QpOffsets:
             np.multiply(ctx.dp_prev, 0.9, out=dp)
         else:
             dp[:] = prob.x[6:]
-        np.subtract(dp, ctx.dp_prev, out=acc)
-        acc *= self._inv_dt2
         ctx.dp_prev2[:] = ctx.dp_prev
         ctx.dp_prev[:] = dp
         # the target as an offset of the plan's pose of the next sample, its rate from the last offset

@@ -208,10 +208,11 @@ def fill_kernel(
     """Fill ``qv``, ``lu = [l; u]`` (in rates), ``Ax`` and the slacks' sides ``sigma`` (see the module
     docstring); returns 0.
 
-    ``V (11, 6)``: serial box lo, hi; serial rate; crank rate, crank acceleration; platform box v, a; the
-    tasks' ``-2 w`` (tracking, home), ``w_smooth``, ``w_rate``; ``S``: wrist margin, elbow phase, lo, hi,
-    shoulder margin, crank range limit, slack weight, ``1 / dt``, m (rows, the slacks' included), the first
-    slack row."""
+    ``V (12, 6)``: serial box lo, hi; serial rate; crank rate, crank acceleration; platform box v, a; the
+    tasks' ``-2 w`` (tracking, home), ``w_smooth``, ``w_rate``; the crank range rows' braking accelerations of
+    the mover's axes; ``S``: wrist margin, elbow phase, lo, hi, shoulder margin, crank range limit, slack
+    weight, ``1 / dt``, m (rows, the slacks' included), the first slack row, the crank's own braking
+    acceleration, 1 if the crank range rows are braking-aware (else 0: the plain range)."""
     m = int(S[8])
     inv = S[7]
     # ---- Ax: the state-dependent entries in the limits' order (relative pose, shoulder, crank range,
@@ -245,14 +246,30 @@ def fill_kernel(
         lu[10] = max(lu[10], S[0] - J[4])
     else:
         lu[m + 10] = min(lu[m + 10], -S[0] - J[4])
-    a = q[2] + S[1]                                           # elbow
-    lu[18] = S[2] - a
-    lu[m + 18] = S[3] - a
+    ea = q[2] + S[1]                                          # elbow
+    lu[18] = S[2] - ea
+    lu[m + 18] = S[3] - ea
     lu[19] = S[4] - sdist[0]                                  # shoulder
     lu[m + 19] = 1e30
+    braking = S[11] > 0.0
     for i in range(6):
-        lu[20 + i] = -S[5] - theta_cmd[i]                     # crank range
-        lu[m + 20 + i] = S[5] - theta_cmd[i]
+        lo = -S[5] - theta_cmd[i]                             # crank range
+        hi = S[5] - theta_cmd[i]
+        if braking:
+            # braking-aware (CrankRangeLimit with dt): a step u towards a bound at distance d > 0 at most
+            # a (sqrt(1 + 2 d / a) - 1), a = min(|Theta| a_box, a_crank); beyond it (d <= 0) the plain row
+            ab = 0.0
+            for j in range(6):
+                ab += abs(crank_jac[i, j]) * V[11, j]
+            ab = min(ab, S[10])
+            d0, d1 = -lo, hi
+            if d0 > 0.0:
+                d0 = ab * (math.sqrt(1.0 + 2.0 * d0 / ab) - 1.0)
+            if d1 > 0.0:
+                d1 = ab * (math.sqrt(1.0 + 2.0 * d1 / ab) - 1.0)
+            lo, hi = -d0, d1
+        lu[20 + i] = lo
+        lu[m + 20 + i] = hi
         p = 0.0                                               # crank rate and acceleration
         for j in range(6):
             p += crank_jac[i, j] * dp_prev[j]
@@ -314,5 +331,5 @@ def kernels() -> tuple[Any, Any]:
         import numba
 
         _KERNELS = (numba.njit(cache=True, fastmath=False)(linearise_kernel),
-                    numba.njit(cache=True, fastmath=False)(fill_kernel))
+                    numba.njit(cache=True, fastmath=False, error_model="numpy")(fill_kernel))
     return _KERNELS

@@ -236,11 +236,25 @@ class QpOffsets:
             return self.linearise_reference(state)
         fn, PL, M_tool, T_pr, T_tm_psi, phi_plan, q_ref, q_ref_step, gain, poses, dps, arm = args
         ctx = self.ctx
-        q = state.q
+        # the joints linearised at: the supervisor's (the ones commanded last) if one is attached, as in
+        # linearise_reference
+        sup = getattr(self, "_supervisor", None)
+        if sup is None:
+            q = state.q
+            ctx.controller_joints = state.J
+        else:
+            q = sup.q
+            ctx.controller_joints = sup.J
         ctx.joints = q
-        ctx.controller_joints = state.J
         ctx.pose_estimate = state.pose
         ctx.pose_cmd = state.pose_cmd
+        cmd_prev = getattr(self, "_pose_cmd_prev", None)
+        if cmd_prev is not None:
+            # dp_prev = the platform step really commanded last cycle, where linearise_reference sets it so
+            if getattr(self, "_have_cmd_prev", False):
+                np.subtract(state.pose_cmd, cmd_prev, out=ctx.dp_prev)
+            cmd_prev[:] = state.pose_cmd
+            vars(self)["_have_cmd_prev"] = True
         ctx.crank_angles_cmd = state.theta_cmd
         kn = state.k_next
         ctx.k_next = kn

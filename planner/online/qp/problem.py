@@ -146,11 +146,15 @@ class QpProblem:
             return None
         rel, sbox, srate, elbow, shoulder, crange, crate, _tang, pbox = self.limits
         track, home, rate = self.tasks
+        # braking-aware crank range rows (CrankRangeLimit built with dt): their accelerations
+        braking = bool(getattr(crange, "braking", False))
+        a_box = np.asarray(crange._a_box, float) if braking else np.zeros(6)
+        a_crank = float(crange._a_crank) if braking else 0.0
         V = np.ascontiguousarray(np.array([np.broadcast_to(v, 6) for v in (
             sbox.lo, sbox.hi, srate.rate, crate.rate, crate.acc, pbox.v, pbox.a, track._m2w, home._m2w,
-            rate.w_smooth, rate.w_rate)], float))
+            rate.w_smooth, rate.w_rate, a_box)], float))
         S = np.array([sbox.wrist, elbow.phi, elbow.lo, elbow.hi, shoulder.margin, crange.lim,
-                      self.slack_weight, 1.0 / self.dt, self.m, self._m_lim], float)
+                      self.slack_weight, 1.0 / self.dt, self.m, self._m_lim, a_crank, float(braking)], float)
         dyn = np.concatenate([idx for _lim, idx, _l, _u in self._plan if idx is not None]).astype(np.int64)
         return kernel.kernels()[1], (V, S, dyn, self._sigma_pos.astype(np.int64), self._soft_rows)
 

@@ -107,6 +107,9 @@ class OnlineCorrector:
         if callable(attach) and policy.compensate:
             attach(self.estimator.serial)      # a policy that linearises the roller sees the bias removed
         self.supervisor = supervisor or SafetySupervisor(cell, self.dt)
+        attach_sup = getattr(policy, "attach_supervisor", None)
+        if callable(attach_sup):
+            attach_sup(self.supervisor)        # a policy that linearises at the commanded joints reads them
         self.comp = CompensationPose(cell, self.data)
         self.T_world_platform = np.asarray(cell.T_world_platform, float)
         self.T_platform_world = inv_T(self.T_world_platform)

@@ -157,17 +157,32 @@ class ShoulderLimit:
 
 
 class CrankRangeLimit:
-    """Soft: the crank range with margin at the *commanded* pose, ``theta_cmd + Theta dp`` in
-    ``±(theta_limit - margin)`` (6 rows ``Theta dp``, ``Theta = d theta / d pose`` there)."""
+    """Soft: the crank range with margin at the *commanded* pose, braking-aware: the step towards a bound
+    ``u = Theta dp`` (``Theta = d theta / d pose`` there) is at most what can still be stopped before it,
+    ``u + u^2 / (2 a) <= d`` with ``d`` the distance of the commanded crank ``theta_cmd`` to
+    ``±(theta_limit - margin)`` and ``a`` [rad per cycle^2] the crank's deceleration the QP's hard rows allow
+    (its own ``acceleration dt^2`` and the mover's per-axis offset accelerations through ``Theta``) times
+    ``braking``; beyond a bound (``d < 0``) the row asks for the excess back. A one-step QP without this
+    reaches a margin at speed and overshoots it by the braking distance (issue 13: 0.6 rad/s, 8 mrad beyond
+    the QP's margin, the supervisor holding, on the demo's second course in the uncalibrated world).
+    Without ``dt`` the row is the plain range, ``theta_cmd + Theta dp`` in ``±(theta_limit - margin)``."""
 
     name = "crank_range"
     n_rows = 6
     constant = False
     soft = True
 
-    def __init__(self, platform: Rss6Platform, margin: float):
+    def __init__(self, platform: Rss6Platform, margin: float, dt: float | None = None,
+                 box: Array | None = None, braking: float = 0.5):
         self.lim = platform.params.theta_limit - margin
         self.cols = [list(range(6, 12)) for _ in range(6)]
+        self.braking = dt is not None
+        if dt is not None:
+            a = float(platform.params.acceleration) * dt * dt
+            self._a_crank = a * braking
+            self._a_box = (np.zeros(6) if box is None else np.asarray(box, float)[1] * dt * dt) * braking
+            self._a = np.zeros(6)
+            self._d = np.zeros((2, 6))
 
     def values(self, ctx: QpContext) -> Array:
         return ctx.crank_jacobian.reshape(-1)
@@ -175,6 +190,19 @@ class CrankRangeLimit:
     def bounds(self, ctx: QpContext, l: Array, u: Array) -> None:
         np.subtract(-self.lim, ctx.crank_angles_cmd, out=l)
         np.subtract(self.lim, ctx.crank_angles_cmd, out=u)
+        if not self.braking:
+            return
+        a = np.dot(np.abs(ctx.crank_jacobian), self._a_box, out=self._a)
+        np.minimum(a, self._a_crank, out=a)
+        d = self._d
+        d[0] = -l                                   # distance to the lower bound
+        d[1] = u
+        pos = d > 0.0
+        # u_max = a (sqrt(1 + 2 d / a) - 1) <= d, the largest step still stopped before the bound
+        ub = a * (np.sqrt(1.0 + 2.0 * np.maximum(d, 0.0) / a) - 1.0)
+        np.copyto(d, ub, where=pos)
+        np.negative(d[0], out=l)
+        u[:] = d[1]
 
 
 class CrankRateLimit:

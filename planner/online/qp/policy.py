@@ -21,6 +21,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from kinematics.cell import Cell
 
     from ..compensation import ToolFrameEstimator
+    from ..supervisor import SafetySupervisor
 
 Array = np.ndarray
 
@@ -36,6 +37,9 @@ class QpOptions:
         wrist_margin: hard ``|J5| >= wrist_margin``; wrist_detour: radius the reference keeps.
         elbow_margin: hard margin of the elbow index; shoulder_margin: wrist centre from joint 1's axis.
         crank_margin: inside ±theta_limit; min_tangency: every leg's sqrt(D)/L at least this.
+        braking_fraction: the fraction of the deceleration its hard rows allow that the crank range rows
+            count on to stop a crank before its margin (:class:`planner.online.qp.CrankRangeLimit`;
+            assumption, 0.5: the mover's jerk limit and the other rows leave the rest).
         slack_weight: the L1 price of a soft (margin) row's violation, per unit of the row (rad or m);
             exact (no margin given up while it can be kept) while the rows' multipliers stay below it; larger
             prices slow ADMM down (on the demo's second course 1: 0.25 % of cycles unsolved in 200 iterations,
@@ -69,6 +73,7 @@ class QpOptions:
     w_rate: float = 2.0
     w_smooth: float = 2.0
     min_tangency: float = POLICY.min_tangency
+    braking_fraction: float = 0.5
     slack_weight: float = 1.0
     max_iter: int = 200
     eps: float = 1e-4
@@ -88,12 +93,21 @@ class QpOffsets:
     def __init__(self, settings: QpOptions | None = None):
         self.settings = settings or QpOptions()
         self._serial: ToolFrameEstimator | None = None
+        self._supervisor: SafetySupervisor | None = None
 
     def attach_serial_estimator(self, serial: ToolFrameEstimator | None) -> None:
         """Use ``serial`` (the corrector's serial tool frame estimator, robot base, tool = roller) in the
         linearisation: the roller frame is the model's with its applied bias, the frame the compensation
         pose's flange target puts on the plan (None: the model's)."""
         self._serial = serial
+
+    def attach_supervisor(self, supervisor: SafetySupervisor | None) -> None:
+        """Linearise the serial side at ``supervisor.q`` (the DH joints last commanded, the ones its rate check
+        and the serial tool bias are relative to) instead of the encoders (None: the encoders). The encoders
+        lag the command by the servo's lag (``(1 - g) v tau`` with a feed-forward gain ``g < 1``), which the
+        serial bias has learnt already: at the encoders the QP counted that lag twice and corrected it with the
+        platform (issue 13: p95 2.5 mm at ``g`` = 0.9 on the demo's third course)."""
+        self._supervisor = supervisor
 
     def bind(self, cell: Cell, data: PlanData, dt: float) -> None:
         """Set up everything once: reference, kinematic constants, the QP and its solver."""
@@ -195,9 +209,14 @@ class QpOffsets:
         the platform base's axes (``e`` likewise), which needs no rotation of the Jacobian blocks."""
         pin = self._pin
         ctx = self.ctx
-        q = state.q
+        sup = self._supervisor
+        if sup is None:
+            q = state.q
+            ctx.controller_joints = state.J
+        else:
+            q = sup.q                                   # the joints commanded last (see attach_supervisor)
+            ctx.controller_joints = sup.J
         ctx.joints = q
-        ctx.controller_joints = state.J
         ctx.pose_estimate = state.pose
         ctx.pose_cmd = state.pose_cmd
         ctx.crank_angles_cmd = state.theta_cmd                # crank rows at the commanded pose

@@ -232,7 +232,8 @@ def build_qp(robot: SerialRobot, platform: Rss6Platform, dt: float, settings: Qp
     limits = [RelativePoseLimit(), SerialBoxLimit(robot, dt, S.joint_margin, S.wrist_margin),
               SerialRateLimit(robot, dt), ElbowLimit(robot, elbow_interval[0], elbow_interval[1],
               S.elbow_margin),
-              ShoulderLimit(S.shoulder_margin), CrankRangeLimit(platform, S.crank_margin),
+              ShoulderLimit(S.shoulder_margin), CrankRangeLimit(platform, S.crank_margin, dt, box,
+              S.braking_fraction),
               CrankRateLimit(platform, dt), TangencyLimit(), PlatformBoxLimit(box, dt)]
     tasks = [PlanTrackingTask(w_track), PlatformHomeTask(S.w_home), PlatformRateTask(S.w_rate, S.w_smooth)]
     return QpProblem(tasks, limits, S, dt)

@@ -1,5 +1,9 @@
 """The avoidance reference of the online QP (set up once from the plan): the wrist taken around the J5 = 0
-pole, the joints softly clamped inside their box (see :mod:`planner.online.qp`)."""
+pole, the joints softly clamped inside their box (see :mod:`planner.online.qp`) — only where the plan leaves
+the QP's own margins (:data:`constraints.safe_set.POLICY`). A plan inside them (every NLP plan: it keeps the
+wider ``PLAN`` tier) is its own reference: the QP does not pull the arm away from it, which on a plan sitting at
+its margins (J5 0.2 deg from its limit) took the platform, through the relative-pose equality, into its
+crank range (issue 13: the demo's second course)."""
 
 from __future__ import annotations
 
@@ -28,12 +32,15 @@ def _smax(x: Array, c: float, w: float) -> Array:
 
 
 def avoidance_reference(robot: SerialRobot, q_plan: Array, settings: QpOptions) -> Array:
-    """``q_ref (N, 6)`` DH: the plan with the wrist taken around the J5 = 0 pole and the joints softly
-    clamped inside their box (see the module docstring)."""
+    """``q_ref (N, 6)`` DH: the plan with the wrist taken around the J5 = 0 pole where ``|J5|`` comes within
+    ``settings.wrist_margin`` of it (or crosses it), and a joint softly clamped inside its box where the plan
+    comes within ``settings.joint_margin`` of a limit; elsewhere the plan itself (see the module
+    docstring)."""
     S = settings
     p = robot.params
     lim = robot.limits
     q = np.array(q_plan, float)
+    J_plan = robot.controller_from_dh(q)
     s4 = -math.sin(p.alpha[4])                  # tilt = s4 * (q5 + offset5) (wrist: Rz(q4) Ry(tilt) Rz(q6))
     tilt = s4 * (q[:, 4] + p.theta_offset[4])
     az = q[:, 3] + p.theta_offset[3]
@@ -70,12 +77,15 @@ def avoidance_reference(robot: SerialRobot, q_plan: Array, settings: QpOptions) 
                 best = (margin, cand)
         assert best is not None
         q = best[1]
-    else:
+    elif float(np.abs(J_plan[:, 4]).min()) < S.wrist_margin:
         s0 = 1.0 if np.median(tilt) >= 0 else -1.0
         tilt_r = s0 * _smax(s0 * tilt, rd, soft)
         q[:, 4] = tilt_r / s4 - p.theta_offset[4]
     J = robot.controller_from_dh(q)
+    near = np.minimum(J - lim.lower, lim.upper - J).min(axis=0) < S.joint_margin
+    if not near.any():
+        return q
     lo, hi = lim.lower + S.reference_margin, lim.upper - S.reference_margin
-    for i in range(6):
+    for i in np.flatnonzero(near):
         J[:, i] = _smin(_smax(J[:, i], lo[i], soft), hi[i], soft)
     return robot.dh_from_controller(J)

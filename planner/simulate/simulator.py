@@ -69,7 +69,8 @@ if TYPE_CHECKING:
 
 Array = np.ndarray
 
-__all__ = ["DPM_MAX_CORRECTION", "DPM_MAX_STEP", "SimOptions", "SimResult", "Truth", "default_sensor",
+__all__ = ["DPM_MAX_CORRECTION", "DPM_MAX_STEP", "UNCALIBRATED_SERIAL_FEEDFORWARD", "SimOptions", "SimResult",
+           "Truth", "default_sensor",
            "perturbed_robot", "simulate"]
 
 # Tables 5-1 / 5-2 of the thesis: the per-leg lengths measured before calibration [mm] (legs 1 and 6 of
@@ -84,6 +85,10 @@ ROBOT_OFFSET_ERROR_DEG = (0.01, 0.05)
 """Size range of the joint zero-offset errors (all six joints) [deg]. ASSUMPTION, as above."""
 UNCALIBRATED_ROBOT_SEED = 0
 """The seed of the perturbed robot of :meth:`Truth.uncalibrated` (one fixed uncalibrated arm)."""
+UNCALIBRATED_SERIAL_FEEDFORWARD = 0.95
+"""The velocity feed-forward gain of the uncalibrated world's serial servo (:meth:`Truth.uncalibrated`): a
+feed-forward 5 % off, so a moving command is followed ``0.05 v tau`` behind (0.05 x 80 mm/s x 12 ms = 0.05 mm
+at the fastest lay-up). ASSUMPTION (the thesis gives no figure for the R-30iB's feed-forward)."""
 
 DPM_MAX_CORRECTION = (0.03, math.radians(3.0))
 """The largest path correction the DPM accepts, (position [m], rotation [rad]) of the correction's norm.
@@ -140,6 +145,9 @@ class Truth:
         platform_error: ``(6,)`` constant pose error of the real top,
             ``T_real = T_fk(theta) T(platform_error)`` [m, rad] (pose vector, Eq. 5-3).
         blackout: ``(t0, t1)`` [s]: the sensor delivers no frame in that interval, or ``None``.
+        serial_feedforward: the real serial servo's velocity feed-forward gain in (0, 1] (1: ideal, the arm
+            follows its command one cycle late; ``g < 1`` leaves about ``(1 - g) v tau`` of lag on a moving
+            command); :attr:`SimOptions.serial_feedforward`, when given, overrides it.
     """
 
     name: str = "calibrated"
@@ -147,6 +155,7 @@ class Truth:
     robot: SerialRobot | None = None
     platform_error: tuple[float, ...] = (0.0,) * 6
     blackout: tuple[float, float] | None = None
+    serial_feedforward: float = 1.0
 
     @classmethod
     def calibrated(cls) -> Truth:
@@ -157,7 +166,8 @@ class Truth:
     def uncalibrated(cls, cell: Cell, robot_seed: int = UNCALIBRATED_ROBOT_SEED) -> Truth:
         """The real platform has the per-leg rod lengths of Table 5-1 and crank radii of Table 5-2 (their
         deviations from the tables' averages added to the model's per-leg values), the model the averages;
-        the real serial arm is :func:`perturbed_robot` of the model (``robot_seed``)."""
+        the real serial arm is :func:`perturbed_robot` of the model (``robot_seed``), its servo's
+        feed-forward :data:`UNCALIBRATED_SERIAL_FEEDFORWARD` (not ideal)."""
         P = cell.platform.params
         L = np.asarray(TABLE_5_1_L_MM)
         dL = (L - L.mean()) * 1e-3
@@ -166,7 +176,8 @@ class Truth:
         real = type(cell.platform)(
             P.replace(L=np.asarray(P.L) + dL, r=np.asarray(P.r) + dr, name=f"{P.name}-uncalibrated")
         )
-        return cls("uncalibrated", platform=real, robot=perturbed_robot(cell.robot, robot_seed))
+        return cls("uncalibrated", platform=real, robot=perturbed_robot(cell.robot, robot_seed),
+                   serial_feedforward=UNCALIBRATED_SERIAL_FEEDFORWARD)
 
     @classmethod
     def named(cls, name: str, cell: Cell) -> Truth:
@@ -190,10 +201,10 @@ class SimOptions:
         wrist_zone: the Fanuc's wrist stop |J5| <= this [rad].
         noise_std: per-axis target noise of the sensor [m] (``None``: 0.085 mm volumetric / sqrt 3).
         latency_frames, dropout_prob, target_visibility, outlier_prob: sensor settings.
-        serial_feedforward: the serial servo's velocity feed-forward gain (1 = ideal, the default: the arm
-            follows its interpolated path and the DPM offsets one cycle late, with the lag ``tau`` on any
-            error; ASSUMPTION). A gain ``g < 1`` leaves about ``(1 - g) v tau`` of lag on a moving command
-            (the QP policy is sensitive to it: see benchmarks/RESULTS.md, "Closed loop on real plans").
+        serial_feedforward: the serial servo's velocity feed-forward gain (``None``, the default: the
+            world's, :attr:`Truth.serial_feedforward` — 1 = ideal in the calibrated world, the arm follows its
+            interpolated path and the DPM offsets one cycle late, with the lag ``tau`` on any error;
+            ASSUMPTION). A gain ``g < 1`` leaves about ``(1 - g) v tau`` of lag on a moving command.
         see_serial: the sensor sees the serial tool frame too (``Measurement.serial_frame``).
         dpm_max_correction, dpm_max_step: the DPM's limits on the correction's size and its change per
             cycle, (position [m], rotation [rad]) norms (:data:`DPM_MAX_CORRECTION`, :data:`DPM_MAX_STEP`;
@@ -220,7 +231,7 @@ class SimOptions:
     max_cycles: int | None = None
     hold_stop_cycles: int = 5
     settle_s: float = 0.0
-    serial_feedforward: float = 1.0
+    serial_feedforward: float | None = None
     see_serial: bool = True
     dpm_max_correction: tuple[float, float] | None = DPM_MAX_CORRECTION
     dpm_max_step: tuple[float, float] | None = DPM_MAX_STEP
@@ -356,7 +367,8 @@ def simulate(
         fk = real.fk(theta_now, guess=guess)
         return fk, (fk if err_free else pose_from_T(T_from_pose(fk) @ T_err))
 
-    serial = SerialController(robot, dt, opt.serial_tau, opt.wrist_zone, feedforward=opt.serial_feedforward)
+    ff = truth.serial_feedforward if opt.serial_feedforward is None else opt.serial_feedforward
+    serial = SerialController(robot, dt, opt.serial_tau, opt.wrist_zone, feedforward=ff)
     dpm = _Dpm(
         PlanData.build(cell, plan).T_robot_flange,
         corr.last.correction,

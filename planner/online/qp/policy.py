@@ -94,6 +94,8 @@ class QpOffsets:
         self.settings = settings or QpOptions()
         self._serial: ToolFrameEstimator | None = None
         self._supervisor: SafetySupervisor | None = None
+        self._pose_cmd_prev = np.zeros(6)
+        self._have_cmd_prev = False
 
     def attach_serial_estimator(self, serial: ToolFrameEstimator | None) -> None:
         """Use ``serial`` (the corrector's serial tool frame estimator, robot base, tool = roller) in the
@@ -198,6 +200,7 @@ class QpOffsets:
         """Zero warm start and rates."""
         self.ctx.dp_prev[:] = 0.0
         self.ctx.dp_prev2[:] = 0.0
+        self._have_cmd_prev = False
         self._vel_prev[:] = 0.0
         self._Theta_list = [math.inf] * 6
         self.problem.solver.warm_start(x=np.zeros(self.problem.nx), y=np.zeros(self.problem.m))
@@ -219,6 +222,11 @@ class QpOffsets:
         ctx.joints = q
         ctx.pose_estimate = state.pose
         ctx.pose_cmd = state.pose_cmd
+        if self._have_cmd_prev:
+            # the step really commanded last cycle (the mover's, not the QP's own dp: its jerk limit lags it)
+            np.subtract(state.pose_cmd, self._pose_cmd_prev, out=ctx.dp_prev)
+        self._pose_cmd_prev[:] = state.pose_cmd
+        self._have_cmd_prev = True
         ctx.crank_angles_cmd = state.theta_cmd                # crank rows at the commanded pose
         kn = state.k_next
         ctx.k_next = kn
@@ -326,7 +334,7 @@ class QpOffsets:
         np.subtract(dp, ctx.dp_prev, out=acc)
         acc *= self._inv_dt2
         ctx.dp_prev2[:] = ctx.dp_prev
-        ctx.dp_prev[:] = dp
+        ctx.dp_prev[:] = dp                # replaced by the step really commanded at the next linearisation
         # the target as an offset of the plan's pose of the next sample, its rate from the last offset
         np.add(state.pose_cmd, dp, out=tgt)
         off = self._alg.relative(self._pose_plan[state.k_next], tgt, self._off)

@@ -21,6 +21,8 @@ def dip(cell):
 
 
 def _state(cell, corr, q, pose, phi, k):
+    # the QP linearises its serial side at the joints last commanded (the corrector's supervisor's): here q
+    corr.supervisor.accept(q, pose, cell.platform.ik(pose))
     return CellState(corr.data, t=k * 0.008, k=k, k_next=k + 1, q=q, J=cell.robot.controller_from_dh(q),
                      J_prev=cell.robot.controller_from_dh(q), phi=phi, pose=pose, pose_cmd=pose.copy(),
                      theta=cell.platform.ik(pose), theta_cmd=cell.platform.ik(pose))

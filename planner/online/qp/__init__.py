@@ -5,8 +5,10 @@ One module each: :mod:`.context` (the per-cycle linearisation), :mod:`.tasks` (c
 reference), :mod:`.policy` (:class:`QpOffsets`).
 
 Decision variables ``x = [dq (6); dp (6)]``: the increments of the serial DH joints and of the platform
-pose over the next cycle. With the cell linearised at the measured state (encoders ``q``, platform pose
-estimate ``p``, spindle encoder ``phi``)::
+pose over the next cycle. With the cell linearised at the commanded state (the serial joints ``q`` last
+commanded — the supervisor's, which the serial tool bias and the joint-rate check are relative to; the
+encoders lag them by the servo's lag —, the platform pose estimate ``p`` = the learnt bias on the pose last
+commanded, the spindle encoder ``phi``)::
 
     min  sum_tasks ||.||^2
     s.t. J_q dq + J_p dp = e                      relative pose (Eq. 6-6 with eps -> 0; hard equality)
@@ -30,15 +32,17 @@ margin), :class:`PlatformBoxLimit` (pose-axis rates and rate changes of the move
 
 The sparsity is fixed: :func:`build_qp` lays out the rows once, OSQP is set up once, and each cycle only
 ``q``, ``l``, ``u`` and the values of the state-dependent blocks (``Ax``) are updated, warm-started from the
-previous solution. Margin rows are soft, one exact L1 slack each (its side chosen per cycle, see
+previous solution. The crank range rows are braking-aware (:class:`CrankRangeLimit`: a crank may approach its margin only as
+fast as it can still stop before it), and the rate rows are relative to the platform step really commanded
+(the mover's, jerk-limited), not to the QP's own last step. Margin rows are soft, one exact L1 slack each (its side chosen per cycle, see
 :class:`QpProblem`: 32 columns and 64 rows; with a slack pair per soft row it was 52 and 84); physical rate
 rows are hard. Settings are fixed (no adaptive rho, no polishing, an iteration budget ``max_iter``) so the run
 time cannot drift and the result is deterministic. A failed solve (infeasible, or not solved within the
 budget, or "solved inaccurate" with a row violated) is reported (``ok=False``) and the policy falls back to
 its last platform rate, decaying; the corrector still shapes and checks that command.
 
-**Reference (set up once).** Where the plan passes a joint's box the reference is the plan softly clamped
-inside it. Where the plan's wrist comes near the J5 = 0 pole the reference goes *around* it: in the plane
+**Reference (set up once).** The plan itself wherever it keeps the QP's margins (every NLP plan). Where the
+plan passes a joint's box the reference is the plan softly clamped inside it. Where the plan's wrist comes near the J5 = 0 pole the reference goes *around* it: in the plane
 of the wrist's tilt ``P = q5 (cos q4, sin q4)`` the plan's path is pushed out of a disc of radius
 ``r_detour`` (radially if it comes back on the same side, sideways if it crosses — then q4 swings by pi and
 q6 the other way, ``q4 + q6`` kept, on the side that keeps J4/J6 inside their limits). A rotation about

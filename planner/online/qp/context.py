@@ -19,8 +19,9 @@ class QpContext:
     """The linearisation of one cycle (preallocated, filled in place by :meth:`QpOffsets.linearise`).
 
     Attributes:
-        joints: ``(6,)`` serial DH joints (encoders) [rad]; controller_joints: the same, controller
-        convention.
+        joints: ``(6,)`` serial DH joints the QP is linearised at [rad]: the ones commanded last (the
+        supervisor's, :meth:`QpOffsets.attach_supervisor`), else the encoders; controller_joints: the same,
+        controller convention.
         pose_estimate: ``(6,)`` estimated platform pose [m, rad]; pose_cmd: the pose commanded last cycle.
         crank_angles_cmd: ``(6,)`` the cranks of ``pose_cmd`` [rad].
         relative_error: ``(6,)`` relative-pose error to the plan's next sample, platform-base axes [m, rad].
@@ -30,7 +31,8 @@ class QpContext:
         leg_tangency: ``(6,)`` ``sqrt(D_i)/L_i - min_tangency`` at ``pose_cmd``; leg_tangency_gradient: ``(6,
         6)``.
         dq_ref: ``(6,)`` the serial joints' target step; wrist_side: ``sign(J5)`` of the reference (+-1).
-        dp_prev, dp_prev2: the platform steps of the last two cycles; pose_plan: the plan's pose of the next
+        dp_prev: the platform step really commanded last cycle (the mover's output, ``pose_cmd`` minus the
+            one before); dp_prev2: the one before; pose_plan: the plan's pose of the next
             sample; dp_plan, dp_plan_prev: the plan's platform steps now and one cycle before.
         k_next: the plan sample the step is for.
     """

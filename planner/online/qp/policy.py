@@ -104,11 +104,11 @@ class QpOffsets:
         self._serial = serial
 
     def attach_supervisor(self, supervisor: SafetySupervisor | None) -> None:
-        """Linearise the serial side at ``supervisor.q`` (the DH joints last commanded, the ones its rate check
-        and the serial tool bias are relative to) instead of the encoders (None: the encoders). The encoders
-        lag the command by the servo's lag (``(1 - g) v tau`` with a feed-forward gain ``g < 1``), which the
-        serial bias has learnt already: at the encoders the QP counted that lag twice and corrected it with the
-        platform (issue 13: p95 2.5 mm at ``g`` = 0.9 on the demo's third course)."""
+        """Linearise the serial side at ``supervisor.q`` (the DH joints last commanded, the ones its rate
+        check and the serial tool bias are relative to) instead of the encoders (None: the encoders). The
+        encoders lag the command by the servo's lag (``(1 - g) v tau`` with a feed-forward gain ``g < 1``),
+        which the serial bias has learnt already: at the encoders the QP counted that lag twice and corrected
+        it with the platform (issue 13: p95 2.5 mm at ``g`` = 0.9 on the demo's third course)."""
         self._supervisor = supervisor
 
     def bind(self, cell: Cell, data: PlanData, dt: float) -> None:

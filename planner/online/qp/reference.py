@@ -1,9 +1,9 @@
 """The avoidance reference of the online QP (set up once from the plan): the wrist taken around the J5 = 0
 pole, the joints softly clamped inside their box (see :mod:`planner.online.qp`) — only where the plan leaves
 the QP's own margins (:data:`constraints.safe_set.POLICY`). A plan inside them (every NLP plan: it keeps the
-wider ``PLAN`` tier) is its own reference: the QP does not pull the arm away from it, which on a plan sitting at
-its margins (J5 0.2 deg from its limit) took the platform, through the relative-pose equality, into its
-crank range (issue 13: the demo's second course)."""
+wider ``PLAN`` tier) is its own reference: the QP does not pull the arm away from it (before, the soft clamp
+1.5 deg inside the box pulled the demo's second course, J5 0.2 deg from its limit, 1.3 deg in — through the
+relative-pose equality, with the platform)."""
 
 from __future__ import annotations
 

@@ -154,3 +154,38 @@ def test_reference_of_a_dip_only_lifts_j5(cell):
     far = np.abs(J_plan[:, 4]) > S.wrist_detour + math.radians(8.0)
     assert np.allclose(J_ref[far, 4], J_plan[far, 4], atol=1e-4)
 
+
+
+def test_crank_range_rows_leave_room_to_brake(cell):
+    """Each crank row's step towards a bound is the largest one after which the crank, decelerating at the
+    row's ``a``, still stops before the bound (the quadratic checked by evaluation); beyond a bound the row
+    asks for the excess back."""
+    from planner.online.moves import PlatformMover
+    from planner.online.qp import CrankRangeLimit, QpContext
+
+    dt, margin, frac = 0.008, 0.012, 0.5
+    box = PlatformMover(cell.platform, dt).box
+    row = CrankRangeLimit(cell.platform, margin, dt, box, frac)
+    P = cell.platform.params
+    bound = P.theta_limit - margin
+    rng = np.random.default_rng(2)
+    ctx = QpContext()
+    n_near = 0
+    for _ in range(200):
+        ctx.crank_jacobian[:] = rng.normal(size=(6, 6))
+        ctx.crank_angles_cmd[:] = rng.uniform(-1.0, 1.0, 6)
+        lo, hi = np.zeros(6), np.zeros(6)
+        row.bounds(ctx, lo, hi)
+        a = frac * np.minimum(P.acceleration * dt * dt, np.abs(ctx.crank_jacobian) @ (box[1] * dt * dt))
+        for i in range(6):
+            th = ctx.crank_angles_cmd[i]
+            for d, step in ((bound - th, hi[i]), (bound + th, -lo[i])):
+                if d <= 0.0:
+                    assert step == pytest.approx(d, abs=1e-15)        # the excess back
+                    continue
+                n_near += d < 0.05
+                stop = step + step * step / (2.0 * a[i])             # the step, then the braking distance
+                assert 0.0 < step <= d and stop == pytest.approx(d, rel=1e-9)
+                bigger = step * (1.0 + 1e-6)
+                assert bigger + bigger * bigger / (2.0 * a[i]) > d
+    assert n_near > 10

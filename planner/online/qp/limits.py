@@ -4,6 +4,7 @@ physical."""
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
@@ -182,27 +183,28 @@ class CrankRangeLimit:
             self._a_crank = a * braking
             self._a_box = (np.zeros(6) if box is None else np.asarray(box, float)[1] * dt * dt) * braking
             self._a = np.zeros(6)
-            self._d = np.zeros((2, 6))
 
     def values(self, ctx: QpContext) -> Array:
         return ctx.crank_jacobian.reshape(-1)
 
     def bounds(self, ctx: QpContext, l: Array, u: Array) -> None:
-        np.subtract(-self.lim, ctx.crank_angles_cmd, out=l)
-        np.subtract(self.lim, ctx.crank_angles_cmd, out=u)
         if not self.braking:
+            np.subtract(-self.lim, ctx.crank_angles_cmd, out=l)
+            np.subtract(self.lim, ctx.crank_angles_cmd, out=u)
             return
-        a = np.dot(np.abs(ctx.crank_jacobian), self._a_box, out=self._a)
-        np.minimum(a, self._a_crank, out=a)
-        d = self._d
-        d[0] = -l                                   # distance to the lower bound
-        d[1] = u
-        pos = d > 0.0
-        # u_max = a (sqrt(1 + 2 d / a) - 1) <= d, the largest step still stopped before the bound
-        ub = a * (np.sqrt(1.0 + 2.0 * np.maximum(d, 0.0) / a) - 1.0)
-        np.copyto(d, ub, where=pos)
-        np.negative(d[0], out=l)
-        u[:] = d[1]
+        lim, a_crank = self.lim, self._a_crank
+        lo, hi = [], []
+        # scalar arithmetic on the 6 rows (a numpy version of the same operations took ~15x longer)
+        for t, a in zip(ctx.crank_angles_cmd.tolist(),
+                        np.dot(np.abs(ctx.crank_jacobian), self._a_box, out=self._a).tolist()):
+            if a > a_crank:
+                a = a_crank
+            d_lo, d_hi = lim + t, lim - t               # distances to the lower and the upper bound
+            # the largest step still stopped before the bound: a (sqrt(1 + 2 d / a) - 1) <= d
+            lo.append(-(a * (math.sqrt(1.0 + 2.0 * d_lo / a) - 1.0)) if d_lo > 0.0 and a > 0.0 else -d_lo)
+            hi.append(a * (math.sqrt(1.0 + 2.0 * d_hi / a) - 1.0) if d_hi > 0.0 and a > 0.0 else d_hi)
+        l[:] = lo
+        u[:] = hi
 
 
 class CrankRateLimit:

@@ -178,11 +178,15 @@ class CrankRangeLimit:
         self.lim = platform.params.theta_limit - margin
         self.cols = [list(range(6, 12)) for _ in range(6)]
         self.braking = dt is not None
+        # the decelerations counted on [rad per cycle^2] (crank) and [m or rad per cycle^2] (the platform
+        # box's axes, through |Theta|): zero without braking
+        self.a_crank = 0.0
+        self.a_box = np.zeros(6)
+        self._a = np.zeros(6)
         if dt is not None:
-            a = float(platform.params.acceleration) * dt * dt
-            self._a_crank = a * braking
-            self._a_box = (np.zeros(6) if box is None else np.asarray(box, float)[1] * dt * dt) * braking
-            self._a = np.zeros(6)
+            self.a_crank = float(platform.params.acceleration) * dt * dt * braking
+            if box is not None:
+                self.a_box = np.asarray(box, float)[1] * dt * dt * braking
 
     def values(self, ctx: QpContext) -> Array:
         return ctx.crank_jacobian.reshape(-1)
@@ -192,11 +196,11 @@ class CrankRangeLimit:
             np.subtract(-self.lim, ctx.crank_angles_cmd, out=l)
             np.subtract(self.lim, ctx.crank_angles_cmd, out=u)
             return
-        lim, a_crank = self.lim, self._a_crank
+        lim, a_crank = self.lim, self.a_crank
         lo, hi = [], []
         # scalar arithmetic on the 6 rows (a numpy version of the same operations took ~15x longer)
         for t, a in zip(ctx.crank_angles_cmd.tolist(),
-                        np.dot(np.abs(ctx.crank_jacobian), self._a_box, out=self._a).tolist()):
+                        np.dot(np.abs(ctx.crank_jacobian), self.a_box, out=self._a).tolist()):
             if a > a_crank:
                 a = a_crank
             d_lo, d_hi = lim + t, lim - t               # distances to the lower and the upper bound

@@ -230,13 +230,9 @@ class QpOffsets:
         self._B, self._I4 = np.eye(4), np.eye(4)
         self._applied, self._has_bias = [0.0] * 6, False
         cm = self._margins
-        self._mval, self._mgrad = np.zeros(cm.size), np.zeros((cm.size, 13))
-        # CellMargins' compiled kernel without the Margin around its rows: its kernel object directly (its
-        # evaluate() is the fallback)
-        self._cm_fn = getattr(cm, "_fn", None) if cm.backend == "numba" else None
-        self._cm_args: tuple = getattr(cm, "_args", ())
-        if not self._cm_args:
-            self._cm_fn = None
+        self._mval, self._mgrad = np.zeros(cm.size), cm.gradient_template()
+        # CellMargins' compiled rows without the Margin around them (its evaluate() is the fallback)
+        self._cm_into = cm.backend == "numba"
         return (kernel.kernels()[0], PL, M_tool, c(self.T_pr, dtype=float), c(self._T_tm_psi, dtype=float),
                 c(self.phi_plan, dtype=float), c(self.q_ref, dtype=float), c(self._q_ref_step, dtype=float),
                 float(self.settings.track_gain), c(self._pose_plan, dtype=float),
@@ -255,7 +251,7 @@ class QpOffsets:
         ctx = self.ctx
         # the joints linearised at: the supervisor's (the ones commanded last) if one is attached, as in
         # linearise_reference
-        sup = getattr(self, "_supervisor", None)
+        sup = self._supervisor
         if sup is None:
             q = state.q
             ctx.controller_joints = state.J
@@ -265,13 +261,11 @@ class QpOffsets:
         ctx.joints = q
         ctx.pose_estimate = state.pose
         ctx.pose_cmd = state.pose_cmd
-        cmd_prev = getattr(self, "_pose_cmd_prev", None)
-        if cmd_prev is not None:
-            # dp_prev = the platform step really commanded last cycle, where linearise_reference sets it so
-            if getattr(self, "_have_cmd_prev", False):
-                np.subtract(state.pose_cmd, cmd_prev, out=ctx.dp_prev)
-            cmd_prev[:] = state.pose_cmd
-            vars(self)["_have_cmd_prev"] = True
+        if self._have_cmd_prev:
+            # the step really commanded last cycle (the mover's, not the QP's dp), as in linearise_reference
+            np.subtract(state.pose_cmd, self._pose_cmd_prev, out=ctx.dp_prev)
+        self._pose_cmd_prev[:] = state.pose_cmd
+        self._have_cmd_prev = True
         ctx.crank_angles_cmd = state.theta_cmd
         kn = state.k_next
         ctx.k_next = kn
@@ -290,10 +284,9 @@ class QpOffsets:
         x13[6:12] = state.pose_cmd
         mval, mgrad = self._mval, self._mgrad
         cm = self._margins
-        if self._cm_fn is not None:
-            # CellMargins' compiled kernel on preallocated rows (its evaluate() less the Margin around them;
-            # its crank and tangency rows are written whole each call); 0 or 1 + the leg out of reach
-            m_ok = math.isfinite(x13.sum()) and self._cm_fn(x13, mval, mgrad, *self._cm_args) == 0
+        if self._cm_into:
+            # its crank and tangency rows are written whole each call; 0 or 1 + the leg out of reach
+            m_ok = math.isfinite(x13.sum()) and cm.evaluate_into(x13, mval, mgrad) == 0
         else:
             try:
                 mg = cm.evaluate(x13)

@@ -147,9 +147,9 @@ class QpProblem:
         rel, sbox, srate, elbow, shoulder, crange, crate, _tang, pbox = self.limits
         track, home, rate = self.tasks
         # braking-aware crank range rows (CrankRangeLimit built with dt): their accelerations
-        braking = bool(getattr(crange, "braking", False))
-        a_box = np.asarray(crange._a_box, float) if braking else np.zeros(6)
-        a_crank = float(crange._a_crank) if braking else 0.0
+        braking = bool(crange.braking)
+        a_box = np.asarray(crange.a_box, float)
+        a_crank = float(crange.a_crank)
         V = np.ascontiguousarray(np.array([np.broadcast_to(v, 6) for v in (
             sbox.lo, sbox.hi, srate.rate, crate.rate, crate.acc, pbox.v, pbox.a, track._m2w, home._m2w,
             rate.w_smooth, rate.w_rate, a_box)], float))

@@ -92,8 +92,9 @@ at the fastest lay-up). ASSUMPTION (the thesis gives no figure for the R-30iB's 
 
 DPM_MAX_CORRECTION = (0.03, math.radians(3.0))
 """The largest path correction the DPM accepts, (position [m], rotation [rad]) of the correction's norm.
-ASSUMPTION (the thesis names modal DPM at 8 ms, §7, without limits): 30 mm / 3 deg, above the platform
-offsets the avoidance policies command on the thesis's courses."""
+ASSUMPTION (the thesis names modal DPM at 8 ms, §7, without limits): 30 mm / 3 deg. Not above every offset
+the policies command: the rule's reaches 3.5 deg on Test Two (which the thesis's cell ran through DPM) and the
+QP's detour on the wrist crossing 4.3 deg; those corrections are clipped here (``SimLog.dpm_clipped``)."""
 DPM_MAX_STEP = (1.0e-3, math.radians(0.1))
 """The largest change of the path correction per 8 ms update, (position [m], rotation [rad]). ASSUMPTION:
 1 mm / 0.1 deg per cycle = 125 mm/s / 12.5 deg/s, about a third of the arm's Cartesian speed at lay-up."""

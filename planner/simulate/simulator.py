@@ -33,7 +33,8 @@ tool frame F_t^P and the serial tool frame F_t^S (the roller) in the same frames
 
 **The DPM's limits** (thesis §7: the Fanuc's Dynamic Path Modification, modal, 8 ms update): the serial
 controller adds the path correction it receives (``Command.correction``, relative to the plan's flange pose)
-only up to ``SimOptions.dpm_max_correction`` in size and ``SimOptions.dpm_max_step`` in change per cycle; a
+only up to ``SimOptions.dpm_max_step`` in change per cycle and, if set, ``SimOptions.dpm_max_correction`` in
+size (off by default: the thesis's own experiments need more than its guess, :data:`DPM_MAX_CORRECTION`); a
 clipped correction is applied clipped and recorded (``SimLog.dpm_clipped``) — a corrector that asks too much
 sees it in the error. The thesis gives no numbers: both limits are ASSUMPTIONS (see :class:`SimOptions`).
 
@@ -92,9 +93,10 @@ at the fastest lay-up). ASSUMPTION (the thesis gives no figure for the R-30iB's 
 
 DPM_MAX_CORRECTION = (0.03, math.radians(3.0))
 """The largest path correction the DPM accepts, (position [m], rotation [rad]) of the correction's norm.
-ASSUMPTION (the thesis names modal DPM at 8 ms, §7, without limits): 30 mm / 3 deg. Not above every offset
-the policies command: the rule's reaches 3.5 deg on Test Two (which the thesis's cell ran through DPM) and the
-QP's detour on the wrist crossing 4.3 deg; those corrections are clipped here (``SimLog.dpm_clipped``)."""
+ASSUMPTION (the thesis names modal DPM at 8 ms, §7, without limits): 30 mm / 3 deg — an optional limit, **not
+on by default** (``SimOptions.dpm_max_correction`` None): the thesis's own Test One and Test Two ran the
+rule's offsets through DPM on its cell (§7.3), and those need corrections of up to 34-38 mm / 4.0-4.1 deg
+(measured here, seed 0), above this guess; with it the world clipped the rule to 12-16 mm p95 off its path."""
 DPM_MAX_STEP = (1.0e-3, math.radians(0.1))
 """The largest change of the path correction per 8 ms update, (position [m], rotation [rad]). ASSUMPTION:
 1 mm / 0.1 deg per cycle = 125 mm/s / 12.5 deg/s, about a third of the arm's Cartesian speed at lay-up."""
@@ -208,8 +210,9 @@ class SimOptions:
             ASSUMPTION). A gain ``g < 1`` leaves about ``(1 - g) v tau`` of lag on a moving command.
         see_serial: the sensor sees the serial tool frame too (``Measurement.serial_frame``).
         dpm_max_correction, dpm_max_step: the DPM's limits on the correction's size and its change per
-            cycle, (position [m], rotation [rad]) norms (:data:`DPM_MAX_CORRECTION`, :data:`DPM_MAX_STEP`;
-            ASSUMPTIONS); ``None``: no limit.
+            cycle, (position [m], rotation [rad]) norms; ``None``: no limit. Default: no size limit (the
+            thesis's own experiments exceed the guess :data:`DPM_MAX_CORRECTION`, which a study can set) and
+            the step limit :data:`DPM_MAX_STEP` (ASSUMPTIONS).
         max_cycles: stop after this many cycles (``None``: the plan's length).
         hold_stop_cycles: consecutive cycles of a held serial target (safety supervisor) that stop the run
             (40 ms; assumption).
@@ -234,7 +237,7 @@ class SimOptions:
     settle_s: float = 0.0
     serial_feedforward: float | None = None
     see_serial: bool = True
-    dpm_max_correction: tuple[float, float] | None = DPM_MAX_CORRECTION
+    dpm_max_correction: tuple[float, float] | None = None
     dpm_max_step: tuple[float, float] | None = DPM_MAX_STEP
 
 

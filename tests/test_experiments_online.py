@@ -21,6 +21,9 @@ def test_test_one_joint_limit(tmp_path):
     assert 119.9 <= none["max_abs_j5_deg"] <= 120.0 - 0.02 + 1e-9
     assert rule["completed"] and rule["max_abs_j5_deg"] < 120.0
     assert qp["completed"] and qp["max_abs_j5_deg"] < 120.0
+    # completing means on the path: the roller stays within a tow's tolerance of its pose on the mandrel
+    # (a controller clipping the corrections once left the rule 12-17 mm off and still "completed")
+    assert rule["max_rel_pos_err_mm"] < 1.5 and qp["max_rel_pos_err_mm"] < 0.5
     assert qp["max_rel_pos_err_mm"] < rule["max_rel_pos_err_mm"]
     assert qp["rms_sync_err_mm"] < rule["rms_sync_err_mm"]
     assert (tmp_path / "table.md").exists() and (tmp_path / "results.json").exists()
@@ -34,6 +37,7 @@ def test_test_two_wrist_singularity(tmp_path):
     assert 3.5 < none["min_abs_j5_deg"] <= 3.7
     assert rule["completed"] and rule["min_abs_j5_deg"] > 3.5
     assert qp["completed"] and qp["min_abs_j5_deg"] > 3.5
+    assert rule["max_rel_pos_err_mm"] < 1.5 and qp["max_rel_pos_err_mm"] < 0.5      # on the path
     assert qp["max_rel_pos_err_mm"] < rule["max_rel_pos_err_mm"]
     assert qp["rms_sync_err_mm"] < rule["rms_sync_err_mm"]
 
@@ -48,6 +52,7 @@ def test_wrist_crossing_and_the_json_line(tmp_path, capsys):
     # the thesis's rule only shifts J5: it cannot pass a crossing without entering the zone
     assert not res["rule"]["completed"] and res["rule"]["min_abs_j5_deg"] <= 3.7     # the supervisor's stop
     assert res["qp"]["completed"] and res["qp"]["min_abs_j5_deg"] >= 3.5
+    assert res["qp"]["max_rel_pos_err_mm"] < 0.5                                     # around it on the path
     assert "cannot" in (tmp_path / "table.md").read_text() or "only shifts" in (tmp_path / "table.md").read_text()
 
 

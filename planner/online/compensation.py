@@ -22,7 +22,7 @@ loop on what the platform really did, the command supplies the timing.
 from __future__ import annotations
 
 import math
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -537,38 +537,14 @@ class PlatformPoseEstimator(ToolFrameEstimator):
         T_world_robot: ArrayLike | None = None,
         serial: ToolFrameEstimator | None = None,
     ):
-        super().__init__(
-            dt,
-            delay=delay,
-            history=history,
-            prior_std=prior_std,
-            process_std=process_std,
-            model_error_gradient=model_error_gradient,
-            lever=0.1,
-            frame_std=frame_std,
-            gate=gate,
-            reacquire=reacquire,
-            bias_rate=bias_rate,
-        )
+        shared: dict[str, Any] = dict(delay=delay, history=history, prior_std=prior_std,
+                                      process_std=process_std, lever=0.1, frame_std=frame_std, gate=gate,
+                                      reacquire=reacquire, bias_rate=bias_rate)
+        super().__init__(dt, model_error_gradient=model_error_gradient, **shared)
         self.T_wp = np.asarray(T_world_platform, float)
         self.T_robot_world = inv_T(np.eye(4) if T_world_robot is None else np.asarray(T_world_robot, float))
-        self.serial = (
-            serial
-            if serial is not None
-            else ToolFrameEstimator(
-                dt,
-                delay=delay,
-                history=history,
-                prior_std=prior_std,
-                process_std=process_std,
-                model_error_gradient=SERIAL_MODEL_ERROR_GRADIENT,
-                lever=0.1,
-                frame_std=frame_std,
-                gate=gate,
-                reacquire=reacquire,
-                bias_rate=bias_rate,
-            )
-        )
+        self.serial = serial if serial is not None else ToolFrameEstimator(
+            dt, model_error_gradient=SERIAL_MODEL_ERROR_GRADIENT, **shared)
         self._T_rs = np.eye(4)
 
     def reset(self, pose0: ArrayLike, k0: int = 0) -> None:

@@ -132,5 +132,6 @@ def __getattr__(name: str) -> Any:
     if name in _LAZY:
         from . import collision
 
-        return getattr(collision, name)
+        value = globals()[name] = getattr(collision, name)     # loaded once; pdoc reads the module's dict
+        return value
     raise AttributeError(f"module 'constraints' has no attribute {name!r}")

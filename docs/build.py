@@ -26,6 +26,10 @@ def build(out: str | Path) -> Path:
     warnings.filterwarnings("ignore", message="Error parsing type annotation", category=UserWarning)
 
     sys.path.insert(0, str(ROOT))
+    import constraints
+
+    for name in constraints.__all__:           # load the lazy (collision) names, so that pdoc sees them
+        getattr(constraints, name)
     out = Path(out)
     pdoc.render.configure(docformat="google", show_source=True, search=True,
                           footer_text="coafp — generated from the docstrings by pdoc")

@@ -4,6 +4,7 @@ should: every package, the public API's docstrings, the conventions page, the ex
 import html
 import re
 import runpy
+import warnings
 from pathlib import Path
 
 import pytest
@@ -15,8 +16,14 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_docs_build(tmp_path):
     pytest.importorskip("pdoc", reason="the docs extra (pip install 'coafp[docs]'; make test installs it)")
     build = runpy.run_path(str(ROOT / "docs" / "build.py"))["build"]
-    index = build(tmp_path / "api")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        index = build(tmp_path / "api")
+    unresolved = [str(w.message) for w in caught if "does not resolve" in str(w.message)]
+    assert not unresolved, unresolved            # every public name documented (the lazy collision ones too)
     assert index.is_file()
+    constraints_page = (tmp_path / "api" / "constraints.html").read_text()
+    assert "ClearanceReport" in constraints_page and "CollisionModel" in constraints_page
     for page in ("kinematics.html", "constraints.html", "planner.html", "experiments.html",
                  "planner/pipeline.html", "planner/outputs.html", "planner/view.html", "planner/check.html",
                  "coafp_conventions.html",

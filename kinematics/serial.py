@@ -29,6 +29,7 @@ Array = np.ndarray
 TWO_PI = 2.0 * np.pi
 _TIE = 1e-9  # [rad] branches whose Σ|q - near| differ by less than this tie; the lowest index wins
 _EPS_TURN = 1e-9  # [turns] slack of the controller-turn ranges of a coupled block (exact check after)
+_WRIST_NEAR = 1e-6  # sin θ5 below this: θ6 from the wrist's θ4 ± θ6 (θ4, θ6 alone lose ~1e-16 / sin θ5)
 _BLOCK = 1024  # ik_all works through a batch in blocks of this many poses (the temporaries stay in cache)
 
 __all__ = ["SerialRobot", "denso_vp6242g", "fanuc_m20ia", "wrap_angle"]
@@ -300,7 +301,9 @@ class SerialRobot:
 
         Returns ``Q (..., 8, 6)`` DH joint variables wrapped to (-π, π] [rad] and ``ok (..., 8)``: the branch
         exists (the wrist centre is reachable). Limits are not applied here (see :meth:`ik`). On the wrist
-        singularity (sin θ5 = 0) θ4 is set to 0 and θ6 takes the whole rotation.
+        singularity (sin θ5 = 0) θ4 is set to 0 and θ6 takes the whole rotation; near it (sin θ5 below
+        1e-6, where θ4 and θ6 alone are ill-conditioned) θ6 comes from their well-conditioned sum (θ5 ≈ 0)
+        or difference (θ5 ≈ π).
         """
         T = check_transform(T_base_flange, "T_base_flange") if check else np.asarray(T_base_flange, float)
         batch = T.shape[:-2]
@@ -355,6 +358,7 @@ class SerialRobot:
         m20, m21, m22 = (-sa3 * ry[j] + ca3 * rz[j] for j in range(3))
         sb = np.hypot(m02, m12)
         sing = sb < 1e-12
+        near_sing = sb < _WRIST_NEAR
         for k, sig in enumerate((1.0, -1.0)):
             a = np.where(sing, 0.0, np.arctan2(sig * m12, sig * m02))
             Q[..., k, 0] = t1
@@ -362,7 +366,8 @@ class SerialRobot:
             Q[..., k, 2] = th3
             Q[..., k, 3] = a
             Q[..., k, 4] = -s4 * np.arctan2(sig * sb, m22)
-            Q[..., k, 5] = np.where(sing, np.arctan2(m10, m00) - a, np.arctan2(sig * m21, -sig * m20))
+            wrist_sum = np.where(m22 > 0.0, np.arctan2(m10, m00) - a, np.arctan2(m10, -m00) + a)
+            Q[..., k, 5] = np.where(near_sing, wrist_sum, np.arctan2(sig * m21, -sig * m20))
         ok[...] = reach[..., None, None]
         Q[...] = wrap_angle(Q - self.params.theta_offset)
 
@@ -419,10 +424,11 @@ class SerialRobot:
                 sb = math.hypot(m02, m12)
                 q2, q3 = rem(t2 - o2, TWO_PI), rem(t3 - o3, TWO_PI)
                 for sig in (1.0, -1.0):
-                    if sb < 1e-12:
-                        a, cc = 0.0, atan2(m10, m00)
+                    a = 0.0 if sb < 1e-12 else atan2(sig * m12, sig * m02)
+                    if sb < _WRIST_NEAR:
+                        cc = atan2(m10, m00) - a if m22 > 0.0 else atan2(m10, -m00) + a
                     else:
-                        a, cc = atan2(sig * m12, sig * m02), atan2(sig * m21, -sig * m20)
+                        cc = atan2(sig * m21, -sig * m20)
                     out.append(
                         [
                             q1,
@@ -944,10 +950,11 @@ def _ik_nearest_kernel(T, c, near, qs, cost, out):  # noqa: ANN001, ANN202 - num
             q2, q3 = _rem(t2 - o2), _rem(t3 - o3)
             for wr in range(2):
                 sig = 1.0 if wr == 0 else -1.0
-                if sb < 1e-12:
-                    aa, cc = 0.0, math.atan2(m10, m00)
+                aa = 0.0 if sb < 1e-12 else math.atan2(sig * m12, sig * m02)
+                if sb < _WRIST_NEAR:
+                    cc = math.atan2(m10, m00) - aa if m22 > 0.0 else math.atan2(m10, -m00) + aa
                 else:
-                    aa, cc = math.atan2(sig * m12, sig * m02), math.atan2(sig * m21, -sig * m20)
+                    cc = math.atan2(sig * m21, -sig * m20)
                 q = qs[bb]
                 q[0] = q1
                 q[1] = q2

@@ -70,6 +70,37 @@ def test_ik_on_the_wrist_singularity_keeps_theta4():
 
 
 @pytest.mark.parametrize("robot", ROBOTS, ids=IDS)
+def test_ik_reproduces_the_pose_at_and_near_both_wrist_singularities(robot):
+    # θ5 = 0 and θ5 = π, exactly and within 1e-12..1e-5 of them (and across the 1e-6 switch to the wrist's
+    # θ4 ± θ6): every branch of ik_all, ik without limits, the reference and the compiled ik_nearest give a
+    # q whose pose in pinocchio's FK (independent of the code under test) is the target. Before, θ5 = π gave
+    # poses up to 1.8 m off and θ5 = 1e-12 up to 8e-5 m.
+    rng = np.random.default_rng(5)
+    model = robot.pinocchio_model()
+    data = model.createData()
+    fid = model.getFrameId("flange")
+
+    def pose_error(q, T):
+        pin.framesForwardKinematics(model, data, np.asarray(q, float))
+        return np.abs(data.oMf[fid].homogeneous - T).max()
+
+    th5_geo = [0.0, np.pi, -np.pi]
+    off = robot.params.theta_offset[4]
+    for base in th5_geo:
+        for d in (0.0, 1e-12, -1e-12, 1e-9, 1e-7, 9e-7, 1.1e-6, 1e-5):
+            for _ in range(6):
+                q = rng.uniform(-1.0, 1.0, 6)
+                q[4] = base + d - off
+                T = robot.fk(q)
+                Q, ok = robot.ik_all(T)
+                assert ok.any()
+                assert max(pose_error(Q[j], T) for j in range(8) if ok[j]) < 1e-9, (base, d)
+                assert pose_error(robot.ik(T, near=q, apply_limits=False), T) < 1e-9, (base, d)
+                assert pose_error(robot.ik_nearest_reference(T, q), T) < 1e-9, (base, d)
+                assert pose_error(robot.ik_nearest(np.ascontiguousarray(T), q.copy()), T) < 1e-9, (base, d)
+
+
+@pytest.mark.parametrize("robot", ROBOTS, ids=IDS)
 def test_jacobian_against_central_differences(robot):
     rng = np.random.default_rng(3)
     for q in robot.random_q(20, rng):

@@ -296,15 +296,33 @@ class ToolFrameEstimator:
         self._hist = np.zeros((int(history), 4, 4))
         self._hist_k = np.full(int(history), -(10**9), dtype=np.int64)
         self._H = int(history)
-        self.bias = np.zeros(6)
-        self.applied = np.zeros(6)
+        # applied bias, learnt bias, the applied bias's rotation, its cycle and whether it rotates: views of
+        # one buffer (the corrector's compiled cycle advances them)
+        E = self._E = np.zeros(23)
+        self.applied, self.bias, self._Rb = E[0:6], E[6:12], E[12:21].reshape(3, 3)
         self._rate = [bias_rate[0]] * 3 + [bias_rate[1]] * 3
-        self._Rb = np.eye(3)
+        self._Rb[:] = np.eye(3)
         self._bias_rot = False
         self._Pd = list(self._P0)
         self.reset_frames(np.eye(4), 0)
 
     # ------------------------------------------------------------------ state
+    @property
+    def _k_applied(self) -> int:
+        return int(self._E[21])
+
+    @_k_applied.setter
+    def _k_applied(self, k: int) -> None:
+        self._E[21] = k
+
+    @property
+    def _bias_rot(self) -> bool:
+        return bool(self._E[22])
+
+    @_bias_rot.setter
+    def _bias_rot(self, r: bool) -> None:
+        self._E[22] = 1.0 if r else 0.0
+
     @property
     def P(self) -> Array:
         """``(6, 6)`` covariance of the bias (diagonal; a new array)."""
@@ -582,7 +600,7 @@ class CompensationPose:
         self._psi_rf = self.psi @ self.T_roller_flange
         self._Rz = np.eye(4)
         self._RzT = np.array(self.T_top_mandrel)  # Rz(phi) @ T_top_mandrel, cached for _phi
-        self._phi = 0.0
+        self._phiA = np.zeros(1)                   # the phi of _RzT (the compiled cycle updates it)
         self._A = np.eye(4)
         self._B = np.eye(4)
         self._W = np.eye(4)
@@ -590,7 +608,7 @@ class CompensationPose:
         self._fast: object = None
 
     def _set_phi(self, phi: float) -> None:
-        if phi != self._phi:
+        if phi != self._phiA[0]:
             c, s = math.cos(phi), math.sin(phi)
             Rz = self._Rz
             Rz[0, 0] = c
@@ -598,7 +616,13 @@ class CompensationPose:
             Rz[1, 0] = s
             Rz[1, 1] = c
             np.matmul(Rz, self.T_top_mandrel, out=self._RzT)
-            self._phi = phi
+            self._phiA[0] = phi
+
+    def _flange_fast_fn(self) -> object:
+        """The compiled flange target kernel (looked up once), or ``None`` without numba."""
+        if self._fast is None:
+            self._fast = _flange_fast() or False
+        return self._fast or None
 
     def flange_target_model(self, k: int, T_model: Array, platform: ToolFrameEstimator, phi: float,
                             serial: ToolFrameEstimator, T_plan: Array, corr: Array) -> Array | None:

@@ -41,7 +41,8 @@ import numpy as np
 from kinematics.errors import InvalidInputError
 from kinematics.transforms import inv_T, pose_error
 
-from .compensation import CompensationPose, PlatformPoseEstimator
+from . import fast_cycle as fc
+from .compensation import CompensationPose, PlatformPoseEstimator, ToolFrameEstimator
 from .moves import PlatformMover
 from .policy import CellState, Command, Measurement, PlanData, Policy, Status
 from .scalar import PoseAlgebra, T_from_pose_into, all_finite, euler_zyx, pose_error_into
@@ -114,11 +115,20 @@ class OnlineCorrector:
         self.T_world_platform = np.asarray(cell.T_world_platform, float)
         self.T_platform_world = inv_T(self.T_world_platform)
         self._alg = PoseAlgebra()
-        self.state = CellState(self.data)
+        # the per-cycle vectors are rows of one buffer (the compiled common cycle reads and writes them)
+        S = self._S = np.zeros((fc.ST_ROWS, 6))
+        self.state = CellState(self.data, q=S[fc.ST_Q], J=S[fc.ST_J], J_prev=S[fc.ST_JPREV],
+                               theta=S[fc.ST_THETA], pose_cmd=S[fc.ST_POSECMD], offset_cmd=S[fc.ST_OFFCMD],
+                               theta_cmd=S[fc.ST_THCMD], pose=S[fc.ST_POSE])
+        self._safe_pose, self._safe_offset, self._safe_theta = S[fc.ST_SAFE_POSE], S[fc.ST_SAFE_OFF], \
+            S[fc.ST_SAFE_TH]
+        self._theta_good, self._J_good, self._q_good = S[fc.ST_TH_GOOD], S[fc.ST_J_GOOD], S[fc.ST_Q_GOOD]
+        self._J_m = np.zeros(6)
+        self._W4 = np.zeros((5, 4, 4))         # the compiled cycle's scratch; [4] = the last T_world_top cmd
         self._T_top = np.eye(4)
         self._T_wt = np.eye(4)
         self._T_pt = np.eye(4)
-        self._T_wt_cmd = np.eye(4)
+        self._T_wt_cmd = self._W4[4]
         self._corr = np.zeros(6)
         self._corr_t = np.zeros(6)
         self._corr_for: Array | None = None
@@ -144,8 +154,66 @@ class OnlineCorrector:
         for i in range(plan.n):
             self._alg.relative(plan.pose[i], plan.pose[i], self._off_plan[i], T_a=self._T_plan[i])
         self.supervisor.plan_platform(plan.pose)
-        self._J_m: list[float] = []
+        self._fast: tuple | None = None       # the compiled common cycle: looked up at the first step
+        self._fast_state: tuple | None = None
         self.reset()
+
+    def _fast_setup(self) -> tuple | None:
+        """The compiled common cycle's kernels and constant tables (:mod:`planner.online.fast_cycle`), or
+        ``None`` (no numba, or a supervisor / estimator / compensation without the compiled paths)."""
+        sup, est, comp = self.supervisor, self.estimator, self.comp
+        ser = est.serial
+        if not (type(sup) is SafetySupervisor and sup._fast and type(est) is PlatformPoseEstimator
+                and type(ser) is ToolFrameEstimator and type(comp) is CompensationPose):
+            return None
+        kern = fc.fast_cycle_kernels()
+        if kern is None or comp._flange_fast_fn() is None:
+            return None
+        args = sup.serial_kernel_args()
+        if args is None:
+            return None
+        n = self.data.n
+        PC = np.zeros((n, fc.PC_SIZE))
+        PC[:, fc.PC_POSE:fc.PC_POSE + 6] = self._plan_pose
+        PC[:, fc.PC_TPLAN:fc.PC_TPLAN + 16] = self._T_plan.reshape(n, 16)
+        PC[:, fc.PC_OFF:fc.PC_OFF + 6] = self._off_plan
+        PC[:, fc.PC_TWT:fc.PC_TWT + 16] = self._T_wt_plan.reshape(n, 16)
+        for i, (failed, tl) in enumerate(sup._plan_static):
+            if not failed and tl is not None:
+                PC[i, fc.PC_OK] = 1.0
+                PC[i, fc.PC_TL:fc.PC_TL + 6] = tl
+        PC[:, fc.PC_PSI:fc.PC_PSI + 16] = comp.psi.reshape(n, 16)
+        PC[:, fc.PC_PSIRF:fc.PC_PSIRF + 16] = comp._psi_rf.reshape(n, 16)
+        PC[:, fc.PC_TRF:fc.PC_TRF + 16] = self.data.T_robot_flange.reshape(n, 16)
+        PC[:, fc.PC_PHISTEP] = self._phi_step
+        C = np.zeros(fc.C_SIZE)
+        C[fc.C_TWP:fc.C_TWP + 16] = self.T_world_platform.ravel()
+        C[fc.C_TRW:fc.C_TRW + 16] = comp.T_robot_world.ravel()
+        C[fc.C_TRFL:fc.C_TRFL + 16] = comp.T_roller_flange.ravel()
+        C[fc.C_TFR:fc.C_TFR + 16] = self._T_fr.ravel()
+        C[fc.C_CRATE] = sup._crate
+        C[fc.C_DELAY] = est.delay
+        C[fc.C_COMP] = 1.0 if self.policy.compensate else 0.0
+        C[fc.C_JRATE:fc.C_JRATE + 6] = self._jrate
+        C[fc.C_PCRATE] = self._crate
+        C[fc.C_SRATE] = self._srate
+        C[fc.C_ENC] = ENCODER_TOL
+        C[fc.C_DT] = self.dt
+        C[fc.C_EST] = 1.0 if self._uses_estimate else 0.0
+        C[fc.C_TTM:fc.C_TTM + 16] = comp.T_top_mandrel.ravel()
+        C[fc.C_PRATE:fc.C_PRATE + 6] = est._rate
+        C[fc.C_SRATEB:fc.C_SRATEB + 6] = ser._rate
+        M = self._MT_q
+        if np.array_equal(M, sup._MT) and np.array_equal(self._c_J, sup._c):
+            C[fc.C_M:fc.C_M + 36] = M.ravel()
+            C[fc.C_CJ:fc.C_CJ + 6] = self._c_J
+            # every order of each row's sum is the same (numpy's): at most two entries, all 0 or +-1
+            C[fc.C_JFAST] = float(bool(np.isin(M, (-1.0, 0.0, 1.0)).all()
+                                       and ((M != 0.0).sum(axis=1) <= 2).all()))
+        kc, qs, cost = args
+        self._fast_state = (PC, C, kc, qs, cost, np.zeros(fc.KI_SIZE, dtype=np.int64), np.zeros(30),
+                            np.zeros(6))
+        return kern
 
     @staticmethod
     def _check_plan(cell: Cell, plan: Plan) -> None:
@@ -182,9 +250,9 @@ class OnlineCorrector:
         self.estimator.reset(pose, 0)
         self.mover.reset(st.offset_cmd)
         self.supervisor.reset(st.q, pose)
-        self._safe_pose = pose.copy()
-        self._safe_theta = st.theta.copy()
-        self._safe_offset = st.offset_cmd.copy()
+        self._safe_pose[:] = pose
+        self._safe_theta[:] = st.theta
+        self._safe_offset[:] = st.offset_cmd
         self._safe_T_rf = self.comp.flange_target(0,
                                                   self.T_world_platform @ T_from_pose_into(pose, np.eye(4)),
                                                   st.phi) if self.policy.compensate else \
@@ -196,10 +264,9 @@ class OnlineCorrector:
         self._t_good = -self.dt               # the first step is expected at t = 0
         self._k_good = -1
         self._since = 0
-        self._q_good = st.q.copy()
         self._set_q_good(st.q)
         self._phi_good = st.phi
-        self._theta_good = st.theta.copy()
+        self._theta_good[:] = st.theta
         pose_error_into(self.data.T_robot_flange[0], self._safe_T_rf, self._corr)
         self.last: Command = Command(0.0, 0, self._safe_pose.copy(), self._safe_theta.copy(),
                                      self._safe_T_rf.copy(),
@@ -244,8 +311,9 @@ class OnlineCorrector:
             return f"t: {t:.6f} s is more than one cycle from the expected {expected:.6f} s"
         n = max(round((t - self._t_good) / dt), 1)
         # scalar arithmetic on the 6-vectors (the same IEEE operations as numpy's elementwise ones)
-        J = self._J_m = (self._MT_q @ q + self._c_J).tolist()
-        J_good = self._J_good
+        self._J_m[:] = self._MT_q @ q + self._c_J
+        J = self._J_m.tolist()
+        J_good = self._J_good.tolist()
         f = 1.5 * n
         jump = [abs(a - b) - (f * r + ENCODER_TOL) for a, b, r in zip(J, J_good, self._jrate_l)]
         mx = max(jump)
@@ -266,7 +334,7 @@ class OnlineCorrector:
         """The last good serial encoder read ``q (6,)`` and its controller joints (as :meth:`_implausible`
         computes them)."""
         self._q_good[:] = q
-        self._J_good = (self._MT_q @ self._q_good + self._c_J).tolist()
+        self._J_good[:] = self._MT_q @ self._q_good + self._c_J
 
     def _repeat(self, status: Status, reason: str) -> Command:
         """The last safe command again (its correction unchanged), the held platform recorded for this
@@ -283,26 +351,58 @@ class OnlineCorrector:
 
     # ------------------------------------------------------------------ the cycle
     def step(self, m: Measurement) -> Command:
-        """One cycle (see the module docstring). Never raises."""
+        """One cycle (see the module docstring). Never raises.
+
+        The common cycle runs compiled (:mod:`planner.online.fast_cycle`: plausibility, then after the policy
+        and the mover the platform command, the flange target, the supervisor's checks and the commit); any
+        other cycle (an implausible input, a failed check, ...) runs the Python reference path, which
+        computes the same commands (tested)."""
+        fast = self._fast
+        if fast is None:
+            fast = self._fast = self._fast_setup() or ()
+        if fast and type(m) is Measurement:
+            q, th = m.q, m.theta
+            if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (6,) and (
+                    th is None or (type(th) is np.ndarray and th.dtype == np.float64 and th.shape == (6,))):
+                try:
+                    t, phi = float(m.t), float(m.phi)
+                except (TypeError, ValueError):
+                    return self.step_reference(m)
+                Jm = self._J_m
+                C = self._fast_state[1]  # type: ignore[index]
+                if not C[fc.C_JFAST]:
+                    np.add(np.matmul(self._MT_q, q, out=Jm), self._c_J, out=Jm)
+                if fast[0](q, Jm, t, phi, q if th is None else th, th is not None, C, self._S, self._t_good,
+                           self._since, self._phi_good) == 0:
+                    try:
+                        return self._cycle(m, t, True)
+                    except Exception as exc:  # noqa: BLE001 - the control loop must go on: hold
+                        return self._repeat(Status.HOLD, f"internal error: {type(exc).__name__}: {exc}")
+        return self.step_reference(m)
+
+    def step_reference(self, m: Measurement) -> Command:
+        """:meth:`step` on the Python path alone (the reference of the compiled common cycle)."""
         reason = self._implausible(m)
         if reason:
             return self._repeat(Status.BAD_INPUT, reason)
         try:
-            return self._cycle(m)
+            return self._cycle(m, float(m.t), False)
         except Exception as exc:          # noqa: BLE001 - the control loop must go on: hold
             return self._repeat(Status.HOLD, f"internal error: {type(exc).__name__}: {exc}")
 
-    def _cycle(self, m: Measurement) -> Command:
+    def _cycle(self, m: Measurement, t: float, fast: bool) -> Command:
+        """The cycle after plausibility; ``fast``: the state rows were written by the compiled check (then
+        the rest after the mover runs compiled too when it is the common case)."""
         st = self.state
         n = self.data.n
-        t = float(m.t)
         k = min(max(round(t / self.dt), 0), n - 1)
         cycles = max(k - self._k_good, 1)
         kn = min(k + 1, n - 1)
         st.t, st.k, st.k_next = t, k, kn
-        st.J_prev[:] = st.J
-        st.q[:] = m.q
-        st.J[:] = self._J_m                   # _implausible's M q + c of these encoders
+        if not fast:
+            st.J_prev[:] = st.J
+            st.q[:] = m.q
+            st.J[:] = self._J_m               # _implausible's M q + c of these encoders
         st.phi = float(m.phi)
         est = self.estimator
         fr = m.frame
@@ -327,12 +427,13 @@ class OnlineCorrector:
             st.pose[:3] = T_pt[:3, 3]
             st.pose[3:] = euler_zyx(T_pt[:3, :3])
             st.T_world_top[:] = T_wt
-        else:
+        elif not fast:
             st.pose[:] = self._safe_pose
-        st.theta[:] = m.theta if m.theta is not None else self._safe_theta
-        st.pose_cmd[:] = self._safe_pose
-        st.offset_cmd[:] = self._safe_offset
-        st.theta_cmd[:] = self._safe_theta
+        if not fast:
+            st.theta[:] = m.theta if m.theta is not None else self._safe_theta
+            st.pose_cmd[:] = self._safe_pose
+            st.offset_cmd[:] = self._safe_offset
+            st.theta_cmd[:] = self._safe_theta
         pol = self.policy
         mover = self.mover
         if k >= n - 1:
@@ -354,6 +455,52 @@ class OnlineCorrector:
                     off = mover.track(out.target, out.target_velocity, out.target_acceleration)
                 else:
                     off = mover.move_to(out.target)
+        if fast:
+            cmd = self._commit_fast(m, t, k, kn, cycles, off, status, trigger, info)
+            if cmd is not None:
+                return cmd
+        return self._commit(m, t, k, kn, cycles, off, status, trigger, info)
+
+    def _commit_fast(self, m: Measurement, t: float, k: int, kn: int, cycles: int, off: Array,
+                     status: Status, trigger: str, info: dict | None) -> Command | None:
+        """The cycle from the mover's offset ``off`` on, compiled (:func:`fast_cycle._post_kernel`): the
+        command, or ``None`` if it is not the common case (then :meth:`_commit` runs it)."""
+        PC, C, kc, qs, cost, ki, xs, _ = self._fast_state  # type: ignore[misc]
+        sup, est = self.supervisor, self.estimator
+        ser = est.serial
+        at_plan = not any(off.tolist())
+        if not at_plan:                       # the platform's pose-only checks here, the rate compiled
+            pose = xs[0:6]
+            self._alg.compose(self._plan_pose[kn], off, pose, T_a=self._T_plan[kn])
+            failed, tl = sup._platform_static(pose)
+            if failed or tl is None:
+                return None
+            xs[6:12] = tl
+        ki[0], ki[1], ki[2], ki[5], ki[6] = k, kn, cycles, m.theta is not None, not at_plan
+        T_rf = np.empty((4, 4))
+        comp = self.comp
+        if self._fast[1](off, ki, self.state.phi, PC, C, self._S, sup._st,  # type: ignore[index]
+                         est._hist, est._hist_k, ser._hist, ser._hist_k, est._E, ser._E, comp._RzT,
+                         comp._phiA, self._W4, T_rf, self._corr, kc, qs, cost, xs, sup._sc):
+            return None
+        if not C[fc.C_JFAST]:
+            sup.accept_joints(sup.q)
+        self._safe_T_rf = T_rf
+        self._t_good, self._k_good, self._since = t, k, 0
+        self._phi_good = self.state.phi
+        self._counts[status] += 1
+        cmd = Command(t, kn, self._safe_pose.copy(), self._safe_theta.copy(), T_rf.copy(), self._corr.copy(),
+                      status, trigger, info)
+        self.last = cmd
+        return cmd
+
+    def _commit(self, m: Measurement, t: float, k: int, kn: int, cycles: int, off: Array, status: Status,
+                trigger: str, info: dict | None) -> Command:
+        """The cycle from the mover's offset ``off`` on (the reference path): the platform command and its
+        checks, the flange target and its checks, the commit, the command."""
+        st = self.state
+        mover = self.mover
+        est = self.estimator
         plan_pose = self._plan_pose[kn]
         T_plan = self._T_plan[kn]
         pose = self._pose
@@ -408,7 +555,7 @@ class OnlineCorrector:
         est.serial.push_command_product(k, T_rf, self._T_fr)
         self._t_good, self._k_good, self._since = t, k, 0
         self._q_good[:] = st.q
-        self._J_good = self._J_m              # _implausible's controller joints of these encoders
+        self._J_good[:] = self._J_m           # _implausible's controller joints of these encoders
         self._phi_good = st.phi
         if m.theta is not None:
             self._theta_good[:] = m.theta

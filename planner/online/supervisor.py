@@ -132,10 +132,9 @@ class SafetySupervisor:
         self._ik_args: tuple[Array, Array, Array] | None = None
         self._q_out = np.zeros(6)
         self._J_out = np.zeros(6)
-        self.q = np.zeros(6)
-        self.J = np.zeros(6)
-        self.theta = np.zeros(6)
-        self.pose = np.zeros(6)
+        # the last commanded pair: rows of one buffer (the corrector's compiled cycle writes them)
+        self._st = np.zeros((4, 6))
+        self.q, self.J, self.pose, self.theta = self._st[0], self._st[1], self._st[2], self._st[3]
         self.holds = {c: 0 for c in self.CHECKS}
 
     def reset(self, q: Array, pose: Array) -> None:
@@ -205,9 +204,8 @@ class SafetySupervisor:
         :meth:`check_serial_reference`, tested equal; ``q`` equal up to the last bits of ``math.hypot``)."""
         fn = self._serial_fn
         if fn is None:
-            args = self.robot.ik_kernel_args()
-            fn = self._serial_fn = (_serial_fast() if args is not None else None) or False
-            self._ik_args = args
+            self.serial_kernel_args()
+            fn = self._serial_fn
         if fn and type(T_robot_flange) is np.ndarray and T_robot_flange.shape == (4, 4) \
                 and T_robot_flange.dtype == np.float64:
             assert self._ik_args is not None
@@ -217,6 +215,19 @@ class SafetySupervisor:
             if code != 2:
                 return (_SERIAL_CHECKS[code], None) if code else ("", self._q_out.copy())
         return self.check_serial_reference(T_robot_flange, cycles)
+
+    def serial_kernel_args(self) -> tuple[Array, Array, Array] | None:
+        """The compiled serial check's IK arguments ``(constants, scratch, scratch)`` (set up once), or
+        ``None`` without the compiled path."""
+        if self._serial_fn is None:
+            args = self.robot.ik_kernel_args()
+            self._serial_fn = (_serial_fast() if args is not None else None) or False
+            self._ik_args = args
+        return self._ik_args if self._serial_fn else None
+
+    def accept_joints(self, q: Array) -> None:
+        """The controller joints of the last commanded DH joints :attr:`q` (as :meth:`accept`)."""
+        np.add(np.matmul(self._MT, self.q, out=self._J_out), self._c, out=self.J)
 
     def check_serial_reference(self, T_robot_flange: Array, cycles: int = 1) -> tuple[str, Array | None]:
         """:meth:`check_serial` in Python (``SerialRobot.ik_nearest`` and list arithmetic): the oracle of

@@ -1,0 +1,319 @@
+"""The corrector's common cycle in two compiled calls (numba; the constraints/cell_margins.py pattern).
+
+:class:`planner.online.corrector.OnlineCorrector` keeps its Python path as the reference; these kernels run
+the cycles that need nothing else, and report anything else as "not the common case" with nothing observable
+committed, so that the reference path runs that cycle:
+
+- :func:`_pre_kernel` (before the policy): the plausibility checks of ``OnlineCorrector._implausible`` on a
+  well-typed measurement (0: plausible, then the per-cycle state the policy reads is written; 1: not, the
+  reference gives the reason).
+- :func:`_post_kernel` (after the policy and the mover): the commanded platform pose (the plan's, or the
+  plan's composed with the offset, whose pose-only checks the caller ran with the supervisor), the
+  supervisor's platform checks (the plan's precomputed, crank rate), the platform's commit, the flange
+  target (the estimators' biases advanced, the compensation pose), the supervisor's serial checks
+  (nearest-branch IK, limits, wrist, rates) and the commit of the safe pair; 0, or the stage that left the
+  common case (a failed check: the reference path then holds or shortens, and says why).
+
+The arithmetic is the Python path's, operation by operation (the 4x4/3x3 products as the kernels of
+:mod:`planner.online.compensation` and :mod:`planner.online.scalar` compute them, bitwise numpy's here), so
+the commands are the reference path's bitwise (tested on recorded streams,
+``tests/test_online_fast_cycle.py``).
+"""
+
+from __future__ import annotations
+
+import math
+
+_TOL = 1e-9   # the supervisor's comparison slack (supervisor._TOL)
+
+# the compiled kernels these call (set by fast_cycle_kernels before compiling)
+_mm = None
+_flange = None
+_serial = None
+_relative = None
+_model = None
+_corr_k = None
+_advance = None
+_matvec = None
+
+# the per-sample plan table (N, PC_SIZE): pose, T(pose), the offset of the pose from itself, T_world_top, the
+# supervisor's pose-only verdict (1 passed) and cranks, psi, psi T_roller_flange, the planned flange target
+PC_POSE, PC_TPLAN, PC_OFF, PC_TWT, PC_OK, PC_TL, PC_PSI, PC_PSIRF, PC_TRF, PC_PHISTEP = (
+    0, 6, 22, 28, 44, 45, 51, 67, 83, 99)
+PC_SIZE = 100
+# the constants: T_world_platform, T_robot_world, T_roller_flange, T_flange_roller, the supervisor's crank
+# step, the estimator's delay, compensate, the plausibility's joint rates, crank and spindle steps, encoder
+# slack, dt, uses_estimate; T_top_mandrel, the two estimators' bias rates; M, c of the controller joints and
+# whether this kernel computes M q + c (M's rows have at most two entries, all 0 or +-1: then every order of
+# the sum is numpy's)
+C_TWP, C_TRW, C_TRFL, C_TFR, C_CRATE, C_DELAY, C_COMP, C_JRATE, C_PCRATE, C_SRATE, C_ENC, C_DT, C_EST, \
+    C_TTM, C_PRATE, C_SRATEB, C_M, C_CJ, C_JFAST = (0, 16, 32, 48, 64, 65, 66, 67, 73, 74, 75, 76, 77, 78, 94,
+                                                    100, 106, 142, 148)
+C_SIZE = 149
+# the corrector's state rows (ST_ROWS, 6): the CellState's and the corrector's own vectors are views of them
+ST_Q, ST_J, ST_JPREV, ST_THETA, ST_POSECMD, ST_OFFCMD, ST_THCMD, ST_POSE, ST_SAFE_POSE, ST_SAFE_OFF, \
+    ST_SAFE_TH, ST_TH_GOOD, ST_J_GOOD, ST_Q_GOOD = range(14)
+ST_ROWS = 14
+# the supervisor's rows (4, 6): its last commanded q, J, pose, theta
+SUP_Q, SUP_J, SUP_POSE, SUP_THETA = range(4)
+# ki: k, k_next, cycles, platform bias rotated, serial bias rotated, theta measured, platform checked by the
+# caller (then xs[0:12] = its pose and cranks)
+KI_SIZE = 7
+
+
+def _matvec_k(C, q, out):  # noqa: ANN001, ANN202
+    """``out = M q + c`` (``C``'s M, c)."""
+    for i in range(6):
+        s = C[C_M + 6 * i] * q[0]
+        for j in range(1, 6):
+            s += C[C_M + 6 * i + j] * q[j]
+        out[i] = s + C[C_CJ + i]
+    return 0
+
+
+def _pre_kernel(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good):  # noqa: ANN001, ANN202
+    """``OnlineCorrector._implausible``'s checks of the encoders ``q (6,)`` (``J = M q + c``: computed here
+    if ``C[C_JFAST]``, else by the caller with numpy as the reference does), time ``t``, spindle ``phi``,
+    cranks ``th (6,)`` (if ``has_th``); ``st`` the state rows. Returns 1 if implausible (only ``J``
+    written), else 0 with the cycle's state rows (q, J, J_prev, theta, pose_cmd, offset_cmd, theta_cmd, and
+    pose unless the policy uses the estimate) written as ``OnlineCorrector._cycle`` writes them."""
+    if C[C_JFAST] != 0.0:
+        _matvec(C, q, J)
+    for i in range(6):
+        if not math.isfinite(q[i]):
+            return 1
+    if not (math.isfinite(t) and math.isfinite(phi)):
+        return 1
+    if has_th:
+        for i in range(6):
+            if not math.isfinite(th[i]):
+                return 1
+    dt = C[C_DT]
+    if t <= t_good:
+        return 1
+    expected = t_good + dt * (since + 1)
+    if abs(t - expected) > dt * (1.0 + 1e-6):
+        return 1
+    n = max(round((t - t_good) / dt), 1)
+    f = 1.5 * n
+    enc = C[C_ENC]
+    for i in range(6):
+        if abs(J[i] - st[ST_J_GOOD, i]) - (f * C[C_JRATE + i] + enc) > 0.0:
+            return 1
+    if abs(phi - phi_good) > 1.5 * n * C[C_SRATE] + enc:
+        return 1
+    if has_th:
+        tol = f * C[C_PCRATE] + enc
+        for i in range(6):
+            if abs(th[i] - st[ST_TH_GOOD, i]) - tol > 0.0:
+                return 1
+    for i in range(6):
+        st[ST_JPREV, i] = st[ST_J, i]
+        st[ST_J, i] = J[i]
+        st[ST_Q, i] = q[i]
+        st[ST_THETA, i] = th[i] if has_th else st[ST_SAFE_TH, i]
+        st[ST_POSECMD, i] = st[ST_SAFE_POSE, i]
+        st[ST_OFFCMD, i] = st[ST_SAFE_OFF, i]
+        st[ST_THCMD, i] = st[ST_SAFE_TH, i]
+        if C[C_EST] == 0.0:
+            st[ST_POSE, i] = st[ST_SAFE_POSE, i]
+    return 0
+
+
+def _model_k(hk, j):  # noqa: ANN001, ANN202
+    """``ToolFrameEstimator.model``'s history slot of cycle ``j`` (= ``k - delay``)."""
+    H = hk.shape[0]
+    i = j % H
+    if hk[i] != j:
+        best, bi, oldest, oi = -(10**18), -1, 10**18, 0
+        for ii in range(H):
+            v = hk[ii]
+            if v <= j and v > best:
+                best, bi = v, ii
+            if -(10**9) < v < oldest:
+                oldest, oi = v, ii
+        i = bi if bi >= 0 else oi
+    return i
+
+
+def _advance_k(E, rate, k):  # noqa: ANN001, ANN202
+    """``ToolFrameEstimator.advance(k)`` on its buffer ``E`` (applied, bias, R(applied), its cycle, rotates)
+    with the bias ``rate (6,)``; the rotation as ``so3_exp_one``."""
+    if k > E[21]:
+        same = True
+        for i in range(6):
+            if E[i] != E[6 + i]:
+                same = False
+        if not same:
+            n = k - int(E[21])
+            for i in range(6):
+                lim = rate[i] * n
+                d = E[6 + i] - E[i]
+                E[i] = E[i] + (lim if d > lim else (-lim if d < -lim else d))
+            wx, wy, wz = E[3], E[4], E[5]
+            th2 = wx * wx + wy * wy + wz * wz
+            if th2 < 1e-16:
+                a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+            else:
+                th = math.sqrt(th2)
+                a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+            E[12] = 1.0 - b * (wy * wy + wz * wz)
+            E[13] = -a * wz + b * wx * wy
+            E[14] = a * wy + b * wx * wz
+            E[15] = a * wz + b * wx * wy
+            E[16] = 1.0 - b * (wx * wx + wz * wz)
+            E[17] = -a * wx + b * wy * wz
+            E[18] = -a * wy + b * wx * wz
+            E[19] = a * wx + b * wy * wz
+            E[20] = 1.0 - b * (wx * wx + wy * wy)
+            E[22] = 1.0 if wx * wx + wy * wy + wz * wz > 1e-24 else 0.0
+        E[21] = k
+    return 0
+
+
+def _corr_kernel(out, T_plan, X, corr):  # noqa: ANN001, ANN202
+    """``corr (6,)`` = ``pose_error(T_plan, out)`` (as the tail of compensation._flange_kernel)."""
+    for i in range(3):
+        corr[i] = out[i, 3] - T_plan[i, 3]
+    _mm(out, T_plan.T, X, 3)
+    v0, v1, v2 = X[2, 1] - X[1, 2], X[0, 2] - X[2, 0], X[1, 0] - X[0, 1]
+    s = 0.5 * math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    c = max(-1.0, min(1.0, 0.5 * (X[0, 0] + X[1, 1] + X[2, 2] - 1.0)))
+    th = math.atan2(s, c)
+    f = 0.5 + th * th / 12.0 if th < 1e-6 else th / (2.0 * math.sin(th))
+    corr[3] = f * v0
+    corr[4] = f * v1
+    corr[5] = f * v2
+    return 0
+
+
+def _post_kernel(off, ki, phi, PC, C, st, sup, hist, hk, shist, shk, pE, sE, RzT, phiA,  # noqa: ANN001, ANN202
+                 W4, T_rf, corr, kc, qs, cost, xs, sc):  # noqa: ANN001
+    """The rest of the cycle after the mover (see the module docstring).
+
+    ``off (6,)`` the mover's offset; ``ki (KI_SIZE,)``; ``phi`` the spindle encoder; ``PC`` the plan table,
+    ``C`` the constants, ``st`` the corrector's state rows, ``sup`` the supervisor's; ``hist, hk`` /
+    ``shist, shk`` the platform / serial estimator's command history, ``pE`` / ``sE`` their bias buffers
+    (``ToolFrameEstimator._E``, advanced here); ``RzT (4, 4)`` the compensation's ``Rz(phi) T_top_mandrel``
+    of the spindle angle ``phiA[0]`` (updated here); ``W4 (5, 4, 4)`` scratch, ``W4[4]`` the corrector's
+    last commanded ``T_world_top``; ``T_rf (4, 4)``, ``corr (6,)`` out; ``kc, qs, cost`` the IK's; ``xs
+    (30,)`` scratch (``xs[0:12]`` the pose and cranks when the caller checked the platform pose); ``sc`` the
+    serial check's constants. Returns 0 (committed), 1 (the platform pose is not the common case: nothing
+    written), 2 (the serial target failed a check or is not rigid: the platform's history entry of cycle
+    ``k``, the estimators' applied biases at ``k + 1`` and the spindle rotation are written, which the
+    reference path computes again, to the same values)."""
+    k, kn, cycles = ki[0], ki[1], ki[2]
+    row = PC[kn]
+    pose = xs[0:6]
+    theta = xs[6:12]
+    at_plan = ki[6] == 0
+    T_plan = row[PC_TPLAN:PC_TPLAN + 16].reshape((4, 4))
+    if at_plan:
+        if row[PC_OK] == 0.0:
+            return 1
+        for i in range(6):
+            pose[i] = row[PC_POSE + i]
+            theta[i] = row[PC_TL + i]
+    step = C[C_CRATE] * max(cycles, 1) + _TOL
+    mx = 0.0
+    for i in range(6):
+        mx = max(mx, abs(theta[i] - sup[SUP_THETA, i]))
+    if mx > step:
+        return 1
+    # the platform command: its offset and frame, recorded in the platform estimator's history
+    offn = xs[12:18]
+    T_wt = W4[2]
+    if at_plan:
+        for i in range(6):
+            offn[i] = row[PC_OFF + i]
+        for i in range(4):
+            for j in range(4):
+                T_wt[i, j] = row[PC_TWT + 4 * i + j]
+    else:
+        _relative(T_plan, pose, W4[0], W4[1], offn)        # W4[0] = T(pose)
+        _mm(C[C_TWP:C_TWP + 16].reshape((4, 4)), W4[0], T_wt, 4)
+    H = hk.shape[0]
+    hist[k % H] = T_wt
+    hk[k % H] = k
+    # the flange target for the platform just commanded
+    T_pl = row[PC_TRF:PC_TRF + 16].reshape((4, 4))
+    if C[C_COMP] != 0.0:
+        # OnlineCorrector._flange_target: the estimators' applied biases, the spindle angle, the target
+        _advance(pE, C[C_PRATE:C_PRATE + 6], k + 1)
+        ph = phi + (PC[k, PC_PHISTEP] if kn > k else 0.0)
+        if ph != phiA[0]:
+            Rz = W4[0]
+            for i in range(4):
+                for j in range(4):
+                    Rz[i, j] = 1.0 if i == j else 0.0
+            c, s = math.cos(ph), math.sin(ph)
+            Rz[0, 0] = c
+            Rz[0, 1] = -s
+            Rz[1, 0] = s
+            Rz[1, 1] = c
+            _mm(Rz, C[C_TTM:C_TTM + 16].reshape((4, 4)), RzT, 4)
+            phiA[0] = ph
+        _advance(sE, C[C_SRATEB:C_SRATEB + 6], kn)
+        Tm = hist[_model(hk, k + 1 - int(C[C_DELAY]))]
+        smode = 0
+        for i in range(6):
+            if sE[i] != 0.0:
+                smode = 2 if sE[22] != 0.0 else 1
+        _flange(Tm, pE[0:6], 1 if pE[22] != 0.0 else 0, pE[12:21].reshape((3, 3)),
+                C[C_TRW:C_TRW + 16].reshape((4, 4)), RzT,
+                row[PC_PSI:PC_PSI + 16].reshape((4, 4)), row[PC_PSIRF:PC_PSIRF + 16].reshape((4, 4)),
+                C[C_TRFL:C_TRFL + 16].reshape((4, 4)), sE[0:6], smode, sE[12:21].reshape((3, 3)), T_pl,
+                W4[0], W4[1], W4[3], T_rf, corr)
+    else:
+        for i in range(4):
+            for j in range(4):
+                T_rf[i, j] = T_pl[i, j]
+        _corr_k(T_rf, T_pl, W4[3], corr)
+    q_out, J_out = xs[18:24], xs[24:30]
+    if _serial(T_rf, kc, sup[SUP_Q], qs, cost, q_out, sc, sup[SUP_J], max(cycles, 1), J_out):
+        return 2
+    # commit: the safe pair, the supervisor's last pair (its J: the caller's, with numpy), the serial
+    # history, the last good read
+    for i in range(6):
+        st[ST_SAFE_POSE, i] = pose[i]
+        st[ST_SAFE_OFF, i] = offn[i]
+        st[ST_SAFE_TH, i] = theta[i]
+        sup[SUP_Q, i] = q_out[i]
+        sup[SUP_POSE, i] = pose[i]
+        sup[SUP_THETA, i] = theta[i]
+        st[ST_J_GOOD, i] = st[ST_J, i]
+        st[ST_Q_GOOD, i] = st[ST_Q, i]
+        if ki[5]:
+            st[ST_TH_GOOD, i] = st[ST_THETA, i]
+    if C[C_JFAST] != 0.0:
+        _matvec(C, sup[SUP_Q], sup[SUP_J])
+    Hs = shk.shape[0]
+    _mm(T_rf, C[C_TFR:C_TFR + 16].reshape((4, 4)), shist[k % Hs], 4)
+    shk[k % Hs] = k
+    for i in range(4):
+        for j in range(4):
+            W4[4, i, j] = T_wt[i, j]
+    return 0
+
+
+_KERNELS: tuple | None = None
+
+
+def fast_cycle_kernels() -> tuple | None:
+    """``(pre, post)`` compiled (once per process, cached on disk), or ``None`` without numba."""
+    global _KERNELS, _mm, _flange, _serial, _relative, _model, _corr_k, _advance, _matvec
+    if _KERNELS is None:
+        from . import compensation, scalar, supervisor
+
+        fl = compensation._flange_fast()
+        pk = scalar._pose_kernels() if fl is not None else None
+        sk = supervisor._serial_fast() if fl is not None else None
+        if fl is None or pk is None or sk is None:
+            return None
+        import numba
+
+        jit = numba.njit(cache=True, fastmath=False)
+        _mm, _flange, _serial, _relative = compensation._mm, fl, sk, pk[1]
+        _model, _corr_k, _advance, _matvec = jit(_model_k), jit(_corr_kernel), jit(_advance_k), jit(_matvec_k)
+        _KERNELS = (jit(_pre_kernel), jit(_post_kernel))
+    return _KERNELS

@@ -154,6 +154,187 @@ def _flange_fast():  # noqa: ANN202
     return _FLANGE_COMPILED
 
 
+# The frame filter's state in ToolFrameEstimator._F: the bias variance (6), the cycle, position (3) and
+# rotation (9) of the last update, the last stamp, the counters accepted / rejected / re-acquired, the
+# number of pending rejected frames, then those (oldest first, 12 each: innovation, frame variance).
+F_PD, F_KUPD, F_PUPD, F_RUPD, F_STAMP, F_ACC, F_REJ, F_REACQ, F_NPEND, F_PENDING = (
+    0, 6, 7, 10, 19, 20, 21, 22, 23, 24)
+# ToolFrameEstimator._cfg: Q (6), G (6), R0 (6), lever, gate, reacquire, dt, delay
+G_Q, G_G, G_R0, G_LEVER, G_GATE, G_NRE, G_DT, G_DELAY = 0, 6, 12, 18, 19, 20, 21, 22
+
+
+def _feed_kernel(Tin, stamp, k_now, cov, has_cov, pre, E, F, cfg, hist, hk, Tpre, RR, Ts):  # noqa: ANN001, ANN202, C901, PLR0912, PLR0915
+    """``ToolFrameEstimator.feed_reference`` (``pre`` 0) or ``PlatformPoseEstimator.feed_serial_reference``
+    (``pre`` 1: the frame is ``Tpre @ Tin`` into ``Ts``, the covariance's diagonal rotated with ``RR``) in one
+    compiled call, on the estimator's arrays ``E`` (bias), ``F`` (filter state), ``cfg``, ``hist, hk``: the
+    same IEEE operations in the same order. Returns 1 if the frame was used, else 0."""
+    if not math.isfinite(stamp) or stamp <= F[F_STAMP]:
+        F[F_REJ] += 1.0
+        return 0
+    k = round(stamp / cfg[G_DT])
+    H = hk.shape[0]
+    delay = int(cfg[G_DELAY])
+    if k > k_now or k_now - k >= H - delay - 1:
+        F[F_REJ] += 1.0
+        return 0
+    if pre:
+        _mm(Tpre, Tin, Ts, 4)
+        T = Ts
+    else:
+        T = Tin
+    s0 = 0.0
+    s1 = 0.0
+    s2 = 0.0
+    for j in range(4):
+        s0 += T[0, j]
+        s1 += T[1, j]
+        s2 += T[2, j]
+    if not math.isfinite(s0 + s1 + s2):
+        F[F_REJ] += 1.0
+        return 0
+    jj = k - delay
+    i = jj % H
+    if hk[i] != jj:
+        best, bi, oldest, oi = -(10**18), -1, 10**18, 0
+        for ii in range(H):
+            v = hk[ii]
+            if v <= jj and v > best:
+                best, bi = v, ii
+            if -(10**9) < v < oldest:
+                oldest, oi = v, ii
+        i = bi if bi >= 0 else oi
+    Tm = hist[i]
+    # the innovation's pose error (compensation._pose_error_lists, Rd = R_meas R_model^T)
+    Rd = np.empty((3, 3))
+    _mm(T, Tm.T, Rd, 3)
+    r00, r01, r02 = Rd[0, 0], Rd[0, 1], Rd[0, 2]
+    r10, r11, r12 = Rd[1, 0], Rd[1, 1], Rd[1, 2]
+    r20, r21, r22 = Rd[2, 0], Rd[2, 1], Rd[2, 2]
+    v0, v1, v2 = r21 - r12, r02 - r20, r10 - r01
+    sn = 0.5 * math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
+    cs = 0.5 * (r00 + r11 + r22 - 1.0)
+    ang = math.atan2(sn, max(-1.0, min(1.0, cs)))
+    f = 0.5 if ang < 1e-9 else ang / (2.0 * math.sin(ang))
+    e = np.empty(6)
+    e[0], e[1], e[2] = T[0, 3] - Tm[0, 3], T[1, 3] - Tm[1, 3], T[2, 3] - Tm[2, 3]
+    e[3], e[4], e[5] = f * v0, f * v1, f * v2
+    R = np.empty(6)
+    for i in range(6):
+        R[i] = cfg[G_R0 + i]
+    if has_cov:
+        c = np.empty(6)
+        if pre:
+            for b in range(2):
+                for i in range(3):
+                    s = RR[i, 0] * cov[3 * b, 3 * b]
+                    for j in range(1, 3):
+                        s += RR[i, j] * cov[3 * b + j, 3 * b + j]
+                    c[3 * b + i] = s
+        else:
+            for i in range(6):
+                c[i] = cov[i, i]
+        sc = 0.0
+        for i in range(6):
+            sc += c[i]
+        if math.isfinite(sc):
+            for i in range(6):
+                R[i] = c[i] if c[i] > R[i] else R[i]
+    # predict: the bias wanders with time and with the tool's travel since the last update
+    steps = max(k - int(F[F_KUPD]), 0)
+    dpx, dpy, dpz = Tm[0, 3] - F[F_PUPD], Tm[1, 3] - F[F_PUPD + 1], Tm[2, 3] - F[F_PUPD + 2]
+    tr = Tm[0, 0] * F[F_RUPD]
+    for a in range(3):
+        for b in range(3):
+            if a or b:
+                tr += Tm[a, b] * F[F_RUPD + 3 * a + b]
+    ang = math.acos(max(-1.0, min(1.0, 0.5 * (tr - 1.0))))
+    travel = math.sqrt(dpx * dpx + dpy * dpy + dpz * dpz) + cfg[G_LEVER] * ang
+    t2 = travel * travel
+    Pd = np.empty(6)
+    nu = np.empty(6)
+    S = np.empty(6)
+    d2 = 0.0
+    for i in range(6):
+        Pd[i] = F[F_PD + i] + cfg[G_Q + i] * steps + cfg[G_G + i] * t2
+        nu[i] = e[i] - E[6 + i]
+        S[i] = Pd[i] + R[i]
+        d2 += nu[i] * nu[i] / S[i]
+    F[F_STAMP] = stamp
+    F[F_KUPD] = max(int(F[F_KUPD]), k)
+    for i in range(3):
+        F[F_PUPD + i] = Tm[i, 3]
+        for j in range(3):
+            F[F_RUPD + 3 * i + j] = Tm[i, j]
+    if d2 <= cfg[G_GATE]:
+        for i in range(6):
+            g = Pd[i] / S[i]
+            E[6 + i] = E[6 + i] + g * nu[i]
+            F[F_PD + i] = (1.0 - g) * Pd[i]
+        F[F_NPEND] = 0.0
+        F[F_ACC] += 1.0
+        return 1
+    for i in range(6):
+        F[F_PD + i] = Pd[i]
+    F[F_REJ] += 1.0
+    # re-acquire when consecutive rejected frames agree with each other
+    n = int(cfg[G_NRE])
+    m = int(F[F_NPEND])
+    if m == n:
+        for j in range(12 * (n - 1)):
+            F[F_PENDING + j] = F[F_PENDING + 12 + j]
+        m = n - 1
+    for i in range(6):
+        F[F_PENDING + 12 * m + i] = e[i]
+        F[F_PENDING + 12 * m + 6 + i] = R[i]
+    m += 1
+    F[F_NPEND] = m
+    if m == n:
+        mean = np.empty(6)
+        Rm = np.empty(6)
+        for i in range(6):
+            s = 0.0                                   # Python's sum: 0 + the first (so -0.0 -> 0.0)
+            mx = F[F_PENDING + 6 + i]
+            for j in range(n):
+                s += F[F_PENDING + 12 * j + i]
+                if j:
+                    mx = max(mx, F[F_PENDING + 12 * j + 6 + i])
+            mean[i] = s / n
+            Rm[i] = mx + cfg[G_Q + i] * 4.0
+        agree = True
+        for j in range(n):
+            d = 0.0
+            for i in range(6):
+                x = F[F_PENDING + 12 * j + i] - mean[i]
+                d += x * x / Rm[i]
+            if not d <= cfg[G_GATE]:
+                agree = False
+        if agree:
+            for i in range(6):
+                E[6 + i] = mean[i]
+                F[F_PD + i] = Rm[i] / n
+            F[F_NPEND] = 0.0
+            F[F_REACQ] += 1.0
+            F[F_ACC] += 1.0
+            return 1
+    return 0
+
+
+_FEED_COMPILED = None
+
+
+def _feed_fast():  # noqa: ANN202
+    """The compiled :func:`_feed_kernel` (once per process, cached on disk), or ``None`` without numba."""
+    global _FEED_COMPILED
+    if _FEED_COMPILED is None:
+        if _flange_fast() is None:
+            _FEED_COMPILED = False
+        else:
+            import numba
+
+            _FEED_COMPILED = numba.njit(cache=True, fastmath=False)(_feed_kernel)
+    return _FEED_COMPILED or None
+
+
 def compensation_constant(T_b_po: ArrayLike, T_b_p_prev: ArrayLike, T_b_s_prev: ArrayLike) -> Array:
     """Eq. 6-45/6-46: ``T_b_po · T_b_p_prev^-1 · T_b_s_prev`` ``(..., 4, 4)``.
 
@@ -303,10 +484,65 @@ class ToolFrameEstimator:
         self._rate = [bias_rate[0]] * 3 + [bias_rate[1]] * 3
         self._Rb[:] = np.eye(3)
         self._bias_rot = False
+        # the frame filter's state (see _FEED_LAYOUT) and settings, in arrays the compiled feed reads/writes
+        self._F = np.zeros(F_PENDING + 12 * self.n_reacquire)
+        self._cfg = np.array(self._Q + self._G + self._R0
+                             + [self._lever, self.gate, self.n_reacquire, self.dt, self.delay])
         self._Pd = list(self._P0)
         self.reset_frames(np.eye(4), 0)
 
     # ------------------------------------------------------------------ state
+    # the frame filter's state, stored in self._F (the compiled feed's and the Python feed's one copy)
+    def _fget(i: int, conv: Any = float) -> Any:  # type: ignore[misc]  # noqa: N805 - property factory
+        return property(lambda self: conv(self._F[i]), lambda self, v: self._F.__setitem__(i, v))
+
+    _k_update = _fget(F_KUPD, int)
+    _last_stamp = _fget(F_STAMP)
+    accepted = _fget(F_ACC, int)
+    rejected = _fget(F_REJ, int)
+    reacquired = _fget(F_REACQ, int)
+    del _fget
+
+    @property
+    def _Pd(self) -> list[float]:
+        return self._F[F_PD:F_PD + 6].tolist()
+
+    @_Pd.setter
+    def _Pd(self, v: list[float]) -> None:
+        self._F[F_PD:F_PD + 6] = v
+
+    @property
+    def _p_update(self) -> list[float]:
+        return self._F[F_PUPD:F_PUPD + 3].tolist()
+
+    @_p_update.setter
+    def _p_update(self, v: list[float]) -> None:
+        self._F[F_PUPD:F_PUPD + 3] = v
+
+    @property
+    def _R_update(self) -> list[float]:
+        return self._F[F_RUPD:F_RUPD + 9].tolist()
+
+    @_R_update.setter
+    def _R_update(self, v: list[float]) -> None:
+        self._F[F_RUPD:F_RUPD + 9] = v
+
+    @property
+    def _pending(self) -> list[tuple[list[float], list[float]]]:
+        """The rejected frames kept for re-acquisition, oldest first: ``(innovation e, frame variance R)``
+        (a copy; set it with the property)."""
+        F = self._F
+        return [(F[F_PENDING + 12 * j:F_PENDING + 12 * j + 6].tolist(),
+                 F[F_PENDING + 12 * j + 6:F_PENDING + 12 * j + 12].tolist()) for j in range(int(F[F_NPEND]))]
+
+    @_pending.setter
+    def _pending(self, pend: list[tuple[list[float], list[float]]]) -> None:
+        F = self._F
+        F[F_NPEND] = len(pend)
+        for j, (e, R) in enumerate(pend):
+            F[F_PENDING + 12 * j:F_PENDING + 12 * j + 6] = e
+            F[F_PENDING + 12 * j + 6:F_PENDING + 12 * j + 12] = R
+
     @property
     def _k_applied(self) -> int:
         return int(self._E[21])
@@ -344,7 +580,7 @@ class ToolFrameEstimator:
         self._p_update = T0[:3, 3].tolist()
         self._R_update = T0[:3, :3].ravel().tolist()
         self._last_stamp = -math.inf
-        self._pending: list[tuple[list[float], list[float]]] = []
+        self._pending = []
         self.accepted = self.rejected = self.reacquired = 0
 
     def _record(self, k: int, T: Array) -> None:
@@ -382,7 +618,19 @@ class ToolFrameEstimator:
     def feed(self, T_meas: Array, stamp: float, k_now: int, cov: Array | None = None) -> bool:
         """Use one sensor frame ``T_meas (4, 4)`` (world) captured at ``stamp`` [s] with covariance
         ``cov (6, 6)`` of ``[dp; dtheta]`` (or ``None``: the floor); False if rejected (see the class
-        docstring)."""
+        docstring). Float64 arrays go through one compiled call (:func:`_feed_kernel`, the same arithmetic as
+        :meth:`feed_reference`, tested equal)."""
+        fn = _feed_fast()
+        if fn is not None and type(T_meas) is np.ndarray and T_meas.dtype == np.float64 \
+                and T_meas.shape == (4, 4) and (cov is None or (
+                    type(cov) is np.ndarray and cov.shape == (6, 6) and cov.dtype == np.float64)):
+            return bool(fn(T_meas, float(stamp), int(k_now), T_meas if cov is None else cov, cov is not None,
+                           0, self._E, self._F, self._cfg, self._hist, self._hist_k, T_meas, T_meas, T_meas))
+        return self.feed_reference(T_meas, stamp, k_now, cov)
+
+    def feed_reference(self, T_meas: Array, stamp: float, k_now: int, cov: Array | None = None) -> bool:
+        """:meth:`feed` in Python (list arithmetic): the oracle of its compiled path, and its path for other
+        input types."""
         if not math.isfinite(stamp) or stamp <= self._last_stamp:
             self.rejected += 1
             return False
@@ -423,7 +671,7 @@ class ToolFrameEstimator:
             Kg = [pi / s for pi, s in zip(Pd, S)]
             self.bias[:] = [bi + g * n for bi, g, n in zip(b, Kg, nu)]
             self._Pd = [(1.0 - g) * pi for g, pi in zip(Kg, Pd)]
-            self._pending.clear()
+            self._pending = []
             self.accepted += 1
             return True
         self._Pd = Pd
@@ -433,6 +681,7 @@ class ToolFrameEstimator:
         pend.append((e, R))
         if len(pend) > self.n_reacquire:
             pend.pop(0)
+        self._pending = pend
         if len(pend) == self.n_reacquire:
             n = self.n_reacquire
             mean = [sum(x[0][i] for x in pend) / n for i in range(6)]
@@ -440,7 +689,7 @@ class ToolFrameEstimator:
             if all(sum((x[0][i] - mean[i]) ** 2 / Rm[i] for i in range(6)) <= self.gate for x in pend):
                 self.bias[:] = mean
                 self._Pd = [r / n for r in Rm]
-                pend.clear()
+                self._pending = []
                 self.reacquired += 1
                 self.accepted += 1
                 return True
@@ -564,6 +813,11 @@ class PlatformPoseEstimator(ToolFrameEstimator):
         self.serial = serial if serial is not None else ToolFrameEstimator(
             dt, model_error_gradient=SERIAL_MODEL_ERROR_GRADIENT, **shared)
         self._T_rs = np.eye(4)
+        # the frame covariance's rotation into the base, (R * R) @ d, is exact in any order when R * R is a
+        # 0/1 matrix with one 1 a row (R a signed permutation): then the compiled feed_serial does it
+        R = self.T_robot_world[:3, :3]
+        self._RR = np.ascontiguousarray(R * R)
+        self._RR_exact = bool(np.isin(self._RR, (0.0, 1.0)).all() and (self._RR.sum(axis=1) == 1.0).all())
 
     def reset(self, pose0: ArrayLike, k0: int = 0) -> None:
         """Forget the history; the platform is at ``pose0 (6,)`` at cycle ``k0``; zero bias, prior covariance
@@ -574,6 +828,19 @@ class PlatformPoseEstimator(ToolFrameEstimator):
     def feed_serial(self, T_world_tool: Array, stamp: float, k_now: int, cov: Array | None = None) -> bool:
         """Use one frame of the serial tool frame F_t^S (``(4, 4)``, world; ``cov`` of ``[dp; dtheta]`` in the
         world) in :attr:`serial` (in the robot base); False if rejected."""
+        fn = _feed_fast()
+        if fn is not None and self._RR_exact and type(T_world_tool) is np.ndarray \
+                and T_world_tool.dtype == np.float64 and T_world_tool.shape == (4, 4) and (cov is None or (
+                    type(cov) is np.ndarray and cov.shape == (6, 6) and cov.dtype == np.float64)):
+            ser = self.serial
+            return bool(fn(T_world_tool, float(stamp), int(k_now), T_world_tool if cov is None else cov,
+                           cov is not None, 1, ser._E, ser._F, ser._cfg, ser._hist, ser._hist_k,
+                           self.T_robot_world, self._RR, self._T_rs))
+        return self.feed_serial_reference(T_world_tool, stamp, k_now, cov)
+
+    def feed_serial_reference(self, T_world_tool: Array, stamp: float, k_now: int,
+                              cov: Array | None = None) -> bool:
+        """:meth:`feed_serial` in Python (the oracle of its compiled path)."""
         T = np.dot(self.T_robot_world, T_world_tool, out=self._T_rs)
         if cov is not None and isinstance(cov, np.ndarray) and cov.shape == (6, 6):
             R = self.T_robot_world[:3, :3]

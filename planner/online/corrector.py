@@ -211,8 +211,11 @@ class OnlineCorrector:
             C[fc.C_JFAST] = float(bool(np.isin(M, (-1.0, 0.0, 1.0)).all()
                                        and ((M != 0.0).sum(axis=1) <= 2).all()))
         kc, qs, cost = args
-        self._fast_state = (PC, C, kc, qs, cost, np.zeros(fc.KI_SIZE, dtype=np.int64), np.zeros(30),
-                            np.zeros(6))
+        C[fc.C_LIM] = self.cell.platform.params.theta_limit
+        C[fc.C_THLIM] = sup._theta_lim
+        C[fc.C_IC], C[fc.C_IT] = sup._ic, sup._it
+        margs = (sup._x, sup._val, sup._grad, *sup._margins._args)
+        self._fast_state = (PC, C, kc, qs, cost, np.zeros(fc.KI_SIZE, dtype=np.int64), np.zeros(30), margs)
         return kern
 
     @staticmethod
@@ -465,23 +468,15 @@ class OnlineCorrector:
                      status: Status, trigger: str, info: dict | None) -> Command | None:
         """The cycle from the mover's offset ``off`` on, compiled (:func:`fast_cycle._post_kernel`): the
         command, or ``None`` if it is not the common case (then :meth:`_commit` runs it)."""
-        PC, C, kc, qs, cost, ki, xs, _ = self._fast_state  # type: ignore[misc]
+        PC, C, kc, qs, cost, ki, xs, margs = self._fast_state  # type: ignore[misc]
         sup, est = self.supervisor, self.estimator
         ser = est.serial
-        at_plan = not any(off.tolist())
-        if not at_plan:                       # the platform's pose-only checks here, the rate compiled
-            pose = xs[0:6]
-            self._alg.compose(self._plan_pose[kn], off, pose, T_a=self._T_plan[kn])
-            failed, tl = sup._platform_static(pose)
-            if failed or tl is None:
-                return None
-            xs[6:12] = tl
-        ki[0], ki[1], ki[2], ki[5], ki[6] = k, kn, cycles, m.theta is not None, not at_plan
+        ki[0], ki[1], ki[2], ki[3] = k, kn, cycles, m.theta is not None
         T_rf = np.empty((4, 4))
         comp = self.comp
         if self._fast[1](off, ki, self.state.phi, PC, C, self._S, sup._st,  # type: ignore[index]
                          est._hist, est._hist_k, ser._hist, ser._hist_k, est._E, ser._E, comp._RzT,
-                         comp._phiA, self._W4, T_rf, self._corr, kc, qs, cost, xs, sup._sc):
+                         comp._phiA, self._W4, T_rf, self._corr, kc, qs, cost, xs, sup._sc, margs):
             return None
         if not C[fc.C_JFAST]:
             sup.accept_joints(sup.q)

@@ -33,6 +33,8 @@ _serial = None
 _relative = None
 _model = None
 _corr_k = None
+_compose = None
+_margins = None
 _advance = None
 _matvec = None
 
@@ -47,18 +49,18 @@ PC_SIZE = 100
 # whether this kernel computes M q + c (M's rows have at most two entries, all 0 or +-1: then every order of
 # the sum is numpy's)
 C_TWP, C_TRW, C_TRFL, C_TFR, C_CRATE, C_DELAY, C_COMP, C_JRATE, C_PCRATE, C_SRATE, C_ENC, C_DT, C_EST, \
-    C_TTM, C_PRATE, C_SRATEB, C_M, C_CJ, C_JFAST = (0, 16, 32, 48, 64, 65, 66, 67, 73, 74, 75, 76, 77, 78, 94,
-                                                    100, 106, 142, 148)
-C_SIZE = 149
+    C_TTM, C_PRATE, C_SRATEB, C_M, C_CJ, C_JFAST, C_LIM, C_THLIM, C_IC, C_IT = (
+        0, 16, 32, 48, 64, 65, 66, 67, 73, 74, 75, 76, 77, 78, 94, 100, 106, 142, 148, 149, 150, 151, 152)
+C_SIZE = 153
+# (the supervisor's crank limit, its margin-reduced range, the margins' first crank and tangency rows)
 # the corrector's state rows (ST_ROWS, 6): the CellState's and the corrector's own vectors are views of them
 ST_Q, ST_J, ST_JPREV, ST_THETA, ST_POSECMD, ST_OFFCMD, ST_THCMD, ST_POSE, ST_SAFE_POSE, ST_SAFE_OFF, \
     ST_SAFE_TH, ST_TH_GOOD, ST_J_GOOD, ST_Q_GOOD = range(14)
 ST_ROWS = 14
 # the supervisor's rows (4, 6): its last commanded q, J, pose, theta
 SUP_Q, SUP_J, SUP_POSE, SUP_THETA = range(4)
-# ki: k, k_next, cycles, platform bias rotated, serial bias rotated, theta measured, platform checked by the
-# caller (then xs[0:12] = its pose and cranks)
-KI_SIZE = 7
+# ki: k, k_next, cycles, theta measured
+KI_SIZE = 4
 
 
 def _matvec_k(C, q, out):  # noqa: ANN001, ANN202
@@ -188,7 +190,7 @@ def _corr_kernel(out, T_plan, X, corr):  # noqa: ANN001, ANN202
 
 
 def _post_kernel(off, ki, phi, PC, C, st, sup, hist, hk, shist, shk, pE, sE, RzT, phiA,  # noqa: ANN001, ANN202
-                 W4, T_rf, corr, kc, qs, cost, xs, sc):  # noqa: ANN001
+                 W4, T_rf, corr, kc, qs, cost, xs, sc, margs):  # noqa: ANN001
     """The rest of the cycle after the mover (see the module docstring).
 
     ``off (6,)`` the mover's offset; ``ki (KI_SIZE,)``; ``phi`` the spindle encoder; ``PC`` the plan table,
@@ -197,16 +199,21 @@ def _post_kernel(off, ki, phi, PC, C, st, sup, hist, hk, shist, shk, pE, sE, RzT
     (``ToolFrameEstimator._E``, advanced here); ``RzT (4, 4)`` the compensation's ``Rz(phi) T_top_mandrel``
     of the spindle angle ``phiA[0]`` (updated here); ``W4 (5, 4, 4)`` scratch, ``W4[4]`` the corrector's
     last commanded ``T_world_top``; ``T_rf (4, 4)``, ``corr (6,)`` out; ``kc, qs, cost`` the IK's; ``xs
-    (30,)`` scratch (``xs[0:12]`` the pose and cranks when the caller checked the platform pose); ``sc`` the
-    serial check's constants. Returns 0 (committed), 1 (the platform pose is not the common case: nothing
-    written), 2 (the serial target failed a check or is not rigid: the platform's history entry of cycle
-    ``k``, the estimators' applied biases at ``k + 1`` and the spindle rotation are written, which the
-    reference path computes again, to the same values)."""
+    (30,)`` scratch; ``sc`` the serial check's constants; ``margs`` the supervisor's
+    ``CellMargins.evaluate_into`` arguments ``(x, value, grad, *kernel constants)``.
+
+    Returns 0 (committed), 1 (the platform pose is not the common case: nothing written), 2 (the serial
+    target failed a check or is not rigid: the platform's history entry of cycle ``k``, the estimators'
+    applied biases at ``k + 1`` and the spindle rotation are written, which the reference path computes
+    again, to the same values)."""
     k, kn, cycles = ki[0], ki[1], ki[2]
     row = PC[kn]
     pose = xs[0:6]
     theta = xs[6:12]
-    at_plan = ki[6] == 0
+    at_plan = True
+    for i in range(6):
+        if off[i] != 0.0:
+            at_plan = False
     T_plan = row[PC_TPLAN:PC_TPLAN + 16].reshape((4, 4))
     if at_plan:
         if row[PC_OK] == 0.0:
@@ -214,6 +221,32 @@ def _post_kernel(off, ki, phi, PC, C, st, sup, hist, hk, shist, shk, pE, sE, RzT
         for i in range(6):
             pose[i] = row[PC_POSE + i]
             theta[i] = row[PC_TL + i]
+    else:
+        # SafetySupervisor._platform_static of plan.pose[kn] composed with the offset
+        _compose(T_plan, off, W4[0], W4[1], pose)
+        s = 0.0
+        for i in range(6):
+            s += pose[i]
+        if not math.isfinite(s):
+            return 1
+        x, val = margs[0], margs[1]
+        for i in range(6):
+            x[6 + i] = pose[i]
+        if _margins(*margs):
+            return 1
+        lim = C[C_LIM]
+        ic, it = int(C[C_IC]), int(C[C_IT])
+        mx = 0.0
+        for i in range(6):
+            theta[i] = val[ic + 2 * i] - lim
+            mx = max(mx, abs(theta[i]))
+        if mx > C[C_THLIM] + _TOL:
+            return 1
+        mn = val[it]
+        for i in range(1, 6):
+            mn = min(mn, val[it + i])
+        if mn < -_TOL:
+            return 1
     step = C[C_CRATE] * max(cycles, 1) + _TOL
     mx = 0.0
     for i in range(6):
@@ -283,7 +316,7 @@ def _post_kernel(off, ki, phi, PC, C, st, sup, hist, hk, shist, shk, pE, sE, RzT
         sup[SUP_THETA, i] = theta[i]
         st[ST_J_GOOD, i] = st[ST_J, i]
         st[ST_Q_GOOD, i] = st[ST_Q, i]
-        if ki[5]:
+        if ki[3]:
             st[ST_TH_GOOD, i] = st[ST_THETA, i]
     if C[C_JFAST] != 0.0:
         _matvec(C, sup[SUP_Q], sup[SUP_J])
@@ -301,8 +334,10 @@ _KERNELS: tuple | None = None
 
 def fast_cycle_kernels() -> tuple | None:
     """``(pre, post)`` compiled (once per process, cached on disk), or ``None`` without numba."""
-    global _KERNELS, _mm, _flange, _serial, _relative, _model, _corr_k, _advance, _matvec
+    global _KERNELS, _mm, _flange, _serial, _relative, _model, _corr_k, _advance, _matvec, _compose, _margins
     if _KERNELS is None:
+        from constraints import cell_margins
+
         from . import compensation, scalar, supervisor
 
         fl = compensation._flange_fast()
@@ -313,7 +348,8 @@ def fast_cycle_kernels() -> tuple | None:
         import numba
 
         jit = numba.njit(cache=True, fastmath=False)
-        _mm, _flange, _serial, _relative = compensation._mm, fl, sk, pk[1]
+        _mm, _flange, _serial, _compose, _relative = compensation._mm, fl, sk, pk[0], pk[1]
+        _margins = cell_margins._compiled()
         _model, _corr_k, _advance, _matvec = jit(_model_k), jit(_corr_kernel), jit(_advance_k), jit(_matvec_k)
         _KERNELS = (jit(_pre_kernel), jit(_post_kernel))
     return _KERNELS

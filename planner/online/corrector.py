@@ -155,7 +155,10 @@ class OnlineCorrector:
             self._alg.relative(plan.pose[i], plan.pose[i], self._off_plan[i], T_a=self._T_plan[i])
         self.supervisor.plan_platform(plan.pose)
         self._fast: tuple | None = None       # the compiled common cycle: looked up at the first step
-        self._fast_state: tuple | None = None
+        self._fast_state: tuple = ()
+        self._fast_C = np.zeros(0)
+        self._jfast = False
+        self._n = plan.n
         self.reset()
 
     def _fast_setup(self) -> tuple | None:
@@ -215,7 +218,12 @@ class OnlineCorrector:
         C[fc.C_THLIM] = sup._theta_lim
         C[fc.C_IC], C[fc.C_IT] = sup._ic, sup._it
         margs = (sup._x, sup._val, sup._grad, *sup._margins._args)
-        self._fast_state = (PC, C, kc, qs, cost, np.zeros(fc.KI_SIZE, dtype=np.int64), np.zeros(30), margs)
+        # the post kernel's arguments after (off, k, kn, cycles, has_theta, phi, T_rf): fixed objects
+        self._fast_state = (PC, C, self._S, sup._st, est._hist, est._hist_k, ser._hist, ser._hist_k, est._E,
+                            ser._E, comp._RzT, comp._phiA, self._W4, self._corr, kc, qs, cost, np.zeros(30),
+                            sup._sc, margs)
+        self._fast_C = C
+        self._jfast = bool(C[fc.C_JFAST])
         return kern
 
     @staticmethod
@@ -372,11 +380,10 @@ class OnlineCorrector:
                 except (TypeError, ValueError):
                     return self.step_reference(m)
                 Jm = self._J_m
-                C = self._fast_state[1]  # type: ignore[index]
-                if not C[fc.C_JFAST]:
+                if not self._jfast:
                     np.add(np.matmul(self._MT_q, q, out=Jm), self._c_J, out=Jm)
-                if fast[0](q, Jm, t, phi, q if th is None else th, th is not None, C, self._S, self._t_good,
-                           self._since, self._phi_good) == 0:
+                if fast[0](q, Jm, t, phi, q if th is None else th, th is not None, self._fast_C, self._S,
+                           self._t_good, self._since, self._phi_good) == 0:
                     try:
                         return self._cycle(m, t, True)
                     except Exception as exc:  # noqa: BLE001 - the control loop must go on: hold
@@ -397,7 +404,7 @@ class OnlineCorrector:
         """The cycle after plausibility; ``fast``: the state rows were written by the compiled check (then
         the rest after the mover runs compiled too when it is the common case)."""
         st = self.state
-        n = self.data.n
+        n = self._n
         k = min(max(round(t / self.dt), 0), n - 1)
         cycles = max(k - self._k_good, 1)
         kn = min(k + 1, n - 1)
@@ -468,18 +475,12 @@ class OnlineCorrector:
                      status: Status, trigger: str, info: dict | None) -> Command | None:
         """The cycle from the mover's offset ``off`` on, compiled (:func:`fast_cycle._post_kernel`): the
         command, or ``None`` if it is not the common case (then :meth:`_commit` runs it)."""
-        PC, C, kc, qs, cost, ki, xs, margs = self._fast_state  # type: ignore[misc]
-        sup, est = self.supervisor, self.estimator
-        ser = est.serial
-        ki[0], ki[1], ki[2], ki[3] = k, kn, cycles, m.theta is not None
         T_rf = np.empty((4, 4))
-        comp = self.comp
-        if self._fast[1](off, ki, self.state.phi, PC, C, self._S, sup._st,  # type: ignore[index]
-                         est._hist, est._hist_k, ser._hist, ser._hist_k, est._E, ser._E, comp._RzT,
-                         comp._phiA, self._W4, T_rf, self._corr, kc, qs, cost, xs, sup._sc, margs):
+        if self._fast[1](off, k, kn, cycles, m.theta is not None, self.state.phi, T_rf,  # type: ignore[index]
+                         *self._fast_state):
             return None
-        if not C[fc.C_JFAST]:
-            sup.accept_joints(sup.q)
+        if not self._jfast:
+            self.supervisor.accept_joints(self.supervisor.q)
         self._safe_T_rf = T_rf
         self._t_good, self._k_good, self._since = t, k, 0
         self._phi_good = self.state.phi

@@ -59,8 +59,6 @@ ST_Q, ST_J, ST_JPREV, ST_THETA, ST_POSECMD, ST_OFFCMD, ST_THCMD, ST_POSE, ST_SAF
 ST_ROWS = 14
 # the supervisor's rows (4, 6): its last commanded q, J, pose, theta
 SUP_Q, SUP_J, SUP_POSE, SUP_THETA = range(4)
-# ki: k, k_next, cycles, theta measured
-KI_SIZE = 4
 
 
 def _matvec_k(C, q, out):  # noqa: ANN001, ANN202
@@ -189,16 +187,17 @@ def _corr_kernel(out, T_plan, X, corr):  # noqa: ANN001, ANN202
     return 0
 
 
-def _post_kernel(off, ki, phi, PC, C, st, sup, hist, hk, shist, shk, pE, sE, RzT, phiA,  # noqa: ANN001, ANN202
-                 W4, T_rf, corr, kc, qs, cost, xs, sc, margs):  # noqa: ANN001
+def _post_kernel(off, k, kn, cycles, has_th, phi, T_rf, PC, C, st, sup, hist, hk, shist, shk, pE, sE,  # noqa: ANN001, ANN202
+                 RzT, phiA, W4, corr, kc, qs, cost, xs, sc, margs):  # noqa: ANN001
     """The rest of the cycle after the mover (see the module docstring).
 
-    ``off (6,)`` the mover's offset; ``ki (KI_SIZE,)``; ``phi`` the spindle encoder; ``PC`` the plan table,
+    ``off (6,)`` the mover's offset; ``k``, ``kn`` the cycle's plan sample and the next; ``cycles`` since the
+    last good one; ``has_th``: the cranks were measured; ``phi`` the spindle encoder; ``T_rf (4, 4)`` out; ``PC`` the plan table,
     ``C`` the constants, ``st`` the corrector's state rows, ``sup`` the supervisor's; ``hist, hk`` /
     ``shist, shk`` the platform / serial estimator's command history, ``pE`` / ``sE`` their bias buffers
     (``ToolFrameEstimator._E``, advanced here); ``RzT (4, 4)`` the compensation's ``Rz(phi) T_top_mandrel``
     of the spindle angle ``phiA[0]`` (updated here); ``W4 (5, 4, 4)`` scratch, ``W4[4]`` the corrector's
-    last commanded ``T_world_top``; ``T_rf (4, 4)``, ``corr (6,)`` out; ``kc, qs, cost`` the IK's; ``xs
+    last commanded ``T_world_top``; ``corr (6,)`` out; ``kc, qs, cost`` the IK's; ``xs
     (30,)`` scratch; ``sc`` the serial check's constants; ``margs`` the supervisor's
     ``CellMargins.evaluate_into`` arguments ``(x, value, grad, *kernel constants)``.
 
@@ -206,7 +205,6 @@ def _post_kernel(off, ki, phi, PC, C, st, sup, hist, hk, shist, shk, pE, sE, RzT
     target failed a check or is not rigid: the platform's history entry of cycle ``k``, the estimators'
     applied biases at ``k + 1`` and the spindle rotation are written, which the reference path computes
     again, to the same values)."""
-    k, kn, cycles = ki[0], ki[1], ki[2]
     row = PC[kn]
     pose = xs[0:6]
     theta = xs[6:12]
@@ -316,7 +314,7 @@ def _post_kernel(off, ki, phi, PC, C, st, sup, hist, hk, shist, shk, pE, sE, RzT
         sup[SUP_THETA, i] = theta[i]
         st[ST_J_GOOD, i] = st[ST_J, i]
         st[ST_Q_GOOD, i] = st[ST_Q, i]
-        if ki[3]:
+        if has_th:
             st[ST_TH_GOOD, i] = st[ST_THETA, i]
     if C[C_JFAST] != 0.0:
         _matvec(C, sup[SUP_Q], sup[SUP_J])

@@ -187,8 +187,8 @@ def _corr_kernel(out, T_plan, X, corr):  # noqa: ANN001, ANN202
     return 0
 
 
-def _post_kernel(off, k, kn, cycles, has_th, phi, T_rf, PC, C, st, sup, hist, hk, shist, shk, pE, sE,  # noqa: ANN001, ANN202
-                 RzT, phiA, W4, corr, kc, qs, cost, xs, sc, margs):  # noqa: ANN001
+def _post_kernel(off, k, kn, cycles, has_th, phi, T_rf, PC, C, st, sup, hist, hk,  # noqa: ANN001, ANN202
+                 shist, shk, pE, sE, RzT, phiA, W4, corr, kc, qs, cost, xs, sc, margs):  # noqa: ANN001
     """The rest of the cycle after the mover (see the module docstring).
 
     ``off (6,)`` the mover's offset; ``k``, ``kn`` the cycle's plan sample and the next; ``cycles`` since the

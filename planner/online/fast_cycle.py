@@ -193,13 +193,13 @@ def _post_kernel(off, k, kn, cycles, has_th, phi, T_rf, PC, C, st, sup, hist, hk
 
     ``off (6,)`` the mover's offset; ``k``, ``kn`` the cycle's plan sample and the next; ``cycles`` since the
     last good one; ``has_th``: the cranks were measured; ``phi`` the spindle encoder; ``T_rf (4, 4)`` out;
-    ``PC`` the plan table, ``C`` the constants, ``st`` the corrector's state rows, ``sup`` the
-    supervisor's; ``hist, hk`` / ``shist, shk`` the platform / serial estimator's command history, ``pE`` / ``sE`` their bias buffers
-    (``ToolFrameEstimator._E``, advanced here); ``RzT (4, 4)`` the compensation's ``Rz(phi) T_top_mandrel``
-    of the spindle angle ``phiA[0]`` (updated here); ``W4 (5, 4, 4)`` scratch, ``W4[4]`` the corrector's
-    last commanded ``T_world_top``; ``corr (6,)`` out; ``kc, qs, cost`` the IK's; ``xs
-    (30,)`` scratch; ``sc`` the serial check's constants; ``margs`` the supervisor's
-    ``CellMargins.evaluate_into`` arguments ``(x, value, grad, *kernel constants)``.
+    ``PC`` the plan table, ``C`` the constants, ``st`` the corrector's state rows, ``sup`` the supervisor's;
+    ``hist, hk`` / ``shist, shk`` the platform / serial estimator's command history, ``pE`` / ``sE`` their
+    bias buffers (``ToolFrameEstimator._E``, advanced here); ``RzT (4, 4)`` the compensation's ``Rz(phi)
+    T_top_mandrel`` of the spindle angle ``phiA[0]`` (updated here); ``W4 (5, 4, 4)`` scratch, ``W4[4]`` the
+    corrector's last commanded ``T_world_top``; ``corr (6,)`` out; ``kc, qs, cost`` the IK's; ``xs (30,)``
+    scratch; ``sc`` the serial check's constants; ``margs`` the supervisor's ``CellMargins.evaluate_into``
+    arguments ``(x, value, grad, *kernel constants)``.
 
     Returns 0 (committed), 1 (the platform pose is not the common case: nothing written), 2 (the serial
     target failed a check or is not rigid: the platform's history entry of cycle ``k``, the estimators'

@@ -156,6 +156,7 @@ class OnlineCorrector:
         self.supervisor.plan_platform(plan.pose)
         self._fast: tuple | None = None       # the compiled common cycle: looked up at the first step
         self._fast_state: tuple = ()
+        self._margs: tuple = ()
         self._fast_C = np.zeros(0)
         self._jfast = False
         self._n = plan.n
@@ -221,7 +222,8 @@ class OnlineCorrector:
         # the post kernel's arguments after (off, k, kn, cycles, has_theta, phi, T_rf): fixed objects
         self._fast_state = (PC, C, self._S, sup._st, est._hist, est._hist_k, ser._hist, ser._hist_k, est._E,
                             ser._E, comp._RzT, comp._phiA, self._W4, self._corr, kc, qs, cost, np.zeros(30),
-                            sup._sc, margs)
+                            sup._sc)
+        self._margs = margs
         self._fast_C = C
         self._jfast = bool(C[fc.C_JFAST])
         return kern
@@ -477,7 +479,7 @@ class OnlineCorrector:
         command, or ``None`` if it is not the common case (then :meth:`_commit` runs it)."""
         T_rf = np.empty((4, 4))
         if self._fast[1](off, k, kn, cycles, m.theta is not None, self.state.phi, T_rf,  # type: ignore[index]
-                         *self._fast_state):
+                         *self._fast_state, self._margs if any(off.tolist()) else None):
             return None
         if not self._jfast:
             self.supervisor.accept_joints(self.supervisor.q)

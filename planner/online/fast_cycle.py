@@ -199,7 +199,7 @@ def _post_kernel(off, k, kn, cycles, has_th, phi, T_rf, PC, C, st, sup, hist, hk
     T_top_mandrel`` of the spindle angle ``phiA[0]`` (updated here); ``W4 (5, 4, 4)`` scratch, ``W4[4]`` the
     corrector's last commanded ``T_world_top``; ``corr (6,)`` out; ``kc, qs, cost`` the IK's; ``xs (30,)``
     scratch; ``sc`` the serial check's constants; ``margs`` the supervisor's ``CellMargins.evaluate_into``
-    arguments ``(x, value, grad, *kernel constants)``.
+    arguments ``(x, value, grad, *kernel constants)``, or ``None`` when ``off`` is zero (a cheaper call).
 
     Returns 0 (committed), 1 (the platform pose is not the common case: nothing written), 2 (the serial
     target failed a check or is not rigid: the platform's history entry of cycle ``k``, the estimators'
@@ -221,6 +221,8 @@ def _post_kernel(off, k, kn, cycles, has_th, phi, T_rf, PC, C, st, sup, hist, hk
             theta[i] = row[PC_TL + i]
     else:
         # SafetySupervisor._platform_static of plan.pose[kn] composed with the offset
+        if margs is None:          # (the caller's "the offset is zero": this specialisation skips it)
+            return 1
         _compose(T_plan, off, W4[0], W4[1], pose)
         s = 0.0
         for i in range(6):

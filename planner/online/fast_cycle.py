@@ -34,7 +34,7 @@ _relative = None
 _model = None
 _corr_k = None
 _compose = None
-_margins = None
+_platform = None
 _advance = None
 _matvec = None
 
@@ -49,10 +49,10 @@ PC_SIZE = 100
 # whether this kernel computes M q + c (M's rows have at most two entries, all 0 or +-1: then every order of
 # the sum is numpy's)
 C_TWP, C_TRW, C_TRFL, C_TFR, C_CRATE, C_DELAY, C_COMP, C_JRATE, C_PCRATE, C_SRATE, C_ENC, C_DT, C_EST, \
-    C_TTM, C_PRATE, C_SRATEB, C_M, C_CJ, C_JFAST, C_LIM, C_THLIM, C_IC, C_IT = (
-        0, 16, 32, 48, 64, 65, 66, 67, 73, 74, 75, 76, 77, 78, 94, 100, 106, 142, 148, 149, 150, 151, 152)
-C_SIZE = 153
-# (the supervisor's crank limit, its margin-reduced range, the margins' first crank and tangency rows)
+    C_TTM, C_PRATE, C_SRATEB, C_M, C_CJ, C_JFAST, C_LIM, C_THLIM, C_TMIN = (
+        0, 16, 32, 48, 64, 65, 66, 67, 73, 74, 75, 76, 77, 78, 94, 100, 106, 142, 148, 149, 150, 151)
+C_SIZE = 152
+# (the crank limit, its margin-reduced range, the minimum leg tangency)
 # the corrector's state rows (ST_ROWS, 6): the CellState's and the corrector's own vectors are views of them
 ST_Q, ST_J, ST_JPREV, ST_THETA, ST_POSECMD, ST_OFFCMD, ST_THCMD, ST_POSE, ST_SAFE_POSE, ST_SAFE_OFF, \
     ST_SAFE_TH, ST_TH_GOOD, ST_J_GOOD, ST_Q_GOOD = range(14)
@@ -171,6 +171,47 @@ def _advance_k(E, rate, k):  # noqa: ANN001, ANN202
     return 0
 
 
+def _platform_kernel(x, T, A, U, r, rl, br, co, so, Lv, C, theta):  # noqa: ANN001, ANN202
+    """``SafetySupervisor._platform_static`` of the pose ``x[6:12]`` on the crank and tangency rows of
+    ``constraints.cell_margins._kernel`` (the same arithmetic; ``T .. Lv`` its platform constants): 0 with
+    ``theta (6,)`` the cranks as the supervisor reads them, or 1 (out of reach, crank range or tangency)."""
+    lim, tmin = C[C_LIM], C[C_TMIN]
+    x0, y0, z0 = x[6], x[7], x[8]
+    ca_, sa, cb, sb = math.cos(x[9]), math.sin(x[9]), math.cos(x[10]), math.sin(x[10])
+    cg, sg = math.cos(x[11]), math.sin(x[11])
+    r00, r01, r02 = ca_ * cb, ca_ * sb * sg - sa * cg, ca_ * sb * cg + sa * sg
+    r10, r11, r12 = sa * cb, sa * sb * sg + ca_ * cg, sa * sb * cg - ca_ * sg
+    r20, r21, r22 = -sb, cb * sg, cb * cg
+    mx = 0.0
+    mn = math.inf
+    for i in range(6):
+        tx, ty, tz = T[i, 0], T[i, 1], T[i, 2]
+        px = r00 * tx + r01 * ty + r02 * tz
+        py = r10 * tx + r11 * ty + r12 * tz
+        pz = r20 * tx + r21 * ty + r22 * tz
+        dx = px + x0 - A[i, 0]
+        dy = py + y0 - A[i, 1]
+        dz = pz + z0 - A[i, 2]
+        ux, uy = U[i, 0], U[i, 1]
+        xx = dx * ux + dy * uy
+        p = (dx * dx + dy * dy + dz * dz + rl[i]) / (2.0 * r[i])
+        n = xx * xx + dz * dz
+        D = n - p * p
+        if D < 0.0:
+            return 1
+        sq = math.sqrt(D)
+        s = br[i]
+        S = p * dz + s * xx * sq
+        Cc = p * xx - s * dz * sq
+        th = math.atan2(S * co[i] - Cc * so[i], Cc * co[i] + S * so[i])
+        theta[i] = (th + lim) - lim             # the supervisor's crank_i_lower - theta_limit
+        mx = max(mx, abs(theta[i]))
+        mn = min(mn, sq / Lv[i] - tmin)
+    if mx > C[C_THLIM] + _TOL or mn < -_TOL:
+        return 1
+    return 0
+
+
 def _corr_kernel(out, T_plan, X, corr):  # noqa: ANN001, ANN202
     """``corr (6,)`` = ``pose_error(T_plan, out)`` (as the tail of compensation._flange_kernel)."""
     for i in range(3):
@@ -198,8 +239,8 @@ def _post_kernel(off, k, kn, cycles, has_th, phi, T_rf, PC, C, st, sup, hist, hk
     bias buffers (``ToolFrameEstimator._E``, advanced here); ``RzT (4, 4)`` the compensation's ``Rz(phi)
     T_top_mandrel`` of the spindle angle ``phiA[0]`` (updated here); ``W4 (5, 4, 4)`` scratch, ``W4[4]`` the
     corrector's last commanded ``T_world_top``; ``corr (6,)`` out; ``kc, qs, cost`` the IK's; ``xs (30,)``
-    scratch; ``sc`` the serial check's constants; ``margs`` the supervisor's ``CellMargins.evaluate_into``
-    arguments ``(x, value, grad, *kernel constants)``, or ``None`` when ``off`` is zero (a cheaper call).
+    scratch; ``sc`` the serial check's constants; ``margs`` ``(x (13,) scratch, the platform constants of the
+    supervisor's CellMargins kernel)``, or ``None`` when ``off`` is zero (a cheaper call).
 
     Returns 0 (committed), 1 (the platform pose is not the common case: nothing written), 2 (the serial
     target failed a check or is not rigid: the platform's history entry of cycle ``k``, the estimators'
@@ -229,23 +270,11 @@ def _post_kernel(off, k, kn, cycles, has_th, phi, T_rf, PC, C, st, sup, hist, hk
             s += pose[i]
         if not math.isfinite(s):
             return 1
-        x, val = margs[0], margs[1]
+        x = margs[0]
         for i in range(6):
             x[6 + i] = pose[i]
-        if _margins(*margs):
-            return 1
-        lim = C[C_LIM]
-        ic, it = int(C[C_IC]), int(C[C_IT])
-        mx = 0.0
-        for i in range(6):
-            theta[i] = val[ic + 2 * i] - lim
-            mx = max(mx, abs(theta[i]))
-        if mx > C[C_THLIM] + _TOL:
-            return 1
-        mn = val[it]
-        for i in range(1, 6):
-            mn = min(mn, val[it + i])
-        if mn < -_TOL:
+        if _platform(x, margs[1], margs[2], margs[3], margs[4], margs[5], margs[6], margs[7], margs[8],
+                     margs[9], C, theta):
             return 1
     step = C[C_CRATE] * max(cycles, 1) + _TOL
     mx = 0.0
@@ -334,10 +363,8 @@ _KERNELS: tuple | None = None
 
 def fast_cycle_kernels() -> tuple | None:
     """``(pre, post)`` compiled (once per process, cached on disk), or ``None`` without numba."""
-    global _KERNELS, _mm, _flange, _serial, _relative, _model, _corr_k, _advance, _matvec, _compose, _margins
+    global _KERNELS, _mm, _flange, _serial, _relative, _model, _corr_k, _advance, _matvec, _compose, _platform
     if _KERNELS is None:
-        from constraints import cell_margins
-
         from . import compensation, scalar, supervisor
 
         fl = compensation._flange_fast()
@@ -349,7 +376,7 @@ def fast_cycle_kernels() -> tuple | None:
 
         jit = numba.njit(cache=True, fastmath=False)
         _mm, _flange, _serial, _compose, _relative = compensation._mm, fl, sk, pk[0], pk[1]
-        _margins = cell_margins._compiled()
+        _platform = jit(_platform_kernel)
         _model, _corr_k, _advance, _matvec = jit(_model_k), jit(_corr_kernel), jit(_advance_k), jit(_matvec_k)
         _KERNELS = (jit(_pre_kernel), jit(_post_kernel))
     return _KERNELS

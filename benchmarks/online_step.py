@@ -26,7 +26,9 @@ measurement streams and the commands computed from them (platform pose, flange t
 (pickle); if it exists, its streams are replayed through fresh correctors of this code and every command is
 compared with the stored one (max difference printed; exit status 1 above ``--tol``, default 1e-9).
 ``--replay FILE`` times each step of the streams stored by ``--commands`` (wall and thread CPU p50/p99,
-per policy, with the load average): the same inputs for two versions of the code, run back to back.
+per policy, with the load average): the same inputs for two versions of the code, run back to back. Both
+also take a file of ``"none"`` runs (``NoCorrection``) in the same format (``--commands`` records QP and rule
+only).
 """
 
 from __future__ import annotations
@@ -165,7 +167,7 @@ def check_commands(path: Path, cycles: int, tol: float) -> bool:
         print(f"recorded {len(runs)} runs, {sum(len(x[3]) for x in runs)} cycles -> {path}")
         return True
     runs = pickle.loads(path.read_bytes())
-    classes = {"qp": QpOffsets, "rule": RuleBasedOffsets}
+    classes = {"qp": QpOffsets, "rule": RuleBasedOffsets, "none": NoCorrection}
     worst = 0.0
     for name, spec, seed, meas, ref in runs:
         d = float(np.abs(_commands(cell, default_course_plan(spec), classes[name], meas) - ref).max())
@@ -180,9 +182,9 @@ def replay_times(path: Path, repeat: int) -> dict:
     from planner.online import OnlineCorrector
 
     cell = Cell.default()
-    classes = {"qp": QpOffsets, "rule": RuleBasedOffsets}
-    wall: dict[str, list] = {"qp": [], "rule": []}
-    cpu: dict[str, list] = {"qp": [], "rule": []}
+    classes = {"qp": QpOffsets, "rule": RuleBasedOffsets, "none": NoCorrection}
+    wall: dict[str, list] = {name: [] for name in classes}
+    cpu: dict[str, list] = {name: [] for name in classes}
     clock, tcpu = time.perf_counter, time.thread_time
     for _ in range(repeat):
         for name, spec, _seed, meas, _ref in pickle.loads(path.read_bytes()):
@@ -196,6 +198,8 @@ def replay_times(path: Path, repeat: int) -> dict:
                 wall[name].append(t1 - t0)
     out = {}
     for name in wall:
+        if not wall[name]:
+            continue
         w, c = np.array(wall[name]) * 1e6, np.array(cpu[name]) * 1e6
         out[name] = {"cycles": len(w), "p50_us": round(float(np.percentile(w, 50)), 1),
                      "p99_us": round(float(np.percentile(w, 99)), 1),

@@ -373,7 +373,11 @@ class OnlineCorrector:
         computes the same commands (tested)."""
         fast = self._fast
         if fast is None:
-            fast = self._fast = self._fast_setup() or ()
+            try:
+                fast = self._fast_setup() or ()
+            except Exception:             # noqa: BLE001 - no compiled path (e.g. numba failing): the reference
+                fast = ()
+            self._fast = fast
         if fast and type(m) is Measurement:
             q, th = m.q, m.theta
             if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (6,) and (

@@ -57,9 +57,12 @@ class QpOptions:
             is ``max_iter`` (deterministic: the same inputs give the same command); ``time_limit`` is a
             wall-clock guard only (1 s by default) — a tight one would make the output depend on the
             machine's load.
-        scaling: OSQP's Ruiz equilibration iterations, redone on every matrix update (~3 us each here);
-            10 (OSQP's default): fewer changed the closed-loop outcomes (2 and 4 mixed on the crossing, 1
-            failed Test Two uncalibrated; benchmarks/RESULTS.md).
+        scaling: Ruiz equilibration iterations (OSQP's algorithm,
+            :func:`planner.online.qp.problem.ruiz_equilibration`),
+            computed once at set-up on the first sample's problem and kept: OSQP redid them on every matrix
+            update (~45 us a cycle); 10 (OSQP's default): fewer changed the closed-loop outcomes when OSQP
+            redid them per cycle (2 and 4 mixed on the crossing, 1 failed Test Two uncalibrated;
+            benchmarks/RESULTS.md). OSQP's ``eps`` then applies to the equilibrated problem.
     """
 
     joint_margin: float = POLICY.joint_margin          # margins: constraints.safe_set.POLICY (one safe set)

@@ -31,7 +31,7 @@ if TYPE_CHECKING:  # pragma: no cover
 
 Array = np.ndarray
 
-__all__ = ["QpProblem", "build_qp"]
+__all__ = ["QpProblem", "build_qp", "ruiz_equilibration"]
 
 
 class QpProblem:
@@ -205,7 +205,10 @@ class QpProblem:
         np.maximum(lu, -1e30, out=lu)
 
     def setup(self, ctx: QpContext) -> None:
-        """Set OSQP up once, with the values of a representative linearisation ``ctx`` (for its scaling)."""
+        """Set OSQP up once, with the values of a representative linearisation ``ctx``: its equilibration
+        (``settings.scaling`` Ruiz iterations, :func:`ruiz_equilibration`) is computed here, once, and applied
+        to every cycle's data by :meth:`push`; OSQP's own scaling is off (it would redo the equilibration on
+        every matrix update, ~45 us a cycle)."""
         self._fill(ctx)
         inv, m = 1.0 / self.dt, self._m_lim
         self.l[:m] *= inv
@@ -213,11 +216,23 @@ class QpProblem:
         self.A.data[:] = self._Ax
         self._Ax = self.A.data               # one array: A stays in sync with what OSQP has
         s = self.settings
+        D, E, c = ruiz_equilibration(self.P, self.A, self.qv, int(s.scaling))
+        self.D, self.E, self.cost_scale = D, E, c
+        cols = np.repeat(np.arange(self.nx), np.diff(self.A.indptr))
+        # per entry of q, [l; u] and A.data (in its order): the factor of the equilibrated problem
+        self._Fq = c * D
+        self._Flu = np.r_[E, E]
+        self._Fa = E[self.A.indices] * D[cols]
+        self._qs, self._lus, self._Axs = np.zeros(self.nx), np.zeros(2 * self.m), np.zeros(self._Ax.size)
+        self._scale()
+        Ps = sp.diags(c * D * D * self.P.diagonal()).tocsc()
+        As = self.A.copy()
+        As.data[:] = self._Axs
         self.solver = self._osqp.OSQP()
-        self.solver.setup(self.P, self.qv, self.A, self.l, self.u, verbose=False,
+        self.solver.setup(Ps, self._qs, As, self._lus[:self.m], self._lus[self.m:], verbose=False,
                           polishing=False, warm_starting=True, adaptive_rho=False, rho=s.rho, sigma=1e-6,
                           max_iter=s.max_iter, eps_abs=s.eps, eps_rel=s.eps,
-                          check_termination=s.check_termination, time_limit=s.time_limit, scaling=s.scaling)
+                          check_termination=s.check_termination, time_limit=s.time_limit, scaling=0)
         # the compiled solver object behind osqp's Python wrapper: its update/solve without the wrapper's
         # per-call bookkeeping (derivative cache, info namespace), ~30 us a cycle; public API as fallback
         self._ext = getattr(self.solver, "_solver", None)
@@ -225,13 +240,23 @@ class QpProblem:
         if not all(hasattr(self._ext, a) for a in need):
             self._ext = None
 
+    def _scale(self) -> None:
+        """The equilibrated ``q``, ``[l; u]`` (clipped to OSQP's infinity) and ``A.data`` OSQP is given."""
+        np.multiply(self.qv, self._Fq, out=self._qs)
+        lus = np.multiply(self._lu, self._Flu, out=self._lus)
+        np.minimum(lus, 1e30, out=lus)
+        np.maximum(lus, -1e30, out=lus)
+        np.multiply(self._Ax, self._Fa, out=self._Axs)
+
     def push(self) -> None:
-        """Hand the filled ``q``, ``l``, ``u``, ``Ax`` to OSQP."""
+        """Hand the filled ``q``, ``l``, ``u``, ``Ax`` to OSQP (equilibrated)."""
+        self._scale()
+        m = self.m
         if self._ext is not None:
-            self._ext.update_data_vec(q=self.qv, l=self.l, u=self.u)
-            self._ext.update_data_mat(P_x=None, P_i=None, A_x=self._Ax, A_i=None)
+            self._ext.update_data_vec(q=self._qs, l=self._lus[:m], u=self._lus[m:])
+            self._ext.update_data_mat(P_x=None, P_i=None, A_x=self._Axs, A_i=None)
         else:
-            self.solver.update(q=self.qv, l=self.l, u=self.u, Ax=self._Ax)
+            self.solver.update(q=self._qs, l=self._lus[:m], u=self._lus[m:], Ax=self._Axs)
 
     def update(self, ctx: QpContext) -> None:
         """Fill ``q``, ``l``, ``u`` and the state-dependent ``Ax`` values from ``ctx`` and hand them to
@@ -240,9 +265,10 @@ class QpProblem:
         self.push()
 
     def constraint_matrix(self) -> sp.csc_matrix:
-        """A copy of ``A`` (``(m, nx)``, CSC) with the values OSQP has now (the last :meth:`push`, or the
-        set-up's);
-        its columns are ``[dq; dp; slacks]``, in the rates ``v = x / dt`` (``l <= A v <= u``)."""
+        """A copy of ``A`` (``(m, nx)``, CSC) with the values of the last :meth:`push` (or the set-up's),
+        before the equilibration; its columns are ``[dq; dp; slacks]``, in the rates ``v = x / dt``
+        (``l <= A v
+        <= u``)."""
         A = self.A.copy()
         A.data[:] = self._Ax
         return A
@@ -258,6 +284,8 @@ class QpProblem:
             info, x = res.info, res.x
         sv = info.status_val
         ok = (sv == 1 or sv == 2) and x is not None and math.isfinite(x.sum())     # (|x| << 1e308)
+        if ok:
+            x = x * self.D                                   # the rates of the problem as filled
         if ok and sv == 2:
             # "solved inaccurate" (iteration or time budget): accept only if every row holds to 10 eps
             Av = self.A @ x
@@ -267,6 +295,39 @@ class QpProblem:
             np.multiply(x[:NX], self.dt, out=self.x)
             np.multiply(x[NX:], self.dt, out=self.slack)
         return ok, {"status": info.status, "iter": info.iter, "run_time": info.run_time}
+
+
+_MIN_SCALING, _MAX_SCALING = 1e-4, 1e4
+"""The bounds OSQP puts on each equilibration factor (its ``MIN_SCALING``, ``MAX_SCALING``)."""
+
+
+def _limit(v: Array) -> Array:
+    return np.where(v < _MIN_SCALING, 1.0, np.minimum(v, _MAX_SCALING))
+
+
+def ruiz_equilibration(P: sp.spmatrix, A: sp.spmatrix, q: Array, iters: int) -> tuple[Array, Array, float]:
+    """OSQP's modified Ruiz equilibration (its ``scale_data``): column factors ``D (n,)``, row factors ``E
+    (m,)`` and the cost factor ``c`` of ``min c/2 (Dx)' P (Dx) + c q' D x``, ``E l <= E A D x <= E u``
+    (``iters`` = 0: ones). ``P`` is the full symmetric matrix."""
+    Pk = sp.csc_matrix(P, dtype=float)
+    Ak = sp.csc_matrix(A, dtype=float)
+    qk = np.asarray(q, float).copy()
+    D, E, c = np.ones(Pk.shape[0]), np.ones(Ak.shape[0]), 1.0
+    for _ in range(iters):
+        col = np.maximum(abs(Pk).max(axis=0).toarray().ravel(), abs(Ak).max(axis=0).toarray().ravel())
+        Dt = 1.0 / np.sqrt(_limit(col))
+        Et = 1.0 / np.sqrt(_limit(abs(Ak).max(axis=1).toarray().ravel()))
+        Pk = sp.diags(Dt) @ Pk @ sp.diags(Dt)
+        Ak = sp.diags(Et) @ Ak @ sp.diags(Dt)
+        qk *= Dt
+        D *= Dt
+        E *= Et
+        ct = max(float(np.mean(abs(Pk).max(axis=0).toarray().ravel())), float(_limit(np.abs(qk).max())))
+        ct = 1.0 / float(_limit(np.array(ct)))
+        Pk = Pk * ct
+        qk *= ct
+        c *= ct
+    return D, E, c
 
 
 def build_qp(robot: SerialRobot, platform: Rss6Platform, dt: float, settings: QpOptions, box: Array,

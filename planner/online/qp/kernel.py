@@ -14,7 +14,7 @@ columns, the relative-pose error (and the spindle's planned step), the shoulder 
 
 :func:`fill_kernel` — the rows of :func:`planner.online.qp.problem.build_qp`'s nine limits in their order,
 the L1 slacks' sides, the tasks' linear terms, everything scaled to rates (``1 / dt``) and clipped to OSQP's
-infinity.
+infinity; and their equilibrated copies (the set-up's constant equilibration factors), as OSQP gets them.
 """
 
 from __future__ import annotations
@@ -24,7 +24,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["fill_kernel", "kernels", "linearise_kernel", "numba_available"]
+__all__ = ["fill_kernel", "kernels", "linearise_kernel", "numba_available", "output_kernel", "output_kernels",
+           "rate_kernel"]
 
 INF = 1e30
 """OSQP's infinity (as the limits write it)."""
@@ -203,10 +204,11 @@ def linearise_kernel(
 def fill_kernel(
     Jr, err, sgrad, sdist, crank_jac, tang, tang_grad, J, q, theta_cmd, dp_prev, dp_plan,  # noqa: ANN001
     dp_plan_prev, pose_plan, pose_cmd, dq_ref, wrist_side, V, S, dyn_pos, sigma_pos, soft_rows,  # noqa: ANN001
-    qv, lu, Ax, sigma,  # noqa: ANN001
+    qv, lu, Ax, sigma, Fq, Flu, Fa, qs, lus, Axs,  # noqa: ANN001
 ) -> int:
     """Fill ``qv``, ``lu = [l; u]`` (in rates), ``Ax`` and the slacks' sides ``sigma`` (see the module
-    docstring); returns 0.
+    docstring), and their equilibrated copies ``qs = Fq qv``, ``lus = Flu lu`` (clipped to OSQP's infinity),
+    ``Axs = Fa Ax`` (elementwise: :meth:`planner.online.qp.QpProblem.push`'s numpy twin); returns 0.
 
     ``V (12, 6)``: serial box lo, hi; serial rate; crank rate, crank acceleration; platform box v, a; the
     tasks' ``-2 w`` (tracking, home), ``w_smooth``, ``w_rate``; the crank range rows' braking accelerations of
@@ -309,10 +311,56 @@ def fill_kernel(
     for r in range(s0, m):
         lu[r] = 0.0
         lu[m + r] = INF
+    for j in range(qv.shape[0]):
+        qs[j] = qv[j] * Fq[j]
+    for r in range(2 * m):
+        x = lu[r] * Flu[r]
+        lus[r] = -INF if x < -INF else (INF if x > INF else x)
+    for p in range(Ax.shape[0]):
+        Axs[p] = Ax[p] * Fa[p]
     return 0
 
 
+# numba types the arguments from the call: ANN001 waived on the line
+def output_kernel(x, ok, dp_prev, dp_prev2, pose_cmd, dp, tgt) -> int:  # noqa: ANN001
+    """:meth:`QpOffsets.decide`'s step ``dp`` (the solution's, else the last one decayed by 0.9), the rates'
+    history and the target pose ``pose_cmd + dp`` (the numpy twin in ``decide``); returns 0."""
+    for j in range(6):
+        d = x[6 + j] if ok else dp_prev[j] * 0.9
+        dp[j] = d
+        dp_prev2[j] = dp_prev[j]
+        dp_prev[j] = d
+        tgt[j] = pose_cmd[j] + d
+    return 0
+
+
+def rate_kernel(off, offset_cmd, inv_dt, vel_prev, vel, acc) -> float:  # noqa: ANN001
+    """The target offset's rate and its change (per ``inv_dt``), ``vel_prev`` updated; returns ``max |off|``
+    (NaN if any is)."""
+    mx = 0.0
+    for j in range(6):
+        v = (off[j] - offset_cmd[j]) * inv_dt
+        acc[j] = (v - vel_prev[j]) * inv_dt
+        vel[j] = v
+        vel_prev[j] = v
+        a = abs(off[j])
+        if not a <= mx:
+            mx = a
+    return mx
+
+
 _KERNELS: Any = None
+_OUT_KERNELS: Any = None
+
+
+def output_kernels() -> tuple[Any, Any]:
+    """The compiled ``(output_kernel, rate_kernel)`` (compiled on first use, cached on disk)."""
+    global _OUT_KERNELS
+    if _OUT_KERNELS is None:
+        import numba
+
+        _OUT_KERNELS = (numba.njit(cache=True)(output_kernel), numba.njit(cache=True)(rate_kernel))
+    return _OUT_KERNELS
 
 
 def numba_available() -> bool:

@@ -171,6 +171,8 @@ class QpOffsets:
         self.phi_plan = data.plan.phi
         self.ctx = QpContext()
         self._pose_plan = data.plan.pose
+        # T(plan.pose[k]) as the corrector computes it (PlanData): the target's offset in one compiled call
+        self._T_plan = data.T_platform_top
         self._dp_plan = np.vstack([np.diff(data.plan.pose, axis=0), np.zeros((1, 6))])
         from ..scalar import PoseAlgebra
         self._alg = PoseAlgebra()
@@ -198,6 +200,9 @@ class QpOffsets:
         self._x13 = np.zeros(13)
         self._scal = np.zeros(1)
         self._lin_args = self._kernel_constants()
+        from . import kernel
+
+        self._out_k = kernel.output_kernels() if self._lin_args is not None else None
         st = CellState(data, q=data.plan.q[0].copy(), J=data.J[0].copy(), pose=data.plan.pose[0].copy(),
                        pose_cmd=data.plan.pose[0].copy(), theta=data.plan.theta[0].copy(),
                        phi=float(data.plan.phi[0]),
@@ -289,7 +294,7 @@ class QpOffsets:
         cm = self._margins
         if self._cm_into:
             # its crank and tangency rows are written whole each call; 0 or 1 + the leg out of reach
-            m_ok = math.isfinite(x13.sum()) and cm.evaluate_into(x13, mval, mgrad) == 0
+            m_ok = math.isfinite(sum(state.pose_cmd.tolist())) and cm.evaluate_into(x13, mval, mgrad) == 0
         else:
             try:
                 mg = cm.evaluate(x13)
@@ -425,6 +430,15 @@ class QpOffsets:
             ok, info = False, {"status": f"error: {type(exc).__name__}", "iter": 0, "run_time": 0.0}
         self.last_info = info
         dp, acc, tgt, vel = self._dp, self._acc, self._tgt, self._vel
+        kn = state.k_next
+        T_plan = self._T_plan
+        if self._out_k is not None and T_plan is not None:
+            # the same arithmetic as below, in two compiled calls (tested equal)
+            step_k, rate_k = self._out_k
+            step_k(prob.x, ok, ctx.dp_prev, ctx.dp_prev2, state.pose_cmd, dp, tgt)
+            off = self._alg.relative(self._pose_plan[kn], tgt, self._off, T_a=T_plan[kn])
+            mx = rate_k(off, state.offset_cmd, self._inv_dt, self._vel_prev, vel, acc)
+            return PolicyOutput(off, vel, "qp" if mx > 1e-9 else "", ok, info, acc)
         if not ok:
             # keep the last rate, decaying (the mover and the corrector's crank check keep it safe)
             np.multiply(ctx.dp_prev, 0.9, out=dp)
@@ -434,7 +448,8 @@ class QpOffsets:
         ctx.dp_prev[:] = dp                # replaced by the step really commanded at the next linearisation
         # the target as an offset of the plan's pose of the next sample, its rate from the last offset
         np.add(state.pose_cmd, dp, out=tgt)
-        off = self._alg.relative(self._pose_plan[state.k_next], tgt, self._off)
+        off = self._alg.relative(self._pose_plan[kn], tgt, self._off,
+                                 T_a=None if T_plan is None else T_plan[kn])
         np.subtract(off, state.offset_cmd, out=vel)
         vel *= self._inv_dt
         np.subtract(vel, self._vel_prev, out=acc)

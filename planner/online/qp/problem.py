@@ -130,6 +130,7 @@ class QpProblem:
         self._osqp = osqp
         self.solver: Any = None
         self._sd = np.zeros(1)
+        self._scaled = False                 # the equilibrated copies are the filled values' (compiled fill)
         self._kernel = self._kernel_layout()
 
     def _kernel_layout(self) -> tuple[Any, tuple] | None:
@@ -189,15 +190,19 @@ class QpProblem:
         c = ctx
         sd = self._sd
         sd[0] = c.shoulder_distance
+        Fq, Flu, Fa, qs, lus, Axs = self._scaling
         fn(c.relative_jacobian, c.relative_error, c.shoulder_gradient, sd,
            c.crank_jacobian, c.leg_tangency, c.leg_tangency_gradient, c.controller_joints, c.joints,
            c.crank_angles_cmd, c.dp_prev, c.dp_plan, c.dp_plan_prev, c.pose_plan, c.pose_cmd, c.dq_ref,
-           float(c.wrist_side), V, S, dyn, sig, soft, self.qv, self._lu, self._Ax, self.sigma)
+           float(c.wrist_side), V, S, dyn, sig, soft, self.qv, self._lu, self._Ax, self.sigma,
+           Fq, Flu, Fa, qs, lus, Axs)
+        self._scaled = True
 
     def fill_reference(self, ctx: QpContext) -> None:
         """:meth:`fill` by the task and limit objects' ``linear``, ``values`` and ``bounds`` (the definition
         of the rows; the kernel is tested equal to it)."""
         self._fill(ctx)
+        self._scaled = False
         lu = self._lu
         # the slacks' rows too: 0 stays 0, 1e30 is clipped back to OSQP's infinity
         lu *= 1.0 / self.dt
@@ -224,6 +229,10 @@ class QpProblem:
         self._Flu = np.r_[E, E]
         self._Fa = E[self.A.indices] * D[cols]
         self._qs, self._lus, self._Axs = np.zeros(self.nx), np.zeros(2 * self.m), np.zeros(self._Ax.size)
+        self._scaling = (self._Fq, self._Flu, self._Fa, self._qs, self._lus, self._Axs)
+        self._lus_views = (self._lus[:self.m], self._lus[self.m:])
+        self._xr = np.zeros(self.nx)                     # the solution's rates (unequilibrated)
+        self._xr_views = (self._xr[:NX], self._xr[NX:])
         self._scale()
         Ps = sp.diags(c * D * D * self.P.diagonal()).tocsc()
         As = self.A.copy()
@@ -249,14 +258,17 @@ class QpProblem:
         np.multiply(self._Ax, self._Fa, out=self._Axs)
 
     def push(self) -> None:
-        """Hand the filled ``q``, ``l``, ``u``, ``Ax`` to OSQP (equilibrated)."""
-        self._scale()
-        m = self.m
+        """Hand the filled ``q``, ``l``, ``u``, ``Ax`` to OSQP (equilibrated: by the compiled fill, else
+        here)."""
+        if not self._scaled:
+            self._scale()
+        self._scaled = False
+        ls, us = self._lus_views
         if self._ext is not None:
-            self._ext.update_data_vec(q=self._qs, l=self._lus[:m], u=self._lus[m:])
+            self._ext.update_data_vec(q=self._qs, l=ls, u=us)
             self._ext.update_data_mat(P_x=None, P_i=None, A_x=self._Axs, A_i=None)
         else:
-            self.solver.update(q=self._qs, l=self._lus[:m], u=self._lus[m:], Ax=self._Axs)
+            self.solver.update(q=self._qs, l=ls, u=us, Ax=self._Axs)
 
     def update(self, ctx: QpContext) -> None:
         """Fill ``q``, ``l``, ``u`` and the state-dependent ``Ax`` values from ``ctx`` and hand them to
@@ -267,8 +279,7 @@ class QpProblem:
     def constraint_matrix(self) -> sp.csc_matrix:
         """A copy of ``A`` (``(m, nx)``, CSC) with the values of the last :meth:`push` (or the set-up's),
         before the equilibration; its columns are ``[dq; dp; slacks]``, in the rates ``v = x / dt``
-        (``l <= A v
-        <= u``)."""
+        (``l <= A v <= u``)."""
         A = self.A.copy()
         A.data[:] = self._Ax
         return A
@@ -283,17 +294,19 @@ class QpProblem:
             res = self.solver.solve(raise_error=False)
             info, x = res.info, res.x
         sv = info.status_val
-        ok = (sv == 1 or sv == 2) and x is not None and math.isfinite(x.sum())     # (|x| << 1e308)
+        ok = (sv == 1 or sv == 2) and x is not None
         if ok:
-            x = x * self.D                                   # the rates of the problem as filled
+            x = np.multiply(x, self.D, out=self._xr)         # the rates of the problem as filled
+            ok = math.isfinite(x.dot(x))                     # (a dot: ~4x cheaper than a sum here)
         if ok and sv == 2:
             # "solved inaccurate" (iteration or time budget): accept only if every row holds to 10 eps
             Av = self.A @ x
             tol = 10.0 * self.settings.eps
             ok = bool((Av >= self.l - tol).all() and (Av <= self.u + tol).all())
         if ok:
-            np.multiply(x[:NX], self.dt, out=self.x)
-            np.multiply(x[NX:], self.dt, out=self.slack)
+            xv, sv_ = self._xr_views
+            np.multiply(xv, self.dt, out=self.x)
+            np.multiply(sv_, self.dt, out=self.slack)
         return ok, {"status": info.status, "iter": info.iter, "run_time": info.run_time}
 
 

@@ -35,6 +35,8 @@ class QpContext:
             one before); dp_prev2: the one before; pose_plan: the plan's pose of the next
             sample; dp_plan, dp_plan_prev: the plan's platform steps now and one cycle before.
         k_next: the plan sample the step is for.
+        buffer: ``(193,)`` the one array the arrays above are views of, in the compiled kernels' layout
+            (:data:`planner.online.qp.kernel.CTX_LAYOUT`), or None (separate arrays; see :meth:`packed`).
     """
 
     joints: Array = field(default_factory=lambda: np.zeros(6))
@@ -57,3 +59,16 @@ class QpContext:
     dp_plan: Array = field(default_factory=lambda: np.zeros(6))
     dp_plan_prev: Array = field(default_factory=lambda: np.zeros(6))
     k_next: int = 0
+    buffer: Array | None = None
+
+    @classmethod
+    def packed(cls) -> QpContext:
+        """A context whose kernel-side arrays are views of one :attr:`buffer` (one argument per compiled
+        call instead of twelve)."""
+        from .kernel import CTX_LAYOUT, CTX_SIZE
+
+        W = np.zeros(CTX_SIZE)
+        views = {name: W[o:o + int(np.prod(shape))].reshape(shape) for name, o, shape in CTX_LAYOUT
+                 if name != "shoulder_distance"}
+        views["leg_tangency"][:] = 1.0
+        return cls(**views, buffer=W)

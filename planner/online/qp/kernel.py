@@ -24,20 +24,49 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["fill_kernel", "kernels", "linearise_kernel", "numba_available", "output_kernel", "output_kernels",
-           "rate_kernel"]
+__all__ = ["CTX_LAYOUT", "CTX_SIZE", "fill_kernel", "kernels", "linearise_kernel", "numba_available",
+           "output_kernel", "output_kernels", "rate_kernel"]
 
 INF = 1e30
 """OSQP's infinity (as the limits write it)."""
 
+CTX_LAYOUT = (("relative_jacobian", 0, (6, 12)), ("relative_error", 72, (6,)),
+              ("shoulder_gradient", 78, (6,)), ("shoulder_distance", 84, (1,)),
+              ("crank_jacobian", 85, (6, 6)), ("leg_tangency", 121, (6,)),
+              ("leg_tangency_gradient", 127, (6, 6)), ("dq_ref", 163, (6,)), ("pose_plan", 169, (6,)),
+              ("dp_plan", 175, (6,)), ("dp_plan_prev", 181, (6,)), ("dp_prev", 187, (6,)))
+"""The kernels' context buffer ``W (193,)``: (field of :class:`planner.online.qp.QpContext`, offset, shape);
+``shoulder_distance`` is its float's copy."""
+CTX_SIZE = 193
+
+LIN_CONSTANTS = "PL (6 x 4 x 4) | M_tool (4 x 4) | T_pr (4 x 4) | arm (6) | gain | ic | it"
+""":func:`linearise_kernel`'s constants ``C (137,)``, flat in this order."""
+PLAN_TABLE = "T_top_mandrel psi (16) | phi | q_ref (6) | q_ref step (6) | pose (6) | pose step (6)"
+""":func:`linearise_kernel`'s plan table ``PT (N, 41)``, per sample in this order."""
+
 
 # numba types the arguments from the call (float64 arrays, ints and floats): ANN001 waived on the line
-def linearise_kernel(
-    q, pose, phi, k, kn, B, has_bias, PL, M_tool, T_pr, T_tm_psi, phi_plan, q_ref, q_ref_step, gain,  # noqa: ANN001
-    poses_plan, dps_plan, arm, mval, mgrad, m_ok, ic, it, Jr, err, sgrad, scal, crank_jac, tang,  # noqa: ANN001
-    tang_grad, dq_ref, pose_plan, dp_plan, dp_plan_prev,  # noqa: ANN001
-) -> int:
-    """Fill the context arrays of one cycle (see the module docstring); returns 0."""
+def linearise_kernel(q, pose, phi, k, kn, B, has_bias, C, PT, mval, mgrad, m_ok, W) -> int:  # noqa: ANN001
+    """Fill the context arrays of one cycle (see the module docstring) in ``W`` (:data:`CTX_LAYOUT`); ``C``
+    the constants (:data:`LIN_CONSTANTS`), ``PT`` the plan's table (a row per sample, :data:`PLAN_TABLE`);
+    returns 0. (Packed: a compiled call costs ~0.25 us per argument.)"""
+    PL = C[0:96].reshape((6, 4, 4))
+    M_tool = C[96:112].reshape((4, 4))
+    T_pr = C[112:128].reshape((4, 4))
+    arm = C[128:134]
+    gain = C[134]
+    ic, it = int(C[135]), int(C[136])
+    Jr = W[0:72].reshape((6, 12))
+    err = W[72:78]
+    sgrad = W[78:84]
+    scal = W[84:85]
+    crank_jac = W[85:121].reshape((6, 6))
+    tang = W[121:127]
+    tang_grad = W[127:163].reshape((6, 6))
+    dq_ref = W[163:169]
+    pose_plan = W[169:175]
+    dp_plan = W[175:181]
+    dp_plan_prev = W[181:187]
     # ---- serial FK: T = prod_i PL_i Rz(q_i); joint i's axis z_i and origin o_i in the robot base
     t00, t01, t02, t03 = 1.0, 0.0, 0.0, 0.0
     t10, t11, t12, t13 = 0.0, 1.0, 0.0, 0.0
@@ -145,12 +174,12 @@ def linearise_kernel(
     u10, u11, u12 = sa * cb, sa * sb * sgm + ca * cg, sa * sb * cg - ca * sgm
     u20, u21, u22 = -sb, cb * sgm, cb * cg
     cp, sp = math.cos(phi), math.sin(phi)
-    W = T_tm_psi[kn]
+    W4 = PT[kn, 0:16].reshape((4, 4))
     g = np.empty((3, 4))
     for b in range(4):
-        w0 = cp * W[0, b] - sp * W[1, b]
-        w1 = sp * W[0, b] + cp * W[1, b]
-        w2 = W[2, b]
+        w0 = cp * W4[0, b] - sp * W4[1, b]
+        w1 = sp * W4[0, b] + cp * W4[1, b]
+        w2 = W4[2, b]
         g[0, b] = u00 * w0 + u01 * w1 + u02 * w2
         g[1, b] = u10 * w0 + u11 * w1 + u12 * w2
         g[2, b] = u20 * w0 + u21 * w1 + u22 * w2
@@ -174,7 +203,7 @@ def linearise_kernel(
     f = 0.5 + th * th / 12.0 if th < 1e-6 else th / (2.0 * math.sin(th))
     w0, w1, w2 = f * v0, f * v1, f * v2
     e0, e1, e2 = g[0, 3] - qx, g[1, 3] - qy, g[2, 3] - qz
-    dphi = phi_plan[kn] - phi
+    dphi = PT[kn, 16] - phi
     if dphi != 0.0:
         # the roller moves relative to the mandrel by -(z x r_top, z) per unit spindle angle
         tx, ty, tz = qx - x0, qy - y0, qz - z0
@@ -194,29 +223,54 @@ def linearise_kernel(
                 tang_grad[i, j] = mgrad[it + i, 6 + j]
     # ---- the plan's samples and the serial joints' target step
     for j in range(6):
-        pose_plan[j] = poses_plan[kn, j]
-        dp_plan[j] = dps_plan[k, j]
-        dp_plan_prev[j] = dps_plan[k - 1, j] if k > 0 else 0.0
-        dq_ref[j] = (q_ref[k, j] - q[j]) * gain + q_ref_step[k, j]
+        pose_plan[j] = PT[kn, 29 + j]
+        dp_plan[j] = PT[k, 35 + j]
+        dp_plan_prev[j] = PT[k - 1, 35 + j] if k > 0 else 0.0
+        dq_ref[j] = (PT[k, 17 + j] - q[j]) * gain + PT[k, 23 + j]
     return 0
 
 
 def fill_kernel(
-    Jr, err, sgrad, sdist, crank_jac, tang, tang_grad, J, q, theta_cmd, dp_prev, dp_plan,  # noqa: ANN001
-    dp_plan_prev, pose_plan, pose_cmd, dq_ref, wrist_side, V, S, dyn_pos, sigma_pos, soft_rows,  # noqa: ANN001
-    qv, lu, Ax, sigma, Fq, Flu, Fa, qs, lus, Axs,  # noqa: ANN001
+    W, J, q, theta_cmd, pose_cmd, wrist_side, FC, IC, qv, lu, Ax, sigma, qs, lus, Axs,  # noqa: ANN001
 ) -> int:
     """Fill ``qv``, ``lu = [l; u]`` (in rates), ``Ax`` and the slacks' sides ``sigma`` (see the module
     docstring), and their equilibrated copies ``qs = Fq qv``, ``lus = Flu lu`` (clipped to OSQP's infinity),
     ``Axs = Fa Ax`` (elementwise: :meth:`planner.online.qp.QpProblem.push`'s numpy twin); returns 0.
+
+    ``W``: the context (:data:`CTX_LAYOUT`); ``FC = [V; S; Fq; Flu; Fa]`` (flat), ``IC = [dyn_pos;
+    sigma_pos; soft_rows]`` (the state-dependent entries' positions in ``Ax``, the slacks' sides' positions,
+    the soft rows).
 
     ``V (12, 6)``: serial box lo, hi; serial rate; crank rate, crank acceleration; platform box v, a; the
     tasks' ``-2 w`` (tracking, home), ``w_smooth``, ``w_rate``; the crank range rows' braking accelerations of
     the mover's axes; ``S``: wrist margin, elbow phase, lo, hi, shoulder margin, crank range limit, slack
     weight, ``1 / dt``, m (rows, the slacks' included), the first slack row, the crank's own braking
     acceleration, 1 if the crank range rows are braking-aware (else 0: the plain range)."""
+    Jr = W[0:72].reshape((6, 12))
+    err = W[72:78]
+    sgrad = W[78:84]
+    sdist = W[84:85]
+    crank_jac = W[85:121].reshape((6, 6))
+    tang = W[121:127]
+    tang_grad = W[127:163].reshape((6, 6))
+    dq_ref = W[163:169]
+    pose_plan = W[169:175]
+    dp_plan = W[175:181]
+    dp_plan_prev = W[181:187]
+    dp_prev = W[187:193]
+    V = FC[0:72].reshape((12, 6))
+    S = FC[72:84]
     m = int(S[8])
     inv = S[7]
+    nx, na = qv.shape[0], Ax.shape[0]
+    Fq = FC[84:84 + nx]
+    Flu = FC[84 + nx:84 + nx + 2 * m]
+    Fa = FC[84 + nx + 2 * m:84 + nx + 2 * m + na]
+    ns = sigma.shape[0]
+    nd = IC.shape[0] - 2 * ns
+    dyn_pos = IC[0:nd]
+    sigma_pos = IC[nd:nd + ns]
+    soft_rows = IC[nd + ns:nd + 2 * ns]
     # ---- Ax: the state-dependent entries in the limits' order (relative pose, shoulder, crank range,
     # crank rate, tangency)
     n = 0
@@ -290,7 +344,6 @@ def fill_kernel(
         lu[38 + i] = lo + dp_plan[i]
         lu[m + 38 + i] = hi + dp_plan[i]
     # ---- the slacks' sides: +1 (relax l) when -l <= u (l nearer the row's value)
-    ns = soft_rows.shape[0]
     for j in range(ns):
         r = soft_rows[j]
         sg = math.copysign(1.0, lu[m + r] + lu[r])

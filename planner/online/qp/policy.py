@@ -169,7 +169,7 @@ class QpOffsets:
         self._q_ref_step = np.vstack([np.diff(self.q_ref, axis=0), np.zeros((1, 6))])
         self._s5_list = self.s5.tolist()
         self.phi_plan = data.plan.phi
-        self.ctx = QpContext()
+        self.ctx = QpContext.packed()
         self._pose_plan = data.plan.pose
         # T(plan.pose[k]) as the corrector computes it (PlanData): the target's offset in one compiled call
         self._T_plan = data.T_platform_top
@@ -198,7 +198,6 @@ class QpOffsets:
         self._ic = self._margins.names.index("crank1_lower")
         self._it = self._margins.names.index("leg1_tangency")
         self._x13 = np.zeros(13)
-        self._scal = np.zeros(1)
         self._lin_args = self._kernel_constants()
         from . import kernel
 
@@ -241,10 +240,13 @@ class QpOffsets:
         self._mval, self._mgrad = np.zeros(cm.size), cm.gradient_template()
         # CellMargins' compiled rows without the Margin around them (its evaluate() is the fallback)
         self._cm_into = cm.backend == "numba"
-        return (kernel.kernels()[0], PL, M_tool, c(self.T_pr, dtype=float), c(self._T_tm_psi, dtype=float),
-                c(self.phi_plan, dtype=float), c(self.q_ref, dtype=float), c(self._q_ref_step, dtype=float),
-                float(self.settings.track_gain), c(self._pose_plan, dtype=float),
-                c(self._dp_plan, dtype=float), arm)
+        C = np.concatenate([PL.ravel(), M_tool.ravel(), np.asarray(self.T_pr, float).ravel(), arm,
+                            [float(self.settings.track_gain), float(self._ic), float(self._it)]])
+        n = len(self.q_ref)
+        PT = np.hstack([np.asarray(self._T_tm_psi, float).reshape(n, 16),
+                        np.asarray(self.phi_plan, float).reshape(n, 1), self.q_ref, self._q_ref_step,
+                        np.asarray(self._pose_plan, float), self._dp_plan])
+        return kernel.kernels()[0], c(C), c(PT)
 
     # ------------------------------------------------------------------ linearisation
     def linearise(self, state: CellState) -> QpContext:
@@ -255,7 +257,7 @@ class QpOffsets:
         args = self._lin_args
         if args is None:
             return self.linearise_reference(state)
-        fn, PL, M_tool, T_pr, T_tm_psi, phi_plan, q_ref, q_ref_step, gain, poses, dps, arm = args
+        fn, C, PT = args
         ctx = self.ctx
         # the joints linearised at: the supervisor's (the ones commanded last) if one is attached, as in
         # linearise_reference
@@ -302,12 +304,9 @@ class QpOffsets:
                 m_ok = True
             except Exception:  # noqa: BLE001 - a pose out of reach: keep the last crank/tangency rows
                 m_ok = False
-        fn(q, state.pose, float(state.phi), state.k, kn, self._B, self._has_bias, PL, M_tool, T_pr, T_tm_psi,
-           phi_plan, q_ref, q_ref_step, gain, poses, dps, arm, mval, mgrad, m_ok, self._ic, self._it,
-           ctx.relative_jacobian, ctx.relative_error, ctx.shoulder_gradient, self._scal, ctx.crank_jacobian,
-           ctx.leg_tangency, ctx.leg_tangency_gradient, ctx.dq_ref, ctx.pose_plan, ctx.dp_plan,
-           ctx.dp_plan_prev)
-        ctx.shoulder_distance = float(self._scal[0])
+        W = ctx.buffer
+        fn(q, state.pose, float(state.phi), state.k, kn, self._B, self._has_bias, C, PT, mval, mgrad, m_ok, W)
+        ctx.shoulder_distance = float(W[84])
         ctx.wrist_side = self._s5_list[kn]
         return ctx
 

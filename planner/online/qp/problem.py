@@ -129,7 +129,6 @@ class QpProblem:
             self._plan.append((lim, idx, self.l[r0:r1], self.u[r0:r1]))
         self._osqp = osqp
         self.solver: Any = None
-        self._sd = np.zeros(1)
         self._scaled = False                 # the equilibrated copies are the filled values' (compiled fill)
         self._kernel = self._kernel_layout()
 
@@ -186,16 +185,20 @@ class QpProblem:
         if self._kernel is None:
             self.fill_reference(ctx)
             return
-        fn, (V, S, dyn, sig, soft) = self._kernel
+        fn = self._kernel[0]
         c = ctx
-        sd = self._sd
-        sd[0] = c.shoulder_distance
-        Fq, Flu, Fa, qs, lus, Axs = self._scaling
-        fn(c.relative_jacobian, c.relative_error, c.shoulder_gradient, sd,
-           c.crank_jacobian, c.leg_tangency, c.leg_tangency_gradient, c.controller_joints, c.joints,
-           c.crank_angles_cmd, c.dp_prev, c.dp_plan, c.dp_plan_prev, c.pose_plan, c.pose_cmd, c.dq_ref,
-           float(c.wrist_side), V, S, dyn, sig, soft, self.qv, self._lu, self._Ax, self.sigma,
-           Fq, Flu, Fa, qs, lus, Axs)
+        W = c.buffer
+        if W is None:                        # a context of separate arrays: packed here
+            from .kernel import CTX_LAYOUT
+
+            W = self._W
+            for name, o, shape in CTX_LAYOUT:
+                W[o:o + int(np.prod(shape))] = np.ravel(getattr(c, name))
+        W[84] = c.shoulder_distance
+        FC, IC = self._packed
+        _Fq, _Flu, _Fa, qs, lus, Axs = self._scaling
+        fn(W, c.controller_joints, c.joints, c.crank_angles_cmd, c.pose_cmd, float(c.wrist_side), FC, IC,
+           self.qv, self._lu, self._Ax, self.sigma, qs, lus, Axs)
         self._scaled = True
 
     def fill_reference(self, ctx: QpContext) -> None:
@@ -231,6 +234,14 @@ class QpProblem:
         self._qs, self._lus, self._Axs = np.zeros(self.nx), np.zeros(2 * self.m), np.zeros(self._Ax.size)
         self._scaling = (self._Fq, self._Flu, self._Fa, self._qs, self._lus, self._Axs)
         self._lus_views = (self._lus[:self.m], self._lus[self.m:])
+        if self._kernel is not None:
+            # the compiled fill's constants, packed: [V; S; Fq; Flu; Fa] and [dyn; sigma_pos; soft_rows]
+            _fn, (V, S, dyn, sig, soft) = self._kernel
+            self._packed = (np.concatenate([V.ravel(), S, self._Fq, self._Flu, self._Fa]),
+                            np.concatenate([dyn, sig, soft]).astype(np.int64))
+            from .kernel import CTX_SIZE
+
+            self._W = np.zeros(CTX_SIZE)
         self._xr = np.zeros(self.nx)                     # the solution's rates (unequilibrated)
         self._xr_views = (self._xr[:NX], self._xr[NX:])
         self._scale()

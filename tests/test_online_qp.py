@@ -189,3 +189,37 @@ def test_crank_range_rows_leave_room_to_brake(cell):
                 bigger = step * (1.0 + 1e-6)
                 assert bigger + bigger * bigger / (2.0 * a[i]) > d
     assert n_near > 10
+
+
+def test_constant_equilibration_keeps_the_solution(cell, dip):
+    """The set-up's equilibration (D, E, c; OSQP's own scaling off) leaves the QP's solution what it is: a
+    cycle's problem as filled, solved by OSQP with its own per-call scaling and tight tolerances, gives the
+    rates the policy's equilibrated solve returns (well inside the policy's tolerance); and the equilibrated
+    matrix's rows and columns are near unit size (the point of the equilibration)."""
+    import osqp
+    import scipy.sparse as sp
+
+    from planner.online.qp.problem import ruiz_equilibration
+
+    plan, pol, corr = dip
+    prob = pol.problem
+    k = 300
+    st = _state(cell, corr, plan.q[k].copy(), np.array(plan.pose[k], float), float(plan.phi[k]), k)
+    pol.reset(st)
+    assert pol.decide(st).ok
+    v = np.r_[prob.x, prob.slack] / pol.dt
+    A = prob.constraint_matrix()
+    ref = osqp.OSQP()
+    ref.setup(prob.P, prob.qv, A, prob.l, prob.u, verbose=False, polishing=True, eps_abs=1e-9, eps_rel=1e-9,
+              max_iter=200000, scaling=10)
+    res = ref.solve(raise_error=False)
+    assert res.info.status_val == 1
+    assert np.abs(res.x[:12] - v[:12]).max() < 1e-5          # rates [rad/s, m/s]: 0.08 um a cycle (2.8e-8)
+    D, E, c = prob.D, prob.E, prob.cost_scale
+    assert np.all(D > 0) and np.all(E > 0) and c > 0
+    As = sp.diags(E) @ A @ sp.diags(D)
+    rows = abs(As).max(axis=1).toarray().ravel()
+    cols = abs(As).max(axis=0).toarray().ravel()
+    assert 0.5 < rows.min() and rows.max() < 2.0 and cols.max() < 2.0        # unequilibrated: rows to ~2500
+    D2, E2, c2 = ruiz_equilibration(prob.P, A, prob.qv, 0)
+    assert np.all(D2 == 1.0) and np.all(E2 == 1.0) and c2 == 1.0

@@ -144,3 +144,60 @@ def test_other_rows_use_the_reference_fill(cell, dip):
     full = build_qp(cell.robot, cell.platform, pol.dt, pol.settings, pol.mover_box, (0.0, np.pi),
                     np.full(6, 1.0))
     assert full._kernel is not None
+
+
+def test_fill_of_a_context_of_separate_arrays_equals_the_packed_one(cell, dip):
+    """The compiled fill reads a context whose arrays are not views of one buffer (copied into the layout)
+    exactly as the policy's packed context."""
+    from planner.online.qp import QpContext
+
+    plan, pol, corr = dip
+    prob = pol.problem
+    rng = np.random.default_rng(11)
+    for k in (40, 400, 900):
+        ctx = pol.linearise(_state(cell, corr, rng, k))
+        ctx.dp_prev[:] = rng.normal(scale=3e-4, size=6)
+        prob.fill(ctx)
+        want = [a.copy() for a in (prob.qv, prob._lu, prob._Ax, prob._qs, prob._lus, prob._Axs)]
+        names = ("joints", "controller_joints", "pose_cmd", "crank_angles_cmd", "relative_error",
+                 "relative_jacobian", "shoulder_gradient", "crank_jacobian", "dq_ref", "dp_prev",
+                 "leg_tangency", "leg_tangency_gradient", "pose_plan", "dp_plan", "dp_plan_prev")
+        loose = QpContext(**{f: np.array(getattr(ctx, f)) for f in names},
+                          shoulder_distance=ctx.shoulder_distance, wrist_side=ctx.wrist_side)
+        assert loose.buffer is None
+        prob.fill(loose)
+        for got, w in zip((prob.qv, prob._lu, prob._Ax, prob._qs, prob._lus, prob._Axs), want):
+            np.testing.assert_array_equal(got, w)
+
+
+def test_compiled_output_equals_numpy(cell):
+    """decide's compiled output step (the step, the rates' history, the target's offset and rates) is the
+    numpy path's, bitwise, solved or not."""
+    plan = default_course_plan(WRIST_DIP)
+    pols = [QpOffsets(), QpOffsets()]
+    corrs = [OnlineCorrector(cell, plan, p) for p in pols]
+    pols[1]._out_k = None
+    assert pols[0]._out_k is not None
+    rng = np.random.default_rng(3)
+    seen = set()
+    for k in range(100, 400, 37):
+        st = _state(cell, corrs[0], rng, k, near_plan=False)
+        if k != 322:                         # on the plan, a little off: solved
+            st.q[:] = plan.q[k] + rng.normal(scale=1e-4, size=6)
+            st.J[:] = cell.robot.controller_from_dh(st.q)
+            for a in (st.pose, st.pose_cmd):
+                a[:] = plan.pose[k] + rng.normal(scale=1e-5, size=6)
+            st.theta_cmd[:] = cell.platform.ik(st.pose_cmd)
+            st.phi = float(plan.phi[k])
+        st.offset_cmd[:] = rng.normal(scale=1e-3, size=6)
+        outs = [p.decide(st) for p in pols]
+        seen.add(outs[0].ok)
+        for a, b in zip(outs[0], outs[1]):
+            if isinstance(a, np.ndarray):
+                np.testing.assert_array_equal(a, b)
+            elif isinstance(a, dict):
+                assert (a["status"], a["iter"]) == (b["status"], b["iter"])     # run_time is the clock's
+            else:
+                assert a == b
+        np.testing.assert_array_equal(pols[0].ctx.dp_prev2, pols[1].ctx.dp_prev2)
+    assert seen == {True, False}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -68,7 +69,7 @@ class QpContext:
         from .kernel import CTX_LAYOUT, CTX_SIZE
 
         W = np.zeros(CTX_SIZE)
-        views = {name: W[o:o + int(np.prod(shape))].reshape(shape) for name, o, shape in CTX_LAYOUT
-                 if name != "shoulder_distance"}
+        views: dict[str, Any] = {name: W[o:o + int(np.prod(shape))].reshape(shape)
+                                 for name, o, shape in CTX_LAYOUT if name != "shoulder_distance"}
         views["leg_tangency"][:] = 1.0
         return cls(**views, buffer=W)

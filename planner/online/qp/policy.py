@@ -304,7 +304,7 @@ class QpOffsets:
                 m_ok = True
             except Exception:  # noqa: BLE001 - a pose out of reach: keep the last crank/tangency rows
                 m_ok = False
-        W = ctx.buffer
+        W: Array = ctx.buffer  # type: ignore[assignment]  # bind's context is packed
         fn(q, state.pose, float(state.phi), state.k, kn, self._B, self._has_bias, C, PT, mval, mgrad, m_ok, W)
         ctx.shoulder_distance = float(W[84])
         ctx.wrist_side = self._s5_list[kn]

@@ -18,7 +18,8 @@ per cycle too (``linearise``, ``fill`` of ``q, l, u, Ax``, ``push`` = OSQP's ``u
 KKT refactor, ``solve``: ``*_p50_us``, and their sum ``qp_part_p50_us`` / ``qp_part_p99_us``). Last line
 with ``--json``: ``{"qp": {"p50_us", "p99_us", "cpu_p50_us", "cpu_p99_us", "in_sim_p50_us", "in_sim_p99_us",
 "supervisor_p50_us", "osqp_p50_us", "osqp_p99_us", "ratio_p50", "ratio_p99", "linearise_p50_us",
-"fill_p50_us", "push_p50_us", "solve_p50_us", "qp_part_p50_us", "qp_part_p99_us"}, "rule": {...},
+"fill_p50_us", "push_p50_us", "solve_p50_us", "qp_part_p50_us", "qp_part_p99_us", "decide_cpu_p50_us",
+"decide_cpu_p99_us"}, "rule": {...},
 "cycles", "load"}``.
 
 ``--commands FILE`` (a check of a pure optimisation, not a benchmark): if FILE does not exist, the recorded
@@ -50,6 +51,9 @@ from planner.simulate import simulate
 
 PARTS = ("linearise", "fill", "push", "solve")
 """The QP's own parts of a step (``QpOffsets.linearise``, ``QpProblem.fill``, ``.push``, ``.solve``)."""
+TIMED = (*PARTS, "decide")
+"""Timed per cycle: the parts, and the whole ``QpOffsets.decide`` (the parts, its Python around them and the
+output: the QP's own cost in the step), this one in thread CPU time."""
 
 
 def bench(policy_cls, cycles: int) -> dict:
@@ -60,7 +64,7 @@ def bench(policy_cls, cycles: int) -> dict:
     cell = Cell.default()
     specs = [WRIST_DIP, WRIST_CROSSING, JOINT_LIMIT]
     replay, cpu_t, in_sim, sv, solve, fallbacks, seed = [], [], [], [], [], 0, 0
-    part_all: dict[str, list] = {nm: [] for nm in PARTS}
+    part_all: dict[str, list] = {nm: [] for nm in TIMED}
     while sum(len(t) for t in replay) < cycles:
         plan = default_course_plan(specs[seed % len(specs)])
         r = simulate(cell, plan, policy_cls(), seed=seed, record=True)
@@ -81,8 +85,8 @@ def bench(policy_cls, cycles: int) -> dict:
             setattr(sup, nm, timed)
         # the QP's own parts, timed per cycle: linearise, fill (q, l, u, Ax), push (OSQP's update_data_*:
         # the KKT refactor), solve
-        parts = {nm: np.zeros(len(r.measurements)) for nm in PARTS}
-        part_t = {nm: [0.0] for nm in PARTS}
+        parts = {nm: np.zeros(len(r.measurements)) for nm in TIMED}
+        part_t = {nm: [0.0] for nm in TIMED}
         pol = corr.policy
         prob = getattr(pol, "problem", None)
         if prob is not None:
@@ -96,6 +100,15 @@ def bench(policy_cls, cycles: int) -> dict:
                     finally:
                         _t[0] += time.perf_counter() - t0
                 setattr(obj, nm, timed_part)
+            dec = pol.decide
+
+            def timed_decide(st, _f=dec, _t=part_t["decide"]):
+                c0 = time.thread_time()
+                try:
+                    return _f(st)
+                finally:
+                    _t[0] += time.thread_time() - c0
+            pol.decide = timed_decide
         svt = np.empty(len(r.measurements))
         osq = np.full(len(r.measurements), np.nan)
         ts = np.empty(len(r.measurements))
@@ -124,10 +137,10 @@ def bench(policy_cls, cycles: int) -> dict:
         cpu_t.append(cs * 1e6)
         sv.append(svt * 1e6)
         solve.append(osq * 1e6)
-        for nm in PARTS:
+        for nm in TIMED:
             part_all[nm].append(parts[nm] * 1e6)
         seed += 1
-    return {**{f"part_{nm}": np.concatenate(part_all[nm]) for nm in PARTS},
+    return {**{f"part_{nm}": np.concatenate(part_all[nm]) for nm in TIMED},
             "replay": np.concatenate(replay), "cpu": np.concatenate(cpu_t), "in_sim": np.concatenate(in_sim),
             "supervisor": np.concatenate(sv), "osqp": np.concatenate(solve), "fallback_cycles": fallbacks,
             "runs": seed}
@@ -250,8 +263,12 @@ def main(argv: list[str] | None = None) -> None:
             q50, q99 = np.percentile(qp_part, [50, 99])
             out[name]["qp_part_p50_us"] = round(float(q50), 1)
             out[name]["qp_part_p99_us"] = round(float(q99), 1)
+            d50, d99 = np.percentile(b["part_decide"], [50, 99])
+            out[name]["decide_cpu_p50_us"] = round(float(d50), 1)
+            out[name]["decide_cpu_p99_us"] = round(float(d99), 1)
             extra += (" | QP part (linearise + fill + push + solve) p50=" + f"{q50:6.1f} p99={q99:6.1f} us ("
-                      + ", ".join(f"{nm} {out[name][nm + '_p50_us']}" for nm in PARTS) + ")")
+                      + ", ".join(f"{nm} {out[name][nm + '_p50_us']}" for nm in PARTS) + ")"
+                      + f" | QpOffsets.decide thread CPU p50={d50:6.1f} p99={d99:6.1f} us")
         n_min = len(ts) if n_min is None else min(n_min, len(ts))
         print(f"{name:5s} cycles={len(ts):6d} wall p50={p50:6.1f} p90={p90:6.1f} p99={p99:7.1f}"
               f" max={ts.max():8.1f} us"

@@ -37,8 +37,9 @@ __all__ = ["QpProblem", "build_qp", "ruiz_equilibration"]
 class QpProblem:
     """The assembled QP (fixed sparsity), its OSQP solver and the per-cycle update (see :func:`build_qp`).
 
-    OSQP solves for the rates ``v = x / dt`` (rows and cost divided by ``dt``), so its absolute tolerances
-    are in [rad/s, m/s]; :attr:`x` holds the increments.
+    OSQP solves for the rates ``v = x / dt`` (rows and cost divided by ``dt``), equilibrated by the constant
+    factors of :meth:`setup` (``D``, ``E``, ``cost_scale``: its tolerances are on that problem); ``qv``,
+    ``l``, ``u``, ``A`` hold the rates' problem before the equilibration, :attr:`x` the increments.
 
     Soft rows (``lim.soft``) get one exact L1 slack each: ``a x + sigma s in [l, u]``, ``s >= 0``, cost
     ``slack_weight · s``; the side ``sigma`` (+1 relaxes the lower bound, -1 the upper) is chosen per cycle

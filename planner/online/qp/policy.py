@@ -57,9 +57,12 @@ class QpOptions:
             is ``max_iter`` (deterministic: the same inputs give the same command); ``time_limit`` is a
             wall-clock guard only (1 s by default) — a tight one would make the output depend on the
             machine's load.
-        scaling: OSQP's Ruiz equilibration iterations, redone on every matrix update (~3 us each here);
-            10 (OSQP's default): fewer changed the closed-loop outcomes (2 and 4 mixed on the crossing, 1
-            failed Test Two uncalibrated; benchmarks/RESULTS.md).
+        scaling: Ruiz equilibration iterations (OSQP's algorithm,
+            :func:`planner.online.qp.problem.ruiz_equilibration`),
+            computed once at set-up on the first sample's problem and kept: OSQP redid them on every matrix
+            update (~45 us a cycle); 10 (OSQP's default): fewer changed the closed-loop outcomes when OSQP
+            redid them per cycle (2 and 4 mixed on the crossing, 1 failed Test Two uncalibrated;
+            benchmarks/RESULTS.md). OSQP's ``eps`` then applies to the equilibrated problem.
     """
 
     joint_margin: float = POLICY.joint_margin          # margins: constraints.safe_set.POLICY (one safe set)
@@ -166,8 +169,10 @@ class QpOffsets:
         self._q_ref_step = np.vstack([np.diff(self.q_ref, axis=0), np.zeros((1, 6))])
         self._s5_list = self.s5.tolist()
         self.phi_plan = data.plan.phi
-        self.ctx = QpContext()
+        self.ctx = QpContext.packed()
         self._pose_plan = data.plan.pose
+        # T(plan.pose[k]) as the corrector computes it (PlanData): the target's offset in one compiled call
+        self._T_plan = data.T_platform_top
         self._dp_plan = np.vstack([np.diff(data.plan.pose, axis=0), np.zeros((1, 6))])
         from ..scalar import PoseAlgebra
         self._alg = PoseAlgebra()
@@ -193,8 +198,10 @@ class QpOffsets:
         self._ic = self._margins.names.index("crank1_lower")
         self._it = self._margins.names.index("leg1_tangency")
         self._x13 = np.zeros(13)
-        self._scal = np.zeros(1)
         self._lin_args = self._kernel_constants()
+        from . import kernel
+
+        self._out_k = kernel.output_kernels() if self._lin_args is not None else None
         st = CellState(data, q=data.plan.q[0].copy(), J=data.J[0].copy(), pose=data.plan.pose[0].copy(),
                        pose_cmd=data.plan.pose[0].copy(), theta=data.plan.theta[0].copy(),
                        phi=float(data.plan.phi[0]),
@@ -233,10 +240,13 @@ class QpOffsets:
         self._mval, self._mgrad = np.zeros(cm.size), cm.gradient_template()
         # CellMargins' compiled rows without the Margin around them (its evaluate() is the fallback)
         self._cm_into = cm.backend == "numba"
-        return (kernel.kernels()[0], PL, M_tool, c(self.T_pr, dtype=float), c(self._T_tm_psi, dtype=float),
-                c(self.phi_plan, dtype=float), c(self.q_ref, dtype=float), c(self._q_ref_step, dtype=float),
-                float(self.settings.track_gain), c(self._pose_plan, dtype=float),
-                c(self._dp_plan, dtype=float), arm)
+        C = np.concatenate([PL.ravel(), M_tool.ravel(), np.asarray(self.T_pr, float).ravel(), arm,
+                            [float(self.settings.track_gain), float(self._ic), float(self._it)]])
+        n = len(self.q_ref)
+        PT = np.hstack([np.asarray(self._T_tm_psi, float).reshape(n, 16),
+                        np.asarray(self.phi_plan, float).reshape(n, 1), self.q_ref, self._q_ref_step,
+                        np.asarray(self._pose_plan, float), self._dp_plan])
+        return kernel.kernels()[0], c(C), c(PT)
 
     # ------------------------------------------------------------------ linearisation
     def linearise(self, state: CellState) -> QpContext:
@@ -247,7 +257,7 @@ class QpOffsets:
         args = self._lin_args
         if args is None:
             return self.linearise_reference(state)
-        fn, PL, M_tool, T_pr, T_tm_psi, phi_plan, q_ref, q_ref_step, gain, poses, dps, arm = args
+        fn, C, PT = args
         ctx = self.ctx
         # the joints linearised at: the supervisor's (the ones commanded last) if one is attached, as in
         # linearise_reference
@@ -286,7 +296,7 @@ class QpOffsets:
         cm = self._margins
         if self._cm_into:
             # its crank and tangency rows are written whole each call; 0 or 1 + the leg out of reach
-            m_ok = math.isfinite(x13.sum()) and cm.evaluate_into(x13, mval, mgrad) == 0
+            m_ok = math.isfinite(sum(state.pose_cmd.tolist())) and cm.evaluate_into(x13, mval, mgrad) == 0
         else:
             try:
                 mg = cm.evaluate(x13)
@@ -294,12 +304,9 @@ class QpOffsets:
                 m_ok = True
             except Exception:  # noqa: BLE001 - a pose out of reach: keep the last crank/tangency rows
                 m_ok = False
-        fn(q, state.pose, float(state.phi), state.k, kn, self._B, self._has_bias, PL, M_tool, T_pr, T_tm_psi,
-           phi_plan, q_ref, q_ref_step, gain, poses, dps, arm, mval, mgrad, m_ok, self._ic, self._it,
-           ctx.relative_jacobian, ctx.relative_error, ctx.shoulder_gradient, self._scal, ctx.crank_jacobian,
-           ctx.leg_tangency, ctx.leg_tangency_gradient, ctx.dq_ref, ctx.pose_plan, ctx.dp_plan,
-           ctx.dp_plan_prev)
-        ctx.shoulder_distance = float(self._scal[0])
+        W: Array = ctx.buffer  # type: ignore[assignment]  # bind's context is packed
+        fn(q, state.pose, float(state.phi), state.k, kn, self._B, self._has_bias, C, PT, mval, mgrad, m_ok, W)
+        ctx.shoulder_distance = float(W[84])
         ctx.wrist_side = self._s5_list[kn]
         return ctx
 
@@ -422,6 +429,15 @@ class QpOffsets:
             ok, info = False, {"status": f"error: {type(exc).__name__}", "iter": 0, "run_time": 0.0}
         self.last_info = info
         dp, acc, tgt, vel = self._dp, self._acc, self._tgt, self._vel
+        kn = state.k_next
+        T_plan = self._T_plan
+        if self._out_k is not None and T_plan is not None:
+            # the same arithmetic as below, in two compiled calls (tested equal)
+            step_k, rate_k = self._out_k
+            step_k(prob.x, ok, ctx.dp_prev, ctx.dp_prev2, state.pose_cmd, dp, tgt)
+            off = self._alg.relative(self._pose_plan[kn], tgt, self._off, T_a=T_plan[kn])
+            mx = rate_k(off, state.offset_cmd, self._inv_dt, self._vel_prev, vel, acc)
+            return PolicyOutput(off, vel, "qp" if mx > 1e-9 else "", ok, info, acc)
         if not ok:
             # keep the last rate, decaying (the mover and the corrector's crank check keep it safe)
             np.multiply(ctx.dp_prev, 0.9, out=dp)
@@ -431,7 +447,8 @@ class QpOffsets:
         ctx.dp_prev[:] = dp                # replaced by the step really commanded at the next linearisation
         # the target as an offset of the plan's pose of the next sample, its rate from the last offset
         np.add(state.pose_cmd, dp, out=tgt)
-        off = self._alg.relative(self._pose_plan[state.k_next], tgt, self._off)
+        off = self._alg.relative(self._pose_plan[kn], tgt, self._off,
+                                 T_a=None if T_plan is None else T_plan[kn])
         np.subtract(off, state.offset_cmd, out=vel)
         vel *= self._inv_dt
         np.subtract(vel, self._vel_prev, out=acc)

@@ -10,14 +10,16 @@ controller's loop (timed inside the simulator the step also pays for the simulat
 traffic between cycles; those in-loop numbers are printed too). Goals: ``QpOffsets`` p50 <= 200 us and p99
 <= 500 us (1/16 of the 8 ms cycle), ``RuleBasedOffsets`` p50 <= 50 us. The thread CPU time of each step is
 printed too: on a shared machine the wall-clock p99 is set by the scheduler (the process waiting for a
-core), the CPU time is the step's own. The step includes the safety supervisor (its share is timed
-separately, ``supervisor_p50_us``) and, for the QP, is given as a ratio to the raw OSQP solve of the same
+core), the CPU time is the step's own. The step includes the safety supervisor; its checks run in the
+cycle's commit (``commit_p50_us``: everything after the policy and the platform mover — the platform command
+and its checks, the estimators' update, the flange target, its IK and checks, the new safe pair, the
+``Command`` —, compiled in the common case, else the reference path) and, for the QP, is given as a ratio to the raw OSQP solve of the same
 problem in the same run (``osqp_p50_us``: OSQP's own ``info.run_time`` of each cycle's solve;
 ``ratio_p50`` = step p50 / solve p50). The QP's own part of the step is timed
 per cycle too (``linearise``, ``fill`` of ``q, l, u, Ax``, ``push`` = OSQP's ``update_data_*`` with the
 KKT refactor, ``solve``: ``*_p50_us``, and their sum ``qp_part_p50_us`` / ``qp_part_p99_us``). Last line
 with ``--json``: ``{"qp": {"p50_us", "p99_us", "cpu_p50_us", "cpu_p99_us", "in_sim_p50_us", "in_sim_p99_us",
-"supervisor_p50_us", "osqp_p50_us", "osqp_p99_us", "ratio_p50", "ratio_p99", "linearise_p50_us",
+"commit_p50_us", "commit_p99_us", "osqp_p50_us", "osqp_p99_us", "ratio_p50", "ratio_p99", "linearise_p50_us",
 "fill_p50_us", "push_p50_us", "solve_p50_us", "qp_part_p50_us", "qp_part_p99_us", "decide_cpu_p50_us",
 "decide_cpu_p99_us"}, "rule": {...},
 "cycles", "load"}``.
@@ -73,10 +75,9 @@ def bench(policy_cls, cycles: int) -> dict:
         in_sim.append(r.log.step_us[: r.log.length - 1].copy())
         fallbacks += r.corrector.counts["FALLBACK"]
         corr = OnlineCorrector(cell, plan, policy_cls())
-        sup = corr.supervisor
         sup_t = [0.0]
-        for nm in ("check_platform", "check_serial"):
-            f = getattr(sup, nm)
+        for nm in ("_commit_fast", "_commit"):        # the cycle after the mover (supervisor included)
+            f = getattr(corr, nm)
 
             def timed(*a, _f=f, _t=sup_t):
                 t0 = time.perf_counter()
@@ -84,7 +85,7 @@ def bench(policy_cls, cycles: int) -> dict:
                     return _f(*a)
                 finally:
                     _t[0] += time.perf_counter() - t0
-            setattr(sup, nm, timed)
+            setattr(corr, nm, timed)
         # the QP's own parts, timed per cycle: linearise, fill (q, l, u, Ax), push (OSQP's update_data_*:
         # the KKT refactor), solve
         parts = {nm: np.zeros(len(r.measurements)) for nm in TIMED}
@@ -144,7 +145,7 @@ def bench(policy_cls, cycles: int) -> dict:
         seed += 1
     return {**{f"part_{nm}": np.concatenate(part_all[nm]) for nm in TIMED},
             "replay": np.concatenate(replay), "cpu": np.concatenate(cpu_t), "in_sim": np.concatenate(in_sim),
-            "supervisor": np.concatenate(sv), "osqp": np.concatenate(solve), "fallback_cycles": fallbacks,
+            "commit": np.concatenate(sv), "osqp": np.concatenate(solve), "fallback_cycles": fallbacks,
             "runs": seed}
 
 
@@ -248,11 +249,11 @@ def main(argv: list[str] | None = None) -> None:
         out[name] = {"p50_us": round(float(p50), 1), "p99_us": round(float(p99), 1),
                      "cpu_p50_us": round(float(c50), 1), "cpu_p99_us": round(float(c99), 1),
                      "in_sim_p50_us": round(float(s50), 1), "in_sim_p99_us": round(float(s99), 1)}
-        v50, v99 = np.percentile(b["supervisor"], [50, 99])
-        out[name]["supervisor_p50_us"] = round(float(v50), 1)
-        out[name]["supervisor_p99_us"] = round(float(v99), 1)
+        v50, v99 = np.percentile(b["commit"], [50, 99])
+        out[name]["commit_p50_us"] = round(float(v50), 1)
+        out[name]["commit_p99_us"] = round(float(v99), 1)
         osq = b["osqp"][np.isfinite(b["osqp"])]
-        extra = f" | supervisor p50={v50:5.1f} p99={v99:6.1f} us"
+        extra = f" | commit (supervisor included) p50={v50:5.1f} p99={v99:6.1f} us"
         if osq.size:
             o50, o99 = np.percentile(osq, [50, 99])
             out[name].update({"osqp_p50_us": round(float(o50), 1), "osqp_p99_us": round(float(o99), 1),

@@ -43,6 +43,29 @@ def test_move_to_is_a_straight_line_within_crank_limits(cell, offset):
     assert k < 1999
 
 
+def test_a_finished_move_ends_exactly_at_its_target_and_stays(cell):
+    # ruckig ends a move ~1e-17 off its target; the mover then takes the target itself, so the pose it holds
+    # is the target bit for bit and the next cycles do not re-plan (before: off by ~1e-17 for ever, ruckig run
+    # every cycle). The first 40 cycles of a move are a move (not at the target yet).
+    m = PlatformMover(cell.platform, DT)
+    home = cell.pose_home
+    m.reset(home)
+    target = home + np.r_[0.003, -0.002, 0.001, np.radians(0.7), np.radians(-1.3), np.radians(2.1)]
+    arrived = None
+    for k in range(1500):
+        p = m.move_to(target)
+        if k < 40:
+            assert not np.array_equal(p, target)
+        if arrived is None and np.array_equal(p, target):
+            arrived = k
+        if arrived is not None:
+            assert np.array_equal(p, target) and not m.velocity.any() and m.at_rest, k
+    assert arrived is not None and arrived < 1400
+    # a new target after the rest: moved towards it again
+    p = m.move_to(home).copy()
+    assert 0.0 < np.abs(p - target).max() < 1e-3
+
+
 def test_track_reaches_the_requested_rate(cell):
     m = PlatformMover(cell.platform, DT)
     m.reset(cell.pose_home)

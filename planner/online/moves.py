@@ -34,6 +34,8 @@ Array = np.ndarray
 
 __all__ = ["PlatformMover", "crank_sensitivity"]
 
+REST_TOL = 1e-12  # [m, rad, m/s, rad/s] a finished move this close to its target, this slow, is at it
+
 
 def crank_sensitivity(platform: Rss6Platform, poses: ArrayLike | None = None) -> Array:
     """``W (6, 6)``: elementwise max of ``|d theta / d pose|`` over ``poses (M, 6)`` (default: home and
@@ -179,8 +181,16 @@ class PlatformMover:
         self.position[:] = out.new_position
         self.velocity[:] = out.new_velocity
         out.pass_to_input(self._inp)
-        self._resting = res == self._Result.Finished and self._mode == "move" and \
-            self.position.tolist() == self._target_list and not self.velocity.any()
+        self._resting = False
+        if res == self._Result.Finished and self._mode == "move":
+            # ruckig ends a move up to ~1e-17 off its target and would re-plan that remainder every cycle:
+            # within REST_TOL of the target, at rest, the move is over and the pose is the target
+            p, v, tgt = self.position, self.velocity, self._target_list
+            if max(abs(a - b) for a, b in zip(p.tolist(), tgt)) <= REST_TOL and \
+                    max(abs(a) for a in v.tolist()) <= REST_TOL:
+                self.reset(self.target)
+                self._mode = "move"
+                self._resting = True
         return self.position
 
     @property

@@ -13,10 +13,10 @@ printed too: on a shared machine the wall-clock p99 is set by the scheduler (the
 core), the CPU time is the step's own. The step includes the safety supervisor; its checks run in the
 cycle's commit (``commit_p50_us``: everything after the policy and the platform mover — the platform command
 and its checks, the estimators' update, the flange target, its IK and checks, the new safe pair, the
-``Command`` —, compiled in the common case, else the reference path) and, for the QP, is given as a ratio to the raw OSQP solve of the same
-problem in the same run (``osqp_p50_us``: OSQP's own ``info.run_time`` of each cycle's solve;
-``ratio_p50`` = step p50 / solve p50). The QP's own part of the step is timed
-per cycle too (``linearise``, ``fill`` of ``q, l, u, Ax``, ``push`` = OSQP's ``update_data_*`` with the
+``Command`` —, compiled in the common case, else the reference path) and, for the QP, is given as a ratio
+to the raw OSQP solve of the same problem in the same run (``osqp_p50_us``: OSQP's own ``info.run_time``
+of each cycle's solve; ``ratio_p50`` = step p50 / solve p50). The QP's own part of the step is timed per
+cycle too (``linearise``, ``fill`` of ``q, l, u, Ax``, ``push`` = OSQP's ``update_data_*`` with the
 KKT refactor, ``solve``: ``*_p50_us``, and their sum ``qp_part_p50_us`` / ``qp_part_p99_us``). Last line
 with ``--json``: ``{"qp": {"p50_us", "p99_us", "cpu_p50_us", "cpu_p99_us", "in_sim_p50_us", "in_sim_p99_us",
 "commit_p50_us", "commit_p99_us", "osqp_p50_us", "osqp_p99_us", "ratio_p50", "ratio_p99", "linearise_p50_us",

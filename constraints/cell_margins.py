@@ -301,6 +301,13 @@ class CellMargins:
             raise InvalidInputError("CellMargins.evaluate_into: needs the numba backend")
         return int(self._fn(x, value, grad, *self._args))
 
+    def kernel_constants(self) -> tuple:
+        """The compiled kernel's constant arguments after ``(x, value, grad)``, in its order: the serial box
+        (M, c, lower, upper), the platform (T, A, crank_dir, r, r² − L², branch, cos/sin theta_offset,
+        theta_limit, L), the minimum tangency, the serial parameters, the minimums, the sides, the spindle's
+        range (for a caller that fuses these rows into its own compiled call)."""
+        return self._args
+
     def gradient_template(self) -> Array:
         """``(m, 13)`` the gradient's constant entries (the rest is written by each evaluation); a copy."""
         return self._template.copy()

@@ -218,7 +218,7 @@ class OnlineCorrector:
         C[fc.C_LIM] = self.cell.platform.params.theta_limit
         C[fc.C_THLIM] = sup._theta_lim
         C[fc.C_TMIN] = sup._margins.min_tangency
-        a = sup._margins._args   # CellMargins' kernel constants: the platform's T, A, U, r, rl, br, co, so
+        a = sup._margins.kernel_constants()   # the platform's T, A, U, r, rl, br, co, so
         margs = (sup._x.copy(), *a[4:12], a[13])          # and (after lim) Lv
         # the post kernel's arguments after (off, k, kn, cycles, has_theta, phi, T_rf): fixed objects
         self._fast_state = (PC, C, self._S, sup._st, est._hist, est._hist_k, ser._hist, ser._hist_k, est._E,

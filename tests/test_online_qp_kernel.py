@@ -171,13 +171,14 @@ def test_fill_of_a_context_of_separate_arrays_equals_the_packed_one(cell, dip):
 
 
 def test_compiled_output_equals_numpy(cell):
-    """decide's compiled output step (the step, the rates' history, the target's offset and rates) is the
-    numpy path's, bitwise, solved or not."""
+    """decide's compiled output step (the step, the rates' history, the target's offset and rates) and the
+    solution's compiled unscaling are the numpy path's, bitwise, solved or not."""
     plan = default_course_plan(WRIST_DIP)
     pols = [QpOffsets(), QpOffsets()]
     corrs = [OnlineCorrector(cell, plan, p) for p in pols]
     pols[1]._out_k = None
-    assert pols[0]._out_k is not None
+    pols[1].problem._sol_k = None
+    assert pols[0]._out_k is not None and pols[0].problem._sol_k is not None
     rng = np.random.default_rng(3)
     seen = set()
     for k in range(100, 400, 37):
@@ -200,4 +201,6 @@ def test_compiled_output_equals_numpy(cell):
             else:
                 assert a == b
         np.testing.assert_array_equal(pols[0].ctx.dp_prev2, pols[1].ctx.dp_prev2)
+        for name in ("x", "slack", "_xr"):
+            np.testing.assert_array_equal(getattr(pols[0].problem, name), getattr(pols[1].problem, name))
     assert seen == {True, False}

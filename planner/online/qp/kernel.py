@@ -24,8 +24,9 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["CTX_LAYOUT", "CTX_SIZE", "fill_kernel", "kernels", "linearise_kernel", "numba_available",
-           "output_kernel", "output_kernels", "rate_kernel"]
+__all__ = ["CTX_LAYOUT", "CTX_SIZE", "OUT_LAYOUT", "OUT_SIZE", "decide_kernel", "decide_output_kernel",
+           "fill_kernel", "kernels", "linearise_kernel", "numba_available", "output_kernel", "output_kernels",
+           "rate_kernel", "solution_kernel", "unscale_kernel"]
 
 INF = 1e30
 """OSQP's infinity (as the limits write it)."""
@@ -402,8 +403,79 @@ def rate_kernel(off, offset_cmd, inv_dt, vel_prev, vel, acc) -> float:  # noqa: 
     return mx
 
 
+# numba types the arguments from the call: ANN001 waived on the line
+def unscale_kernel(xs, D, dt, accept, xr, x, slack) -> bool:  # noqa: ANN001
+    """:meth:`planner.online.qp.QpProblem.solve`'s numpy twin: the rates ``xr = D xs`` of OSQP's
+    equilibrated solution ``xs``; if they are finite and ``accept``, the increments ``x = dt xr[:12]`` and
+    ``slack = dt xr[12:]``; returns whether they are finite (the sum of their squares is)."""
+    s = 0.0
+    for j in range(xs.shape[0]):
+        v = xs[j] * D[j]
+        xr[j] = v
+        s += v * v
+    fin = math.isfinite(s)
+    if fin and accept:
+        nx = x.shape[0]
+        for j in range(nx):
+            x[j] = xr[j] * dt
+        for j in range(slack.shape[0]):
+            slack[j] = xr[nx + j] * dt
+    return fin
+
+
+# set by decide_kernel: the compiled PoseAlgebra.relative (planner.online.scalar), output_kernel, rate_kernel
+_rel: Any = None
+_step: Any = None
+_rate: Any = None
+
+
+def decide_output_kernel(x, ok, pose_cmd, offset_cmd, T_a, dp_prev, S) -> float:  # noqa: ANN001
+    """:func:`output_kernel`, the target's offset from the plan's pose ``T_a = T(plan pose)``
+    (:meth:`planner.online.scalar.PoseAlgebra.relative`'s compiled path) and :func:`rate_kernel` in one
+    call; ``S (75,)`` the policy's state, :data:`OUT_LAYOUT`; returns ``max |off|`` (NaN if any is)."""
+    dp, tgt, off = S[0:6], S[6:12], S[12:18]
+    vel, acc, vel_prev, dp_prev2 = S[18:24], S[24:30], S[30:36], S[36:42]
+    B, C = S[42:58].reshape((4, 4)), S[58:74].reshape((4, 4))
+    _step(x, ok, dp_prev, dp_prev2, pose_cmd, dp, tgt)
+    _rel(T_a, tgt, B, C, off)
+    return _rate(off, offset_cmd, S[74], vel_prev, vel, acc)
+
+
+OUT_LAYOUT = "dp | tgt | off | vel | acc | vel_prev | dp_prev2 (6 each) | B (16) | C (16) | 1/dt"
+""":func:`decide_output_kernel`'s state ``S (75,)``, flat in this order."""
+OUT_SIZE = 75
+
 _KERNELS: Any = None
 _OUT_KERNELS: Any = None
+_SOL_KERNEL: Any = None
+_DECIDE_KERNEL: Any = None
+
+
+def solution_kernel() -> Any:
+    """The compiled :func:`unscale_kernel` (compiled on first use, cached on disk)."""
+    global _SOL_KERNEL
+    if _SOL_KERNEL is None:
+        import numba
+
+        _SOL_KERNEL = numba.njit(cache=True)(unscale_kernel)
+    return _SOL_KERNEL
+
+
+def decide_kernel() -> Any:
+    """The compiled :func:`decide_output_kernel`, or None (PoseAlgebra's compiled path unavailable)."""
+    global _DECIDE_KERNEL, _rel, _step, _rate
+    if _DECIDE_KERNEL is None:
+        from ..scalar import _pose_kernels
+
+        pk = _pose_kernels()
+        if pk is None:
+            return None
+        import numba
+
+        _rel = pk[1]
+        _step, _rate = output_kernels()
+        _DECIDE_KERNEL = numba.njit(cache=True)(decide_output_kernel)
+    return _DECIDE_KERNEL
 
 
 def output_kernels() -> tuple[Any, Any]:

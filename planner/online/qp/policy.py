@@ -176,8 +176,14 @@ class QpOffsets:
         self._dp_plan = np.vstack([np.diff(data.plan.pose, axis=0), np.zeros((1, 6))])
         from ..scalar import PoseAlgebra
         self._alg = PoseAlgebra()
-        self._off = np.zeros(6)
-        self._vel_prev = np.zeros(6)
+        from .kernel import OUT_SIZE
+
+        # decide's output state, views of one array (decide_output_kernel's layout, kernel.OUT_LAYOUT)
+        self._S = np.zeros(OUT_SIZE)
+        self._S[74] = 1.0 / dt
+        self._off, self._vel_prev = self._S[12:18], self._S[30:36]
+        self.ctx.dp_prev2 = self._S[36:42]
+        self._S[42:58] = self._S[58:74] = np.eye(4).ravel()        # the kernel's T(b) and T(a)^-1 T(b)
         self._T_top = np.eye(4)
         self._Rz = np.eye(4)
         self._Theta_list = [math.inf] * 6
@@ -190,7 +196,7 @@ class QpOffsets:
         self._blk_idx = np.array([NX * r + 9 + c for r, c in ((0, 0), (0, 1), (0, 2), (1, 0), (1, 1), (1, 2),
                                                               (2, 1), (2, 2), (3, 1), (3, 2), (4, 1), (4, 2),
                                                               (5, 2))])
-        self._dp, self._acc, self._tgt, self._vel = (np.zeros(6) for _ in range(4))
+        self._dp, self._tgt, self._vel, self._acc = (self._S[i:i + 6] for i in (0, 6, 18, 24))
         self._inv_dt = 1.0 / dt
         self._zero6 = np.zeros(6)
         from constraints.cell_margins import CellMargins
@@ -201,7 +207,7 @@ class QpOffsets:
         self._lin_args = self._kernel_constants()
         from . import kernel
 
-        self._out_k = kernel.output_kernels() if self._lin_args is not None else None
+        self._out_k = kernel.decide_kernel() if self._lin_args is not None else None
         st = CellState(data, q=data.plan.q[0].copy(), J=data.J[0].copy(), pose=data.plan.pose[0].copy(),
                        pose_cmd=data.plan.pose[0].copy(), theta=data.plan.theta[0].copy(),
                        phi=float(data.plan.phi[0]),
@@ -432,12 +438,9 @@ class QpOffsets:
         kn = state.k_next
         T_plan = self._T_plan
         if self._out_k is not None and T_plan is not None:
-            # the same arithmetic as below, in two compiled calls (tested equal)
-            step_k, rate_k = self._out_k
-            step_k(prob.x, ok, ctx.dp_prev, ctx.dp_prev2, state.pose_cmd, dp, tgt)
-            off = self._alg.relative(self._pose_plan[kn], tgt, self._off, T_a=T_plan[kn])
-            mx = rate_k(off, state.offset_cmd, self._inv_dt, self._vel_prev, vel, acc)
-            return PolicyOutput(off, vel, "qp" if mx > 1e-9 else "", ok, info, acc)
+            # the same arithmetic as below, in one compiled call (tested equal)
+            mx = self._out_k(prob.x, ok, state.pose_cmd, state.offset_cmd, T_plan[kn], ctx.dp_prev, self._S)
+            return PolicyOutput(self._off, vel, "qp" if mx > 1e-9 else "", ok, info, acc)
         if not ok:
             # keep the last rate, decaying (the mover and the corrector's crank check keep it safe)
             np.multiply(ctx.dp_prev, 0.9, out=dp)

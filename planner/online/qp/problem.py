@@ -260,6 +260,14 @@ class QpProblem:
         need = ("update_data_vec", "update_data_mat", "solve", "info", "solution")
         if not all(hasattr(self._ext, a) for a in need):
             self._ext = None
+        # its info and solution: references into the solver's own structs (updated in place by each solve;
+        # fetched once here, ~1-3 us a fetch); the status strings read once per status value
+        self._info = self._ext.info if self._ext is not None else None
+        self._sol = self._ext.solution if self._ext is not None else None
+        self._status_names: dict[int, str] = {}
+        from . import kernel
+
+        self._sol_k = kernel.solution_kernel() if kernel.numba_available() else None
 
     def _scale(self) -> None:
         """The equilibrated ``q``, ``[l; u]`` (clipped to OSQP's infinity) and ``A.data`` OSQP is given."""
@@ -300,26 +308,43 @@ class QpProblem:
         """Solve; returns (solved, info) with info = status, iter, run_time [s]; :attr:`x` = increments."""
         if self._ext is not None:
             self._ext.solve()
-            info = self._ext.info
-            x = self._ext.solution.x
+            info = self._info
+            x = self._sol.x
+            sv = info.status_val
+            status = self._status_names.get(sv)
+            if status is None:
+                status = self._status_names[sv] = info.status
         else:
             res = self.solver.solve(raise_error=False)
             info, x = res.info, res.x
-        sv = info.status_val
+            sv, status = info.status_val, info.status
         ok = (sv == 1 or sv == 2) and x is not None
+        kern = self._sol_k
+        if ok and kern is not None:
+            # the unscaling, the finiteness check and the increments (if solved) in one compiled call
+            ok = kern(x, self.D, self.dt, sv == 1, self._xr, self.x, self.slack)
+            if ok and sv == 2:
+                ok = self._holds(self._xr)
+                if ok:
+                    kern(x, self.D, self.dt, True, self._xr, self.x, self.slack)
+            return ok, {"status": status, "iter": info.iter, "run_time": info.run_time}
         if ok:
             x = np.multiply(x, self.D, out=self._xr)         # the rates of the problem as filled
             ok = math.isfinite(x.dot(x))                     # (a dot: ~4x cheaper than a sum here)
         if ok and sv == 2:
-            # "solved inaccurate" (iteration or time budget): accept only if every row holds to 10 eps
-            Av = self.A @ x
-            tol = 10.0 * self.settings.eps
-            ok = bool((Av >= self.l - tol).all() and (Av <= self.u + tol).all())
+            ok = self._holds(x)
         if ok:
             xv, sv_ = self._xr_views
             np.multiply(xv, self.dt, out=self.x)
             np.multiply(sv_, self.dt, out=self.slack)
-        return ok, {"status": info.status, "iter": info.iter, "run_time": info.run_time}
+        return ok, {"status": status, "iter": info.iter, "run_time": info.run_time}
+
+    def _holds(self, v: Array) -> bool:
+        """"Solved inaccurate" (iteration or time budget) is accepted only if every row holds to 10 eps at
+        the rates ``v``."""
+        Av = self.A @ v
+        tol = 10.0 * self.settings.eps
+        return bool((Av >= self.l - tol).all() and (Av <= self.u + tol).all())
 
 
 _MIN_SCALING, _MAX_SCALING = 1e-4, 1e4

@@ -102,6 +102,29 @@ def test_unreachable_commanded_pose_keeps_the_last_crank_rows_like_the_reference
     np.testing.assert_array_equal(pol.ctx.crank_jacobian, kept)
 
 
+def test_margins_fused_into_the_linearisation_equal_the_separate_calls(cell, dip):
+    """The linearisation with CellMargins' rows in the same compiled call writes the context bitwise as the
+    separate CellMargins call and kernel do: reachable, out of reach (rows kept), non-finite."""
+    plan, _pol, corr = dip
+    pol, sep = QpOffsets(), QpOffsets()
+    for p in (pol, sep):
+        OnlineCorrector(cell, plan, p)
+    sep._lin_m = None
+    assert pol._lin_m is not None
+    rng = np.random.default_rng(7)
+    for k in (120, 300, 301, 302):
+        st = _state(cell, corr, rng, k)
+        if k == 301:
+            st.pose_cmd = st.pose_cmd + np.r_[0.0, 0.0, 0.5, 0.0, 0.0, 0.0]      # a leg out of reach
+        if k == 302:
+            st.pose_cmd = st.pose_cmd.copy()
+            st.pose_cmd[4] = np.nan
+        for p in (pol, sep):
+            p.linearise(st)
+        np.testing.assert_array_equal(pol.ctx.buffer, sep.ctx.buffer)
+        assert pol.ctx.shoulder_distance == sep.ctx.shoulder_distance
+
+
 def test_fill_kernel_equals_the_limit_and_task_classes(cell, dip):
     """q, l, u, Ax and the slacks' sides of the kernel are those of the classes' linear/values/bounds, for
     both wrist sides, crank rates whose rate and acceleration bounds do not intersect, and rows beyond

@@ -25,7 +25,8 @@ from typing import Any
 import numpy as np
 
 __all__ = ["CTX_LAYOUT", "CTX_SIZE", "OUT_LAYOUT", "OUT_SIZE", "decide_kernel", "decide_output_kernel",
-           "fill_kernel", "kernels", "linearise_kernel", "numba_available", "output_kernel", "output_kernels",
+           "fill_kernel", "kernels", "linearise_kernel", "linearise_margins", "linearise_margins_kernel",
+           "numba_available", "output_kernel", "output_kernels",
            "rate_kernel", "solution_kernel", "unscale_kernel"]
 
 INF = 1e30
@@ -423,6 +424,25 @@ def unscale_kernel(xs, D, dt, accept, xr, x, slack) -> bool:  # noqa: ANN001
     return fin
 
 
+# set by linearise_margins: the compiled CellMargins kernel (constraints.cell_margins) and linearise_kernel
+_cm: Any = None
+_lin: Any = None
+
+
+def linearise_margins_kernel(
+    q, pose, phi, k, kn, B, has_bias, C, PT, x13, pose_cmd, mval, mgrad, margs, W,  # noqa: ANN001
+) -> int:
+    """:class:`constraints.cell_margins.CellMargins`' rows at ``x13`` with ``x13[6:12] = pose_cmd`` (if its
+    sum is finite; ``margs`` its kernel's constants, ``CellMargins.kernel_constants``), then
+    :func:`linearise_kernel` with ``m_ok`` = they were evaluated and every leg is in reach: one call."""
+    s = 0.0
+    for j in range(6):
+        x13[6 + j] = pose_cmd[j]
+        s += pose_cmd[j]
+    m_ok = math.isfinite(s) and _cm(x13, mval, mgrad, *margs) == 0
+    return _lin(q, pose, phi, k, kn, B, has_bias, C, PT, mval, mgrad, m_ok, W)
+
+
 # set by decide_kernel: the compiled PoseAlgebra.relative (planner.online.scalar), output_kernel, rate_kernel
 _rel: Any = None
 _step: Any = None
@@ -449,6 +469,20 @@ _KERNELS: Any = None
 _OUT_KERNELS: Any = None
 _SOL_KERNEL: Any = None
 _DECIDE_KERNEL: Any = None
+_LIN_MARGINS: Any = None
+
+
+def linearise_margins() -> Any:
+    """The compiled :func:`linearise_margins_kernel` (compiled on first use, cached on disk)."""
+    global _LIN_MARGINS, _cm, _lin
+    if _LIN_MARGINS is None:
+        import numba
+
+        from constraints.cell_margins import _compiled
+
+        _cm, _lin = _compiled(), kernels()[0]
+        _LIN_MARGINS = numba.njit(cache=True, fastmath=False)(linearise_margins_kernel)
+    return _LIN_MARGINS
 
 
 def solution_kernel() -> Any:

@@ -246,6 +246,9 @@ class QpOffsets:
         self._mval, self._mgrad = np.zeros(cm.size), cm.gradient_template()
         # CellMargins' compiled rows without the Margin around them (its evaluate() is the fallback)
         self._cm_into = cm.backend == "numba"
+        # then the rows and the linearisation in one compiled call
+        self._lin_m = kernel.linearise_margins() if self._cm_into else None
+        self._margs = cm.kernel_constants()
         C = np.concatenate([PL.ravel(), M_tool.ravel(), np.asarray(self.T_pr, float).ravel(), arm,
                             [float(self.settings.track_gain), float(self._ic), float(self._it)]])
         n = len(self.q_ref)
@@ -297,8 +300,16 @@ class QpOffsets:
         elif self._has_bias:
             self._has_bias, self._applied = False, [0.0] * 6
         x13 = self._x13
-        x13[6:12] = state.pose_cmd
         mval, mgrad = self._mval, self._mgrad
+        W: Array = ctx.buffer  # type: ignore[assignment]  # bind's context is packed
+        fm = self._lin_m
+        if fm is not None:
+            fm(q, state.pose, float(state.phi), state.k, kn, self._B, self._has_bias, C, PT, x13,
+               state.pose_cmd, mval, mgrad, self._margs, W)
+            ctx.shoulder_distance = float(W[84])
+            ctx.wrist_side = self._s5_list[kn]
+            return ctx
+        x13[6:12] = state.pose_cmd
         cm = self._margins
         if self._cm_into:
             # its crank and tangency rows are written whole each call; 0 or 1 + the leg out of reach
@@ -310,7 +321,6 @@ class QpOffsets:
                 m_ok = True
             except Exception:  # noqa: BLE001 - a pose out of reach: keep the last crank/tangency rows
                 m_ok = False
-        W: Array = ctx.buffer  # type: ignore[assignment]  # bind's context is packed
         fn(q, state.pose, float(state.phi), state.k, kn, self._B, self._has_bias, C, PT, mval, mgrad, m_ok, W)
         ctx.shoulder_distance = float(W[84])
         ctx.wrist_side = self._s5_list[kn]

@@ -262,8 +262,8 @@ class QpProblem:
             self._ext = None
         # its info and solution: references into the solver's own structs (updated in place by each solve;
         # fetched once here, ~1-3 us a fetch); the status strings read once per status value
-        self._info = self._ext.info if self._ext is not None else None
-        self._sol = self._ext.solution if self._ext is not None else None
+        self._info: Any = self._ext.info if self._ext is not None else None
+        self._sol: Any = self._ext.solution if self._ext is not None else None
         self._status_names: dict[int, str] = {}
         from . import kernel
 

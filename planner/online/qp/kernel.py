@@ -15,6 +15,11 @@ columns, the relative-pose error (and the spindle's planned step), the shoulder 
 :func:`fill_kernel` — the rows of :func:`planner.online.qp.problem.build_qp`'s nine limits in their order,
 the L1 slacks' sides, the tasks' linear terms, everything scaled to rates (``1 / dt``) and clipped to OSQP's
 infinity; and their equilibrated copies (the set-up's constant equilibration factors), as OSQP gets them.
+
+Around them, so that ``QpOffsets.decide`` makes four compiled calls a cycle besides OSQP's:
+:func:`linearise_margins_kernel` (``CellMargins``' rows, then :func:`linearise_kernel`),
+:func:`fill_kernel`, :func:`unscale_kernel` (OSQP's solution to the increments) and
+:func:`decide_output_kernel` (the step, the target's offset and its rates).
 """
 
 from __future__ import annotations

@@ -102,6 +102,29 @@ def test_unreachable_commanded_pose_keeps_the_last_crank_rows_like_the_reference
     np.testing.assert_array_equal(pol.ctx.crank_jacobian, kept)
 
 
+def test_margins_fused_into_the_linearisation_equal_the_separate_calls(cell, dip):
+    """The linearisation with CellMargins' rows in the same compiled call writes the context bitwise as the
+    separate CellMargins call and kernel do: reachable, out of reach (rows kept), non-finite."""
+    plan, _pol, corr = dip
+    pol, sep = QpOffsets(), QpOffsets()
+    for p in (pol, sep):
+        OnlineCorrector(cell, plan, p)
+    sep._lin_m = None
+    assert pol._lin_m is not None
+    rng = np.random.default_rng(7)
+    for k in (120, 300, 301, 302):
+        st = _state(cell, corr, rng, k)
+        if k == 301:
+            st.pose_cmd = st.pose_cmd + np.r_[0.0, 0.0, 0.5, 0.0, 0.0, 0.0]      # a leg out of reach
+        if k == 302:
+            st.pose_cmd = st.pose_cmd.copy()
+            st.pose_cmd[4] = np.nan
+        for p in (pol, sep):
+            p.linearise(st)
+        np.testing.assert_array_equal(pol.ctx.buffer, sep.ctx.buffer)
+        assert pol.ctx.shoulder_distance == sep.ctx.shoulder_distance
+
+
 def test_fill_kernel_equals_the_limit_and_task_classes(cell, dip):
     """q, l, u, Ax and the slacks' sides of the kernel are those of the classes' linear/values/bounds, for
     both wrist sides, crank rates whose rate and acceleration bounds do not intersect, and rows beyond
@@ -171,13 +194,14 @@ def test_fill_of_a_context_of_separate_arrays_equals_the_packed_one(cell, dip):
 
 
 def test_compiled_output_equals_numpy(cell):
-    """decide's compiled output step (the step, the rates' history, the target's offset and rates) is the
-    numpy path's, bitwise, solved or not."""
+    """decide's compiled output step (the step, the rates' history, the target's offset and rates) and the
+    solution's compiled unscaling are the numpy path's, bitwise, solved or not."""
     plan = default_course_plan(WRIST_DIP)
     pols = [QpOffsets(), QpOffsets()]
     corrs = [OnlineCorrector(cell, plan, p) for p in pols]
     pols[1]._out_k = None
-    assert pols[0]._out_k is not None
+    pols[1].problem._sol_k = None
+    assert pols[0]._out_k is not None and pols[0].problem._sol_k is not None
     rng = np.random.default_rng(3)
     seen = set()
     for k in range(100, 400, 37):
@@ -200,4 +224,6 @@ def test_compiled_output_equals_numpy(cell):
             else:
                 assert a == b
         np.testing.assert_array_equal(pols[0].ctx.dp_prev2, pols[1].ctx.dp_prev2)
+        for name in ("x", "slack", "_xr"):
+            np.testing.assert_array_equal(getattr(pols[0].problem, name), getattr(pols[1].problem, name))
     assert seen == {True, False}

@@ -156,7 +156,10 @@ def numba_available() -> bool:
     return True
 
 
-def _compiled():
+def compiled_kernel():  # noqa: ANN201
+    """The margins' compiled kernel (numba, compiled on first use, cached on disk), called as
+    ``kernel(x, value, grad, *CellMargins.kernel_constants())`` (for a caller that fuses it into its own
+    compiled call)."""
     global _COMPILED
     if _COMPILED is None:
         import numba
@@ -263,7 +266,7 @@ class CellMargins:
             G[24, 12], G[25, 12] = 1.0, -1.0
         self._template = G
         if backend == "numba":
-            self._fn = _compiled()
+            self._fn = compiled_kernel()
             self._fn(np.r_[self.robot.home, self.cell.pose_home, 0.0], np.empty(m), G.copy(), *self._args)
 
     @property

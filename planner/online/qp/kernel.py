@@ -483,9 +483,9 @@ def linearise_margins() -> Any:
     if _LIN_MARGINS is None:
         import numba
 
-        from constraints.cell_margins import _compiled
+        from constraints.cell_margins import compiled_kernel
 
-        _cm, _lin = _compiled(), kernels()[0]
+        _cm, _lin = compiled_kernel(), kernels()[0]
         _LIN_MARGINS = numba.njit(cache=True, fastmath=False)(linearise_margins_kernel)
     return _LIN_MARGINS
 

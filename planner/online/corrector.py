@@ -157,6 +157,7 @@ class OnlineCorrector:
         self._fast: tuple | None = None       # the compiled common cycle: looked up at the first step
         self._fast_state: tuple = ()
         self._margs: tuple = ()
+        self._pre_est: tuple = ()
         self._fast_C = np.zeros(0)
         self._jfast = False
         self._n = plan.n
@@ -192,6 +193,7 @@ class OnlineCorrector:
         PC[:, fc.PC_PHISTEP] = self._phi_step
         C = np.zeros(fc.C_SIZE)
         C[fc.C_TWP:fc.C_TWP + 16] = self.T_world_platform.ravel()
+        C[fc.C_TPW:fc.C_TPW + 16] = self.T_platform_world.ravel()
         C[fc.C_TRW:fc.C_TRW + 16] = comp.T_robot_world.ravel()
         C[fc.C_TRFL:fc.C_TRFL + 16] = comp.T_roller_flange.ravel()
         C[fc.C_TFR:fc.C_TFR + 16] = self._T_fr.ravel()
@@ -221,6 +223,7 @@ class OnlineCorrector:
         a = sup._margins.kernel_constants()   # the platform's T, A, U, r, rl, br, co, so
         margs = (sup._x.copy(), *a[4:12], a[13])          # and (after lim) Lv
         # the post kernel's arguments after (off, k, kn, cycles, has_theta, phi, T_rf): fixed objects
+        self._pre_est = (est._hist, est._hist_k, est._E, self.state.T_world_top, self._T_pt)
         self._fast_state = (PC, C, self._S, sup._st, est._hist, est._hist_k, ser._hist, ser._hist_k, est._E,
                             ser._E, comp._RzT, comp._phiA, self._W4, self._corr, kc, qs, cost, np.zeros(30),
                             sup._sc)
@@ -384,15 +387,18 @@ class OnlineCorrector:
                     th is None or (type(th) is np.ndarray and th.dtype == np.float64 and th.shape == (6,))):
                 try:
                     t, phi = float(m.t), float(m.phi)
-                except (TypeError, ValueError):
+                    k = min(max(round(t / self.dt), 0), self._n - 1)
+                except (TypeError, ValueError, OverflowError):
                     return self.step_reference(m)
                 Jm = self._J_m
                 if not self._jfast:
                     np.add(np.matmul(self._MT_q, q, out=Jm), self._c_J, out=Jm)
+                # the estimate of a cycle without a sensor frame is computed in the plausibility call
+                est = self._uses_estimate and m.frame is None
                 if fast[0](q, Jm, t, phi, q if th is None else th, th is not None, self._fast_C, self._S,
-                           self._t_good, self._since, self._phi_good) == 0:
+                           self._t_good, self._since, self._phi_good, k if est else -1, *self._pre_est) == 0:
                     try:
-                        return self._cycle(m, t, True)
+                        return self._cycle(m, t, True, est)
                     except Exception as exc:  # noqa: BLE001 - the control loop must go on: hold
                         return self._repeat(Status.HOLD, f"internal error: {type(exc).__name__}: {exc}")
         return self.step_reference(m)
@@ -403,13 +409,14 @@ class OnlineCorrector:
         if reason:
             return self._repeat(Status.BAD_INPUT, reason)
         try:
-            return self._cycle(m, float(m.t), False)
+            return self._cycle(m, float(m.t), False, False)
         except Exception as exc:          # noqa: BLE001 - the control loop must go on: hold
             return self._repeat(Status.HOLD, f"internal error: {type(exc).__name__}: {exc}")
 
-    def _cycle(self, m: Measurement, t: float, fast: bool) -> Command:
+    def _cycle(self, m: Measurement, t: float, fast: bool, estimated: bool) -> Command:
         """The cycle after plausibility; ``fast``: the state rows were written by the compiled check (then
-        the rest after the mover runs compiled too when it is the common case)."""
+        the rest after the mover runs compiled too when it is the common case); ``estimated``: that check
+        also wrote the platform estimate (``state.T_world_top``, ``_T_pt``, the pose's position)."""
         st = self.state
         n = self._n
         k = min(max(round(t / self.dt), 0), n - 1)
@@ -438,7 +445,9 @@ class OnlineCorrector:
                     est.feed_serial(T, float(sf.stamp), k, getattr(sf, "cov", None))
             except (TypeError, ValueError, AttributeError):
                 pass
-        if self._uses_estimate:
+        if estimated:
+            st.pose[3:] = euler_zyx(self._T_pt[:3, :3])
+        elif self._uses_estimate:
             T_wt = est.estimate(k, self._T_wt)
             T_pt = np.dot(self.T_platform_world, T_wt, out=self._T_pt)
             st.pose[:3] = T_pt[:3, 3]

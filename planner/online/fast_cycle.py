@@ -49,10 +49,10 @@ PC_SIZE = 100
 # whether this kernel computes M q + c (M's rows have at most two entries, all 0 or +-1: then every order of
 # the sum is numpy's)
 C_TWP, C_TRW, C_TRFL, C_TFR, C_CRATE, C_DELAY, C_COMP, C_JRATE, C_PCRATE, C_SRATE, C_ENC, C_DT, C_EST, \
-    C_TTM, C_PRATE, C_SRATEB, C_M, C_CJ, C_JFAST, C_LIM, C_THLIM, C_TMIN = (
-        0, 16, 32, 48, 64, 65, 66, 67, 73, 74, 75, 76, 77, 78, 94, 100, 106, 142, 148, 149, 150, 151)
-C_SIZE = 152
-# (the crank limit, its margin-reduced range, the minimum leg tangency)
+    C_TTM, C_PRATE, C_SRATEB, C_M, C_CJ, C_JFAST, C_LIM, C_THLIM, C_TMIN, C_TPW = (
+        0, 16, 32, 48, 64, 65, 66, 67, 73, 74, 75, 76, 77, 78, 94, 100, 106, 142, 148, 149, 150, 151, 152)
+C_SIZE = 168
+# (the crank limit, its margin-reduced range, the minimum leg tangency; T_platform_world)
 # the corrector's state rows (ST_ROWS, 6): the CellState's and the corrector's own vectors are views of them
 ST_Q, ST_J, ST_JPREV, ST_THETA, ST_POSECMD, ST_OFFCMD, ST_THCMD, ST_POSE, ST_SAFE_POSE, ST_SAFE_OFF, \
     ST_SAFE_TH, ST_TH_GOOD, ST_J_GOOD, ST_Q_GOOD = range(14)
@@ -71,12 +71,17 @@ def _matvec_k(C, q, out):  # noqa: ANN001, ANN202
     return 0
 
 
-def _pre_kernel(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good):  # noqa: ANN001, ANN202
+def _pre_kernel(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good,  # noqa: ANN001, ANN202
+                ek, hist, hk, pE, T_wt, T_pt):  # noqa: ANN001
     """``OnlineCorrector._implausible``'s checks of the encoders ``q (6,)`` (``J = M q + c``: computed here
     if ``C[C_JFAST]``, else by the caller with numpy as the reference does), time ``t``, spindle ``phi``,
     cranks ``th (6,)`` (if ``has_th``); ``st`` the state rows. Returns 1 if implausible (only ``J``
     written), else 0 with the cycle's state rows (q, J, J_prev, theta, pose_cmd, offset_cmd, theta_cmd, and
-    pose unless the policy uses the estimate) written as ``OnlineCorrector._cycle`` writes them."""
+    pose unless the policy uses the estimate) written as ``OnlineCorrector._cycle`` writes them; and, if
+    ``ek >= 0`` (a policy that uses the estimate, no sensor frame this cycle), the platform estimator's
+    ``estimate(ek)`` (``hist, hk`` its history, ``pE`` its bias buffer, advanced here) into ``T_wt (4, 4)``,
+    ``T_pt = T_platform_world T_wt`` and the position rows of the estimated pose (its angles: the
+    caller's)."""
     if C[C_JFAST] != 0.0:
         _matvec(C, q, J)
     for i in range(6):
@@ -117,6 +122,25 @@ def _pre_kernel(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good):  # no
         st[ST_THCMD, i] = st[ST_SAFE_TH, i]
         if C[C_EST] == 0.0:
             st[ST_POSE, i] = st[ST_SAFE_POSE, i]
+    if ek >= 0:
+        # ToolFrameEstimator.estimate(ek): advance, model, apply_bias; then T_platform_world @ T_wt
+        _advance(pE, C[C_PRATE:C_PRATE + 6], ek)
+        Tm = hist[_model(hk, ek - int(C[C_DELAY]))]
+        if pE[22] == 0.0:
+            for i in range(4):
+                for j in range(4):
+                    T_wt[i, j] = Tm[i, j]
+        else:
+            _mm(pE[12:21].reshape((3, 3)), Tm, T_wt, 3)
+            T_wt[3, 0] = 0.0
+            T_wt[3, 1] = 0.0
+            T_wt[3, 2] = 0.0
+            T_wt[3, 3] = 1.0
+        for i in range(3):
+            T_wt[i, 3] = Tm[i, 3] + pE[i]
+        _mm(C[C_TPW:C_TPW + 16].reshape((4, 4)), T_wt, T_pt, 4)
+        for i in range(3):
+            st[ST_POSE, i] = T_pt[i, 3]
     return 0
 
 

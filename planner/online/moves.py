@@ -82,6 +82,9 @@ class PlatformMover:
         colmax = self.W.max(axis=0)
         self.box = self._crank[:, None] / colmax[None, :]          # (3, 6): vel/acc/jerk per axis
         self._vclip, self._aclip = 0.99 * self.box[0], 0.99 * self.box[1]
+        # the clip box as lists (track's clip in Python floats: numpy's maximum / minimum, elementwise)
+        self._vclip_l, self._nvclip_l = self._vclip.tolist(), (-self._vclip).tolist()
+        self._aclip_l, self._naclip_l = self._aclip.tolist(), (-self._aclip).tolist()
         self._otg = Ruckig(6, self.dt)
         self._inp = InputParameter(6)
         self._out = OutputParameter(6)
@@ -160,12 +163,15 @@ class PlatformMover:
             self._inp.control_interface = self._ci_vel
             self._inp.synchronization = self._sync_time
         self.target[:] = target
-        vmax, amax = self._vclip, self._aclip
-        self._inp.target_velocity = np.minimum(np.maximum(target_velocity, -vmax), vmax).tolist()
+        inp = self._inp
+        # the clip of numpy's minimum(maximum(v, lo), hi) (lo < 0 < hi; a NaN v stays NaN), on Python floats
+        inp.target_velocity = [lo if v < lo else (hi if v > hi else v) for v, lo, hi in
+                               zip(target_velocity.tolist(), self._nvclip_l, self._vclip_l)]
         if target_acceleration is None:
-            self._inp.target_acceleration = [0.0] * 6
+            inp.target_acceleration = [0.0] * 6
         else:
-            self._inp.target_acceleration = np.minimum(np.maximum(target_acceleration, -amax), amax).tolist()
+            inp.target_acceleration = [lo if v < lo else (hi if v > hi else v) for v, lo, hi in
+                                       zip(target_acceleration.tolist(), self._naclip_l, self._aclip_l)]
         return self._run()
 
     def _run(self) -> Array:

@@ -156,7 +156,7 @@ class OnlineCorrector:
         self.supervisor.plan_platform(plan.pose)
         self._fast: tuple | None = None       # the compiled common cycle: looked up at the first step
         self._fast_state: tuple = ()
-        self._margs: tuple = ()
+        self._margs: Array | None = None
         self._pre_est: tuple = ()
         self._fast_C = np.zeros(0)
         self._jfast = False
@@ -221,11 +221,12 @@ class OnlineCorrector:
         C[fc.C_THLIM] = sup._theta_lim
         C[fc.C_TMIN] = sup._margins.min_tangency
         a = sup._margins.kernel_constants()   # the platform's T, A, U, r, rl, br, co, so
-        margs = (sup._x.copy(), *a[4:12], a[13])          # and (after lim) Lv
+        # one (6, 15) table: T, A, crank_dir (3 columns each), r, r^2 - L^2, branch, cos, sin theta_offset, L
+        margs = np.ascontiguousarray(np.column_stack([*a[4:12], a[13]]), dtype=float)
         # the post kernel's arguments after (off, k, kn, cycles, has_theta, phi, T_rf): fixed objects
         self._pre_est = (est._hist, est._hist_k, est._E, self.state.T_world_top, self._T_pt)
         self._fast_state = (PC, C, self._S, sup._st, est._hist, est._hist_k, ser._hist, ser._hist_k, est._E,
-                            ser._E, comp._RzT, comp._phiA, self._W4, self._corr, kc, qs, cost, np.zeros(30),
+                            ser._E, comp._RzT, comp._phiA, self._W4, self._corr, kc, qs, cost, np.zeros(43),
                             sup._sc)
         self._margs = margs
         self._fast_C = C

@@ -262,9 +262,10 @@ def _post_kernel(off, k, kn, cycles, has_th, phi, T_rf, PC, C, st, sup, hist, hk
     ``hist, hk`` / ``shist, shk`` the platform / serial estimator's command history, ``pE`` / ``sE`` their
     bias buffers (``ToolFrameEstimator._E``, advanced here); ``RzT (4, 4)`` the compensation's ``Rz(phi)
     T_top_mandrel`` of the spindle angle ``phiA[0]`` (updated here); ``W4 (5, 4, 4)`` scratch, ``W4[4]`` the
-    corrector's last commanded ``T_world_top``; ``corr (6,)`` out; ``kc, qs, cost`` the IK's; ``xs (30,)``
-    scratch; ``sc`` the serial check's constants; ``margs`` ``(x (13,) scratch, the platform constants of the
-    supervisor's CellMargins kernel)``, or ``None`` when ``off`` is zero (a cheaper call).
+    corrector's last commanded ``T_world_top``; ``corr (6,)`` out; ``kc, qs, cost`` the IK's; ``xs (43,)``
+    scratch; ``sc`` the serial check's constants; ``margs`` ``(6, 15)`` the platform constants of the
+    supervisor's CellMargins kernel (T, A, crank_dir: 3 columns each, r, rl, br, co, so, L), or ``None``
+    when ``off`` is zero (a cheaper call).
 
     Returns 0 (committed), 1 (the platform pose is not the common case: nothing written), 2 (the serial
     target failed a check or is not rigid: the platform's history entry of cycle ``k``, the estimators'
@@ -294,11 +295,11 @@ def _post_kernel(off, k, kn, cycles, has_th, phi, T_rf, PC, C, st, sup, hist, hk
             s += pose[i]
         if not math.isfinite(s):
             return 1
-        x = margs[0]
+        x = xs[30:43]
         for i in range(6):
             x[6 + i] = pose[i]
-        if _platform(x, margs[1], margs[2], margs[3], margs[4], margs[5], margs[6], margs[7], margs[8],
-                     margs[9], C, theta):
+        if _platform(x, margs[:, 0:3], margs[:, 3:6], margs[:, 6:9], margs[:, 9], margs[:, 10], margs[:, 11],
+                     margs[:, 12], margs[:, 13], margs[:, 14], C, theta):
             return 1
     step = C[C_CRATE] * max(cycles, 1) + _TOL
     mx = 0.0

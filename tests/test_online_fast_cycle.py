@@ -10,6 +10,7 @@ from test_online_corrector import _World
 
 from kinematics.transforms import make_T, so3_exp
 from planner.online import Measurement, NoCorrection, OnlineCorrector, QpOffsets, RuleBasedOffsets, Status
+from planner.online import fast_cycle as fc
 from planner.online.compensation import PlatformPoseEstimator, ToolFrameEstimator
 from planner.scenarios import crop_plan
 
@@ -238,3 +239,45 @@ def test_compiled_plausibility_verdicts_equal_the_reference(cell, plan):
         assert (code != 0) == bool(reason), reason
         n_bad += bool(reason)
     assert 300 < n_bad < 2700
+
+
+def test_compiled_estimate_equals_the_estimator(cell, plan):
+    """The plausibility call with the platform estimate (a policy that uses it, no sensor frame) writes
+    ``estimate(k)`` of the estimator (its applied bias advanced, with and without a rotation) and
+    ``T_platform_world`` times it, bitwise those of a second, identical estimator run in Python."""
+    a = OnlineCorrector(cell, plan, NoCorrection())
+    b = OnlineCorrector(cell, plan, NoCorrection())
+    for corr in (a, b):
+        corr.step(Measurement(0.0, plan.q[0].copy(), float(plan.phi[0]), None, None))
+    pre_est = a._fast[2]
+    ea, eb = a.estimator, b.estimator
+    rng = np.random.default_rng(11)
+    home = np.asarray(cell.platform.home_pose, float)
+    q = plan.q[1].copy()
+    Jm = np.zeros(6) if a._jfast else a._MT_q @ q + a._c_J
+    n_rot = 0
+    for trial in range(40):
+        bias = rng.normal(scale=2e-3, size=6)
+        if trial % 3 == 0:
+            bias[3:] = 0.0                                   # translation only
+        k = 5 + 3 * trial + int(rng.integers(3))
+        for e in (ea, eb):
+            e.bias[:] = bias
+            for j in range(k - 6, k + 1):
+                if rng.random() < 0.8:                       # holes: model() takes the nearest older
+                    pose = home + rng.normal(scale=[5e-3] * 3 + [2e-2] * 3)
+                    e.push_command(j, cell.T_world_platform @ make_T(so3_exp(pose[3:]), pose[:3]))
+        # the same random histories for both
+        eb._hist[:], eb._hist_k[:] = ea._hist, ea._hist_k
+        S = a._S.copy()
+        T_wt, T_pt = np.zeros((4, 4)), np.zeros((4, 4))
+        code = pre_est(q, Jm.copy(), plan.dt, float(plan.phi[1]), q, False, a._fast_C, S, a._t_good,
+                       a._since, a._phi_good, k, ea._hist, ea._hist_k, ea._E, T_wt, T_pt)
+        assert code == 0
+        T_ref = eb.estimate(k, np.empty((4, 4)))
+        n_rot += bool(eb._bias_rot)
+        assert T_wt.tobytes() == T_ref.tobytes()
+        assert ea._E.tobytes() == eb._E.tobytes()
+        assert T_pt.tobytes() == np.dot(b.T_platform_world, T_ref).tobytes()
+        assert S[fc.ST_POSE, :3].tobytes() == T_pt[:3, 3].tobytes()
+    assert n_rot > 10

@@ -396,8 +396,10 @@ class OnlineCorrector:
                     np.add(np.matmul(self._MT_q, q, out=Jm), self._c_J, out=Jm)
                 # the estimate of a cycle without a sensor frame is computed in the plausibility call
                 est = self._uses_estimate and m.frame is None
-                if fast[0](q, Jm, t, phi, q if th is None else th, th is not None, self._fast_C, self._S,
-                           self._t_good, self._since, self._phi_good, k if est else -1, *self._pre_est) == 0:
+                if (fast[2](q, Jm, t, phi, q if th is None else th, th is not None, self._fast_C, self._S,
+                            self._t_good, self._since, self._phi_good, k, *self._pre_est) if est else
+                        fast[0](q, Jm, t, phi, q if th is None else th, th is not None, self._fast_C, self._S,
+                                self._t_good, self._since, self._phi_good)) == 0:
                     try:
                         return self._cycle(m, t, True, est)
                     except Exception as exc:  # noqa: BLE001 - the control loop must go on: hold

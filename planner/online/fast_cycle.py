@@ -37,6 +37,7 @@ _compose = None
 _platform = None
 _advance = None
 _matvec = None
+_pre = None
 
 # the per-sample plan table (N, PC_SIZE): pose, T(pose), the offset of the pose from itself, T_world_top, the
 # supervisor's pose-only verdict (1 passed) and cranks, psi, psi T_roller_flange, the planned flange target
@@ -71,17 +72,12 @@ def _matvec_k(C, q, out):  # noqa: ANN001, ANN202
     return 0
 
 
-def _pre_kernel(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good,  # noqa: ANN001, ANN202
-                ek, hist, hk, pE, T_wt, T_pt):  # noqa: ANN001
+def _pre_kernel(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good):  # noqa: ANN001, ANN202
     """``OnlineCorrector._implausible``'s checks of the encoders ``q (6,)`` (``J = M q + c``: computed here
     if ``C[C_JFAST]``, else by the caller with numpy as the reference does), time ``t``, spindle ``phi``,
     cranks ``th (6,)`` (if ``has_th``); ``st`` the state rows. Returns 1 if implausible (only ``J``
     written), else 0 with the cycle's state rows (q, J, J_prev, theta, pose_cmd, offset_cmd, theta_cmd, and
-    pose unless the policy uses the estimate) written as ``OnlineCorrector._cycle`` writes them; and, if
-    ``ek >= 0`` (a policy that uses the estimate, no sensor frame this cycle), the platform estimator's
-    ``estimate(ek)`` (``hist, hk`` its history, ``pE`` its bias buffer, advanced here) into ``T_wt (4, 4)``,
-    ``T_pt = T_platform_world T_wt`` and the position rows of the estimated pose (its angles: the
-    caller's)."""
+    pose unless the policy uses the estimate) written as ``OnlineCorrector._cycle`` writes them."""
     if C[C_JFAST] != 0.0:
         _matvec(C, q, J)
     for i in range(6):
@@ -122,25 +118,35 @@ def _pre_kernel(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good,  # noq
         st[ST_THCMD, i] = st[ST_SAFE_TH, i]
         if C[C_EST] == 0.0:
             st[ST_POSE, i] = st[ST_SAFE_POSE, i]
-    if ek >= 0:
-        # ToolFrameEstimator.estimate(ek): advance, model, apply_bias; then T_platform_world @ T_wt
-        _advance(pE, C[C_PRATE:C_PRATE + 6], ek)
-        Tm = hist[_model(hk, ek - int(C[C_DELAY]))]
-        if pE[22] == 0.0:
-            for i in range(4):
-                for j in range(4):
-                    T_wt[i, j] = Tm[i, j]
-        else:
-            _mm(pE[12:21].reshape((3, 3)), Tm, T_wt, 3)
-            T_wt[3, 0] = 0.0
-            T_wt[3, 1] = 0.0
-            T_wt[3, 2] = 0.0
-            T_wt[3, 3] = 1.0
-        for i in range(3):
-            T_wt[i, 3] = Tm[i, 3] + pE[i]
-        _mm(C[C_TPW:C_TPW + 16].reshape((4, 4)), T_wt, T_pt, 4)
-        for i in range(3):
-            st[ST_POSE, i] = T_pt[i, 3]
+    return 0
+
+
+def _pre_est_kernel(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good,  # noqa: ANN001, ANN202
+                    ek, hist, hk, pE, T_wt, T_pt):  # noqa: ANN001
+    """:func:`_pre_kernel`, then, if plausible, the platform estimator's ``estimate(ek)`` (a policy that uses
+    the estimate, a cycle without a sensor frame; ``hist, hk`` its history, ``pE`` its bias buffer, advanced
+    here) into ``T_wt (4, 4)``, ``T_pt = T_platform_world T_wt`` and the position rows of the estimated
+    pose (its angles: the caller's); a separate call, so the others unbox no more arguments."""
+    if _pre(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good):
+        return 1
+    # ToolFrameEstimator.estimate(ek): advance, model, apply_bias; then T_platform_world @ T_wt
+    _advance(pE, C[C_PRATE:C_PRATE + 6], ek)
+    Tm = hist[_model(hk, ek - int(C[C_DELAY]))]
+    if pE[22] == 0.0:
+        for i in range(4):
+            for j in range(4):
+                T_wt[i, j] = Tm[i, j]
+    else:
+        _mm(pE[12:21].reshape((3, 3)), Tm, T_wt, 3)
+        T_wt[3, 0] = 0.0
+        T_wt[3, 1] = 0.0
+        T_wt[3, 2] = 0.0
+        T_wt[3, 3] = 1.0
+    for i in range(3):
+        T_wt[i, 3] = Tm[i, 3] + pE[i]
+    _mm(C[C_TPW:C_TPW + 16].reshape((4, 4)), T_wt, T_pt, 4)
+    for i in range(3):
+        st[ST_POSE, i] = T_pt[i, 3]
     return 0
 
 
@@ -387,8 +393,9 @@ _KERNELS: tuple | None = None
 
 
 def fast_cycle_kernels() -> tuple | None:
-    """``(pre, post)`` compiled (once per process, cached on disk), or ``None`` without numba."""
-    global _KERNELS, _mm, _flange, _serial, _relative, _model, _corr_k, _advance, _matvec, _compose, _platform
+    """``(pre, post, pre_est)`` compiled (once per process, cached on disk), or ``None`` without numba."""
+    global _KERNELS, _mm, _flange, _serial, _relative, _model, _corr_k, _advance, _matvec, _compose, \
+        _platform, _pre
     if _KERNELS is None:
         from . import compensation, scalar, supervisor
 
@@ -403,5 +410,6 @@ def fast_cycle_kernels() -> tuple | None:
         _mm, _flange, _serial, _compose, _relative = compensation._mm, fl, sk, pk[0], pk[1]
         _platform = jit(_platform_kernel)
         _model, _corr_k, _advance, _matvec = jit(_model_k), jit(_corr_kernel), jit(_advance_k), jit(_matvec_k)
-        _KERNELS = (jit(_pre_kernel), jit(_post_kernel))
+        _pre = jit(_pre_kernel)
+        _KERNELS = (_pre, jit(_post_kernel), jit(_pre_est_kernel))
     return _KERNELS

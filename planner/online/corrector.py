@@ -386,16 +386,16 @@ class OnlineCorrector:
             q, th = m.q, m.theta
             if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (6,) and (
                     th is None or (type(th) is np.ndarray and th.dtype == np.float64 and th.shape == (6,))):
+                # the estimate of a cycle without a sensor frame is computed in the plausibility call
+                est = self._uses_estimate and m.frame is None
                 try:
                     t, phi = float(m.t), float(m.phi)
-                    k = min(max(round(t / self.dt), 0), self._n - 1)
+                    k = min(max(round(t / self.dt), 0), self._n - 1) if est else 0
                 except (TypeError, ValueError, OverflowError):
                     return self.step_reference(m)
                 Jm = self._J_m
                 if not self._jfast:
                     np.add(np.matmul(self._MT_q, q, out=Jm), self._c_J, out=Jm)
-                # the estimate of a cycle without a sensor frame is computed in the plausibility call
-                est = self._uses_estimate and m.frame is None
                 if (fast[2](q, Jm, t, phi, q if th is None else th, th is not None, self._fast_C, self._S,
                             self._t_good, self._since, self._phi_good, k, *self._pre_est) if est else
                         fast[0](q, Jm, t, phi, q if th is None else th, th is not None, self._fast_C, self._S,

@@ -37,6 +37,7 @@ _compose = None
 _platform = None
 _advance = None
 _matvec = None
+_pre = None
 
 # the per-sample plan table (N, PC_SIZE): pose, T(pose), the offset of the pose from itself, T_world_top, the
 # supervisor's pose-only verdict (1 passed) and cranks, psi, psi T_roller_flange, the planned flange target
@@ -49,10 +50,10 @@ PC_SIZE = 100
 # whether this kernel computes M q + c (M's rows have at most two entries, all 0 or +-1: then every order of
 # the sum is numpy's)
 C_TWP, C_TRW, C_TRFL, C_TFR, C_CRATE, C_DELAY, C_COMP, C_JRATE, C_PCRATE, C_SRATE, C_ENC, C_DT, C_EST, \
-    C_TTM, C_PRATE, C_SRATEB, C_M, C_CJ, C_JFAST, C_LIM, C_THLIM, C_TMIN = (
-        0, 16, 32, 48, 64, 65, 66, 67, 73, 74, 75, 76, 77, 78, 94, 100, 106, 142, 148, 149, 150, 151)
-C_SIZE = 152
-# (the crank limit, its margin-reduced range, the minimum leg tangency)
+    C_TTM, C_PRATE, C_SRATEB, C_M, C_CJ, C_JFAST, C_LIM, C_THLIM, C_TMIN, C_TPW = (
+        0, 16, 32, 48, 64, 65, 66, 67, 73, 74, 75, 76, 77, 78, 94, 100, 106, 142, 148, 149, 150, 151, 152)
+C_SIZE = 168
+# (the crank limit, its margin-reduced range, the minimum leg tangency; T_platform_world)
 # the corrector's state rows (ST_ROWS, 6): the CellState's and the corrector's own vectors are views of them
 ST_Q, ST_J, ST_JPREV, ST_THETA, ST_POSECMD, ST_OFFCMD, ST_THCMD, ST_POSE, ST_SAFE_POSE, ST_SAFE_OFF, \
     ST_SAFE_TH, ST_TH_GOOD, ST_J_GOOD, ST_Q_GOOD = range(14)
@@ -117,6 +118,35 @@ def _pre_kernel(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good):  # no
         st[ST_THCMD, i] = st[ST_SAFE_TH, i]
         if C[C_EST] == 0.0:
             st[ST_POSE, i] = st[ST_SAFE_POSE, i]
+    return 0
+
+
+def _pre_est_kernel(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good,  # noqa: ANN001, ANN202
+                    ek, hist, hk, pE, T_wt, T_pt):  # noqa: ANN001
+    """:func:`_pre_kernel`, then, if plausible, the platform estimator's ``estimate(ek)`` (a policy that uses
+    the estimate, a cycle without a sensor frame; ``hist, hk`` its history, ``pE`` its bias buffer, advanced
+    here) into ``T_wt (4, 4)``, ``T_pt = T_platform_world T_wt`` and the position rows of the estimated
+    pose (its angles: the caller's); a separate call, so the others unbox no more arguments."""
+    if _pre(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good):
+        return 1
+    # ToolFrameEstimator.estimate(ek): advance, model, apply_bias; then T_platform_world @ T_wt
+    _advance(pE, C[C_PRATE:C_PRATE + 6], ek)
+    Tm = hist[_model(hk, ek - int(C[C_DELAY]))]
+    if pE[22] == 0.0:
+        for i in range(4):
+            for j in range(4):
+                T_wt[i, j] = Tm[i, j]
+    else:
+        _mm(pE[12:21].reshape((3, 3)), Tm, T_wt, 3)
+        T_wt[3, 0] = 0.0
+        T_wt[3, 1] = 0.0
+        T_wt[3, 2] = 0.0
+        T_wt[3, 3] = 1.0
+    for i in range(3):
+        T_wt[i, 3] = Tm[i, 3] + pE[i]
+    _mm(C[C_TPW:C_TPW + 16].reshape((4, 4)), T_wt, T_pt, 4)
+    for i in range(3):
+        st[ST_POSE, i] = T_pt[i, 3]
     return 0
 
 
@@ -238,9 +268,10 @@ def _post_kernel(off, k, kn, cycles, has_th, phi, T_rf, PC, C, st, sup, hist, hk
     ``hist, hk`` / ``shist, shk`` the platform / serial estimator's command history, ``pE`` / ``sE`` their
     bias buffers (``ToolFrameEstimator._E``, advanced here); ``RzT (4, 4)`` the compensation's ``Rz(phi)
     T_top_mandrel`` of the spindle angle ``phiA[0]`` (updated here); ``W4 (5, 4, 4)`` scratch, ``W4[4]`` the
-    corrector's last commanded ``T_world_top``; ``corr (6,)`` out; ``kc, qs, cost`` the IK's; ``xs (30,)``
-    scratch; ``sc`` the serial check's constants; ``margs`` ``(x (13,) scratch, the platform constants of the
-    supervisor's CellMargins kernel)``, or ``None`` when ``off`` is zero (a cheaper call).
+    corrector's last commanded ``T_world_top``; ``corr (6,)`` out; ``kc, qs, cost`` the IK's; ``xs (43,)``
+    scratch; ``sc`` the serial check's constants; ``margs`` ``(6, 15)`` the platform constants of the
+    supervisor's CellMargins kernel (T, A, crank_dir: 3 columns each, r, rl, br, co, so, L), or ``None``
+    when ``off`` is zero (a cheaper call).
 
     Returns 0 (committed), 1 (the platform pose is not the common case: nothing written), 2 (the serial
     target failed a check or is not rigid: the platform's history entry of cycle ``k``, the estimators'
@@ -270,11 +301,11 @@ def _post_kernel(off, k, kn, cycles, has_th, phi, T_rf, PC, C, st, sup, hist, hk
             s += pose[i]
         if not math.isfinite(s):
             return 1
-        x = margs[0]
+        x = xs[30:43]
         for i in range(6):
             x[6 + i] = pose[i]
-        if _platform(x, margs[1], margs[2], margs[3], margs[4], margs[5], margs[6], margs[7], margs[8],
-                     margs[9], C, theta):
+        if _platform(x, margs[:, 0:3], margs[:, 3:6], margs[:, 6:9], margs[:, 9], margs[:, 10], margs[:, 11],
+                     margs[:, 12], margs[:, 13], margs[:, 14], C, theta):
             return 1
     step = C[C_CRATE] * max(cycles, 1) + _TOL
     mx = 0.0
@@ -362,8 +393,9 @@ _KERNELS: tuple | None = None
 
 
 def fast_cycle_kernels() -> tuple | None:
-    """``(pre, post)`` compiled (once per process, cached on disk), or ``None`` without numba."""
-    global _KERNELS, _mm, _flange, _serial, _relative, _model, _corr_k, _advance, _matvec, _compose, _platform
+    """``(pre, post, pre_est)`` compiled (once per process, cached on disk), or ``None`` without numba."""
+    global _KERNELS, _mm, _flange, _serial, _relative, _model, _corr_k, _advance, _matvec, _compose, \
+        _platform, _pre
     if _KERNELS is None:
         from . import compensation, scalar, supervisor
 
@@ -378,5 +410,6 @@ def fast_cycle_kernels() -> tuple | None:
         _mm, _flange, _serial, _compose, _relative = compensation._mm, fl, sk, pk[0], pk[1]
         _platform = jit(_platform_kernel)
         _model, _corr_k, _advance, _matvec = jit(_model_k), jit(_corr_kernel), jit(_advance_k), jit(_matvec_k)
-        _KERNELS = (jit(_pre_kernel), jit(_post_kernel))
+        _pre = jit(_pre_kernel)
+        _KERNELS = (_pre, jit(_post_kernel), jit(_pre_est_kernel))
     return _KERNELS

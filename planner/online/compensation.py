@@ -57,6 +57,7 @@ __all__ = [
 
 _fma = None  # llvm.fma.f64 as a numba intrinsic, set by _flange_fast
 _mm = None  # the compiled _matmul_fma, set by _flange_fast
+_pose_err = None  # the compiled _pose_error_kernel, set by _flange_fast
 
 
 def _matmul_fma(P, Q, R, n):  # noqa: ANN001, ANN202 - numba types it from the call
@@ -106,6 +107,13 @@ def _flange_kernel(Tm, pb, prot, Rp, T_rw, RzT, psi, psi_rf, T_rfl, sb, smode, R
         for i in range(3):
             W[i, 3] = A[i, 3] - sb[i]
         _mm(W, T_rfl, out, 4)
+    _pose_err(out, T_plan, X, corr)
+    return 0
+
+
+def _pose_error_kernel(out, T_plan, X, corr):  # noqa: ANN001, ANN202
+    """``corr (6,)`` = ``pose_error(T_plan, out)`` of two 4x4 poses: the translation difference and the
+    rotation vector of ``R_out R_plan^T`` (``X (4, 4)`` scratch)."""
     for i in range(3):
         corr[i] = out[i, 3] - T_plan[i, 3]
     _mm(out, T_plan.T, X, 3)
@@ -125,7 +133,7 @@ _FLANGE_COMPILED = None
 
 def _flange_fast():  # noqa: ANN202
     """The compiled :func:`_flange_kernel` (once per process, cached on disk), or ``None`` without numba."""
-    global _FLANGE_COMPILED, _fma, _mm
+    global _FLANGE_COMPILED, _fma, _mm, _pose_err
     if _FLANGE_COMPILED is None:
         try:
             import numba
@@ -150,6 +158,7 @@ def _flange_fast():  # noqa: ANN202
 
         _fma = fma
         _mm = numba.njit(cache=True, fastmath=False)(_matmul_fma)
+        _pose_err = numba.njit(cache=True, fastmath=False)(_pose_error_kernel)
         _FLANGE_COMPILED = numba.njit(cache=True, fastmath=False)(_flange_kernel)
     return _FLANGE_COMPILED
 

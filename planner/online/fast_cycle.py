@@ -242,22 +242,6 @@ def _platform_kernel(x, T, A, U, r, rl, br, co, so, Lv, C, theta):  # noqa: ANN0
     return 0
 
 
-def _corr_kernel(out, T_plan, X, corr):  # noqa: ANN001, ANN202
-    """``corr (6,)`` = ``pose_error(T_plan, out)`` (as the tail of compensation._flange_kernel)."""
-    for i in range(3):
-        corr[i] = out[i, 3] - T_plan[i, 3]
-    _mm(out, T_plan.T, X, 3)
-    v0, v1, v2 = X[2, 1] - X[1, 2], X[0, 2] - X[2, 0], X[1, 0] - X[0, 1]
-    s = 0.5 * math.sqrt(v0 * v0 + v1 * v1 + v2 * v2)
-    c = max(-1.0, min(1.0, 0.5 * (X[0, 0] + X[1, 1] + X[2, 2] - 1.0)))
-    th = math.atan2(s, c)
-    f = 0.5 + th * th / 12.0 if th < 1e-6 else th / (2.0 * math.sin(th))
-    corr[3] = f * v0
-    corr[4] = f * v1
-    corr[5] = f * v2
-    return 0
-
-
 def _post_kernel(off, k, kn, cycles, has_th, phi, T_rf, PC, C, st, sup, hist, hk,  # noqa: ANN001, ANN202
                  shist, shk, pE, sE, RzT, phiA, W4, corr, kc, qs, cost, xs, sc, margs):  # noqa: ANN001
     """The rest of the cycle after the mover (see the module docstring).
@@ -409,7 +393,8 @@ def fast_cycle_kernels() -> tuple | None:
         jit = numba.njit(cache=True, fastmath=False)
         _mm, _flange, _serial, _compose, _relative = compensation._mm, fl, sk, pk[0], pk[1]
         _platform = jit(_platform_kernel)
-        _model, _corr_k, _advance, _matvec = jit(_model_k), jit(_corr_kernel), jit(_advance_k), jit(_matvec_k)
+        _model, _advance, _matvec = jit(_model_k), jit(_advance_k), jit(_matvec_k)
+        _corr_k = compensation._pose_err
         _pre = jit(_pre_kernel)
         _KERNELS = (_pre, jit(_post_kernel), jit(_pre_est_kernel))
     return _KERNELS

@@ -46,6 +46,15 @@ CTX_LAYOUT = (("relative_jacobian", 0, (6, 12)), ("relative_error", 72, (6,)),
 ``shoulder_distance`` is its float's copy."""
 CTX_SIZE = 193
 
+
+def ctx_views(W):  # noqa: ANN001, ANN201
+    """The context buffer ``W (193,)`` as its twelve views, in :data:`CTX_LAYOUT`'s order."""
+    return (W[0:72].reshape((6, 12)), W[72:78], W[78:84], W[84:85], W[85:121].reshape((6, 6)), W[121:127],
+            W[127:163].reshape((6, 6)), W[163:169], W[169:175], W[175:181], W[181:187], W[187:193])
+
+
+_views = ctx_views   # compiled by kernels() before the kernels that call it
+
 LIN_CONSTANTS = "PL (6 x 4 x 4) | M_tool (4 x 4) | T_pr (4 x 4) | arm (6) | gain | ic | it"
 """:func:`linearise_kernel`'s constants ``C (137,)``, flat in this order."""
 PLAN_TABLE = "T_top_mandrel psi (16) | phi | q_ref (6) | q_ref step (6) | pose (6) | pose step (6)"
@@ -63,17 +72,7 @@ def linearise_kernel(q, pose, phi, k, kn, B, has_bias, C, PT, mval, mgrad, m_ok,
     arm = C[128:134]
     gain = C[134]
     ic, it = int(C[135]), int(C[136])
-    Jr = W[0:72].reshape((6, 12))
-    err = W[72:78]
-    sgrad = W[78:84]
-    scal = W[84:85]
-    crank_jac = W[85:121].reshape((6, 6))
-    tang = W[121:127]
-    tang_grad = W[127:163].reshape((6, 6))
-    dq_ref = W[163:169]
-    pose_plan = W[169:175]
-    dp_plan = W[175:181]
-    dp_plan_prev = W[181:187]
+    Jr, err, sgrad, scal, crank_jac, tang, tang_grad, dq_ref, pose_plan, dp_plan, dp_plan_prev, _ = _views(W)
     # ---- serial FK: T = prod_i PL_i Rz(q_i); joint i's axis z_i and origin o_i in the robot base
     t00, t01, t02, t03 = 1.0, 0.0, 0.0, 0.0
     t10, t11, t12, t13 = 0.0, 1.0, 0.0, 0.0
@@ -253,18 +252,8 @@ def fill_kernel(
     the mover's axes; ``S``: wrist margin, elbow phase, lo, hi, shoulder margin, crank range limit, slack
     weight, ``1 / dt``, m (rows, the slacks' included), the first slack row, the crank's own braking
     acceleration, 1 if the crank range rows are braking-aware (else 0: the plain range)."""
-    Jr = W[0:72].reshape((6, 12))
-    err = W[72:78]
-    sgrad = W[78:84]
-    sdist = W[84:85]
-    crank_jac = W[85:121].reshape((6, 6))
-    tang = W[121:127]
-    tang_grad = W[127:163].reshape((6, 6))
-    dq_ref = W[163:169]
-    pose_plan = W[169:175]
-    dp_plan = W[175:181]
-    dp_plan_prev = W[181:187]
-    dp_prev = W[187:193]
+    (Jr, err, sgrad, sdist, crank_jac, tang, tang_grad, dq_ref, pose_plan, dp_plan, dp_plan_prev,
+     dp_prev) = _views(W)
     V = FC[0:72].reshape((12, 6))
     S = FC[72:84]
     m = int(S[8])
@@ -538,10 +527,11 @@ def numba_available() -> bool:
 
 def kernels() -> tuple[Any, Any]:
     """The compiled ``(linearise_kernel, fill_kernel)`` (compiled on first use, cached on disk)."""
-    global _KERNELS
+    global _KERNELS, _views
     if _KERNELS is None:
         import numba
 
+        _views = numba.njit(cache=True)(ctx_views)
         _KERNELS = (numba.njit(cache=True, fastmath=False)(linearise_kernel),
                     numba.njit(cache=True, fastmath=False, error_model="numpy")(fill_kernel))
     return _KERNELS

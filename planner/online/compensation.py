@@ -58,6 +58,7 @@ __all__ = [
 _fma = None  # llvm.fma.f64 as a numba intrinsic, set by _flange_fast
 _mm = None  # the compiled _matmul_fma, set by _flange_fast
 _pose_err = None  # the compiled _pose_error_kernel, set by _flange_fast
+_slot = None  # the compiled _history_slot_kernel, set by _flange_fast
 
 
 def _matmul_fma(P, Q, R, n):  # noqa: ANN001, ANN202 - numba types it from the call
@@ -111,6 +112,23 @@ def _flange_kernel(Tm, pb, prot, Rp, T_rw, RzT, psi, psi_rf, T_rfl, sb, smode, R
     return 0
 
 
+def _history_slot_kernel(hk, j):  # noqa: ANN001, ANN202
+    """The history slot of cycle ``j`` in the ring ``hk`` (its cycles): ``ToolFrameEstimator.model``'s
+    lookup (the nearest cycle <= ``j``, else the oldest held)."""
+    H = hk.shape[0]
+    i = j % H
+    if hk[i] != j:
+        best, bi, oldest, oi = -(10**18), -1, 10**18, 0
+        for ii in range(H):
+            v = hk[ii]
+            if v <= j and v > best:
+                best, bi = v, ii
+            if -(10**9) < v < oldest:
+                oldest, oi = v, ii
+        i = bi if bi >= 0 else oi
+    return i
+
+
 def _pose_error_kernel(out, T_plan, X, corr):  # noqa: ANN001, ANN202
     """``corr (6,)`` = ``pose_error(T_plan, out)`` of two 4x4 poses: the translation difference and the
     rotation vector of ``R_out R_plan^T`` (``X (4, 4)`` scratch)."""
@@ -133,7 +151,7 @@ _FLANGE_COMPILED = None
 
 def _flange_fast():  # noqa: ANN202
     """The compiled :func:`_flange_kernel` (once per process, cached on disk), or ``None`` without numba."""
-    global _FLANGE_COMPILED, _fma, _mm, _pose_err
+    global _FLANGE_COMPILED, _fma, _mm, _pose_err, _slot
     if _FLANGE_COMPILED is None:
         try:
             import numba
@@ -159,6 +177,7 @@ def _flange_fast():  # noqa: ANN202
         _fma = fma
         _mm = numba.njit(cache=True, fastmath=False)(_matmul_fma)
         _pose_err = numba.njit(cache=True, fastmath=False)(_pose_error_kernel)
+        _slot = numba.njit(cache=True, fastmath=False)(_history_slot_kernel)
         _FLANGE_COMPILED = numba.njit(cache=True, fastmath=False)(_flange_kernel)
     return _FLANGE_COMPILED
 
@@ -201,18 +220,7 @@ def _feed_kernel(Tin, stamp, k_now, cov, has_cov, pre, E, F, cfg, hist, hk, Tpre
     if not math.isfinite(s0 + s1 + s2):
         F[F_REJ] += 1.0
         return 0
-    jj = k - delay
-    i = jj % H
-    if hk[i] != jj:
-        best, bi, oldest, oi = -(10**18), -1, 10**18, 0
-        for ii in range(H):
-            v = hk[ii]
-            if v <= jj and v > best:
-                best, bi = v, ii
-            if -(10**9) < v < oldest:
-                oldest, oi = v, ii
-        i = bi if bi >= 0 else oi
-    Tm = hist[i]
+    Tm = hist[_slot(hk, k - delay)]
     # the innovation's pose error (compensation._pose_error_lists, Rd = R_meas R_model^T)
     Rd = np.empty((3, 3))
     _mm(T, Tm.T, Rd, 3)

@@ -150,22 +150,6 @@ def _pre_est_kernel(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good,  #
     return 0
 
 
-def _model_k(hk, j):  # noqa: ANN001, ANN202
-    """``ToolFrameEstimator.model``'s history slot of cycle ``j`` (= ``k - delay``)."""
-    H = hk.shape[0]
-    i = j % H
-    if hk[i] != j:
-        best, bi, oldest, oi = -(10**18), -1, 10**18, 0
-        for ii in range(H):
-            v = hk[ii]
-            if v <= j and v > best:
-                best, bi = v, ii
-            if -(10**9) < v < oldest:
-                oldest, oi = v, ii
-        i = bi if bi >= 0 else oi
-    return i
-
-
 def _advance_k(E, rate, k):  # noqa: ANN001, ANN202
     """``ToolFrameEstimator.advance(k)`` on its buffer ``E`` (applied, bias, R(applied), its cycle, rotates)
     with the bias ``rate (6,)``; the rotation as ``so3_exp_one``."""
@@ -393,8 +377,8 @@ def fast_cycle_kernels() -> tuple | None:
         jit = numba.njit(cache=True, fastmath=False)
         _mm, _flange, _serial, _compose, _relative = compensation._mm, fl, sk, pk[0], pk[1]
         _platform = jit(_platform_kernel)
-        _model, _advance, _matvec = jit(_model_k), jit(_advance_k), jit(_matvec_k)
-        _corr_k = compensation._pose_err
+        _advance, _matvec = jit(_advance_k), jit(_matvec_k)
+        _corr_k, _model = compensation._pose_err, compensation._slot
         _pre = jit(_pre_kernel)
         _KERNELS = (_pre, jit(_post_kernel), jit(_pre_est_kernel))
     return _KERNELS

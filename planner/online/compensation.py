@@ -59,6 +59,7 @@ _fma = None  # llvm.fma.f64 as a numba intrinsic, set by _flange_fast
 _mm = None  # the compiled _matmul_fma, set by _flange_fast
 _pose_err = None  # the compiled _pose_error_kernel, set by _flange_fast
 _slot = None  # the compiled _history_slot_kernel, set by _flange_fast
+_bias = None  # the compiled _apply_bias_kernel, set by _flange_fast
 
 
 def _matmul_fma(P, Q, R, n):  # noqa: ANN001, ANN202 - numba types it from the call
@@ -77,18 +78,7 @@ def _flange_kernel(Tm, pb, prot, Rp, T_rw, RzT, psi, psi_rf, T_rfl, sb, smode, R
     the platform estimator's ``apply_bias(Tm)`` (bias ``pb (6,)``, its rotation ``Rp (3, 3)`` applied if
     ``prot``), the serial estimator's bias ``sb``, ``Rs`` (``smode`` 0: none, 1: translation, 2: with the
     rotation); ``corr (6,)`` = ``pose_error(T_plan, out)``. ``W, A, X (4, 4)``: scratch."""
-    if prot == 0:
-        for i in range(4):
-            for j in range(4):
-                W[i, j] = Tm[i, j]
-    else:
-        _mm(Rp, Tm, W, 3)
-        W[3, 0] = 0.0
-        W[3, 1] = 0.0
-        W[3, 2] = 0.0
-        W[3, 3] = 1.0
-    for i in range(3):
-        W[i, 3] = Tm[i, 3] + pb[i]
+    _bias(Tm, pb, prot, Rp, W)
     _mm(T_rw, W, A, 4)
     _mm(A, RzT, X, 4)
     if smode == 0:
@@ -109,6 +99,24 @@ def _flange_kernel(Tm, pb, prot, Rp, T_rw, RzT, psi, psi_rf, T_rfl, sb, smode, R
             W[i, 3] = A[i, 3] - sb[i]
         _mm(W, T_rfl, out, 4)
     _pose_err(out, T_plan, X, corr)
+    return 0
+
+
+def _apply_bias_kernel(Tm, pb, prot, Rp, W):  # noqa: ANN001, ANN202
+    """``W (4, 4)`` = ``ToolFrameEstimator.apply_bias(Tm)``: the bias rotation ``Rp (3, 3)`` applied if
+    ``prot`` (else not), the translation ``pb[:3]`` added."""
+    if prot == 0:
+        for i in range(4):
+            for j in range(4):
+                W[i, j] = Tm[i, j]
+    else:
+        _mm(Rp, Tm, W, 3)
+        W[3, 0] = 0.0
+        W[3, 1] = 0.0
+        W[3, 2] = 0.0
+        W[3, 3] = 1.0
+    for i in range(3):
+        W[i, 3] = Tm[i, 3] + pb[i]
     return 0
 
 
@@ -151,7 +159,7 @@ _FLANGE_COMPILED = None
 
 def _flange_fast():  # noqa: ANN202
     """The compiled :func:`_flange_kernel` (once per process, cached on disk), or ``None`` without numba."""
-    global _FLANGE_COMPILED, _fma, _mm, _pose_err, _slot
+    global _FLANGE_COMPILED, _fma, _mm, _pose_err, _slot, _bias
     if _FLANGE_COMPILED is None:
         try:
             import numba
@@ -178,6 +186,7 @@ def _flange_fast():  # noqa: ANN202
         _mm = numba.njit(cache=True, fastmath=False)(_matmul_fma)
         _pose_err = numba.njit(cache=True, fastmath=False)(_pose_error_kernel)
         _slot = numba.njit(cache=True, fastmath=False)(_history_slot_kernel)
+        _bias = numba.njit(cache=True, fastmath=False)(_apply_bias_kernel)
         _FLANGE_COMPILED = numba.njit(cache=True, fastmath=False)(_flange_kernel)
     return _FLANGE_COMPILED
 
@@ -513,36 +522,19 @@ class ToolFrameEstimator:
     def _fget(i: int, conv: Any = float) -> Any:  # type: ignore[misc]  # noqa: N805 - property factory
         return property(lambda self: conv(self._F[i]), lambda self, v: self._F.__setitem__(i, v))
 
+    def _fslice(i: int, n: int) -> Any:  # type: ignore[misc]  # noqa: N805 - property factory
+        sl = slice(i, i + n)
+        return property(lambda self: self._F[sl].tolist(), lambda self, v: self._F.__setitem__(sl, v))
+
     _k_update = _fget(F_KUPD, int)
     _last_stamp = _fget(F_STAMP)
     accepted = _fget(F_ACC, int)
     rejected = _fget(F_REJ, int)
     reacquired = _fget(F_REACQ, int)
-    del _fget
-
-    @property
-    def _Pd(self) -> list[float]:
-        return self._F[F_PD:F_PD + 6].tolist()
-
-    @_Pd.setter
-    def _Pd(self, v: list[float]) -> None:
-        self._F[F_PD:F_PD + 6] = v
-
-    @property
-    def _p_update(self) -> list[float]:
-        return self._F[F_PUPD:F_PUPD + 3].tolist()
-
-    @_p_update.setter
-    def _p_update(self, v: list[float]) -> None:
-        self._F[F_PUPD:F_PUPD + 3] = v
-
-    @property
-    def _R_update(self) -> list[float]:
-        return self._F[F_RUPD:F_RUPD + 9].tolist()
-
-    @_R_update.setter
-    def _R_update(self, v: list[float]) -> None:
-        self._F[F_RUPD:F_RUPD + 9] = v
+    _Pd = _fslice(F_PD, 6)             # the bias variance (list of 6)
+    _p_update = _fslice(F_PUPD, 3)     # position of the last update (list of 3)
+    _R_update = _fslice(F_RUPD, 9)     # rotation of the last update (row-major list of 9)
+    del _fget, _fslice
 
     @property
     def _pending(self) -> list[tuple[list[float], list[float]]]:

@@ -32,6 +32,7 @@ _flange = None
 _serial = None
 _relative = None
 _model = None
+_bias = None
 _corr_k = None
 _compose = None
 _platform = None
@@ -132,18 +133,7 @@ def _pre_est_kernel(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good,  #
     # ToolFrameEstimator.estimate(ek): advance, model, apply_bias; then T_platform_world @ T_wt
     _advance(pE, C[C_PRATE:C_PRATE + 6], ek)
     Tm = hist[_model(hk, ek - int(C[C_DELAY]))]
-    if pE[22] == 0.0:
-        for i in range(4):
-            for j in range(4):
-                T_wt[i, j] = Tm[i, j]
-    else:
-        _mm(pE[12:21].reshape((3, 3)), Tm, T_wt, 3)
-        T_wt[3, 0] = 0.0
-        T_wt[3, 1] = 0.0
-        T_wt[3, 2] = 0.0
-        T_wt[3, 3] = 1.0
-    for i in range(3):
-        T_wt[i, 3] = Tm[i, 3] + pE[i]
+    _bias(Tm, pE, pE[22], pE[12:21].reshape((3, 3)), T_wt)    # pE[22] != 0: the bias rotation is applied
     _mm(C[C_TPW:C_TPW + 16].reshape((4, 4)), T_wt, T_pt, 4)
     for i in range(3):
         st[ST_POSE, i] = T_pt[i, 3]
@@ -362,7 +352,7 @@ _KERNELS: tuple | None = None
 
 def fast_cycle_kernels() -> tuple | None:
     """``(pre, post, pre_est)`` compiled (once per process, cached on disk), or ``None`` without numba."""
-    global _KERNELS, _mm, _flange, _serial, _relative, _model, _corr_k, _advance, _matvec, _compose, \
+    global _KERNELS, _mm, _flange, _serial, _relative, _model, _corr_k, _advance, _matvec, _compose, _bias, \
         _platform, _pre
     if _KERNELS is None:
         from . import compensation, scalar, supervisor
@@ -378,7 +368,7 @@ def fast_cycle_kernels() -> tuple | None:
         _mm, _flange, _serial, _compose, _relative = compensation._mm, fl, sk, pk[0], pk[1]
         _platform = jit(_platform_kernel)
         _advance, _matvec = jit(_advance_k), jit(_matvec_k)
-        _corr_k, _model = compensation._pose_err, compensation._slot
+        _corr_k, _model, _bias = compensation._pose_err, compensation._slot, compensation._bias
         _pre = jit(_pre_kernel)
         _KERNELS = (_pre, jit(_post_kernel), jit(_pre_est_kernel))
     return _KERNELS

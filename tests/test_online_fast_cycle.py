@@ -231,10 +231,10 @@ def test_compiled_plausibility_verdicts_equal_the_reference(cell, plan):
         elif u < 0.1 and th is not None:
             th[rng.integers(6)] = -math.inf
         m = Measurement(float(t), q, phi, th, None)
-        S = corr._S.copy()
-        Jm = np.zeros(6) if corr._jfast else corr._MT_q @ q + corr._c_J        # the kernel's, or the caller's
-        code = pre(q, Jm, float(t), phi, q if th is None else th, th is not None, corr._fast_C, S,
-                   corr._t_good, corr._since, corr._phi_good)
+        B = corr._B.copy()
+        if not corr._jfast:                                                # the kernel's, or the caller's
+            B[fc.O_JM:fc.O_JM + 6] = corr._MT_q @ q + corr._c_J
+        code = pre(q, q if th is None else th, th is not None, float(t), phi, B)
         reason = corr._implausible(m)
         assert (code != 0) == bool(reason), reason
         n_bad += bool(reason)
@@ -254,7 +254,6 @@ def test_compiled_estimate_equals_the_estimator(cell, plan):
     rng = np.random.default_rng(11)
     home = np.asarray(cell.platform.home_pose, float)
     q = plan.q[1].copy()
-    Jm = np.zeros(6) if a._jfast else a._MT_q @ q + a._c_J
     n_rot = 0
     for trial in range(40):
         bias = rng.normal(scale=2e-3, size=6)
@@ -269,11 +268,14 @@ def test_compiled_estimate_equals_the_estimator(cell, plan):
                     e.push_command(j, cell.T_world_platform @ make_T(so3_exp(pose[3:]), pose[:3]))
         # the same random histories for both
         eb._hist[:], eb._hist_k[:] = ea._hist, ea._hist_k
-        S = a._S.copy()
-        T_wt, T_pt = np.zeros((4, 4)), np.zeros((4, 4))
-        code = pre_est(q, Jm.copy(), plan.dt, float(plan.phi[1]), q, False, a._fast_C, S, a._t_good,
-                       a._since, a._phi_good, k, ea._hist, ea._hist_k, ea._E, T_wt, T_pt)
+        B = a._B                      # the estimator's buffers are views of it: written in place
+        if not a._jfast:
+            B[fc.O_JM:fc.O_JM + 6] = a._MT_q @ q + a._c_J
+        a._t_good, a._since = 0.0, 0    # the last good read at t = 0: plausible at t = dt
+        code = pre_est(q, q, False, plan.dt, float(plan.phi[1]), B, a._I, k)
         assert code == 0
+        T_wt, T_pt = a.state.T_world_top, a._T_pt
+        S = a._S
         T_ref = eb.estimate(k, np.empty((4, 4)))
         n_rot += bool(eb._bias_rot)
         assert T_wt.tobytes() == T_ref.tobytes()

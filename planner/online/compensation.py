@@ -449,6 +449,13 @@ class ToolFrameEstimator:
         bias_rate: the applied bias follows the learnt one at most this fast per cycle ``(m, rad)``.
     """
 
+    _E: Array
+    _hist: Array
+    _hist_k: Array
+    applied: Array
+    bias: Array
+    _Rb: Array
+
     def __init__(
         self,
         dt: float,
@@ -500,13 +507,10 @@ class ToolFrameEstimator:
         self._R0 = [frame_std[0] ** 2] * 3 + [frame_std[1] ** 2] * 3
         self.gate = float(gate)
         self.n_reacquire = int(reacquire)
-        self._hist = np.zeros((int(history), 4, 4))
-        self._hist_k = np.full(int(history), -(10**9), dtype=np.int64)
         self._H = int(history)
         # applied bias, learnt bias, the applied bias's rotation, its cycle and whether it rotates: views of
         # one buffer (the corrector's compiled cycle advances them)
-        E = self._E = np.zeros(23)
-        self.applied, self.bias, self._Rb = E[0:6], E[6:12], E[12:21].reshape(3, 3)
+        self.use_buffers(np.zeros(23), np.zeros((self._H, 4, 4)), np.full(self._H, -(10**9), dtype=np.int64))
         self._rate = [bias_rate[0]] * 3 + [bias_rate[1]] * 3
         self._Rb[:] = np.eye(3)
         self._bias_rot = False
@@ -516,6 +520,15 @@ class ToolFrameEstimator:
                              + [self._lever, self.gate, self.n_reacquire, self.dt, self.delay])
         self._Pd = list(self._P0)
         self.reset_frames(np.eye(4), 0)
+
+    def use_buffers(self, E: Array, hist: Array, hist_k: Array) -> None:
+        """Keep the bias buffer in ``E (23,)`` (applied bias, learnt bias, the applied bias's rotation, its
+        cycle, whether it rotates) and the command history in ``hist (H, 4, 4)`` / ``hist_k (H,)`` int64
+        (their current values copied in): the corrector's compiled cycle gives views of its buffers."""
+        if getattr(self, "_E", None) is not None:
+            E[:], hist[:], hist_k[:] = self._E, self._hist, self._hist_k
+        self._E, self._hist, self._hist_k = E, hist, hist_k
+        self.applied, self.bias, self._Rb = E[0:6], E[6:12], E[12:21].reshape(3, 3)
 
     # ------------------------------------------------------------------ state
     # the frame filter's state, stored in self._F (the compiled feed's and the Python feed's one copy)
@@ -882,6 +895,12 @@ class CompensationPose:
         self._W = np.eye(4)
         self._X = np.eye(4)
         self._fast: object = None
+
+    def use_buffer(self, RzT: Array, phiA: Array) -> None:
+        """Keep ``Rz(phi) T_top_mandrel`` in ``RzT (4, 4)`` and its ``phi`` in ``phiA (1,)`` (their current
+        values copied in): the corrector's compiled cycle gives views of its buffer."""
+        RzT[:], phiA[:] = self._RzT, self._phiA
+        self._RzT, self._phiA = RzT, phiA
 
     def _set_phi(self, phi: float) -> None:
         if phi != self._phiA[0]:

@@ -104,32 +104,57 @@ class OnlineCorrector:
                                                             delay=platform_delay,
                                                             T_world_robot=cell.T_world_robot)
         self._T_fr = np.asarray(cell.T_flange_roller, float)      # the serial tool frame F_t^S = the roller
-        attach = getattr(policy, "attach_serial_estimator", None)
-        if callable(attach) and policy.compensate:
-            attach(self.estimator.serial)      # a policy that linearises the roller sees the bias removed
         self.supervisor = supervisor or SafetySupervisor(cell, self.dt)
-        attach_sup = getattr(policy, "attach_supervisor", None)
-        if callable(attach_sup):
-            attach_sup(self.supervisor)        # a policy that linearises at the commanded joints reads them
         self.comp = CompensationPose(cell, self.data)
         self.T_world_platform = np.asarray(cell.T_world_platform, float)
         self.T_platform_world = inv_T(self.T_world_platform)
         self._alg = PoseAlgebra()
-        # the per-cycle vectors are rows of one buffer (the compiled common cycle reads and writes them)
-        S = self._S = np.zeros((fc.ST_ROWS, 6))
+        # the compiled common cycle's one buffer B (constants, state, scratch; fast_cycle's layout) and I (the
+        # histories' cycles): the per-cycle vectors, and the supervisor's, estimators' and compensation's
+        # state, are views of them
+        est, ser, sup, comp = self.estimator, self.estimator.serial, self.supervisor, self.comp
+        self._owned = (type(sup) is SafetySupervisor and type(est) is PlatformPoseEstimator
+                       and type(ser) is ToolFrameEstimator and type(comp) is CompensationPose)
+        H, Hs = (est._H, ser._H) if self._owned else (0, 0)
+        ik = cell.robot.ik_kernel_args()
+        n_kc = 0 if ik is None else int(ik[0].size)
+        B = self._B = np.zeros(fc.buffer_size(n_kc, H, Hs))
+        I = self._I = np.zeros(H + Hs, dtype=np.int64)  # noqa: E741
+        B[fc.B_N], B[fc.B_H], B[fc.B_HS] = plan.n, H, Hs
+        B[fc.B_OKC], B[fc.B_NKC] = fc.B_FIXED, n_kc
+        B[fc.B_OHIST] = fc.B_FIXED + n_kc
+        B[fc.B_OSHIST] = fc.B_FIXED + n_kc + 16 * H
+        if self._owned:
+            o, os_ = fc.B_FIXED + n_kc, fc.B_FIXED + n_kc + 16 * H
+            est.use_buffers(B[fc.O_PE:fc.O_PE + 23], B[o:o + 16 * H].reshape(H, 4, 4), I[:H])
+            ser.use_buffers(B[fc.O_SE:fc.O_SE + 23], B[os_:os_ + 16 * Hs].reshape(Hs, 4, 4), I[H:])
+            sup.use_buffer(B[fc.O_SUP:fc.O_SUP + 24].reshape(4, 6))
+            comp.use_buffer(B[fc.O_RZT:fc.O_RZT + 16].reshape(4, 4), B[fc.O_PHIA:fc.O_PHIA + 1])
+        S = self._S = B[fc.O_ST:fc.O_ST + 6 * fc.ST_ROWS].reshape(fc.ST_ROWS, 6)
+        T_wt_est = B[fc.O_TWT:fc.O_TWT + 16].reshape(4, 4)
+        T_wt_est[:] = np.eye(4)
         self.state = CellState(self.data, q=S[fc.ST_Q], J=S[fc.ST_J], J_prev=S[fc.ST_JPREV],
                                theta=S[fc.ST_THETA], pose_cmd=S[fc.ST_POSECMD], offset_cmd=S[fc.ST_OFFCMD],
-                               theta_cmd=S[fc.ST_THCMD], pose=S[fc.ST_POSE])
+                               theta_cmd=S[fc.ST_THCMD], pose=S[fc.ST_POSE], T_world_top=T_wt_est)
         self._safe_pose, self._safe_offset, self._safe_theta = S[fc.ST_SAFE_POSE], S[fc.ST_SAFE_OFF], \
             S[fc.ST_SAFE_TH]
         self._theta_good, self._J_good, self._q_good = S[fc.ST_TH_GOOD], S[fc.ST_J_GOOD], S[fc.ST_Q_GOOD]
-        self._J_m = np.zeros(6)
-        self._W4 = np.zeros((5, 4, 4))         # the compiled cycle's scratch; [4] = the last T_world_top cmd
+        self._J_m = B[fc.O_JM:fc.O_JM + 6]
+        self._W4 = B[fc.O_W4:fc.O_W4 + 80].reshape(5, 4, 4)   # scratch; [4] = the last T_world_top cmd
         self._T_top = np.eye(4)
         self._T_wt = np.eye(4)
-        self._T_pt = np.eye(4)
+        self._T_pt = B[fc.O_TPT:fc.O_TPT + 16].reshape(4, 4)
+        self._T_pt[:] = np.eye(4)
         self._T_wt_cmd = self._W4[4]
-        self._corr = np.zeros(6)
+        self._corr = B[fc.O_CORR:fc.O_CORR + 6]
+        self._safe_T_rf = B[fc.O_TRF:fc.O_TRF + 16].reshape(4, 4)
+        # the attach calls after the buffers: a policy may keep views of the estimator's / supervisor's arrays
+        attach = getattr(policy, "attach_serial_estimator", None)
+        if callable(attach) and policy.compensate:
+            attach(ser)                        # a policy that linearises the roller sees the bias removed
+        attach_sup = getattr(policy, "attach_supervisor", None)
+        if callable(attach_sup):
+            attach_sup(sup)                    # a policy that linearises at the commanded joints reads them
         self._corr_t = np.zeros(6)
         self._corr_for: Array | None = None
         self._pose = np.zeros(6)
@@ -155,9 +180,7 @@ class OnlineCorrector:
             self._alg.relative(plan.pose[i], plan.pose[i], self._off_plan[i], T_a=self._T_plan[i])
         self.supervisor.plan_platform(plan.pose)
         self._fast: tuple | None = None       # the compiled common cycle: looked up at the first step
-        self._fast_state: tuple = ()
-        self._margs: Array | None = None
-        self._pre_est: tuple = ()
+        self._PC = np.zeros((0, fc.PC_SIZE))
         self._fast_C = np.zeros(0)
         self._jfast = False
         self._n = plan.n
@@ -168,8 +191,7 @@ class OnlineCorrector:
         ``None`` (no numba, or a supervisor / estimator / compensation without the compiled paths)."""
         sup, est, comp = self.supervisor, self.estimator, self.comp
         ser = est.serial
-        if not (type(sup) is SafetySupervisor and sup._fast and type(est) is PlatformPoseEstimator
-                and type(ser) is ToolFrameEstimator and type(comp) is CompensationPose):
+        if not (self._owned and sup._fast):
             return None
         kern = fc.fast_cycle_kernels()
         if kern is None or comp._flange_fast_fn() is None:
@@ -191,7 +213,8 @@ class OnlineCorrector:
         PC[:, fc.PC_PSIRF:fc.PC_PSIRF + 16] = comp._psi_rf.reshape(n, 16)
         PC[:, fc.PC_TRF:fc.PC_TRF + 16] = self.data.T_robot_flange.reshape(n, 16)
         PC[:, fc.PC_PHISTEP] = self._phi_step
-        C = np.zeros(fc.C_SIZE)
+        B = self._B
+        C = B[:fc.C_SIZE]
         C[fc.C_TWP:fc.C_TWP + 16] = self.T_world_platform.ravel()
         C[fc.C_TPW:fc.C_TPW + 16] = self.T_platform_world.ravel()
         C[fc.C_TRW:fc.C_TRW + 16] = comp.T_robot_world.ravel()
@@ -216,19 +239,18 @@ class OnlineCorrector:
             # every order of each row's sum is the same (numpy's): at most two entries, all 0 or +-1
             C[fc.C_JFAST] = float(bool(np.isin(M, (-1.0, 0.0, 1.0)).all()
                                        and ((M != 0.0).sum(axis=1) <= 2).all()))
-        kc, qs, cost = args
+        kc = args[0]
         C[fc.C_LIM] = self.cell.platform.params.theta_limit
         C[fc.C_THLIM] = sup._theta_lim
         C[fc.C_TMIN] = sup._margins.min_tangency
+        if kc.size != B[fc.B_NKC]:
+            return None
+        B[fc.B_FIXED:fc.B_FIXED + kc.size] = kc
+        B[fc.O_SC:fc.O_SC + 62] = sup._sc
         a = sup._margins.kernel_constants()   # the platform's T, A, U, r, rl, br, co, so
         # one (6, 15) table: T, A, crank_dir (3 columns each), r, r^2 - L^2, branch, cos, sin theta_offset, L
-        margs = np.ascontiguousarray(np.column_stack([*a[4:12], a[13]]), dtype=float)
-        # the post kernel's arguments after (off, k, kn, cycles, has_theta, phi, T_rf): fixed objects
-        self._pre_est = (est._hist, est._hist_k, est._E, self.state.T_world_top, self._T_pt)
-        self._fast_state = (PC, C, self._S, sup._st, est._hist, est._hist_k, ser._hist, ser._hist_k, est._E,
-                            ser._E, comp._RzT, comp._phiA, self._W4, self._corr, kc, qs, cost, np.zeros(43),
-                            sup._sc)
-        self._margs = margs
+        B[fc.O_MARGS:fc.O_MARGS + 90] = np.column_stack([*a[4:12], a[13]]).ravel()
+        self._PC = PC
         self._fast_C = C
         self._jfast = bool(C[fc.C_JFAST])
         return kern
@@ -271,7 +293,7 @@ class OnlineCorrector:
         self._safe_pose[:] = pose
         self._safe_theta[:] = st.theta
         self._safe_offset[:] = st.offset_cmd
-        self._safe_T_rf = self.comp.flange_target(0,
+        self._safe_T_rf[:] = self.comp.flange_target(0,
                                                   self.T_world_platform @ T_from_pose_into(pose, np.eye(4)),
                                                   st.phi) if self.policy.compensate else \
             self.data.T_robot_flange[0].copy()
@@ -291,6 +313,17 @@ class OnlineCorrector:
                                      self._corr.copy(), Status.OK, "", None)
         self._first = True
         self._counts = [0] * len(Status)
+
+    # the last good read's time [s], cycle, cycles called since, spindle [rad]: slots of the compiled cycle's
+    # buffer (it commits them)
+    def _bslot(i: int, conv: type = float) -> property:  # type: ignore[misc]  # noqa: N805 - a property factory
+        return property(lambda self: conv(self._B[i]), lambda self, v: self._B.__setitem__(i, v))
+
+    _t_good = _bslot(fc.B_TGOOD)
+    _k_good = _bslot(fc.B_KGOOD, int)
+    _since = _bslot(fc.B_SINCE, int)
+    _phi_good = _bslot(fc.B_PHIGOOD)
+    del _bslot
 
     @property
     def counts(self) -> dict[str, int]:
@@ -393,13 +426,11 @@ class OnlineCorrector:
                     k = min(max(round(t / self.dt), 0), self._n - 1) if est else 0
                 except (TypeError, ValueError, OverflowError):
                     return self.step_reference(m)
-                Jm = self._J_m
                 if not self._jfast:
+                    Jm = self._J_m
                     np.add(np.matmul(self._MT_q, q, out=Jm), self._c_J, out=Jm)
-                if (fast[2](q, Jm, t, phi, q if th is None else th, th is not None, self._fast_C, self._S,
-                            self._t_good, self._since, self._phi_good, k, *self._pre_est) if est else
-                        fast[0](q, Jm, t, phi, q if th is None else th, th is not None, self._fast_C, self._S,
-                                self._t_good, self._since, self._phi_good)) == 0:
+                if (fast[2](q, q if th is None else th, th is not None, t, phi, self._B, self._I, k) if est
+                        else fast[0](q, q if th is None else th, th is not None, t, phi, self._B)) == 0:
                     try:
                         return self._cycle(m, t, True, est)
                     except Exception as exc:  # noqa: BLE001 - the control loop must go on: hold
@@ -494,18 +525,13 @@ class OnlineCorrector:
                      status: Status, trigger: str, info: dict | None) -> Command | None:
         """The cycle from the mover's offset ``off`` on, compiled (:func:`fast_cycle._post_kernel`): the
         command, or ``None`` if it is not the common case (then :meth:`_commit` runs it)."""
-        T_rf = np.empty((4, 4))
-        if self._fast[1](off, k, kn, cycles, m.theta is not None, self.state.phi, T_rf,  # type: ignore[index]
-                         *self._fast_state, self._margs if any(off.tolist()) else None):
+        if self._fast[1](off, k, self._PC, self._B, self._I):  # type: ignore[index]
             return None
         if not self._jfast:
             self.supervisor.accept_joints(self.supervisor.q)
-        self._safe_T_rf = T_rf
-        self._t_good, self._k_good, self._since = t, k, 0
-        self._phi_good = self.state.phi
         self._counts[status] += 1
-        cmd = Command(t, kn, self._safe_pose.copy(), self._safe_theta.copy(), T_rf.copy(), self._corr.copy(),
-                      status, trigger, info)
+        cmd = Command(t, kn, self._safe_pose.copy(), self._safe_theta.copy(), self._safe_T_rf.copy(),
+                      self._corr.copy(), status, trigger, info)
         self.last = cmd
         return cmd
 
@@ -566,7 +592,7 @@ class OnlineCorrector:
         else:
             assert q_cmd is not None
             sup.accept(q_cmd, self._safe_pose, self._safe_theta)
-            self._safe_T_rf = T_rf
+            self._safe_T_rf[:] = T_rf
         est.serial.push_command_product(k, T_rf, self._T_fr)
         self._t_good, self._k_good, self._since = t, k, 0
         self._q_good[:] = st.q

@@ -14,6 +14,10 @@ committed, so that the reference path runs that cycle:
   (nearest-branch IK, limits, wrist, rates) and the commit of the safe pair; 0, or the stage that left the
   common case (a failed check: the reference path then holds or shortens, and says why).
 
+Both take one float64 buffer ``B`` (the constants, the corrector's, supervisor's, estimators' and
+compensation's state, whose owners keep views of it, and the scratch: see :data:`O_ST` ...) and the int64
+buffer ``I`` of the histories' cycles instead of ~20 arrays: numba unboxes every argument on every call.
+
 The arithmetic is the Python path's, operation by operation (the 4x4/3x3 products as the kernels of
 :mod:`planner.online.compensation` and :mod:`planner.online.scalar` compute them, bitwise numpy's here), so
 the commands are the reference path's bitwise (tested on recorded streams,
@@ -61,6 +65,41 @@ ST_Q, ST_J, ST_JPREV, ST_THETA, ST_POSECMD, ST_OFFCMD, ST_THCMD, ST_POSE, ST_SAF
 ST_ROWS = 14
 # the supervisor's rows (4, 6): its last commanded q, J, pose, theta
 SUP_Q, SUP_J, SUP_POSE, SUP_THETA = range(4)
+# The one buffer B (float64) the kernels take instead of ~20 arrays (numba unboxes every argument on every
+# call): the constants C (C_SIZE) first, so the C_* offsets index B; then the cycle's scalars (its time,
+# spindle, cranks measured; the last good read's time, cycle, cycles since and spindle; the plan's length
+# and the variable parts' offsets); then the state its owners keep as views of B (the corrector's rows, the
+# supervisor's rows, each estimator's bias buffer, the compensation's Rz(phi) T_top_mandrel and its phi, the
+# last commanded T_world_top, the correction, M q + c of the encoders, the estimate's T_world_top and
+# T_platform_top, the last safe flange target) and the scratch; the IK constants and the two command
+# histories last (their lengths vary). The histories' cycle numbers are the int64 buffer I: [platform's
+# (H) | serial's (Hs)].
+B_T, B_PHI, B_HASTH, B_TGOOD, B_KGOOD, B_SINCE, B_PHIGOOD, B_N, B_H, B_HS, B_OKC, B_NKC, B_OHIST, B_OSHIST = \
+    range(C_SIZE, C_SIZE + 14)
+O_ST = C_SIZE + 14                  # (ST_ROWS, 6) the corrector's rows
+O_SUP = O_ST + 6 * ST_ROWS          # (4, 6) the supervisor's rows
+O_PE = O_SUP + 24                   # (23,) the platform estimator's bias buffer (ToolFrameEstimator._E)
+O_SE = O_PE + 23                    # (23,) the serial estimator's
+O_RZT = O_SE + 23                   # (4, 4) CompensationPose._RzT
+O_PHIA = O_RZT + 16                 # (1,) its phi
+O_W4 = O_PHIA + 1                   # (5, 4, 4) scratch, [4] the last commanded T_world_top
+O_CORR = O_W4 + 80                  # (6,) the correction
+O_JM = O_CORR + 6                   # (6,) M q + c of this cycle's encoders
+O_TWT = O_JM + 6                    # (4, 4) the estimate's T_world_top (CellState.T_world_top)
+O_TPT = O_TWT + 16                  # (4, 4) its T_platform_top
+O_TRF = O_TPT + 16                  # (4, 4) the last safe flange target
+O_TRFN = O_TRF + 16                 # (4, 4) this cycle's flange target (scratch)
+O_XS = O_TRFN + 16                  # (43,) scratch
+O_SC = O_XS + 43                    # (62,) the serial check's constants (SafetySupervisor._sc)
+O_MARGS = O_SC + 62                 # (6, 15) the platform constants of the supervisor's CellMargins kernel
+O_QS = O_MARGS + 90                 # (8, 6) the IK's branch scratch
+O_COST = O_QS + 48                  # (8,) its cost scratch
+B_FIXED = O_COST + 8                # then the IK constants (n_kc), the platform's and the serial's histories
+
+
+def buffer_size(n_kc: int, H: int, Hs: int) -> int:
+    """The length of B for IK constants of ``n_kc`` and command histories of ``H`` / ``Hs`` cycles."""
+    return B_FIXED + n_kc + 16 * (H + Hs)
 
 
 def _matvec_k(C, q, out):  # noqa: ANN001, ANN202
@@ -73,12 +112,16 @@ def _matvec_k(C, q, out):  # noqa: ANN001, ANN202
     return 0
 
 
-def _pre_kernel(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good):  # noqa: ANN001, ANN202
-    """``OnlineCorrector._implausible``'s checks of the encoders ``q (6,)`` (``J = M q + c``: computed here
-    if ``C[C_JFAST]``, else by the caller with numpy as the reference does), time ``t``, spindle ``phi``,
-    cranks ``th (6,)`` (if ``has_th``); ``st`` the state rows. Returns 1 if implausible (only ``J``
-    written), else 0 with the cycle's state rows (q, J, J_prev, theta, pose_cmd, offset_cmd, theta_cmd, and
-    pose unless the policy uses the estimate) written as ``OnlineCorrector._cycle`` writes them."""
+def _pre_kernel(q, th, has_th, t, phi, B):  # noqa: ANN001, ANN202
+    """``OnlineCorrector._implausible``'s checks of the encoders ``q (6,)``, time ``t``, spindle ``phi``,
+    cranks ``th (6,)`` (if ``has_th``) against the last good read in ``B``; ``M q + c`` (B's ``O_JM``):
+    computed here if ``C[C_JFAST]``, else by the caller with numpy as the reference does. Returns 1 if
+    implausible (only ``M q + c`` written), else 0 with the cycle's scalars (t, phi, has_th) and state rows
+    (q, J, J_prev, theta, pose_cmd, offset_cmd, theta_cmd, and pose unless the policy uses the estimate)
+    written as ``OnlineCorrector._cycle`` writes them."""
+    C = B[0:C_SIZE]
+    J = B[O_JM:O_JM + 6]
+    st = B[O_ST:O_ST + 6 * ST_ROWS].reshape((ST_ROWS, 6))
     if C[C_JFAST] != 0.0:
         _matvec(C, q, J)
     for i in range(6):
@@ -91,9 +134,10 @@ def _pre_kernel(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good):  # no
             if not math.isfinite(th[i]):
                 return 1
     dt = C[C_DT]
+    t_good = B[B_TGOOD]
     if t <= t_good:
         return 1
-    expected = t_good + dt * (since + 1)
+    expected = t_good + dt * (B[B_SINCE] + 1.0)
     if abs(t - expected) > dt * (1.0 + 1e-6):
         return 1
     n = max(round((t - t_good) / dt), 1)
@@ -102,7 +146,7 @@ def _pre_kernel(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good):  # no
     for i in range(6):
         if abs(J[i] - st[ST_J_GOOD, i]) - (f * C[C_JRATE + i] + enc) > 0.0:
             return 1
-    if abs(phi - phi_good) > 1.5 * n * C[C_SRATE] + enc:
+    if abs(phi - B[B_PHIGOOD]) > 1.5 * n * C[C_SRATE] + enc:
         return 1
     if has_th:
         tol = f * C[C_PCRATE] + enc
@@ -119,24 +163,34 @@ def _pre_kernel(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good):  # no
         st[ST_THCMD, i] = st[ST_SAFE_TH, i]
         if C[C_EST] == 0.0:
             st[ST_POSE, i] = st[ST_SAFE_POSE, i]
+    B[B_T] = t
+    B[B_PHI] = phi
+    B[B_HASTH] = 1.0 if has_th else 0.0
     return 0
 
 
-def _pre_est_kernel(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good,  # noqa: ANN001, ANN202
-                    ek, hist, hk, pE, T_wt, T_pt):  # noqa: ANN001
+def _pre_est_kernel(q, th, has_th, t, phi, B, I, ek):  # noqa: ANN001, ANN202, E741
     """:func:`_pre_kernel`, then, if plausible, the platform estimator's ``estimate(ek)`` (a policy that uses
-    the estimate, a cycle without a sensor frame; ``hist, hk`` its history, ``pE`` its bias buffer, advanced
-    here) into ``T_wt (4, 4)``, ``T_pt = T_platform_world T_wt`` and the position rows of the estimated
-    pose (its angles: the caller's); a separate call, so the others unbox no more arguments."""
-    if _pre(q, J, t, phi, th, has_th, C, st, t_good, since, phi_good):
+    the estimate, a cycle without a sensor frame; its history and bias buffer in ``B`` and ``I``, the bias
+    advanced here) into B's ``O_TWT`` (``CellState.T_world_top``), ``T_platform_world T_wt`` into
+    ``O_TPT`` and the position rows of the estimated pose (its angles: the caller's); a separate call, so
+    the others unbox no more arguments."""
+    if _pre(q, th, has_th, t, phi, B):
         return 1
     # ToolFrameEstimator.estimate(ek): advance, model, apply_bias; then T_platform_world @ T_wt
+    C = B[0:C_SIZE]
+    pE = B[O_PE:O_PE + 23]
+    H = int(B[B_H])
+    o = int(B[B_OHIST])
+    hist = B[o:o + 16 * H].reshape((H, 4, 4))
+    T_wt = B[O_TWT:O_TWT + 16].reshape((4, 4))
+    T_pt = B[O_TPT:O_TPT + 16].reshape((4, 4))
     _advance(pE, C[C_PRATE:C_PRATE + 6], ek)
-    Tm = hist[_model(hk, ek - int(C[C_DELAY]))]
+    Tm = hist[_model(I[0:H], ek - int(C[C_DELAY]))]
     _bias(Tm, pE, pE[22], pE[12:21].reshape((3, 3)), T_wt)    # pE[22] != 0: the bias rotation is applied
     _mm(C[C_TPW:C_TPW + 16].reshape((4, 4)), T_wt, T_pt, 4)
     for i in range(3):
-        st[ST_POSE, i] = T_pt[i, 3]
+        B[O_ST + 6 * ST_POSE + i] = T_pt[i, 3]
     return 0
 
 
@@ -216,25 +270,48 @@ def _platform_kernel(x, T, A, U, r, rl, br, co, so, Lv, C, theta):  # noqa: ANN0
     return 0
 
 
-def _post_kernel(off, k, kn, cycles, has_th, phi, T_rf, PC, C, st, sup, hist, hk,  # noqa: ANN001, ANN202
-                 shist, shk, pE, sE, RzT, phiA, W4, corr, kc, qs, cost, xs, sc, margs):  # noqa: ANN001
+def _post_kernel(off, k, PC, B, I):  # noqa: ANN001, ANN202, E741
     """The rest of the cycle after the mover (see the module docstring).
 
-    ``off (6,)`` the mover's offset; ``k``, ``kn`` the cycle's plan sample and the next; ``cycles`` since the
-    last good one; ``has_th``: the cranks were measured; ``phi`` the spindle encoder; ``T_rf (4, 4)`` out;
-    ``PC`` the plan table, ``C`` the constants, ``st`` the corrector's state rows, ``sup`` the supervisor's;
-    ``hist, hk`` / ``shist, shk`` the platform / serial estimator's command history, ``pE`` / ``sE`` their
-    bias buffers (``ToolFrameEstimator._E``, advanced here); ``RzT (4, 4)`` the compensation's ``Rz(phi)
-    T_top_mandrel`` of the spindle angle ``phiA[0]`` (updated here); ``W4 (5, 4, 4)`` scratch, ``W4[4]`` the
-    corrector's last commanded ``T_world_top``; ``corr (6,)`` out; ``kc, qs, cost`` the IK's; ``xs (43,)``
-    scratch; ``sc`` the serial check's constants; ``margs`` ``(6, 15)`` the platform constants of the
-    supervisor's CellMargins kernel (T, A, crank_dir: 3 columns each, r, rl, br, co, so, L), or ``None``
-    when ``off`` is zero (a cheaper call).
+    ``off (6,)`` the mover's offset; ``k`` the cycle's plan sample (the command is for the next, ``kn``);
+    ``PC`` the plan table; ``B`` the buffer of constants, state and scratch (see :data:`O_ST` ...: the
+    corrector's and the supervisor's rows, the estimators' bias buffers ``ToolFrameEstimator._E``, advanced
+    here, the compensation's ``Rz(phi) T_top_mandrel`` of the spindle angle in ``O_PHIA``, updated here, the
+    last commanded ``T_world_top``, the correction, the last safe flange target, the IK's and the serial
+    check's constants, the platform constants of the supervisor's CellMargins kernel, the estimators' command
+    histories); ``I`` the histories' cycles. The cycle's time, spindle and "cranks measured" are the ones
+    :func:`_pre_kernel` wrote into ``B`` this cycle.
 
-    Returns 0 (committed), 1 (the platform pose is not the common case: nothing written), 2 (the serial
-    target failed a check or is not rigid: the platform's history entry of cycle ``k``, the estimators'
-    applied biases at ``k + 1`` and the spindle rotation are written, which the reference path computes
-    again, to the same values)."""
+    Returns 0 (committed: also the last good read's time, cycle and spindle), 1 (the platform pose is not the
+    common case: nothing written), 2 (the serial target failed a check or is not rigid: the platform's
+    history entry of cycle ``k``, the estimators' applied biases at ``k + 1`` and the spindle rotation are
+    written, which the reference path computes again, to the same values)."""
+    C = B[0:C_SIZE]
+    st = B[O_ST:O_ST + 6 * ST_ROWS].reshape((ST_ROWS, 6))
+    sup = B[O_SUP:O_SUP + 24].reshape((4, 6))
+    pE = B[O_PE:O_PE + 23]
+    sE = B[O_SE:O_SE + 23]
+    RzT = B[O_RZT:O_RZT + 16].reshape((4, 4))
+    phiA = B[O_PHIA:O_PHIA + 1]
+    W4 = B[O_W4:O_W4 + 80].reshape((5, 4, 4))
+    corr = B[O_CORR:O_CORR + 6]
+    T_rf = B[O_TRFN:O_TRFN + 16].reshape((4, 4))
+    xs = B[O_XS:O_XS + 43]
+    sc = B[O_SC:O_SC + 62]
+    margs = B[O_MARGS:O_MARGS + 90].reshape((6, 15))
+    qs = B[O_QS:O_QS + 48].reshape((8, 6))
+    cost = B[O_COST:O_COST + 8]
+    kc = B[int(B[B_OKC]):int(B[B_OKC]) + int(B[B_NKC])]
+    H, Hs = int(B[B_H]), int(B[B_HS])
+    o, os_ = int(B[B_OHIST]), int(B[B_OSHIST])
+    hist = B[o:o + 16 * H].reshape((H, 4, 4))
+    shist = B[os_:os_ + 16 * Hs].reshape((Hs, 4, 4))
+    hk, shk = I[0:H], I[H:H + Hs]
+    n = int(B[B_N])
+    kn = min(k + 1, n - 1)
+    cycles = max(k - int(B[B_KGOOD]), 1)
+    has_th = B[B_HASTH] != 0.0
+    phi = B[B_PHI]
     row = PC[kn]
     pose = xs[0:6]
     theta = xs[6:12]
@@ -251,8 +328,6 @@ def _post_kernel(off, k, kn, cycles, has_th, phi, T_rf, PC, C, st, sup, hist, hk
             theta[i] = row[PC_TL + i]
     else:
         # SafetySupervisor._platform_static of plan.pose[kn] composed with the offset
-        if margs is None:          # (the caller's "the offset is zero": this specialisation skips it)
-            return 1
         _compose(T_plan, off, W4[0], W4[1], pose)
         s = 0.0
         for i in range(6):
@@ -265,7 +340,7 @@ def _post_kernel(off, k, kn, cycles, has_th, phi, T_rf, PC, C, st, sup, hist, hk
         if _platform(x, margs[:, 0:3], margs[:, 3:6], margs[:, 6:9], margs[:, 9], margs[:, 10], margs[:, 11],
                      margs[:, 12], margs[:, 13], margs[:, 14], C, theta):
             return 1
-    step = C[C_CRATE] * max(cycles, 1) + _TOL
+    step = C[C_CRATE] * cycles + _TOL
     mx = 0.0
     for i in range(6):
         mx = max(mx, abs(theta[i] - sup[SUP_THETA, i]))
@@ -321,7 +396,7 @@ def _post_kernel(off, k, kn, cycles, has_th, phi, T_rf, PC, C, st, sup, hist, hk
                 T_rf[i, j] = T_pl[i, j]
         _corr_k(T_rf, T_pl, W4[3], corr)
     q_out, J_out = xs[18:24], xs[24:30]
-    if _serial(T_rf, kc, sup[SUP_Q], qs, cost, q_out, sc, sup[SUP_J], max(cycles, 1), J_out):
+    if _serial(T_rf, kc, sup[SUP_Q], qs, cost, q_out, sc, sup[SUP_J], cycles, J_out):
         return 2
     # commit: the safe pair, the supervisor's last pair (its J: the caller's, with numpy), the serial
     # history, the last good read
@@ -344,6 +419,11 @@ def _post_kernel(off, k, kn, cycles, has_th, phi, T_rf, PC, C, st, sup, hist, hk
     for i in range(4):
         for j in range(4):
             W4[4, i, j] = T_wt[i, j]
+            B[O_TRF + 4 * i + j] = T_rf[i, j]
+    B[B_TGOOD] = B[B_T]
+    B[B_KGOOD] = k
+    B[B_SINCE] = 0.0
+    B[B_PHIGOOD] = phi
     return 0
 
 

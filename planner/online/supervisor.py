@@ -99,6 +99,12 @@ class SafetySupervisor:
         holds: ``{check name: cycles held}`` since :meth:`reset`.
     """
 
+    _st: Array
+    q: Array
+    J: Array
+    pose: Array
+    theta: Array
+
     CHECKS = ("platform_unreachable", "crank_range", "crank_rate", "tangency", "serial_unreachable",
               "joint_limit", "joint_rate", "wrist", "nonfinite")
 
@@ -133,9 +139,16 @@ class SafetySupervisor:
         self._q_out = np.zeros(6)
         self._J_out = np.zeros(6)
         # the last commanded pair: rows of one buffer (the corrector's compiled cycle writes them)
-        self._st = np.zeros((4, 6))
-        self.q, self.J, self.pose, self.theta = self._st[0], self._st[1], self._st[2], self._st[3]
+        self.use_buffer(np.zeros((4, 6)))
         self.holds = {c: 0 for c in self.CHECKS}
+
+    def use_buffer(self, st: Array) -> None:
+        """Keep the last commanded pair in ``st (4, 6)`` (rows q, J, pose, theta; its current values copied
+        in): the corrector's compiled cycle gives it a view of its one buffer."""
+        if getattr(self, "_st", None) is not None:
+            st[:] = self._st
+        self._st = st
+        self.q, self.J, self.pose, self.theta = st[0], st[1], st[2], st[3]
 
     def reset(self, q: Array, pose: Array) -> None:
         """The last commanded pair is DH joints ``q (6,)`` and platform ``pose (6,)``; counters zeroed."""

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 import weakref
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -148,6 +148,7 @@ class OnlineCorrector:
         self._T_wt_cmd = self._W4[4]
         self._corr = B[fc.O_CORR:fc.O_CORR + 6]
         self._safe_T_rf = B[fc.O_TRF:fc.O_TRF + 16].reshape(4, 4)
+        self._pose_mv: Any = S[fc.ST_POSE].data    # element writes (a tuple's) without numpy's conversion
         # the attach calls after the buffers: a policy may keep views of the estimator's / supervisor's arrays
         attach = getattr(policy, "attach_serial_estimator", None)
         if callable(attach) and policy.compensate:
@@ -423,7 +424,7 @@ class OnlineCorrector:
                 est = self._uses_estimate and m.frame is None
                 try:
                     t, phi = float(m.t), float(m.phi)
-                    k = min(max(round(t / self.dt), 0), self._n - 1) if est else 0
+                    k = min(max(round(t / self.dt), 0), self._n - 1)
                 except (TypeError, ValueError, OverflowError):
                     return self.step_reference(m)
                 if not self._jfast:
@@ -432,7 +433,7 @@ class OnlineCorrector:
                 if (fast[2](q, q if th is None else th, th is not None, t, phi, self._B, self._I, k) if est
                         else fast[0](q, q if th is None else th, th is not None, t, phi, self._B)) == 0:
                     try:
-                        return self._cycle(m, t, True, est)
+                        return self._cycle(m, t, True, est, k, phi)
                     except Exception as exc:  # noqa: BLE001 - the control loop must go on: hold
                         return self._repeat(Status.HOLD, f"internal error: {type(exc).__name__}: {exc}")
         return self.step_reference(m)
@@ -447,21 +448,24 @@ class OnlineCorrector:
         except Exception as exc:          # noqa: BLE001 - the control loop must go on: hold
             return self._repeat(Status.HOLD, f"internal error: {type(exc).__name__}: {exc}")
 
-    def _cycle(self, m: Measurement, t: float, fast: bool, estimated: bool) -> Command:
+    def _cycle(self, m: Measurement, t: float, fast: bool, estimated: bool, k: int = -1,
+               phi: float = 0.0) -> Command:
         """The cycle after plausibility; ``fast``: the state rows were written by the compiled check (then
-        the rest after the mover runs compiled too when it is the common case); ``estimated``: that check
-        also wrote the platform estimate (``state.T_world_top``, ``_T_pt``, the pose's position)."""
+        the rest after the mover runs compiled too when it is the common case; ``k``, ``phi``: the cycle's
+        sample and spindle read, as computed here otherwise); ``estimated``: that check also wrote the
+        platform estimate (``state.T_world_top``, ``_T_pt``, the pose's position)."""
         st = self.state
         n = self._n
-        k = min(max(round(t / self.dt), 0), n - 1)
-        cycles = max(k - self._k_good, 1)
+        if k < 0:
+            k = min(max(round(t / self.dt), 0), n - 1)
+            phi = float(m.phi)
         kn = min(k + 1, n - 1)
         st.t, st.k, st.k_next = t, k, kn
         if not fast:
             st.J_prev[:] = st.J
             st.q[:] = m.q
             st.J[:] = self._J_m               # _implausible's M q + c of these encoders
-        st.phi = float(m.phi)
+        st.phi = phi
         est = self.estimator
         fr = m.frame
         if fr is not None:
@@ -480,7 +484,10 @@ class OnlineCorrector:
             except (TypeError, ValueError, AttributeError):
                 pass
         if estimated:
-            st.pose[3:] = euler_zyx(self._T_pt[:3, :3])
+            self._pose_mv[3], self._pose_mv[4], self._pose_mv[5] = euler_zyx(self._T_pt[:3, :3])
+        elif fast and self._uses_estimate:   # a frame cycle: the same estimate compiled, after the frame
+            self._fast[3](self._B, self._I, k)      # type: ignore[index]
+            self._pose_mv[3], self._pose_mv[4], self._pose_mv[5] = euler_zyx(self._T_pt[:3, :3])
         elif self._uses_estimate:
             T_wt = est.estimate(k, self._T_wt)
             T_pt = np.dot(self.T_platform_world, T_wt, out=self._T_pt)
@@ -504,7 +511,10 @@ class OnlineCorrector:
             out = pol.decide(st)
             trigger, info = out.trigger, out.info
             status = Status.OK
-            if not (all_finite(out.target) and all_finite(out.target_velocity)):
+            tl, vl = out.target.tolist(), out.target_velocity.tolist()
+            # all finite (as all_finite: a finite sum has finite terms, else each element is tested)
+            if not (math.isfinite(sum(tl) + sum(vl)) or (all(map(math.isfinite, tl))
+                                                           and all(map(math.isfinite, vl)))):
                 status = Status.FALLBACK
                 off = (mover.track(self._safe_offset, self._zero6) if pol.tracking
                        else mover.move_to(self._safe_offset))
@@ -516,13 +526,13 @@ class OnlineCorrector:
                 else:
                     off = mover.move_to(out.target)
         if fast:
-            cmd = self._commit_fast(m, t, k, kn, cycles, off, status, trigger, info)
+            cmd = self._commit_fast(t, k, kn, off, status, trigger, info)
             if cmd is not None:
                 return cmd
-        return self._commit(m, t, k, kn, cycles, off, status, trigger, info)
+        return self._commit(m, t, k, kn, max(k - self._k_good, 1), off, status, trigger, info)
 
-    def _commit_fast(self, m: Measurement, t: float, k: int, kn: int, cycles: int, off: Array,
-                     status: Status, trigger: str, info: dict | None) -> Command | None:
+    def _commit_fast(self, t: float, k: int, kn: int, off: Array, status: Status, trigger: str,
+                     info: dict | None) -> Command | None:
         """The cycle from the mover's offset ``off`` on, compiled (:func:`fast_cycle._post_kernel`): the
         command, or ``None`` if it is not the common case (then :meth:`_commit` runs it)."""
         if self._fast[1](off, k, self._PC, self._B, self._I):  # type: ignore[index]

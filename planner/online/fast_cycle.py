@@ -43,6 +43,7 @@ _platform = None
 _advance = None
 _matvec = None
 _pre = None
+_est = None
 
 # the per-sample plan table (N, PC_SIZE): pose, T(pose), the offset of the pose from itself, T_world_top, the
 # supervisor's pose-only verdict (1 passed) and cranks, psi, psi T_roller_flange, the planned flange target
@@ -170,13 +171,17 @@ def _pre_kernel(q, th, has_th, t, phi, B):  # noqa: ANN001, ANN202
 
 
 def _pre_est_kernel(q, th, has_th, t, phi, B, I, ek):  # noqa: ANN001, ANN202, E741
-    """:func:`_pre_kernel`, then, if plausible, the platform estimator's ``estimate(ek)`` (a policy that uses
-    the estimate, a cycle without a sensor frame; its history and bias buffer in ``B`` and ``I``, the bias
-    advanced here) into B's ``O_TWT`` (``CellState.T_world_top``), ``T_platform_world T_wt`` into
-    ``O_TPT`` and the position rows of the estimated pose (its angles: the caller's); a separate call, so
-    the others unbox no more arguments."""
+    """:func:`_pre_kernel`, then, if plausible, :func:`_estimate_kernel` (a policy that uses the estimate, a
+    cycle without a sensor frame); a separate call, so the others unbox no more arguments."""
     if _pre(q, th, has_th, t, phi, B):
         return 1
+    return _est(B, I, ek)
+
+
+def _estimate_kernel(B, I, ek):  # noqa: ANN001, ANN202, E741
+    """The platform estimator's ``estimate(ek)`` (its history and bias buffer in ``B`` and ``I``, the bias
+    advanced here) into B's ``O_TWT`` (``CellState.T_world_top``), ``T_platform_world T_wt`` into ``O_TPT``
+    and the position rows of the estimated pose (its angles: the caller's). Returns 0."""
     # ToolFrameEstimator.estimate(ek): advance, model, apply_bias; then T_platform_world @ T_wt
     C = B[0:C_SIZE]
     pE = B[O_PE:O_PE + 23]
@@ -431,9 +436,10 @@ _KERNELS: tuple | None = None
 
 
 def fast_cycle_kernels() -> tuple | None:
-    """``(pre, post, pre_est)`` compiled (once per process, cached on disk), or ``None`` without numba."""
+    """``(pre, post, pre_est, estimate)`` compiled (once per process, cached on disk), or ``None`` without
+    numba."""
     global _KERNELS, _mm, _flange, _serial, _relative, _model, _corr_k, _advance, _matvec, _compose, _bias, \
-        _platform, _pre
+        _platform, _pre, _est
     if _KERNELS is None:
         from . import compensation, scalar, supervisor
 
@@ -449,6 +455,6 @@ def fast_cycle_kernels() -> tuple | None:
         _platform = jit(_platform_kernel)
         _advance, _matvec = jit(_advance_k), jit(_matvec_k)
         _corr_k, _model, _bias = compensation._pose_err, compensation._slot, compensation._bias
-        _pre = jit(_pre_kernel)
-        _KERNELS = (_pre, jit(_post_kernel), jit(_pre_est_kernel))
+        _pre, _est = jit(_pre_kernel), jit(_estimate_kernel)
+        _KERNELS = (_pre, jit(_post_kernel), jit(_pre_est_kernel), _est)
     return _KERNELS

@@ -20,7 +20,7 @@ and holds the last safe command (:mod:`planner.online.corrector`).
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import ArrayLike
@@ -85,6 +85,7 @@ class PlatformMover:
         # the clip box as lists (track's clip in Python floats: numpy's maximum / minimum, elementwise)
         self._vclip_l, self._nvclip_l = self._vclip.tolist(), (-self._vclip).tolist()
         self._aclip_l, self._naclip_l = self._aclip.tolist(), (-self._aclip).tolist()
+        self._zeros_l = [0.0] * 6
         self._otg = Ruckig(6, self.dt)
         self._inp = InputParameter(6)
         self._out = OutputParameter(6)
@@ -94,6 +95,10 @@ class PlatformMover:
         self._ci_pos, self._ci_vel = ControlInterface.Position, ControlInterface.Velocity
         self.position = np.zeros(6)
         self.velocity = np.zeros(6)
+        # element writes through memoryviews: ruckig's lists copied in at about half numpy's `a[:] = list`
+        self._pos_mv: Any = self.position.data
+        self._vel_mv: Any = self.velocity.data
+        self._working, self._finished = Result.Working, Result.Finished
         self.target = np.zeros(6)
         self.failures = 0
         self._mode = ""
@@ -167,28 +172,29 @@ class PlatformMover:
         # the clip of numpy's minimum(maximum(v, lo), hi) (lo < 0 < hi; a NaN v stays NaN), on Python floats
         inp.target_velocity = [lo if v < lo else (hi if v > hi else v) for v, lo, hi in
                                zip(target_velocity.tolist(), self._nvclip_l, self._vclip_l)]
-        if target_acceleration is None:
-            inp.target_acceleration = [0.0] * 6
-        else:
-            inp.target_acceleration = [lo if v < lo else (hi if v > hi else v) for v, lo, hi in
-                                       zip(target_acceleration.tolist(), self._naclip_l, self._aclip_l)]
+        inp.target_acceleration = self._zeros_l if target_acceleration is None else \
+            [lo if v < lo else (hi if v > hi else v) for v, lo, hi in
+             zip(target_acceleration.tolist(), self._naclip_l, self._aclip_l)]
         return self._run()
 
     def _run(self) -> Array:
+        out = self._out
         try:
-            res = self._otg.update(self._inp, self._out)
+            res = self._otg.update(self._inp, out)
         except (ValueError, RuntimeError, self._Error):  # invalid input, or a code the binding cannot map
             res = None
-        if res != self._Result.Working and res != self._Result.Finished:
+        finished = res == self._finished
+        if not finished and res != self._working:
             self.failures += 1            # invalid input: stop where we are
             self.reset(self.position)
             return self.position
-        out = self._out
-        self.position[:] = out.new_position
-        self.velocity[:] = out.new_velocity
+        mv = self._pos_mv
+        mv[0], mv[1], mv[2], mv[3], mv[4], mv[5] = out.new_position
+        mv = self._vel_mv
+        mv[0], mv[1], mv[2], mv[3], mv[4], mv[5] = out.new_velocity
         out.pass_to_input(self._inp)
         self._resting = False
-        if res == self._Result.Finished and self._mode == "move":
+        if finished and self._mode == "move":
             # ruckig ends a move up to ~1e-17 off its target and would re-plan that remainder every cycle:
             # within REST_TOL of the target, at rest, the move is over and the pose is the target
             p, v, tgt = self.position, self.velocity, self._target_list

@@ -58,6 +58,7 @@ __all__ = ["OnlineCorrector"]
 
 ENCODER_TOL = 2e-3
 """Slack on the encoder plausibility bounds [rad] (above encoder noise and quantisation; assumption)."""
+_F64 = np.dtype(np.float64)   # the compiled cycle's dtype (a dtype compares faster with a dtype than a type)
 PLAN_CELL_TOL = (5e-4, 5e-3)
 """A plan matches the cell when its roller poses are reproduced to 0.5 mm / 0.005 rad (assumption)."""
 
@@ -418,8 +419,9 @@ class OnlineCorrector:
             self._fast = fast
         if fast and type(m) is Measurement:
             q, th = m.q, m.theta
-            if type(q) is np.ndarray and q.dtype == np.float64 and q.shape == (6,) and (
-                    th is None or (type(th) is np.ndarray and th.dtype == np.float64 and th.shape == (6,))):
+            f64 = _F64
+            if type(q) is np.ndarray and q.dtype == f64 and q.shape == (6,) and (
+                    th is None or (type(th) is np.ndarray and th.dtype == f64 and th.shape == (6,))):
                 # the estimate of a cycle without a sensor frame is computed in the plausibility call
                 est = self._uses_estimate and m.frame is None
                 try:

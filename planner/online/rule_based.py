@@ -43,6 +43,7 @@ trigger (the printed Eq. 6-35 "both > d_min" would never release on the x axis).
 from __future__ import annotations
 
 import math
+import operator
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -151,6 +152,8 @@ class RuleBasedOffsets:
         self._arm = ArmFactors.from_robot(self.robot)  # scalar twin of the constraints' elbow angle
         self._upper_thr = (self.upper - S.joint_threshold).tolist()
         self._lower_thr = (self.lower + S.joint_threshold).tolist()
+        self._wrist_thr, self._elbow_thr = float(S.wrist_threshold), float(S.elbow_threshold)
+        self._elbow_distance = self._arm.elbow_distance
         self.reset(None)
 
     @property
@@ -252,15 +255,15 @@ class RuleBasedOffsets:
         return cands[int(np.argmax(s))]
 
     def _fired(self, state: CellState) -> tuple[str, int]:
-        S = self.options
         J = state.J.tolist()
         up, lo = self._upper_thr, self._lower_thr
-        for i in range(6):
-            if J[i] >= up[i] or J[i] <= lo[i]:
-                return "joint", i
-        if abs(J[4]) <= S.wrist_threshold:  # wrist_trigger on the encoders
+        if any(map(operator.ge, J, up)) or any(map(operator.le, J, lo)):
+            for i in range(6):
+                if J[i] >= up[i] or J[i] <= lo[i]:
+                    return "joint", i
+        if abs(J[4]) <= self._wrist_thr:  # wrist_trigger on the encoders
             return "wrist", 4
-        if self._arm.elbow_distance(float(state.q[2])) <= S.elbow_threshold:  # elbow_trigger(mode="exact")
+        if self._elbow_distance(state.q[2].item()) <= self._elbow_thr:  # elbow_trigger(mode="exact")
             return "elbow", 2
         return "", -1
 
@@ -285,7 +288,7 @@ class RuleBasedOffsets:
                 self.target = np.zeros(6)
         else:
             kind, i = self._fired(state)
-            if kind == "" and self._shoulder_fired(state):
+            if kind == "" and self._plan_shoulder_near[state.k] and self._shoulder_fired(state):
                 kind, i = "shoulder", 0
             if kind:
                 self.mode = "hold"

@@ -227,3 +227,43 @@ def test_compiled_output_equals_numpy(cell):
         for name in ("x", "slack", "_xr"):
             np.testing.assert_array_equal(getattr(pols[0].problem, name), getattr(pols[1].problem, name))
     assert seen == {True, False}
+
+
+def test_packed_margin_constants_unpack_to_the_cell_margins_tuple(cell):
+    """The linearisation's one-array copy of CellMargins' kernel constants unpacks (compiled) to the same
+    values and shapes, in the same order, and another tuple's shapes are refused (the unpacked call is then
+    used)."""
+    from constraints.cell_margins import CellMargins
+    from planner.online.qp import kernel
+
+    margs = CellMargins(cell, min_tangency=0.2).kernel_constants()
+    packed = kernel.pack_margins(margs)
+    assert packed is not None and packed.size == kernel.MARGINS_SIZE
+    kernel.linearise_packed()
+    got = kernel._mviews(packed)
+    assert len(got) == len(margs)
+    for g, a in zip(got, margs):
+        assert np.shape(g) == np.shape(a)
+        np.testing.assert_array_equal(g, a)
+    assert kernel.pack_margins(margs[:-1]) is None
+    assert kernel.pack_margins((np.zeros(5),) + margs[1:]) is None
+
+
+def test_the_packed_linearisation_keeps_the_last_commanded_step(cell, dip):
+    """dp_prev is the difference of the commanded poses of consecutive calls (none before the first call
+    after a reset), as the unpacked path computes it."""
+    plan, _pol, corr = dip
+    pol, sep = QpOffsets(), QpOffsets()
+    for p in (pol, sep):
+        OnlineCorrector(cell, plan, p)
+    sep._lin_m = None
+    rng = np.random.default_rng(5)
+    for p in (pol, sep):
+        p.ctx.dp_prev[:] = 7.0
+    sts = [_state(cell, corr, rng, k) for k in (200, 201, 202)]
+    for i, st in enumerate(sts):
+        for p in (pol, sep):
+            p.linearise(st)
+        np.testing.assert_array_equal(pol.ctx.buffer, sep.ctx.buffer)
+        expect = np.full(6, 7.0) if i == 0 else sts[i].pose_cmd - sts[i - 1].pose_cmd
+        np.testing.assert_array_equal(pol.ctx.dp_prev, expect)

@@ -17,7 +17,7 @@ the L1 slacks' sides, the tasks' linear terms, everything scaled to rates (``1 /
 infinity; and their equilibrated copies (the set-up's constant equilibration factors), as OSQP gets them.
 
 Around them, so that ``QpOffsets.decide`` makes four compiled calls a cycle besides OSQP's:
-:func:`linearise_margins_kernel` (``CellMargins``' rows, then :func:`linearise_kernel`),
+:func:`linearise_packed_kernel` (the last step, ``CellMargins``' rows, then :func:`linearise_kernel`),
 :func:`fill_kernel`, :func:`unscale_kernel` (OSQP's solution to the increments) and
 :func:`decide_output_kernel` (the step, the target's offset and its rates).
 """
@@ -30,7 +30,8 @@ from typing import Any
 import numpy as np
 
 __all__ = ["CTX_LAYOUT", "CTX_SIZE", "OUT_LAYOUT", "OUT_SIZE", "decide_kernel", "decide_output_kernel",
-           "fill_kernel", "kernels", "linearise_kernel", "linearise_margins", "linearise_margins_kernel",
+           "fill_kernel", "kernels", "linearise_kernel",
+           "linearise_packed", "linearise_packed_kernel", "margins_views", "pack_margins",
            "numba_available", "output_kernel", "output_kernels",
            "rate_kernel", "solution_kernel", "unscale_kernel"]
 
@@ -418,22 +419,61 @@ def unscale_kernel(xs, D, dt, accept, xr, x, slack) -> bool:  # noqa: ANN001
     return fin
 
 
-# set by linearise_margins: the compiled CellMargins kernel (constraints.cell_margins) and linearise_kernel
+# set by linearise_packed: the compiled CellMargins kernel (constraints.cell_margins), linearise_kernel
 _cm: Any = None
 _lin: Any = None
 
+MARGINS_SHAPES = ((6, 6), (6,), (6,), (6,), (6, 3), (6, 3), (6, 3), (6,), (6,), (6,), (6,), (6,), (), (6,),
+                  (), (7,), (3,), (3,), (3,))
+"""The shapes of :meth:`constraints.cell_margins.CellMargins.kernel_constants` (``()``: a float) that
+:func:`margins_views` unpacks from one flat array (:func:`pack_margins`)."""
+MARGINS_SIZE = 162
 
-def linearise_margins_kernel(
-    q, pose, phi, k, kn, B, has_bias, C, PT, x13, pose_cmd, mval, mgrad, margs, W,  # noqa: ANN001
-) -> int:
-    """:class:`constraints.cell_margins.CellMargins`' rows at ``x13`` with ``x13[6:12] = pose_cmd`` (if its
-    sum is finite; ``margs`` its kernel's constants, ``CellMargins.kernel_constants``), then
-    :func:`linearise_kernel` with ``m_ok`` = they were evaluated and every leg is in reach: one call."""
+
+def pack_margins(margs: tuple) -> np.ndarray | None:
+    """``CellMargins.kernel_constants()`` flat, in :data:`MARGINS_SHAPES`' order (None: other shapes)."""
+    if len(margs) != len(MARGINS_SHAPES) or any(np.shape(a) != sh for a, sh in zip(margs, MARGINS_SHAPES)):
+        return None
+    return np.concatenate([np.ravel(np.asarray(a, float)) for a in margs])
+
+
+def margins_views(M):  # noqa: ANN001, ANN201
+    """The inverse of :func:`pack_margins`: ``M (162,)`` as the kernel constants' tuple (views, floats)."""
+    return (M[0:36].reshape((6, 6)), M[36:42], M[42:48], M[48:54], M[54:72].reshape((6, 3)),
+            M[72:90].reshape((6, 3)), M[90:108].reshape((6, 3)), M[108:114], M[114:120], M[120:126],
+            M[126:132], M[132:138], M[138], M[139:145], M[145], M[146:153], M[153:156], M[156:159],
+            M[159:162])
+
+
+_mviews: Any = None   # the compiled margins_views (set by linearise_packed)
+
+LIN_SCRATCH = "x13 (13) | B (16) | last pose_cmd (6) | 1 if it is set | value (m) | gradient (m x 13)"
+""":func:`linearise_packed_kernel`'s scratch and state ``X (36 + 14 m,)``, flat in this order (``m`` the
+CellMargins rows)."""
+
+
+def linearise_packed_kernel(q, pose, pose_cmd, phi, k, kn, has_bias, C, PT, X, W) -> int:  # noqa: ANN001
+    """One cycle's linearisation in one call: the step commanded last cycle ``dp_prev = pose_cmd -`` the
+    last call's ``pose_cmd`` (if there was one), :class:`constraints.cell_margins.CellMargins`' rows at
+    ``x13`` with ``x13[6:12] = pose_cmd`` (if its sum is finite), then :func:`linearise_kernel` with ``m_ok``
+    = they were evaluated and every leg is in reach. Packed (a compiled call costs ~0.25 us per argument,
+    ~5 us for CellMargins' 19 constants): ``C = [linearise_kernel's C (137); pack_margins (162)]``, ``X``
+    :data:`LIN_SCRATCH` (``B`` the serial bias as applied to the identity, ``[R_b, b]``)."""
+    x13, B, prev = X[0:13], X[13:29].reshape((4, 4)), X[29:35]
+    m = (X.shape[0] - 36) // 14
+    mval, mgrad = X[36:36 + m], X[36 + m:36 + 14 * m].reshape((m, 13))
+    dp_prev = W[187:193]
+    if X[35] != 0.0:
+        for j in range(6):
+            dp_prev[j] = pose_cmd[j] - prev[j]
+    for j in range(6):
+        prev[j] = pose_cmd[j]
+    X[35] = 1.0
     s = 0.0
     for j in range(6):
         x13[6 + j] = pose_cmd[j]
         s += pose_cmd[j]
-    m_ok = math.isfinite(s) and _cm(x13, mval, mgrad, *margs) == 0
+    m_ok = math.isfinite(s) and _cm(x13, mval, mgrad, *_mviews(C[137:299])) == 0
     return _lin(q, pose, phi, k, kn, B, has_bias, C, PT, mval, mgrad, m_ok, W)
 
 
@@ -463,20 +503,23 @@ _KERNELS: Any = None
 _OUT_KERNELS: Any = None
 _SOL_KERNEL: Any = None
 _DECIDE_KERNEL: Any = None
-_LIN_MARGINS: Any = None
 
 
-def linearise_margins() -> Any:
-    """The compiled :func:`linearise_margins_kernel` (compiled on first use, cached on disk)."""
-    global _LIN_MARGINS, _cm, _lin
-    if _LIN_MARGINS is None:
+_LIN_PACKED: Any = None
+
+
+def linearise_packed() -> Any:
+    """The compiled :func:`linearise_packed_kernel` (compiled on first use, cached on disk)."""
+    global _LIN_PACKED, _mviews, _cm, _lin
+    if _LIN_PACKED is None:
         import numba
 
         from constraints.cell_margins import compiled_kernel
 
         _cm, _lin = compiled_kernel(), kernels()[0]
-        _LIN_MARGINS = numba.njit(cache=True, fastmath=False)(linearise_margins_kernel)
-    return _LIN_MARGINS
+        _mviews = numba.njit(cache=True)(margins_views)
+        _LIN_PACKED = numba.njit(cache=True, fastmath=False)(linearise_packed_kernel)
+    return _LIN_PACKED
 
 
 def solution_kernel() -> Any:

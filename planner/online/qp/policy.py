@@ -52,11 +52,15 @@ class QpOptions:
         w_track, w_track_wrist: reference tracking weights (per rad^2); w_home: platform excursion;
         w_rate: platform rate; w_smooth: platform rate change (serial per rad^2; platform pose per its range,
         5 mm ~ 0.1 rad).
-        max_iter, eps, rho, check_termination, time_limit [s]: OSQP settings (fixed; no adaptive rho, no
-            polishing). ``eps`` is on the rates [rad/s, m/s]: 1e-4 m/s is 0.8 um a cycle. The solve budget
+        max_iter, eps, eps_rel, rho, check_termination, time_limit [s]: OSQP settings (fixed; no adaptive
+            rho, no polishing). ``eps`` is OSQP's ``eps_abs``, ``eps_rel`` its ``eps_rel``, both on the rates
+            [rad/s, m/s] of the equilibrated problem: 1e-4 m/s is 0.8 um a cycle. The solve budget
             is ``max_iter`` (deterministic: the same inputs give the same command); ``time_limit`` is a
             wall-clock guard only (1 s by default) — a tight one would make the output depend on the
             machine's load.
+        accept_tol: a "solved inaccurate" solution (iteration or time budget) is used only if every row holds
+            to this, in the rates [rad/s, m/s] (1e-3 m/s: 8 um a cycle; assumption: 10x the tolerance it was
+            tied to before, independent of the termination tolerances).
         scaling: Ruiz equilibration iterations (OSQP's algorithm,
             :func:`planner.online.qp.problem.ruiz_equilibration`),
             computed once at set-up on the first sample's problem and kept: OSQP redid them on every matrix
@@ -83,6 +87,8 @@ class QpOptions:
     slack_weight: float = 1.0
     max_iter: int = 200
     eps: float = 1e-4
+    eps_rel: float = 1e-4
+    accept_tol: float = 1e-3
     rho: float = 1.0
     check_termination: int = 5
     time_limit: float = 1.0
@@ -101,8 +107,17 @@ class QpOffsets:
         self.settings = settings or QpOptions()
         self._serial: ToolFrameEstimator | None = None
         self._supervisor: SafetySupervisor | None = None
-        self._pose_cmd_prev = np.zeros(6)
-        self._have_cmd_prev = False
+        self._X = np.zeros(36)                  # bind's scratch of the packed linearisation (LIN_SCRATCH)
+        self._pose_cmd_prev = self._X[29:35]
+
+    @property
+    def _have_cmd_prev(self) -> bool:
+        """Whether :attr:`_pose_cmd_prev` holds the pose commanded last cycle (the packed kernel's flag)."""
+        return bool(self._X[35])
+
+    @_have_cmd_prev.setter
+    def _have_cmd_prev(self, v: bool) -> None:
+        self._X[35] = 1.0 if v else 0.0
 
     def attach_serial_estimator(self, serial: ToolFrameEstimator | None) -> None:
         """Use ``serial`` (the corrector's serial tool frame estimator, robot base, tool = roller) in the
@@ -203,7 +218,13 @@ class QpOffsets:
         self._margins = CellMargins(cell, min_tangency=S.min_tangency)
         self._ic = self._margins.names.index("crank1_lower")
         self._it = self._margins.names.index("leg1_tangency")
-        self._x13 = np.zeros(13)
+        # the linearisation's scratch and state, views of one array (kernel.LIN_SCRATCH)
+        m = self._margins.size
+        X = self._X = np.zeros(36 + 14 * m)
+        self._x13, self._B, self._pose_cmd_prev = X[0:13], X[13:29].reshape(4, 4), X[29:35]
+        self._B[:] = np.eye(4)
+        self._mval, self._mgrad = X[36:36 + m], X[36 + m:].reshape(m, 13)
+        self._mgrad[:] = self._margins.gradient_template()
         self._lin_args = self._kernel_constants()
         from . import kernel
 
@@ -240,17 +261,17 @@ class QpOffsets:
         a = self._arm
         arm = np.array([a.a1, a.a2, a.a3, a.w, a.off2, a.off3], float)
         c = np.ascontiguousarray
-        self._B, self._I4 = np.eye(4), np.eye(4)
+        self._I4 = np.eye(4)
         self._applied, self._has_bias = [0.0] * 6, False
         cm = self._margins
-        self._mval, self._mgrad = np.zeros(cm.size), cm.gradient_template()
         # CellMargins' compiled rows without the Margin around them (its evaluate() is the fallback)
         self._cm_into = cm.backend == "numba"
-        # then the rows and the linearisation in one compiled call
-        self._lin_m = kernel.linearise_margins() if self._cm_into else None
-        self._margs = cm.kernel_constants()
+        # then the last step, the rows and the linearisation in one compiled call, its constants packed
+        packed = kernel.pack_margins(cm.kernel_constants())
+        self._lin_m = kernel.linearise_packed() if self._cm_into and packed is not None else None
         C = np.concatenate([PL.ravel(), M_tool.ravel(), np.asarray(self.T_pr, float).ravel(), arm,
-                            [float(self.settings.track_gain), float(self._ic), float(self._it)]])
+                            [float(self.settings.track_gain), float(self._ic), float(self._it)],
+                            packed if packed is not None else []])
         n = len(self.q_ref)
         PT = np.hstack([np.asarray(self._T_tm_psi, float).reshape(n, 16),
                         np.asarray(self.phi_plan, float).reshape(n, 1), self.q_ref, self._q_ref_step,
@@ -280,11 +301,6 @@ class QpOffsets:
         ctx.joints = q
         ctx.pose_estimate = state.pose
         ctx.pose_cmd = state.pose_cmd
-        if self._have_cmd_prev:
-            # the step really commanded last cycle (the mover's, not the QP's dp), as in linearise_reference
-            np.subtract(state.pose_cmd, self._pose_cmd_prev, out=ctx.dp_prev)
-        self._pose_cmd_prev[:] = state.pose_cmd
-        self._have_cmd_prev = True
         ctx.crank_angles_cmd = state.theta_cmd
         kn = state.k_next
         ctx.k_next = kn
@@ -299,16 +315,22 @@ class QpOffsets:
                 self._has_bias = any(a)
         elif self._has_bias:
             self._has_bias, self._applied = False, [0.0] * 6
-        x13 = self._x13
-        mval, mgrad = self._mval, self._mgrad
         W: Array = ctx.buffer  # type: ignore[assignment]  # bind's context is packed
         fm = self._lin_m
         if fm is not None:
-            fm(q, state.pose, float(state.phi), state.k, kn, self._B, self._has_bias, C, PT, x13,
-               state.pose_cmd, mval, mgrad, self._margs, W)
+            # the step commanded last cycle (as below), the margins and the linearisation: one call
+            fm(q, state.pose, state.pose_cmd, float(state.phi), state.k, kn, self._has_bias, C, PT, self._X,
+               W)
             ctx.shoulder_distance = float(W[84])
             ctx.wrist_side = self._s5_list[kn]
             return ctx
+        if self._have_cmd_prev:
+            # the step really commanded last cycle (the mover's, not the QP's dp), as in linearise_reference
+            np.subtract(state.pose_cmd, self._pose_cmd_prev, out=ctx.dp_prev)
+        self._pose_cmd_prev[:] = state.pose_cmd
+        self._have_cmd_prev = True
+        x13 = self._x13
+        mval, mgrad = self._mval, self._mgrad
         x13[6:12] = state.pose_cmd
         cm = self._margins
         if self._cm_into:

@@ -252,7 +252,7 @@ class QpProblem:
         self.solver = self._osqp.OSQP()
         self.solver.setup(Ps, self._qs, As, self._lus[:self.m], self._lus[self.m:], verbose=False,
                           polishing=False, warm_starting=True, adaptive_rho=False, rho=s.rho, sigma=1e-6,
-                          max_iter=s.max_iter, eps_abs=s.eps, eps_rel=s.eps,
+                          max_iter=s.max_iter, eps_abs=s.eps, eps_rel=s.eps_rel,
                           check_termination=s.check_termination, time_limit=s.time_limit, scaling=0)
         # the compiled solver object behind osqp's Python wrapper: its update/solve without the wrapper's
         # per-call bookkeeping (derivative cache, info namespace), ~30 us a cycle; public API as fallback
@@ -340,10 +340,10 @@ class QpProblem:
         return ok, {"status": status, "iter": info.iter, "run_time": info.run_time}
 
     def _holds(self, v: Array) -> bool:
-        """"Solved inaccurate" (iteration or time budget) is accepted only if every row holds to 10 eps at
-        the rates ``v``."""
+        """"Solved inaccurate" (iteration or time budget) is accepted only if every row holds to
+        ``settings.accept_tol`` at the rates ``v``."""
         Av = self.A @ v
-        tol = 10.0 * self.settings.eps
+        tol = self.settings.accept_tol
         return bool((Av >= self.l - tol).all() and (Av <= self.u + tol).all())
 
 

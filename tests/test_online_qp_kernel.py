@@ -267,3 +267,25 @@ def test_the_packed_linearisation_keeps_the_last_commanded_step(cell, dip):
         np.testing.assert_array_equal(pol.ctx.buffer, sep.ctx.buffer)
         expect = np.full(6, 7.0) if i == 0 else sts[i].pose_cmd - sts[i - 1].pose_cmd
         np.testing.assert_array_equal(pol.ctx.dp_prev, expect)
+
+
+def test_the_fused_linearisation_and_fill_equal_the_separate_calls(cell, dip):
+    """linearise(fill=True) in one compiled call writes the context and the problem's q, [l; u], Ax, the
+    slacks' sides and their equilibrated copies bitwise as linearise() then QpProblem.fill() do."""
+    plan, _pol, corr = dip
+    pol, sep = QpOffsets(), QpOffsets()
+    for p in (pol, sep):
+        OnlineCorrector(cell, plan, p)
+    assert pol._lin_fill is not None
+    sep._lin_fill = None
+    rng = np.random.default_rng(9)
+    for k in (50, 51, 300, 301):
+        st = _state(cell, corr, rng, k, near_plan=k % 2 == 0)
+        for p in (pol, sep):
+            p.linearise(st, fill=True)
+        assert pol._fused and not sep._fused
+        np.testing.assert_array_equal(pol.ctx.buffer, sep.ctx.buffer)
+        np.testing.assert_array_equal(pol.problem._buf, sep.problem._buf)
+        for name in ("qv", "l", "u", "sigma", "_qs", "_lus", "_Axs"):
+            assert np.shares_memory(getattr(pol.problem, name), pol.problem._buf), name
+        np.testing.assert_array_equal(pol.problem.A.data, pol.problem._Ax)

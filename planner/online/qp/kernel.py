@@ -16,10 +16,10 @@ columns, the relative-pose error (and the spindle's planned step), the shoulder 
 the L1 slacks' sides, the tasks' linear terms, everything scaled to rates (``1 / dt``) and clipped to OSQP's
 infinity; and their equilibrated copies (the set-up's constant equilibration factors), as OSQP gets them.
 
-Around them, so that ``QpOffsets.decide`` makes four compiled calls a cycle besides OSQP's:
-:func:`linearise_packed_kernel` (the last step, ``CellMargins``' rows, then :func:`linearise_kernel`),
-:func:`fill_kernel`, :func:`unscale_kernel` (OSQP's solution to the increments) and
-:func:`decide_output_kernel` (the step, the target's offset and its rates).
+Around them, so that ``QpOffsets.decide`` makes three compiled calls a cycle besides OSQP's:
+:func:`linearise_fill_kernel` (:func:`linearise_packed_kernel` — the last step, ``CellMargins``' rows, then
+:func:`linearise_kernel` —, then :func:`fill_kernel`), :func:`unscale_kernel` (OSQP's solution to the
+increments) and :func:`decide_output_kernel` (the step, the target's offset and its rates).
 """
 
 from __future__ import annotations
@@ -31,7 +31,8 @@ import numpy as np
 
 __all__ = ["CTX_LAYOUT", "CTX_SIZE", "OUT_LAYOUT", "OUT_SIZE", "decide_kernel", "decide_output_kernel",
            "fill_kernel", "kernels", "linearise_kernel",
-           "linearise_packed", "linearise_packed_kernel", "margins_views", "pack_margins",
+           "linearise_fill", "linearise_fill_kernel", "linearise_packed", "linearise_packed_kernel",
+           "margins_views", "pack_margins", "problem_views",
            "numba_available", "output_kernel", "output_kernels",
            "rate_kernel", "solution_kernel", "unscale_kernel"]
 
@@ -477,6 +478,43 @@ def linearise_packed_kernel(q, pose, pose_cmd, phi, k, kn, has_bias, C, PT, X, W
     return _lin(q, pose, phi, k, kn, B, has_bias, C, PT, mval, mgrad, m_ok, W)
 
 
+def problem_views(P):  # noqa: ANN001, ANN201
+    """:class:`planner.online.qp.QpProblem`'s one array ``P`` as its views ``(qv, lu, Ax, sigma, qs, lus,
+    Axs)`` (the header ``P[0:4]`` = nx, m, the entries of ``A``, the slacks)."""
+    nx, m, na, ns = int(P[0]), int(P[1]), int(P[2]), int(P[3])
+    o = 4
+    qv = P[o:o + nx]
+    o += nx
+    lu = P[o:o + 2 * m]
+    o += 2 * m
+    Ax = P[o:o + na]
+    o += na
+    sigma = P[o:o + ns]
+    o += ns
+    qs = P[o:o + nx]
+    o += nx
+    lus = P[o:o + 2 * m]
+    o += 2 * m
+    return qv, lu, Ax, sigma, qs, lus, P[o:o + na]
+
+
+# set by linearise_fill: the compiled linearise_packed_kernel, problem_views, fill_kernel
+_linp: Any = None
+_pviews: Any = None
+_fill: Any = None
+
+
+def linearise_fill_kernel(
+    q, pose, pose_cmd, phi, k, kn, has_bias, C, PT, X, W, J, theta_cmd, wrist_side, FC, IC, P,  # noqa: ANN001
+) -> int:
+    """:func:`linearise_packed_kernel` then :func:`fill_kernel` in one call (``J`` the controller joints,
+    ``theta_cmd`` the cranks of ``pose_cmd``, ``wrist_side`` +-1; ``FC, IC, P``:
+    :meth:`planner.online.qp.QpProblem.fill_arguments`); returns 0."""
+    _linp(q, pose, pose_cmd, phi, k, kn, has_bias, C, PT, X, W)
+    qv, lu, Ax, sigma, qs, lus, Axs = _pviews(P)
+    return _fill(W, J, q, theta_cmd, pose_cmd, wrist_side, FC, IC, qv, lu, Ax, sigma, qs, lus, Axs)
+
+
 # set by decide_kernel: the compiled PoseAlgebra.relative (planner.online.scalar), output_kernel, rate_kernel
 _rel: Any = None
 _step: Any = None
@@ -520,6 +558,21 @@ def linearise_packed() -> Any:
         _mviews = numba.njit(cache=True)(margins_views)
         _LIN_PACKED = numba.njit(cache=True, fastmath=False)(linearise_packed_kernel)
     return _LIN_PACKED
+
+
+_LIN_FILL: Any = None
+
+
+def linearise_fill() -> Any:
+    """The compiled :func:`linearise_fill_kernel` (compiled on first use, cached on disk)."""
+    global _LIN_FILL, _linp, _pviews, _fill
+    if _LIN_FILL is None:
+        import numba
+
+        _linp, _fill = linearise_packed(), kernels()[1]
+        _pviews = numba.njit(cache=True)(problem_views)
+        _LIN_FILL = numba.njit(cache=True, fastmath=False, error_model="numpy")(linearise_fill_kernel)
+    return _LIN_FILL
 
 
 def solution_kernel() -> Any:

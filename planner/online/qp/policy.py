@@ -225,6 +225,9 @@ class QpOffsets:
         self._B[:] = np.eye(4)
         self._mval, self._mgrad = X[36:36 + m], X[36 + m:].reshape(m, 13)
         self._mgrad[:] = self._margins.gradient_template()
+        self._lin_m: Any = None
+        self._lin_fill: tuple | None = None
+        self._fused = False                     # the last linearise(fill=True) filled in its compiled call
         self._lin_args = self._kernel_constants()
         from . import kernel
 
@@ -234,6 +237,9 @@ class QpOffsets:
                        phi=float(data.plan.phi[0]),
                        theta_cmd=data.plan.theta[0].copy())
         self.problem.setup(self.linearise(st))
+        fa = self.problem.fill_arguments() if self._lin_m is not None else None
+        # the linearisation and the fill in one compiled call (kernel.linearise_fill_kernel)
+        self._lin_fill = None if fa is None else (kernel.linearise_fill(), *fa)
         self.reset(None)
 
     def reset(self, state: CellState | None) -> None:
@@ -279,14 +285,19 @@ class QpOffsets:
         return kernel.kernels()[0], c(C), c(PT)
 
     # ------------------------------------------------------------------ linearisation
-    def linearise(self, state: CellState) -> QpContext:
+    def linearise(self, state: CellState, fill: bool = False) -> QpContext:
         """Fill :attr:`ctx` at the measured state (see the module docstring). The relative-pose rows are in
         the platform base's axes (``e`` likewise), which needs no rotation of the Jacobian blocks. The
         compiled kernel (:mod:`planner.online.qp.kernel`) when numba is installed, else
-        :meth:`linearise_reference` (tested equal)."""
+        :meth:`linearise_reference` (tested equal). ``fill``: then also the problem's ``q, l, u, Ax``
+        (:meth:`QpProblem.fill`; in the same compiled call when there is one), ready for ``push(True)``."""
         args = self._lin_args
         if args is None:
-            return self.linearise_reference(state)
+            self.linearise_reference(state)
+            self._fused = False
+            if fill:
+                self.problem.fill(self.ctx)
+            return self.ctx
         fn, C, PT = args
         ctx = self.ctx
         # the joints linearised at: the supervisor's (the ones commanded last) if one is attached, as in
@@ -316,6 +327,17 @@ class QpOffsets:
         elif self._has_bias:
             self._has_bias, self._applied = False, [0.0] * 6
         W: Array = ctx.buffer  # type: ignore[assignment]  # bind's context is packed
+        lf = self._lin_fill if fill else None
+        if lf is not None:
+            # as below, and the problem's fill (QpProblem.fill's compiled kernel) in the same call
+            ws = self._s5_list[kn]
+            lf[0](q, state.pose, state.pose_cmd, float(state.phi), state.k, kn, self._has_bias, C, PT,
+                  self._X, W, ctx.controller_joints, state.theta_cmd, ws, lf[1], lf[2], lf[3])
+            ctx.shoulder_distance = float(W[84])
+            ctx.wrist_side = ws
+            self._fused = True
+            return ctx
+        self._fused = False
         fm = self._lin_m
         if fm is not None:
             # the step commanded last cycle (as below), the margins and the linearisation: one call
@@ -323,6 +345,8 @@ class QpOffsets:
                W)
             ctx.shoulder_distance = float(W[84])
             ctx.wrist_side = self._s5_list[kn]
+            if fill:
+                self.problem.fill(ctx)
             return ctx
         if self._have_cmd_prev:
             # the step really commanded last cycle (the mover's, not the QP's dp), as in linearise_reference
@@ -346,6 +370,8 @@ class QpOffsets:
         fn(q, state.pose, float(state.phi), state.k, kn, self._B, self._has_bias, C, PT, mval, mgrad, m_ok, W)
         ctx.shoulder_distance = float(W[84])
         ctx.wrist_side = self._s5_list[kn]
+        if fill:
+            self.problem.fill(ctx)
         return ctx
 
     def linearise_reference(self, state: CellState) -> QpContext:
@@ -460,8 +486,8 @@ class QpOffsets:
         ctx = self.ctx
         prob = self.problem
         try:
-            self.linearise(state)
-            prob.update(ctx)
+            self.linearise(state, True)         # the fill included
+            prob.push(self._fused)
             ok, info = prob.solve()
         except Exception as exc:          # noqa: BLE001 - the control loop must go on
             ok, info = False, {"status": f"error: {type(exc).__name__}", "iter": 0, "run_time": 0.0}

@@ -87,7 +87,15 @@ class QpProblem:
         order = np.empty(n_ent, dtype=np.int64)
         order[A.data.astype(np.int64) - 1] = np.arange(n_ent)
         self._pos = order
-        self._Ax = np.ones(n_ent)
+        # q, [l; u], A.data, the slacks' sides and their equilibrated copies: views of one array (the compiled
+        # fused fill's argument, kernel.problem_views) after a header of their sizes
+        sizes = (self.nx, 2 * self.m, n_ent, self.n_slack, self.nx, 2 * self.m, n_ent)
+        self._buf = np.zeros(4 + sum(sizes))
+        self._buf[:4] = (self.nx, self.m, n_ent, self.n_slack)
+        bounds = np.cumsum((4,) + sizes)
+        self.qv, self._lu, self._Ax, self.sigma, self._qs, self._lus, self._Axs = (
+            self._buf[a:b] for a, b in zip(bounds[:-1], bounds[1:]))
+        self._Ax[:] = 1.0
         self._vals = np.zeros(n_ent)
         const = np.zeros(n_ent, dtype=bool)
         self._offsets = []
@@ -111,16 +119,15 @@ class QpProblem:
         self._sigma_pos = self._pos[n_lim_ent:n_lim_ent + self.n_slack].copy()
         self._soft_rows = np.array(soft_rows, dtype=np.int64)
         self._soft_lu = np.r_[self._soft_rows, self.m + self._soft_rows]   # their l, then their u, in _lu
-        self.sigma = np.ones(self.n_slack)
+        self.sigma[:] = 1.0
         self.A = A
-        self._lu = np.zeros(2 * self.m)            # [l; u] in one array: one scaling and one clip a cycle
+        # [l; u] in one array (self._lu): one scaling and one clip a cycle
         self.l = self._lu[:self.m]
         self.u = self._lu[self.m:]
         self.l[m_lim:] = 0.0
         self.u[m_lim:] = 1e30
         self._m_lim = m_lim
         self.slack_weight = float(settings.slack_weight)
-        self.qv = np.zeros(self.nx)
         self.x = np.zeros(NX)
         self.slack = np.zeros(self.n_slack)
         # per limit: the positions of its values in Ax (state-dependent ones) and views of its l/u rows
@@ -222,8 +229,7 @@ class QpProblem:
         inv, m = 1.0 / self.dt, self._m_lim
         self.l[:m] *= inv
         self.u[:m] *= inv
-        self.A.data[:] = self._Ax
-        self._Ax = self.A.data               # one array: A stays in sync with what OSQP has
+        self.A.data = self._Ax               # one array: A stays in sync with what OSQP has
         s = self.settings
         D, E, c = ruiz_equilibration(self.P, self.A, self.qv, int(s.scaling))
         self.D, self.E, self.cost_scale = D, E, c
@@ -232,7 +238,6 @@ class QpProblem:
         self._Fq = c * D
         self._Flu = np.r_[E, E]
         self._Fa = E[self.A.indices] * D[cols]
-        self._qs, self._lus, self._Axs = np.zeros(self.nx), np.zeros(2 * self.m), np.zeros(self._Ax.size)
         self._scaling = (self._Fq, self._Flu, self._Fa, self._qs, self._lus, self._Axs)
         self._lus_views = (self._lus[:self.m], self._lus[self.m:])
         if self._kernel is not None:
@@ -277,16 +282,25 @@ class QpProblem:
         np.maximum(lus, -1e30, out=lus)
         np.multiply(self._Ax, self._Fa, out=self._Axs)
 
-    def push(self) -> None:
-        """Hand the filled ``q``, ``l``, ``u``, ``Ax`` to OSQP (equilibrated: by the compiled fill, else
-        here)."""
-        if not self._scaled:
+    def fill_arguments(self) -> tuple[Any, Any, Array] | None:
+        """The compiled fill's constants and arrays ``(FC, IC, P)`` for a caller that fuses the fill into its
+        own compiled call (:func:`planner.online.qp.kernel.linearise_fill_kernel`; it then calls
+        ``push(filled=True)``); None without the compiled fill. After :meth:`setup`."""
+        if self._kernel is None:
+            return None
+        return self._packed[0], self._packed[1], self._buf
+
+    def push(self, filled: bool = False) -> None:
+        """Hand the filled ``q``, ``l``, ``u``, ``Ax`` to OSQP (equilibrated: by the compiled fill or, if
+        ``filled``, by a caller's fused call with :meth:`fill_arguments`; else here)."""
+        if not (self._scaled or filled):
             self._scale()
         self._scaled = False
         ls, us = self._lus_views
         if self._ext is not None:
-            self._ext.update_data_vec(q=self._qs, l=ls, u=us)
-            self._ext.update_data_mat(P_x=None, P_i=None, A_x=self._Axs, A_i=None)
+            # positional (pybind's keyword matching costs ~1 us a cycle)
+            self._ext.update_data_vec(self._qs, ls, us)
+            self._ext.update_data_mat(None, None, self._Axs, None)
         else:
             self.solver.update(q=self._qs, l=ls, u=us, Ax=self._Axs)
 

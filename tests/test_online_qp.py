@@ -68,7 +68,7 @@ def test_solution_keeps_the_equality_and_every_row(cell, dip):
     # inside every margin no row is relaxed (to the rows' tolerance below)
     assert np.abs(net).max() < 1e-3 * pol.dt
     Av = A @ v
-    assert np.all(Av >= prob.l - 1e-3) and np.all(Av <= prob.u + 1e-3)        # rates: eps 1e-4
+    assert np.all(Av >= prob.l - 1e-3) and np.all(Av <= prob.u + 1e-3)        # rates [m/s, rad/s]
     # the relative-pose step is met to the tolerance (per cycle: < 1e-5 of a metre/radian)
     assert np.abs(pol.ctx.relative_jacobian @ prob.x - pol.ctx.relative_error).max() < 2e-6
     # on the plan, with the platform home and the reference = the plan, the serial joints take the plan's

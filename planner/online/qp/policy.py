@@ -54,7 +54,15 @@ class QpOptions:
         5 mm ~ 0.1 rad).
         max_iter, eps, eps_rel, rho, check_termination, time_limit [s]: OSQP settings (fixed; no adaptive
             rho, no polishing). ``eps`` is OSQP's ``eps_abs``, ``eps_rel`` its ``eps_rel``, both on the rates
-            [rad/s, m/s] of the equilibrated problem: 1e-4 m/s is 0.8 um a cycle. The solve budget
+            [rad/s, m/s] of the equilibrated problem: 1e-3 m/s is 8 um a cycle, against a relative-pose error
+            p95 of ~50 um and a sensor noise floor of tens of um. Assumption (a tuning, measured; issue 13,
+            benchmarks/RESULTS.md "Engineer A3"): against 1e-4 (before), on the captured QPs of Test Two,
+            the crossing and Test One ADMM iterations p50 20 / 20 / 15 -> 15 / 15 / 15, p90 30 / 30 / 25 ->
+            20 / 20 / 20, the rates' largest change 1.9e-4 m/s (1.5 um a cycle); in the closed loop (those
+            courses x calibrated / uncalibrated truth x seeds 0, 1) every run completed, relative error p95
+            0.0637 -> 0.0639 mm on average (worst 0.091 -> 0.093), max 0.167 -> 0.152 mm, fallback cycles
+            13 -> 8, no supervisor hold either way; 2e-3 was as good (p95 0.0637, 2 fallback cycles),
+            ``eps`` alone (1e-3, ``eps_rel`` 1e-4) saved no iterations. The solve budget
             is ``max_iter`` (deterministic: the same inputs give the same command); ``time_limit`` is a
             wall-clock guard only (1 s by default) — a tight one would make the output depend on the
             machine's load.
@@ -86,8 +94,8 @@ class QpOptions:
     braking_fraction: float = 0.5
     slack_weight: float = 1.0
     max_iter: int = 200
-    eps: float = 1e-4
-    eps_rel: float = 1e-4
+    eps: float = 1e-3
+    eps_rel: float = 1e-3
     accept_tol: float = 1e-3
     rho: float = 1.0
     check_termination: int = 5

@@ -52,11 +52,24 @@ class QpOptions:
         w_track, w_track_wrist: reference tracking weights (per rad^2); w_home: platform excursion;
         w_rate: platform rate; w_smooth: platform rate change (serial per rad^2; platform pose per its range,
         5 mm ~ 0.1 rad).
-        max_iter, eps, rho, check_termination, time_limit [s]: OSQP settings (fixed; no adaptive rho, no
-            polishing). ``eps`` is on the rates [rad/s, m/s]: 1e-4 m/s is 0.8 um a cycle. The solve budget
-            is ``max_iter`` (deterministic: the same inputs give the same command); ``time_limit`` is a
-            wall-clock guard only (1 s by default) — a tight one would make the output depend on the
-            machine's load.
+        max_iter, eps, eps_rel, rho, check_termination, time_limit [s]: OSQP settings (fixed; no adaptive
+            rho, no polishing). ``eps`` is OSQP's ``eps_abs``, ``eps_rel`` its ``eps_rel``, both on the rates
+            [rad/s, m/s] of the equilibrated problem: 1e-3 m/s is 8 um a cycle, against a relative-pose error
+            p95 of ~50 um and a sensor noise floor of tens of um. Assumption (a tuning, measured; issue 13,
+            benchmarks/RESULTS.md "Engineer A3"): against 1e-4 (before), on the captured QPs of Test Two,
+            the crossing and Test One ADMM iterations p50 20 / 20 / 15 -> 15 / 15 / 15, p90 30 / 30 / 25 ->
+            20 / 20 / 20, OSQP's update + solve 0.77-0.86x, the rates' largest change 1.9e-4 m/s (1.5 um a
+            cycle); in the closed loop (those courses x calibrated / uncalibrated truth x seeds 0, 1) every
+            run completed, relative error p95
+            0.0637 -> 0.0639 mm on average (worst 0.091 -> 0.093), max 0.167 -> 0.152 mm, fallback cycles
+            13 -> 8, no supervisor hold either way; 2e-3 was as good (p95 0.0637, 2 fallback cycles),
+            either alone saved fewer (p50 20 / 20 / 15 with ``eps`` alone, 20 / 15 / 15 with ``eps_rel``
+            alone). The solve budget is ``max_iter`` (deterministic: the same inputs give the same command);
+            ``time_limit`` is a wall-clock guard only (1 s by default) — a tight one would make the output
+            depend on the machine's load.
+        accept_tol: a "solved inaccurate" solution (iteration or time budget) is used only if every row holds
+            to this, in the rates [rad/s, m/s] (1e-3 m/s: 8 um a cycle; assumption: the 10 eps it was when
+            eps was 1e-4, kept apart from the termination tolerances).
         scaling: Ruiz equilibration iterations (OSQP's algorithm,
             :func:`planner.online.qp.problem.ruiz_equilibration`),
             computed once at set-up on the first sample's problem and kept: OSQP redid them on every matrix
@@ -82,7 +95,9 @@ class QpOptions:
     braking_fraction: float = 0.5
     slack_weight: float = 1.0
     max_iter: int = 200
-    eps: float = 1e-4
+    eps: float = 1e-3
+    eps_rel: float = 1e-3
+    accept_tol: float = 1e-3
     rho: float = 1.0
     check_termination: int = 5
     time_limit: float = 1.0
@@ -101,8 +116,17 @@ class QpOffsets:
         self.settings = settings or QpOptions()
         self._serial: ToolFrameEstimator | None = None
         self._supervisor: SafetySupervisor | None = None
-        self._pose_cmd_prev = np.zeros(6)
-        self._have_cmd_prev = False
+        self._X = np.zeros(36)                  # bind's scratch of the packed linearisation (LIN_SCRATCH)
+        self._pose_cmd_prev = self._X[29:35]
+
+    @property
+    def _have_cmd_prev(self) -> bool:
+        """Whether :attr:`_pose_cmd_prev` holds the pose commanded last cycle (the packed kernel's flag)."""
+        return bool(self._X[35])
+
+    @_have_cmd_prev.setter
+    def _have_cmd_prev(self, v: bool) -> None:
+        self._X[35] = 1.0 if v else 0.0
 
     def attach_serial_estimator(self, serial: ToolFrameEstimator | None) -> None:
         """Use ``serial`` (the corrector's serial tool frame estimator, robot base, tool = roller) in the
@@ -203,7 +227,16 @@ class QpOffsets:
         self._margins = CellMargins(cell, min_tangency=S.min_tangency)
         self._ic = self._margins.names.index("crank1_lower")
         self._it = self._margins.names.index("leg1_tangency")
-        self._x13 = np.zeros(13)
+        # the linearisation's scratch and state, views of one array (kernel.LIN_SCRATCH)
+        m = self._margins.size
+        X = self._X = np.zeros(36 + 14 * m)
+        self._x13, self._B, self._pose_cmd_prev = X[0:13], X[13:29].reshape(4, 4), X[29:35]
+        self._B[:] = np.eye(4)
+        self._mval, self._mgrad = X[36:36 + m], X[36 + m:].reshape(m, 13)
+        self._mgrad[:] = self._margins.gradient_template()
+        self._lin_m: Any = None
+        self._lin_fill: tuple | None = None
+        self._fused = False                     # the last linearise(fill=True) filled in its compiled call
         self._lin_args = self._kernel_constants()
         from . import kernel
 
@@ -213,6 +246,9 @@ class QpOffsets:
                        phi=float(data.plan.phi[0]),
                        theta_cmd=data.plan.theta[0].copy())
         self.problem.setup(self.linearise(st))
+        fa = self.problem.fill_arguments() if self._lin_m is not None else None
+        # the linearisation and the fill in one compiled call (kernel.linearise_fill_kernel)
+        self._lin_fill = None if fa is None else (kernel.linearise_fill(), *fa)
         self.reset(None)
 
     def reset(self, state: CellState | None) -> None:
@@ -240,17 +276,17 @@ class QpOffsets:
         a = self._arm
         arm = np.array([a.a1, a.a2, a.a3, a.w, a.off2, a.off3], float)
         c = np.ascontiguousarray
-        self._B, self._I4 = np.eye(4), np.eye(4)
+        self._I4 = np.eye(4)
         self._applied, self._has_bias = [0.0] * 6, False
         cm = self._margins
-        self._mval, self._mgrad = np.zeros(cm.size), cm.gradient_template()
         # CellMargins' compiled rows without the Margin around them (its evaluate() is the fallback)
         self._cm_into = cm.backend == "numba"
-        # then the rows and the linearisation in one compiled call
-        self._lin_m = kernel.linearise_margins() if self._cm_into else None
-        self._margs = cm.kernel_constants()
+        # then the last step, the rows and the linearisation in one compiled call, its constants packed
+        packed = kernel.pack_margins(cm.kernel_constants())
+        self._lin_m = kernel.linearise_packed() if self._cm_into and packed is not None else None
         C = np.concatenate([PL.ravel(), M_tool.ravel(), np.asarray(self.T_pr, float).ravel(), arm,
-                            [float(self.settings.track_gain), float(self._ic), float(self._it)]])
+                            [float(self.settings.track_gain), float(self._ic), float(self._it)],
+                            packed if packed is not None else []])
         n = len(self.q_ref)
         PT = np.hstack([np.asarray(self._T_tm_psi, float).reshape(n, 16),
                         np.asarray(self.phi_plan, float).reshape(n, 1), self.q_ref, self._q_ref_step,
@@ -258,14 +294,19 @@ class QpOffsets:
         return kernel.kernels()[0], c(C), c(PT)
 
     # ------------------------------------------------------------------ linearisation
-    def linearise(self, state: CellState) -> QpContext:
+    def linearise(self, state: CellState, fill: bool = False) -> QpContext:
         """Fill :attr:`ctx` at the measured state (see the module docstring). The relative-pose rows are in
         the platform base's axes (``e`` likewise), which needs no rotation of the Jacobian blocks. The
         compiled kernel (:mod:`planner.online.qp.kernel`) when numba is installed, else
-        :meth:`linearise_reference` (tested equal)."""
+        :meth:`linearise_reference` (tested equal). ``fill``: then also the problem's ``q, l, u, Ax``
+        (:meth:`QpProblem.fill`; in the same compiled call when there is one), ready for ``push(True)``."""
         args = self._lin_args
         if args is None:
-            return self.linearise_reference(state)
+            self.linearise_reference(state)
+            self._fused = False
+            if fill:
+                self.problem.fill(self.ctx)
+            return self.ctx
         fn, C, PT = args
         ctx = self.ctx
         # the joints linearised at: the supervisor's (the ones commanded last) if one is attached, as in
@@ -280,11 +321,6 @@ class QpOffsets:
         ctx.joints = q
         ctx.pose_estimate = state.pose
         ctx.pose_cmd = state.pose_cmd
-        if self._have_cmd_prev:
-            # the step really commanded last cycle (the mover's, not the QP's dp), as in linearise_reference
-            np.subtract(state.pose_cmd, self._pose_cmd_prev, out=ctx.dp_prev)
-        self._pose_cmd_prev[:] = state.pose_cmd
-        self._have_cmd_prev = True
         ctx.crank_angles_cmd = state.theta_cmd
         kn = state.k_next
         ctx.k_next = kn
@@ -299,16 +335,35 @@ class QpOffsets:
                 self._has_bias = any(a)
         elif self._has_bias:
             self._has_bias, self._applied = False, [0.0] * 6
-        x13 = self._x13
-        mval, mgrad = self._mval, self._mgrad
         W: Array = ctx.buffer  # type: ignore[assignment]  # bind's context is packed
+        lf = self._lin_fill if fill else None
+        if lf is not None:
+            # as below, and the problem's fill (QpProblem.fill's compiled kernel) in the same call
+            ws = self._s5_list[kn]
+            lf[0](q, state.pose, state.pose_cmd, float(state.phi), state.k, kn, self._has_bias, C, PT,
+                  self._X, W, ctx.controller_joints, state.theta_cmd, ws, lf[1], lf[2], lf[3])
+            ctx.shoulder_distance = float(W[84])
+            ctx.wrist_side = ws
+            self._fused = True
+            return ctx
+        self._fused = False
         fm = self._lin_m
         if fm is not None:
-            fm(q, state.pose, float(state.phi), state.k, kn, self._B, self._has_bias, C, PT, x13,
-               state.pose_cmd, mval, mgrad, self._margs, W)
+            # the step commanded last cycle (as below), the margins and the linearisation: one call
+            fm(q, state.pose, state.pose_cmd, float(state.phi), state.k, kn, self._has_bias, C, PT, self._X,
+               W)
             ctx.shoulder_distance = float(W[84])
             ctx.wrist_side = self._s5_list[kn]
+            if fill:
+                self.problem.fill(ctx)
             return ctx
+        if self._have_cmd_prev:
+            # the step really commanded last cycle (the mover's, not the QP's dp), as in linearise_reference
+            np.subtract(state.pose_cmd, self._pose_cmd_prev, out=ctx.dp_prev)
+        self._pose_cmd_prev[:] = state.pose_cmd
+        self._have_cmd_prev = True
+        x13 = self._x13
+        mval, mgrad = self._mval, self._mgrad
         x13[6:12] = state.pose_cmd
         cm = self._margins
         if self._cm_into:
@@ -324,6 +379,8 @@ class QpOffsets:
         fn(q, state.pose, float(state.phi), state.k, kn, self._B, self._has_bias, C, PT, mval, mgrad, m_ok, W)
         ctx.shoulder_distance = float(W[84])
         ctx.wrist_side = self._s5_list[kn]
+        if fill:
+            self.problem.fill(ctx)
         return ctx
 
     def linearise_reference(self, state: CellState) -> QpContext:
@@ -438,8 +495,8 @@ class QpOffsets:
         ctx = self.ctx
         prob = self.problem
         try:
-            self.linearise(state)
-            prob.update(ctx)
+            self.linearise(state, True)         # the fill included
+            prob.push(self._fused)
             ok, info = prob.solve()
         except Exception as exc:          # noqa: BLE001 - the control loop must go on
             ok, info = False, {"status": f"error: {type(exc).__name__}", "iter": 0, "run_time": 0.0}

@@ -10,19 +10,18 @@ controller's loop (timed inside the simulator the step also pays for the simulat
 traffic between cycles; those in-loop numbers are printed too). Goals: ``QpOffsets`` p50 <= 200 us and p99
 <= 500 us (1/16 of the 8 ms cycle), ``RuleBasedOffsets`` p50 <= 50 us. The thread CPU time of each step is
 printed too: on a shared machine the wall-clock p99 is set by the scheduler (the process waiting for a
-core), the CPU time is the step's own. The step includes the safety supervisor; its checks run in the
-cycle's commit (``commit_p50_us``: everything after the policy and the platform mover — the platform command
-and its checks, the estimators' update, the flange target, its IK and checks, the new safe pair, the
-``Command`` —, compiled in the common case, else the reference path) and, for the QP, is given as a ratio
-to the raw OSQP solve of the same problem in the same run (``osqp_p50_us``: OSQP's own ``info.run_time``
-of each cycle's solve; ``ratio_p50`` = step p50 / solve p50). The QP's own part of the step is timed per
-cycle too (``linearise``, ``fill`` of ``q, l, u, Ax``, ``push`` = OSQP's ``update_data_*`` with the
-KKT refactor, ``solve``: ``*_p50_us``, and their sum ``qp_part_p50_us`` / ``qp_part_p99_us``). Last line
-with ``--json``: ``{"qp": {"p50_us", "p99_us", "cpu_p50_us", "cpu_p99_us", "in_sim_p50_us", "in_sim_p99_us",
-"commit_p50_us", "commit_p99_us", "osqp_p50_us", "osqp_p99_us", "ratio_p50", "ratio_p99", "linearise_p50_us",
-"fill_p50_us", "push_p50_us", "solve_p50_us", "qp_part_p50_us", "qp_part_p99_us", "decide_cpu_p50_us",
-"decide_cpu_p99_us"}, "rule": {...},
-"cycles", "load"}``.
+core), the CPU time is the step's own. The step includes the safety supervisor; its checks run in the cycle's
+commit (``commit_p50_us``: everything after the policy and the platform mover — the platform command and its
+checks, the estimators' update, the flange target, its IK and checks, the new safe pair, the ``Command`` —,
+compiled in the common case, else the reference path) and, for the QP, is given as a ratio to the raw OSQP
+solve of the same problem in the same run (``osqp_p50_us``: OSQP's own ``info.run_time`` of each cycle's
+solve; ``ratio_p50`` = step p50 / solve p50). The QP's own part of the step is timed per cycle too
+(``linearise`` with the ``fill`` of ``q, l, u, Ax``, one compiled call; ``push`` = OSQP's ``update_data_*``
+with the KKT refactor; ``solve``: ``*_p50_us``, and their sum ``qp_part_p50_us`` / ``qp_part_p99_us``). Last
+line with ``--json``: ``{"qp": {"p50_us", "p99_us", "cpu_p50_us", "cpu_p99_us", "in_sim_p50_us",
+"in_sim_p99_us", "commit_p50_us", "commit_p99_us", "osqp_p50_us", "osqp_p99_us", "ratio_p50", "ratio_p99",
+"linearise_p50_us", "push_p50_us", "solve_p50_us", "qp_part_p50_us", "qp_part_p99_us", "decide_cpu_p50_us",
+"decide_cpu_p99_us"}, "rule": {...}, "cycles", "load"}``.
 
 ``--commands FILE`` (a check of a pure optimisation, not a benchmark): if FILE does not exist, the recorded
 measurement streams and the commands computed from them (platform pose, flange target) are written to it
@@ -53,8 +52,9 @@ from planner.online import NoCorrection, QpOffsets, RuleBasedOffsets
 from planner.scenarios import JOINT_LIMIT, WRIST_CROSSING, WRIST_DIP, default_course_plan
 from planner.simulate import simulate
 
-PARTS = ("linearise", "fill", "push", "solve")
-"""The QP's own parts of a step (``QpOffsets.linearise``, ``QpProblem.fill``, ``.push``, ``.solve``)."""
+PARTS = ("linearise", "push", "solve")
+"""The QP's own parts of a step (``QpOffsets.linearise``, which fills the problem too — in its compiled call,
+or by ``QpProblem.fill`` —, ``QpProblem.push``, ``.solve``)."""
 TIMED = (*PARTS, "decide")
 """Timed per cycle: the parts, and the whole ``QpOffsets.decide`` (the parts, its Python around them and the
 output: the QP's own cost in the step), this one in thread CPU time."""
@@ -86,14 +86,14 @@ def bench(policy_cls, cycles: int) -> dict:
                 finally:
                     _t[0] += time.perf_counter() - t0
             setattr(corr, nm, timed)
-        # the QP's own parts, timed per cycle: linearise, fill (q, l, u, Ax), push (OSQP's update_data_*:
-        # the KKT refactor), solve
+        # the QP's own parts, timed per cycle: linearise with the fill (q, l, u, Ax), push (OSQP's
+        # update_data_*: the KKT refactor), solve
         parts = {nm: np.zeros(len(r.measurements)) for nm in TIMED}
         part_t = {nm: [0.0] for nm in TIMED}
         pol = corr.policy
         prob = getattr(pol, "problem", None)
         if prob is not None:
-            for nm, obj in (("linearise", pol), ("fill", prob), ("push", prob), ("solve", prob)):
+            for nm, obj in (("linearise", pol), ("push", prob), ("solve", prob)):
                 f = getattr(obj, nm)
 
                 def timed_part(*a, _f=f, _t=part_t[nm]):
@@ -271,7 +271,8 @@ def main(argv: list[str] | None = None) -> None:
             d50, d99 = np.percentile(b["part_decide"], [50, 99])
             out[name]["decide_cpu_p50_us"] = round(float(d50), 1)
             out[name]["decide_cpu_p99_us"] = round(float(d99), 1)
-            extra += (" | QP part (linearise + fill + push + solve) p50=" + f"{q50:6.1f} p99={q99:6.1f} us ("
+            extra += (" | QP part (linearise with the fill + push + solve) p50="
+                      + f"{q50:6.1f} p99={q99:6.1f} us ("
                       + ", ".join(f"{nm} {out[name][nm + '_p50_us']}" for nm in PARTS) + ")"
                       + f" | QpOffsets.decide thread CPU p50={d50:6.1f} p99={d99:6.1f} us")
         n_min = len(ts) if n_min is None else min(n_min, len(ts))

@@ -186,3 +186,31 @@ def test_compiled_flange_target_is_the_python_path(cell, wrist_dip_plan):
     assert np.abs(C - A @ B).max() < 1e-14
     if np.array_equal(C, A @ B):
         assert exact == 60
+
+
+def test_compiled_advance_is_the_python_advance():
+    """``ToolFrameEstimator.advance`` (compiled) against ``advance_reference`` (lists) on twin estimators:
+    the applied bias ramped towards learnt biases of both signs, clipped and not, with and without a rotation,
+    the already-reached and the not-later cycles: the whole bias buffer bitwise equal after every call."""
+    from planner.online.compensation import ToolFrameEstimator, _advance_fast
+
+    if _advance_fast() is None:
+        pytest.skip("numba not installed")
+    r = np.random.default_rng(5)
+    a, b = ToolFrameEstimator(0.008), ToolFrameEstimator(0.008)
+    k = 0
+    for trial in range(60):
+        learnt = r.normal(size=6) * (1e-3 if trial % 3 else 1e-7)
+        if trial % 5 == 0:
+            learnt[3:] = 0.0                                   # translation only: no rotation
+        a.bias[:] = b.bias[:] = learnt
+        for _ in range(int(r.integers(1, 8))):
+            k += int(r.integers(-1, 30))                       # repeats and steps back included
+            a.advance(k)
+            b.advance_reference(k)
+            assert np.array_equal(a._E, b._E), (trial, k)
+    a.advance(k + 10**6)
+    b.advance_reference(k + 10**6)
+    assert np.array_equal(a._E, b._E)
+    assert a._k_applied == k + 10**6 and np.array_equal(a.applied, a.bias)   # the ramp reaches its target
+    assert np.allclose(a._Rb, so3_exp(a.applied[3:]), atol=1e-15)

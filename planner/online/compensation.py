@@ -198,13 +198,23 @@ F_PD, F_KUPD, F_PUPD, F_RUPD, F_STAMP, F_ACC, F_REJ, F_REACQ, F_NPEND, F_PENDING
     0, 6, 7, 10, 19, 20, 21, 22, 23, 24)
 # ToolFrameEstimator._cfg: Q (6), G (6), R0 (6), lever, gate, reacquire, dt, delay
 G_Q, G_G, G_R0, G_LEVER, G_GATE, G_NRE, G_DT, G_DELAY = 0, 6, 12, 18, 19, 20, 21, 22
+G_N = 23
+"""ToolFrameEstimator._S = [_cfg (G_N); _F]: the estimator's one array of the compiled feed."""
+# PlatformPoseEstimator._P: T_robot_world (16), R * R of its rotation (9), the serial frame in the base (16)
+P_T, P_RR, P_TS, P_N = 0, 16, 25, 41
 
 
-def _feed_kernel(Tin, stamp, k_now, cov, has_cov, pre, E, F, cfg, hist, hk, Tpre, RR, Ts):  # noqa: ANN001, ANN202, C901, PLR0912, PLR0915
-    """``ToolFrameEstimator.feed_reference`` (``pre`` 0) or ``PlatformPoseEstimator.feed_serial_reference``
-    (``pre`` 1: the frame is ``Tpre @ Tin`` into ``Ts``, the covariance's diagonal rotated with ``RR``) in one
-    compiled call, on the estimator's arrays ``E`` (bias), ``F`` (filter state), ``cfg``, ``hist, hk``: the
-    same IEEE operations in the same order. Returns 1 if the frame was used, else 0."""
+def _feed_kernel(Tin, stamp, k_now, cov, mode, E, S, hist, hk, P):  # noqa: ANN001, ANN202, C901, PLR0912, PLR0915
+    """``ToolFrameEstimator.feed_reference`` (``mode & 2`` 0) or
+    ``PlatformPoseEstimator.feed_serial_reference`` (``mode & 2``: the frame is ``Tpre @ Tin`` into ``Ts``,
+    the covariance's diagonal rotated with ``RR``, all three in ``P`` at ``P_T, P_RR, P_TS``) in one compiled
+    call, on the estimator's arrays ``E`` (bias), ``S`` (``cfg``, then ``F`` the filter state), ``hist, hk``;
+    ``cov`` is used if ``mode & 1``. The same IEEE operations in the same order. Returns 1 if the frame was
+    used, else 0."""
+    cfg = S[:G_N]
+    F = S[G_N:]
+    has_cov = mode & 1
+    pre = mode & 2
     if not math.isfinite(stamp) or stamp <= F[F_STAMP]:
         F[F_REJ] += 1.0
         return 0
@@ -215,7 +225,8 @@ def _feed_kernel(Tin, stamp, k_now, cov, has_cov, pre, E, F, cfg, hist, hk, Tpre
         F[F_REJ] += 1.0
         return 0
     if pre:
-        _mm(Tpre, Tin, Ts, 4)
+        Ts = P[P_TS:P_TS + 16].reshape((4, 4))
+        _mm(P[P_T:P_T + 16].reshape((4, 4)), Tin, Ts, 4)
         T = Ts
     else:
         T = Tin
@@ -250,6 +261,7 @@ def _feed_kernel(Tin, stamp, k_now, cov, has_cov, pre, E, F, cfg, hist, hk, Tpre
     if has_cov:
         c = np.empty(6)
         if pre:
+            RR = P[P_RR:P_RR + 9].reshape((3, 3))
             for b in range(2):
                 for i in range(3):
                     s = RR[i, 0] * cov[3 * b, 3 * b]
@@ -359,6 +371,62 @@ def _feed_fast():  # noqa: ANN202
 
             _FEED_COMPILED = numba.njit(cache=True, fastmath=False)(_feed_kernel)
     return _FEED_COMPILED or None
+
+
+def _advance_kernel(E, rate, k):  # noqa: ANN001, ANN202
+    """``ToolFrameEstimator.advance_reference(k)`` on the estimator's bias buffer ``E (23,)`` (applied,
+    bias, R(applied) row-major, its cycle, rotates) with the bias ``rate (6,)``: the same IEEE operations in
+    the same order (the rotation as ``kinematics.transforms.so3_exp_one``). Returns 1 if the applied bias
+    moved, else 0."""
+    if k <= E[21]:
+        return 0
+    same = True
+    for i in range(6):
+        if E[i] != E[6 + i]:
+            same = False
+    if same:
+        E[21] = k
+        return 0
+    n = k - int(E[21])
+    for i in range(6):
+        lim = rate[i] * n
+        d = E[6 + i] - E[i]
+        E[i] = E[i] + (lim if d > lim else (-lim if d < -lim else d))
+    wx, wy, wz = E[3], E[4], E[5]
+    th2 = wx * wx + wy * wy + wz * wz
+    if th2 < 1e-16:
+        a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
+    else:
+        th = math.sqrt(th2)
+        a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
+    E[12] = 1.0 - b * (wy * wy + wz * wz)
+    E[13] = -a * wz + b * wx * wy
+    E[14] = a * wy + b * wx * wz
+    E[15] = a * wz + b * wx * wy
+    E[16] = 1.0 - b * (wx * wx + wz * wz)
+    E[17] = -a * wx + b * wy * wz
+    E[18] = -a * wy + b * wx * wz
+    E[19] = a * wx + b * wy * wz
+    E[20] = 1.0 - b * (wx * wx + wy * wy)
+    E[22] = 1.0 if wx * wx + wy * wy + wz * wz > 1e-24 else 0.0
+    E[21] = k
+    return 1
+
+
+_ADVANCE_COMPILED = None
+
+
+def _advance_fast():  # noqa: ANN202
+    """The compiled :func:`_advance_kernel` (once per process, cached on disk), or ``None`` without numba."""
+    global _ADVANCE_COMPILED
+    if _ADVANCE_COMPILED is None:
+        try:
+            import numba
+        except ImportError:
+            _ADVANCE_COMPILED = False
+        else:
+            _ADVANCE_COMPILED = numba.njit(cache=True, fastmath=False)(_advance_kernel)
+    return _ADVANCE_COMPILED or None
 
 
 def compensation_constant(T_b_po: ArrayLike, T_b_p_prev: ArrayLike, T_b_s_prev: ArrayLike) -> Array:
@@ -512,12 +580,16 @@ class ToolFrameEstimator:
         # one buffer (the corrector's compiled cycle advances them)
         self.use_buffers(np.zeros(23), np.zeros((self._H, 4, 4)), np.full(self._H, -(10**9), dtype=np.int64))
         self._rate = [bias_rate[0]] * 3 + [bias_rate[1]] * 3
+        self._rate_a = np.array(self._rate)
+        self._adv: Any = None                       # the compiled advance (looked up on first use)
         self._Rb[:] = np.eye(3)
         self._bias_rot = False
         # the frame filter's state (see _FEED_LAYOUT) and settings, in arrays the compiled feed reads/writes
-        self._F = np.zeros(F_PENDING + 12 * self.n_reacquire)
-        self._cfg = np.array(self._Q + self._G + self._R0
-                             + [self._lever, self.gate, self.n_reacquire, self.dt, self.delay])
+        # the compiled feed's settings and the frame filter's state (F_PD ...), views of one array
+        self._S = np.zeros(G_N + F_PENDING + 12 * self.n_reacquire)
+        self._cfg, self._F = self._S[:G_N], self._S[G_N:]
+        self._cfg[:] = (self._Q + self._G + self._R0
+                        + [self._lever, self.gate, self.n_reacquire, self.dt, self.delay])
         self._Pd = list(self._P0)
         self.reset_frames(np.eye(4), 0)
 
@@ -646,8 +718,11 @@ class ToolFrameEstimator:
         if fn is not None and type(T_meas) is np.ndarray and T_meas.dtype == np.float64 \
                 and T_meas.shape == (4, 4) and (cov is None or (
                     type(cov) is np.ndarray and cov.shape == (6, 6) and cov.dtype == np.float64)):
-            return bool(fn(T_meas, float(stamp), int(k_now), T_meas if cov is None else cov, cov is not None,
-                           0, self._E, self._F, self._cfg, self._hist, self._hist_k, T_meas, T_meas, T_meas))
+            if cov is None:
+                return bool(fn(T_meas, float(stamp), int(k_now), T_meas, 0, self._E, self._S, self._hist,
+                               self._hist_k, self._S))
+            return bool(fn(T_meas, float(stamp), int(k_now), cov, 1, self._E, self._S, self._hist,
+                           self._hist_k, self._S))
         return self.feed_reference(T_meas, stamp, k_now, cov)
 
     def feed_reference(self, T_meas: Array, stamp: float, k_now: int, cov: Array | None = None) -> bool:
@@ -725,7 +800,19 @@ class ToolFrameEstimator:
 
     def advance(self, k: int) -> None:
         """Move the applied bias (:attr:`applied`) towards the learnt one (:attr:`bias`) up to cycle ``k``, at
-        most ``bias_rate`` per cycle (a newly learnt or re-acquired error enters as a ramp, not a step)."""
+        most ``bias_rate`` per cycle (a newly learnt or re-acquired error enters as a ramp, not a step). One
+        compiled call (:func:`_advance_kernel`, tested equal to :meth:`advance_reference`) when numba is
+        installed and ``k`` is an int."""
+        fn = self._adv
+        if fn is None:
+            fn = self._adv = _advance_fast() or False
+        if fn and type(k) is int:
+            fn(self._E, self._rate_a, k)
+        else:
+            self.advance_reference(k)
+
+    def advance_reference(self, k: int) -> None:
+        """:meth:`advance` in Python (list arithmetic): the oracle of its compiled path."""
         if k > self._k_applied:
             a, b = self.applied.tolist(), self.bias.tolist()
             if a != b:
@@ -831,14 +918,21 @@ class PlatformPoseEstimator(ToolFrameEstimator):
                                       reacquire=reacquire, bias_rate=bias_rate)
         super().__init__(dt, model_error_gradient=model_error_gradient, **shared)
         self.T_wp = np.asarray(T_world_platform, float)
-        self.T_robot_world = inv_T(np.eye(4) if T_world_robot is None else np.asarray(T_world_robot, float))
+        # T_robot_world, R * R of its rotation and the serial frame in the base: views of one array (_P), the
+        # compiled feed_serial's
+        self._P = np.zeros(P_N)
+        self.T_robot_world = self._P[P_T:P_T + 16].reshape(4, 4)
+        self.T_robot_world[:] = inv_T(np.eye(4) if T_world_robot is None else np.asarray(T_world_robot,
+                                                                                          float))
         self.serial = serial if serial is not None else ToolFrameEstimator(
             dt, model_error_gradient=SERIAL_MODEL_ERROR_GRADIENT, **shared)
-        self._T_rs = np.eye(4)
+        self._T_rs = self._P[P_TS:P_TS + 16].reshape(4, 4)
+        self._T_rs[:] = np.eye(4)
         # the frame covariance's rotation into the base, (R * R) @ d, is exact in any order when R * R is a
         # 0/1 matrix with one 1 a row (R a signed permutation): then the compiled feed_serial does it
         R = self.T_robot_world[:3, :3]
-        self._RR = np.ascontiguousarray(R * R)
+        self._RR = self._P[P_RR:P_RR + 9].reshape(3, 3)
+        self._RR[:] = R * R
         self._RR_exact = bool(np.isin(self._RR, (0.0, 1.0)).all() and (self._RR.sum(axis=1) == 1.0).all())
 
     def reset(self, pose0: ArrayLike, k0: int = 0) -> None:
@@ -855,9 +949,11 @@ class PlatformPoseEstimator(ToolFrameEstimator):
                 and T_world_tool.dtype == np.float64 and T_world_tool.shape == (4, 4) and (cov is None or (
                     type(cov) is np.ndarray and cov.shape == (6, 6) and cov.dtype == np.float64)):
             ser = self.serial
-            return bool(fn(T_world_tool, float(stamp), int(k_now), T_world_tool if cov is None else cov,
-                           cov is not None, 1, ser._E, ser._F, ser._cfg, ser._hist, ser._hist_k,
-                           self.T_robot_world, self._RR, self._T_rs))
+            if cov is None:
+                return bool(fn(T_world_tool, float(stamp), int(k_now), T_world_tool, 2, ser._E, ser._S,
+                               ser._hist, ser._hist_k, self._P))
+            return bool(fn(T_world_tool, float(stamp), int(k_now), cov, 3, ser._E, ser._S, ser._hist,
+                           ser._hist_k, self._P))
         return self.feed_serial_reference(T_world_tool, stamp, k_now, cov)
 
     def feed_serial_reference(self, T_world_tool: Array, stamp: float, k_now: int,

@@ -170,6 +170,7 @@ class RuleBasedOffsets:
         self.joint = -1
         self.target = np.zeros(6)  # offset relative to the plan's platform pose
         self._alg = PoseAlgebra()
+        self._out: PolicyOutput | None = None   # the last cycle's output (decide returns it while unchanged)
 
     # ------------------------------------------------------------------ helpers (trigger cycles only)
     def _rotated(self, pose: Array, axis_world: Array, angle: float) -> Array:
@@ -281,16 +282,26 @@ class RuleBasedOffsets:
 
     # ------------------------------------------------------------------ the cycle
     def decide(self, state: CellState) -> PolicyOutput:
-        """One cycle of Fig. 6.12."""
+        """One cycle of Fig. 6.12. A cycle that changes nothing (idle or returning without a trigger, held
+        without a release) returns the previous cycle's output object again (its target is never written
+        in place)."""
+        out = self._out
         if self.mode == "hold":
             if self._released(state.k):
                 self.mode = "return"
                 self.target = np.zeros(6)
+            elif out is not None:
+                return out
         else:
-            kind, i = self._fired(state)
-            if kind == "" and self._plan_shoulder_near[state.k] and self._shoulder_fired(state):
-                kind, i = "shoulder", 0
-            if kind:
+            # the trigger tests of _fired, then the shoulder's (joint, wrist, elbow, shoulder: first wins)
+            J = state.J.tolist()
+            if (any(map(operator.ge, J, self._upper_thr)) or any(map(operator.le, J, self._lower_thr))
+                    or abs(J[4]) <= self._wrist_thr
+                    or self._elbow_distance(state.q.item(2)) <= self._elbow_thr
+                    or (self._plan_shoulder_near[state.k] and self._shoulder_fired(state))):
+                kind, i = self._fired(state)
+                if kind == "":
+                    kind, i = "shoulder", 0
                 self.mode = "hold"
                 self.trigger, self.joint = kind, i
                 target = self._fit_cranks(state.pose_cmd, self._offset_for(state, kind, i))
@@ -299,6 +310,8 @@ class RuleBasedOffsets:
             elif self.mode == "return" and max(map(abs, state.offset_cmd.tolist())) < 1e-10:
                 self.mode = "idle"
                 self.trigger = ""
+            elif out is not None:
+                return out
         label = (
             ""
             if self.mode == "idle"
@@ -306,7 +319,8 @@ class RuleBasedOffsets:
         )
         if self.mode == "return":
             label += ":return"
-        return PolicyOutput(self.target, self._zero6, label)
+        out = self._out = PolicyOutput(self.target, self._zero6, label)
+        return out
 
     def _shoulder_fired(self, state: CellState) -> bool:
         # shoulder_trigger(mode="thesis") on the measured joints; only evaluated when the plan itself comes

@@ -426,9 +426,11 @@ class OnlineCorrector:
                 est = self._uses_estimate and m.frame is None
                 try:
                     t, phi = float(m.t), float(m.phi)
-                    k = min(max(round(t / self.dt), 0), self._n - 1)
+                    k = round(t / self.dt)
                 except (TypeError, ValueError, OverflowError):
                     return self.step_reference(m)
+                n1 = self._n - 1
+                k = 0 if k < 0 else (n1 if k > n1 else k)    # min(max(k, 0), n - 1), without the calls
                 if not self._jfast:
                     Jm = self._J_m
                     np.add(np.matmul(self._MT_q, q, out=Jm), self._c_J, out=Jm)
@@ -461,7 +463,7 @@ class OnlineCorrector:
         if k < 0:
             k = min(max(round(t / self.dt), 0), n - 1)
             phi = float(m.phi)
-        kn = min(k + 1, n - 1)
+        kn = k + 1 if k < n - 1 else n - 1
         st.t, st.k, st.k_next = t, k, kn
         if not fast:
             st.J_prev[:] = st.J

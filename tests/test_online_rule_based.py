@@ -148,7 +148,8 @@ def test_plan_indices_are_the_constraints_triggers(cell, wrist_dip_plan):
     p = robot.params
     q = robot.random_q(200, np.random.default_rng(3))
     # the pre-constraints definition: angular distance of q3 + atan2(d4, a3) from {0, pi}
-    a = np.abs(np.remainder(q[:, 2] + p.theta_offset[2] + math.atan2(p.d[3], p.a[3]) + np.pi, 2 * np.pi) - np.pi)
+    a = np.abs(np.remainder(q[:, 2] + p.theta_offset[2] + math.atan2(p.d[3], p.a[3]) + np.pi, 2 * np.pi)
+               - np.pi)
     assert np.allclose(elbow_index(robot, q), np.minimum(a, np.pi - a), atol=1e-12)
     assert np.allclose(elbow_index(robot, q), np.abs(elbow_trigger(robot, q, mode="exact").value), atol=0)
     plan = wrist_dip_plan
@@ -163,3 +164,30 @@ def test_plan_indices_are_the_constraints_triggers(cell, wrist_dip_plan):
     assert np.array_equal(tr.elbow, elbow_index(robot, plan.q) <= S.elbow_threshold)
     assert np.array_equal(tr.shoulder, (np.abs(wc[:, 0]) <= S.shoulder_threshold)
                           & (np.abs(wc[:, 1]) <= S.shoulder_threshold))
+
+
+def test_decide_repeats_its_output_only_while_nothing_changes(cell, dip_plan):
+    """Test Two, cropped: every output names the policy's state after its cycle (label, target), and decide
+    returns its previous output object again only while the mode, trigger and target stay the same."""
+    pol = RuleBasedOffsets()
+    seen = []
+    decide = pol.decide
+
+    def spy(state):
+        out = decide(state)
+        seen.append((out, pol.mode, pol.trigger, pol.joint, pol.target))
+        return out
+
+    pol.decide = spy  # type: ignore[method-assign]
+    assert simulate(cell, dip_plan, pol, seed=0).metrics.completed
+    for out, mode, trig, joint, target in seen:
+        label = "" if mode == "idle" else (f"joint{joint + 1}" if trig == "joint" else trig)
+        assert out.trigger == label + (":return" if mode == "return" else "")
+        assert out.target is target and not out.target_velocity.any()
+    assert {m for _, m, *_ in seen} == {"idle", "hold", "return"}
+    repeated = 0
+    for a, b in zip(seen, seen[1:]):
+        if b[0] is a[0]:
+            repeated += 1
+            assert b[1:4] == a[1:4] and b[4] is a[4]
+    assert 0 < repeated < len(seen) - 1

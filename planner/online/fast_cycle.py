@@ -199,41 +199,6 @@ def _estimate_kernel(B, I, ek):  # noqa: ANN001, ANN202, E741
     return 0
 
 
-def _advance_k(E, rate, k):  # noqa: ANN001, ANN202
-    """``ToolFrameEstimator.advance(k)`` on its buffer ``E`` (applied, bias, R(applied), its cycle, rotates)
-    with the bias ``rate (6,)``; the rotation as ``so3_exp_one``."""
-    if k > E[21]:
-        same = True
-        for i in range(6):
-            if E[i] != E[6 + i]:
-                same = False
-        if not same:
-            n = k - int(E[21])
-            for i in range(6):
-                lim = rate[i] * n
-                d = E[6 + i] - E[i]
-                E[i] = E[i] + (lim if d > lim else (-lim if d < -lim else d))
-            wx, wy, wz = E[3], E[4], E[5]
-            th2 = wx * wx + wy * wy + wz * wz
-            if th2 < 1e-16:
-                a, b = 1.0 - th2 / 6.0, 0.5 - th2 / 24.0
-            else:
-                th = math.sqrt(th2)
-                a, b = math.sin(th) / th, (1.0 - math.cos(th)) / th2
-            E[12] = 1.0 - b * (wy * wy + wz * wz)
-            E[13] = -a * wz + b * wx * wy
-            E[14] = a * wy + b * wx * wz
-            E[15] = a * wz + b * wx * wy
-            E[16] = 1.0 - b * (wx * wx + wz * wz)
-            E[17] = -a * wx + b * wy * wz
-            E[18] = -a * wy + b * wx * wz
-            E[19] = a * wx + b * wy * wz
-            E[20] = 1.0 - b * (wx * wx + wy * wy)
-            E[22] = 1.0 if wx * wx + wy * wy + wz * wz > 1e-24 else 0.0
-        E[21] = k
-    return 0
-
-
 def _platform_kernel(x, T, A, U, r, rl, br, co, so, Lv, C, theta):  # noqa: ANN001, ANN202
     """``SafetySupervisor._platform_static`` of the pose ``x[6:12]`` on the crank and tangency rows of
     ``constraints.cell_margins._kernel`` (the same arithmetic; ``T .. Lv`` its platform constants): 0 with
@@ -446,14 +411,15 @@ def fast_cycle_kernels() -> tuple | None:
         fl = compensation._flange_fast()
         pk = scalar._pose_kernels() if fl is not None else None
         sk = supervisor._serial_fast() if fl is not None else None
-        if fl is None or pk is None or sk is None:
+        adv = compensation._advance_fast() if fl is not None else None
+        if fl is None or pk is None or sk is None or adv is None:
             return None
         import numba
 
         jit = numba.njit(cache=True, fastmath=False)
         _mm, _flange, _serial, _compose, _relative = compensation._mm, fl, sk, pk[0], pk[1]
         _platform = jit(_platform_kernel)
-        _advance, _matvec = jit(_advance_k), jit(_matvec_k)
+        _advance, _matvec = adv, jit(_matvec_k)
         _corr_k, _model, _bias = compensation._pose_err, compensation._slot, compensation._bias
         _pre, _est = jit(_pre_kernel), jit(_estimate_kernel)
         _KERNELS = (_pre, jit(_post_kernel), jit(_pre_est_kernel), _est)

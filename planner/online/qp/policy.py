@@ -60,13 +60,12 @@ class QpOptions:
             the crossing and Test One ADMM iterations p50 20 / 20 / 15 -> 15 / 15 / 15, p90 30 / 30 / 25 ->
             20 / 20 / 20, OSQP's update + solve 0.77-0.86x, the rates' largest change 1.9e-4 m/s (1.5 um a
             cycle); in the closed loop (those courses x calibrated / uncalibrated truth x seeds 0, 1) every
-            run completed, relative error p95
-            0.0637 -> 0.0639 mm on average (worst 0.091 -> 0.093), max 0.167 -> 0.152 mm, fallback cycles
-            13 -> 8, no supervisor hold either way; 2e-3 was as good (p95 0.0637, 2 fallback cycles),
-            either alone saved fewer (p50 20 / 20 / 15 with ``eps`` alone, 20 / 15 / 15 with ``eps_rel``
-            alone). The solve budget is ``max_iter`` (deterministic: the same inputs give the same command);
-            ``time_limit`` is a wall-clock guard only (1 s by default) — a tight one would make the output
-            depend on the machine's load.
+            run completed, relative error p95 0.0637 -> 0.0639 mm on average (worst 0.091 -> 0.093), max
+            0.167 -> 0.152 mm, fallback cycles 13 -> 8, no supervisor hold either way; 2e-3 was as good (p95
+            0.0637, 2 fallback cycles), either alone saved fewer (p50 20 / 20 / 15 with ``eps`` alone,
+            20 / 15 / 15 with ``eps_rel`` alone). The solve budget is ``max_iter`` (deterministic: the same
+            inputs give the same command); ``time_limit`` is a wall-clock guard only (1 s by default) — a
+            tight one would make the output depend on the machine's load.
         accept_tol: a "solved inaccurate" solution (iteration or time budget) is used only if every row holds
             to this, in the rates [rad/s, m/s] (1e-3 m/s: 8 um a cycle; assumption: the 10 eps it was when
             eps was 1e-4, kept apart from the termination tolerances).

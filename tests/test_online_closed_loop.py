@@ -9,7 +9,15 @@ import pytest
 from kinematics.cell import Cell
 from kinematics.errors import InvalidInputError
 from kinematics.transforms import inv_T
-from planner.online import Measurement, NoCorrection, OnlineCorrector, QpOffsets, RuleBasedOffsets, Status
+from planner.online import (
+    Measurement,
+    NoCorrection,
+    OnlineCorrector,
+    QpOffsets,
+    RuleBasedOffsets,
+    SafetySupervisor,
+    Status,
+)
 from planner.plan import Plan
 from planner.scenarios import WRIST_DIP, crop_plan, default_course_plan
 from planner.simulate import SimOptions, Truth, nearest_ik, simulate
@@ -159,7 +167,7 @@ def test_implausible_inputs_are_bad_input_and_change_nothing(cell, moving):
     assert ok.status != Status.BAD_INPUT
 
 
-def test_a_plan_for_another_cell_and_a_shared_policy_are_refused(cell, moving):
+def test_a_plan_for_another_cell_and_a_shared_policy_supervisor_or_estimator_are_refused(cell, moving):
     other = Cell.default()
     wrong = Plan(t=moving.t, s=moving.s, q=moving.q + np.r_[0.0, 0.05, 0, 0, 0, 0], pose=moving.pose, phi=moving.phi,
                  theta=moving.theta, T_mandrel_roller=moving.T_mandrel_roller, meta={})
@@ -174,6 +182,12 @@ def test_a_plan_for_another_cell_and_a_shared_policy_are_refused(cell, moving):
     with pytest.raises(InvalidInputError, match="already bound"):
         OnlineCorrector(cell, moving, pol)
     assert first.step(Measurement(0.0, moving.q[0], 0.0, None, None)).status == Status.OK
+    # the supervisor's and the estimator's state live in their corrector's buffers: one corrector each
+    for what in ("supervisor", "estimator"):
+        with pytest.raises(InvalidInputError, match=f"{what}: .*already bound"):
+            OnlineCorrector(cell, moving, NoCorrection(), **{what: getattr(first, what)})
+    mine = OnlineCorrector(cell, moving, NoCorrection(), supervisor=SafetySupervisor(cell, moving.dt))
+    assert mine.step(Measurement(0.0, moving.q[0], 0.0, None, None)).status == Status.OK
 
 
 def test_one_safe_set_is_nested_and_read_by_the_nlp_the_qp_and_the_supervisor(cell):

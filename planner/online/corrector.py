@@ -90,22 +90,26 @@ class OnlineCorrector:
         if plan.n < 2:
             raise InvalidInputError(f"plan: needs at least 2 samples, got {plan.n}")
         self._check_plan(cell, plan)
-        owner = getattr(policy, "_coafp_corrector", None)
-        if owner is not None and owner() is not None:
-            raise InvalidInputError(f"policy: this {type(policy).__name__} object is already bound to "
-                                    f"another "
-                                    f"OnlineCorrector; give each corrector its own policy object")
+        # each keeps per-corrector state (the compiled cycle keeps the supervisor's and estimators' state in
+        # this corrector's buffers): one corrector per object
+        given = (("policy", policy), ("supervisor", supervisor), ("estimator", estimator))
+        for what, obj in given:
+            owner = getattr(obj, "_coafp_corrector", None)
+            if owner is not None and owner() is not None:
+                raise InvalidInputError(f"{what}: this {type(obj).__name__} object is already bound to "
+                                        f"another OnlineCorrector; give each corrector its own {what} object")
         self.cell, self.plan, self.policy = cell, plan, policy
         self.dt = plan.dt
         self.data = PlanData.build(cell, plan)
         policy.bind(cell, self.data, self.dt)
-        setattr(policy, "_coafp_corrector", weakref.ref(self))  # noqa: B010 - a marker the Policy protocol lacks
         self.mover = PlatformMover(cell.platform, self.dt)
         self.estimator = estimator or PlatformPoseEstimator(cell.T_world_platform, self.dt,
                                                             delay=platform_delay,
                                                             T_world_robot=cell.T_world_robot)
         self._T_fr = np.asarray(cell.T_flange_roller, float)      # the serial tool frame F_t^S = the roller
         self.supervisor = supervisor or SafetySupervisor(cell, self.dt)
+        for obj in (policy, self.supervisor, self.estimator):
+            setattr(obj, "_coafp_corrector", weakref.ref(self))  # noqa: B010 - a marker of no protocol
         self.comp = CompensationPose(cell, self.data)
         self.T_world_platform = np.asarray(cell.T_world_platform, float)
         self.T_platform_world = inv_T(self.T_world_platform)

@@ -73,13 +73,14 @@ class OnlineCorrector:
             ``QpOffsets``), bound to this corrector only.
         platform_delay: cycles from a platform command to the pose (link + servo feed-forward).
         supervisor: the safety supervisor (default: :class:`SafetySupervisor` with
-            :data:`constraints.safe_set.SUPERVISOR`).
-        estimator: the platform pose estimator (default :class:`PlatformPoseEstimator`).
+            :data:`constraints.safe_set.SUPERVISOR`), bound to this corrector only.
+        estimator: the platform pose estimator (default :class:`PlatformPoseEstimator`), bound to this
+            corrector only.
 
     Raises:
         InvalidInputError: not a policy; a plan of fewer than 2 samples; a plan whose roller poses this
             cell's kinematics does not reproduce (made for another cell; names the sample and the error); a
-            policy already bound to another corrector.
+            policy, supervisor or estimator already bound to another corrector.
     """
 
     def __init__(self, cell: Cell, plan: Plan, policy: Policy, *, platform_delay: int = 1,

@@ -12,6 +12,7 @@ from kinematics.transforms import make_T, so3_exp
 from planner.online import Measurement, NoCorrection, OnlineCorrector, QpOffsets, RuleBasedOffsets, Status
 from planner.online import fast_cycle as fc
 from planner.online.compensation import PlatformPoseEstimator, ToolFrameEstimator
+from planner.online.scalar import euler_zyx
 from planner.scenarios import crop_plan
 
 
@@ -244,7 +245,8 @@ def test_compiled_plausibility_verdicts_equal_the_reference(cell, plan):
 def test_compiled_estimate_equals_the_estimator(cell, plan):
     """The plausibility call with the platform estimate (a policy that uses it, no sensor frame) writes
     ``estimate(k)`` of the estimator (its applied bias advanced, with and without a rotation) and
-    ``T_platform_world`` times it, bitwise those of a second, identical estimator run in Python."""
+    ``T_platform_world`` times it and that frame's pose vector, bitwise those of a second, identical
+    estimator run in Python."""
     a = OnlineCorrector(cell, plan, NoCorrection())
     b = OnlineCorrector(cell, plan, NoCorrection())
     for corr in (a, b):
@@ -280,6 +282,9 @@ def test_compiled_estimate_equals_the_estimator(cell, plan):
         n_rot += bool(eb._bias_rot)
         assert T_wt.tobytes() == T_ref.tobytes()
         assert ea._E.tobytes() == eb._E.tobytes()
-        assert T_pt.tobytes() == np.dot(b.T_platform_world, T_ref).tobytes()
-        assert S[fc.ST_POSE, :3].tobytes() == T_pt[:3, 3].tobytes()
+        T_pt_ref = np.dot(b.T_platform_world, T_ref)
+        assert T_pt.tobytes() == T_pt_ref.tobytes()
+        # the estimated pose: the reference path's position rows and euler_zyx angles
+        assert S[fc.ST_POSE, :3].tobytes() == T_pt_ref[:3, 3].tobytes()
+        assert S[fc.ST_POSE, 3:].tobytes() == np.array(euler_zyx(T_pt_ref[:3, :3])).tobytes()
     assert n_rot > 10

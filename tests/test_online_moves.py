@@ -27,7 +27,7 @@ def test_move_to_is_a_straight_line_within_crank_limits(cell, offset):
     m.reset(home)
     target = home + offset
     th_prev = P.ik(home)
-    for k in range(2000):
+    for k in range(2000):  # noqa: B007 - the cycle of arrival, asserted below
         p = m.move_to(target).copy()
         th = P.ik(p)
         v = (th - th_prev) / DT
@@ -83,3 +83,46 @@ def test_track_reaches_the_requested_rate(cell):
 def test_bad_safety(cell):
     with pytest.raises(InvalidInputError, match="safety"):
         PlatformMover(cell.platform, DT, safety=1.5)
+
+
+def test_track_hands_ruckig_the_clipped_rates(cell):
+    # what track gives ruckig is numpy's minimum(maximum(v, -clip), clip) of the rate and the acceleration,
+    # bit for bit (the sign of a zero, a NaN kept), whether the values are inside the box (the list passed on
+    # as it is) or not; track_lists (the corrector's call, the vectors as lists) is track
+    m = PlatformMover(cell.platform, DT)
+    m.reset(cell.pose_home)
+    handed = []
+
+    class Recorder:                       # what ruckig's update is called with
+        def __init__(self, otg):
+            self.otg = otg
+
+        def update(self, inp, out):
+            handed.append((np.array(inp.target_velocity), np.array(inp.target_acceleration)))
+            return self.otg.update(inp, out)
+
+    m._otg = Recorder(m._otg)
+    rng = np.random.default_rng(3)
+    vc, ac = m._vclip, m._aclip
+    n_inside = n_outside = 0
+    for trial in range(300):
+        v = rng.normal(scale=[0.02] * 6) * rng.choice([0.1, 1.0, 10.0]) * (vc / vc.min())
+        a = rng.normal(scale=[0.1] * 6) * rng.choice([0.1, 1.0, 10.0]) * (ac / ac.min())
+        if trial % 7 == 0:
+            v[trial % 6], a[(trial + 1) % 6] = -0.0, np.nan
+        inside = bool(np.all(np.abs(v) <= vc.min()))
+        n_inside += inside
+        n_outside += not inside
+        lists = trial % 2 == 1
+        tgt = m.position.copy()
+        if lists:
+            m.track_lists(tgt.tolist(), v.tolist(), a.tolist())
+        else:
+            m.track(tgt, v, a)
+        want_v, want_a = np.minimum(np.maximum(v, -vc), vc), np.minimum(np.maximum(a, -ac), ac)
+        got_v, got_a = handed.pop()
+        assert got_v.tobytes() == want_v.tobytes()
+        assert got_a.tobytes() == want_a.tobytes()
+        assert m.target.tobytes() == tgt.tobytes()
+        m.reset(cell.pose_home)
+    assert n_inside > 50 and n_outside > 50

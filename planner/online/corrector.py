@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 import weakref
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -58,6 +58,7 @@ __all__ = ["OnlineCorrector"]
 
 ENCODER_TOL = 2e-3
 """Slack on the encoder plausibility bounds [rad] (above encoder noise and quantisation; assumption)."""
+_tuple_new = tuple.__new__
 _F64 = np.dtype(np.float64)   # the compiled cycle's dtype (a dtype compares faster with a dtype than a type)
 PLAN_CELL_TOL = (5e-4, 5e-3)
 """A plan matches the cell when its roller poses are reproduced to 0.5 mm / 0.005 rad (assumption)."""
@@ -154,7 +155,6 @@ class OnlineCorrector:
         self._T_wt_cmd = self._W4[4]
         self._corr = B[fc.O_CORR:fc.O_CORR + 6]
         self._safe_T_rf = B[fc.O_TRF:fc.O_TRF + 16].reshape(4, 4)
-        self._pose_mv: Any = S[fc.ST_POSE].data    # element writes (a tuple's) without numpy's conversion
         # the attach calls after the buffers: a policy may keep views of the estimator's / supervisor's arrays
         attach = getattr(policy, "attach_serial_estimator", None)
         if callable(attach) and policy.compensate:
@@ -493,10 +493,9 @@ class OnlineCorrector:
             except (TypeError, ValueError, AttributeError):
                 pass
         if estimated:
-            self._pose_mv[3], self._pose_mv[4], self._pose_mv[5] = euler_zyx(self._T_pt[:3, :3])
+            pass                             # the plausibility call wrote the estimate and its pose
         elif fast and self._uses_estimate:   # a frame cycle: the same estimate compiled, after the frame
             self._fast[3](self._B, self._I, k)      # type: ignore[index]
-            self._pose_mv[3], self._pose_mv[4], self._pose_mv[5] = euler_zyx(self._T_pt[:3, :3])
         elif self._uses_estimate:
             T_wt = est.estimate(k, self._T_wt)
             T_pt = np.dot(self.T_platform_world, T_wt, out=self._T_pt)
@@ -520,7 +519,8 @@ class OnlineCorrector:
             out = pol.decide(st)
             trigger, info = out.trigger, out.info
             status = Status.OK
-            tl, vl = out.target.tolist(), out.target_velocity.tolist()
+            tgt = out.target
+            tl, vl = tgt.tolist(), out.target_velocity.tolist()
             # all finite (as all_finite: a finite sum has finite terms, else each element is tested)
             if not (math.isfinite(sum(tl) + sum(vl)) or (all(map(math.isfinite, tl))
                                                            and all(map(math.isfinite, vl)))):
@@ -530,10 +530,11 @@ class OnlineCorrector:
             else:
                 if not out.ok:
                     status = Status.FALLBACK    # the policy's own fallback (QP: its last rate, decaying)
-                if pol.tracking:
-                    off = mover.track(out.target, out.target_velocity, out.target_acceleration)
+                if pol.tracking:                # the mover takes the lists just made
+                    acc = out.target_acceleration
+                    off = mover.track_lists(tl, vl, None if acc is None else acc.tolist())
                 else:
-                    off = mover.move_to(out.target)
+                    off = mover.move_to_list(tgt, tl)
         if fast:
             cmd = self._commit_fast(t, k, kn, off, status, trigger, info)
             if cmd is not None:
@@ -549,9 +550,10 @@ class OnlineCorrector:
         if not self._jfast:
             self.supervisor.accept_joints(self.supervisor.q)
         self._counts[status] += 1
-        cmd = Command(t, kn, self._safe_pose.copy(), self._safe_theta.copy(), self._safe_T_rf.copy(),
-                      self._corr.copy(), status, trigger, info)
-        self.last = cmd
+        # Command(...) without its Python-level __new__ (all fields given)
+        cmd = self.last = _tuple_new(Command, (t, kn, self._safe_pose.copy(), self._safe_theta.copy(),
+                                               self._safe_T_rf.copy(), self._corr.copy(), status, trigger,
+                                               info))
         return cmd
 
     def _commit(self, m: Measurement, t: float, k: int, kn: int, cycles: int, off: Array, status: Status,

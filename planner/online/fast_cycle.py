@@ -44,6 +44,7 @@ _advance = None
 _matvec = None
 _pre = None
 _est = None
+_pft = None
 
 # the per-sample plan table (N, PC_SIZE): pose, T(pose), the offset of the pose from itself, T_world_top, the
 # supervisor's pose-only verdict (1 passed) and cranks, psi, psi T_roller_flange, the planned flange target
@@ -181,7 +182,7 @@ def _pre_est_kernel(q, th, has_th, t, phi, B, I, ek):  # noqa: ANN001, ANN202, E
 def _estimate_kernel(B, I, ek):  # noqa: ANN001, ANN202, E741
     """The platform estimator's ``estimate(ek)`` (its history and bias buffer in ``B`` and ``I``, the bias
     advanced here) into B's ``O_TWT`` (``CellState.T_world_top``), ``T_platform_world T_wt`` into ``O_TPT``
-    and the position rows of the estimated pose (its angles: the caller's). Returns 0."""
+    and its pose vector into the estimated pose's row (``CellState.pose``). Returns 0."""
     # ToolFrameEstimator.estimate(ek): advance, model, apply_bias; then T_platform_world @ T_wt
     C = B[0:C_SIZE]
     pE = B[O_PE:O_PE + 23]
@@ -194,8 +195,7 @@ def _estimate_kernel(B, I, ek):  # noqa: ANN001, ANN202, E741
     Tm = hist[_model(I[0:H], ek - int(C[C_DELAY]))]
     _bias(Tm, pE, pE[22], pE[12:21].reshape((3, 3)), T_wt)    # pE[22] != 0: the bias rotation is applied
     _mm(C[C_TPW:C_TPW + 16].reshape((4, 4)), T_wt, T_pt, 4)
-    for i in range(3):
-        B[O_ST + 6 * ST_POSE + i] = T_pt[i, 3]
+    _pft(T_pt, B[O_ST + 6 * ST_POSE:O_ST + 6 * ST_POSE + 6])   # the estimated pose (pose_from_T_into)
     return 0
 
 
@@ -404,7 +404,7 @@ def fast_cycle_kernels() -> tuple | None:
     """``(pre, post, pre_est, estimate)`` compiled (once per process, cached on disk), or ``None`` without
     numba."""
     global _KERNELS, _mm, _flange, _serial, _relative, _model, _corr_k, _advance, _matvec, _compose, _bias, \
-        _platform, _pre, _est
+        _platform, _pre, _est, _pft
     if _KERNELS is None:
         from . import compensation, scalar, supervisor
 
@@ -418,6 +418,7 @@ def fast_cycle_kernels() -> tuple | None:
 
         jit = numba.njit(cache=True, fastmath=False)
         _mm, _flange, _serial, _compose, _relative = compensation._mm, fl, sk, pk[0], pk[1]
+        _pft = scalar._pft
         _platform = jit(_platform_kernel)
         _advance, _matvec = adv, jit(_matvec_k)
         _corr_k, _model, _bias = compensation._pose_err, compensation._slot, compensation._bias

@@ -85,6 +85,7 @@ class PlatformMover:
         # the clip box as lists (track's clip in Python floats: numpy's maximum / minimum, elementwise)
         self._vclip_l, self._nvclip_l = self._vclip.tolist(), (-self._vclip).tolist()
         self._aclip_l, self._naclip_l = self._aclip.tolist(), (-self._aclip).tolist()
+        self._vmin, self._amin = float(self._vclip.min()), float(self._aclip.min())
         self._zeros_l = [0.0] * 6
         self._otg = Ruckig(6, self.dt)
         self._inp = InputParameter(6)
@@ -94,12 +95,11 @@ class PlatformMover:
         self._sync_phase, self._sync_time = Synchronization.Phase, Synchronization.Time
         self._ci_pos, self._ci_vel = ControlInterface.Position, ControlInterface.Velocity
         self.position = np.zeros(6)
-        self.velocity = np.zeros(6)
         # element writes through memoryviews: ruckig's lists copied in at about half numpy's `a[:] = list`
         self._pos_mv: Any = self.position.data
-        self._vel_mv: Any = self.velocity.data
         self._working, self._finished = Result.Working, Result.Finished
         self.target = np.zeros(6)
+        self._tgt_mv: Any = self.target.data
         self.failures = 0
         self._mode = ""
         self.reset(np.zeros(6))
@@ -122,7 +122,6 @@ class PlatformMover:
         inp.target_acceleration = [0.0] * 6
         inp.control_interface = self._ci_pos
         self.position[:] = p
-        self.velocity[:] = 0.0
         self.target[:] = p
         self._target_list = list(p)
         self._resting = False
@@ -140,12 +139,18 @@ class PlatformMover:
     def move_to(self, target: Array) -> Array:
         """Point-to-point move towards ``target (6,)`` (re-planned when the target changes); returns the
         next pose (a view of :attr:`position`)."""
-        if self._mode == "move" and self._resting and target.tolist() == self._target_list:
+        return self.move_to_list(target, target.tolist())
+
+    def move_to_list(self, target: Array, target_list: list[float]) -> Array:
+        """:meth:`move_to` with ``target.tolist()`` given too (the corrector has it from its finiteness
+        test)."""
+        same = target_list == self._target_list
+        if self._mode == "move" and self._resting and same:
             return self.position                 # arrived and at rest: nothing to compute
-        if self._mode != "move" or target.tolist() != self._target_list:
+        if self._mode != "move" or not same:
             self._mode = "move"
             self.target[:] = target
-            self._target_list = target.tolist()
+            self._target_list = target_list
             lim = self.direction_limits(target - self.position)
             # re-planned while moving: the limits must admit the current state (ruckig rejects it otherwise;
             # the corrector's crank-rate check still bounds the result)
@@ -154,27 +159,49 @@ class PlatformMover:
             self._set_limits(lim)
             self._inp.control_interface = self._ci_pos
             self._inp.synchronization = self._sync_phase
-            self._inp.target_position = target.tolist()
+            self._inp.target_position = target_list
             self._inp.target_velocity = [0.0] * 6
         return self._run()
+
+    @property
+    def velocity(self) -> Array:
+        """``(6,)`` the pose rate of :attr:`position` [m/s, rad/s] (a copy of the generator's state)."""
+        return np.array(self._inp.current_velocity)
 
     def track(self, target: Array, target_velocity: Array, target_acceleration: Array | None = None) -> Array:
         """Reach the pose rate ``target_velocity (6,)`` (and ``target_acceleration``), clipped to the box,
         with jerk-limited shaping; ``target (6,)`` is recorded. Returns the next pose (a view of
         :attr:`position`)."""
+        self.target[:] = target
+        return self.track_lists(self.target.tolist(), target_velocity.tolist(),
+                                None if target_acceleration is None else target_acceleration.tolist())
+
+    def track_lists(self, target: list[float], target_velocity: list[float],
+                    target_acceleration: list[float] | None) -> Array:
+        """:meth:`track` of the three vectors given as lists of 6 floats (as ``ndarray.tolist`` gives them:
+        the corrector has them from its finiteness test)."""
         if self._mode != "track":
             self._mode = "track"
             self._set_limits(self.box)
             self._inp.control_interface = self._ci_vel
             self._inp.synchronization = self._sync_time
-        self.target[:] = target
+        mv = self._tgt_mv
+        mv[0], mv[1], mv[2], mv[3], mv[4], mv[5] = target
         inp = self._inp
-        # the clip of numpy's minimum(maximum(v, lo), hi) (lo < 0 < hi; a NaN v stays NaN), on Python floats
-        inp.target_velocity = [lo if v < lo else (hi if v > hi else v) for v, lo, hi in
-                               zip(target_velocity.tolist(), self._nvclip_l, self._vclip_l)]
-        inp.target_acceleration = self._zeros_l if target_acceleration is None else \
-            [lo if v < lo else (hi if v > hi else v) for v, lo, hi in
-             zip(target_acceleration.tolist(), self._naclip_l, self._aclip_l)]
+        # the clip of numpy's minimum(maximum(v, lo), hi) (lo = -hi < 0; a NaN v stays NaN), on Python floats;
+        # the list itself when all its values are inside the smallest bound (then the clip changes nothing)
+        v, m = target_velocity, self._vmin
+        if not (len(v) == 6 and max(v) <= m and min(v) >= -m):
+            v = [lo if x < lo else (hi if x > hi else x)
+                 for x, lo, hi in zip(v, self._nvclip_l, self._vclip_l)]
+        inp.target_velocity = v
+        a = target_acceleration
+        if a is None:
+            a = self._zeros_l
+        elif not (len(a) == 6 and max(a) <= self._amin and min(a) >= -self._amin):
+            a = [lo if x < lo else (hi if x > hi else x)
+                 for x, lo, hi in zip(a, self._naclip_l, self._aclip_l)]
+        inp.target_acceleration = a
         return self._run()
 
     def _run(self) -> Array:
@@ -189,17 +216,15 @@ class PlatformMover:
             self.reset(self.position)
             return self.position
         mv = self._pos_mv
-        mv[0], mv[1], mv[2], mv[3], mv[4], mv[5] = out.new_position
-        mv = self._vel_mv
-        mv[0], mv[1], mv[2], mv[3], mv[4], mv[5] = out.new_velocity
-        out.pass_to_input(self._inp)
+        p = out.new_position
+        mv[0], mv[1], mv[2], mv[3], mv[4], mv[5] = p
+        out.pass_to_input(self._inp)          # the new state, velocity included (:attr:`velocity`)
         self._resting = False
         if finished and self._mode == "move":
             # ruckig ends a move up to ~1e-17 off its target and would re-plan that remainder every cycle:
             # within REST_TOL of the target, at rest, the move is over and the pose is the target
-            p, v, tgt = self.position, self.velocity, self._target_list
-            if max(abs(a - b) for a, b in zip(p.tolist(), tgt)) <= REST_TOL and \
-                    max(abs(a) for a in v.tolist()) <= REST_TOL:
+            if max(abs(a - b) for a, b in zip(p, self._target_list)) <= REST_TOL and \
+                    max(abs(a) for a in out.new_velocity) <= REST_TOL:
                 self.reset(self.target)
                 self._mode = "move"
                 self._resting = True

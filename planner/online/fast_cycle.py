@@ -402,7 +402,9 @@ _KERNELS: tuple | None = None
 
 def fast_cycle_kernels() -> tuple | None:
     """``(pre, post, pre_est, estimate)`` compiled (once per process, cached on disk), or ``None`` without
-    numba."""
+    numba; ``post`` and ``estimate`` are the entry points of their one signature (arguments exactly
+    ``(float64[::1], int, float64[:, ::1], float64[::1], int64[::1])`` and ``(float64[::1], int64[::1],
+    int)``: no other types)."""
     global _KERNELS, _mm, _flange, _serial, _relative, _model, _corr_k, _advance, _matvec, _compose, _bias, \
         _platform, _pre, _est, _pft
     if _KERNELS is None:
@@ -423,5 +425,17 @@ def fast_cycle_kernels() -> tuple | None:
         _advance, _matvec = adv, jit(_matvec_k)
         _corr_k, _model, _bias = compensation._pose_err, compensation._slot, compensation._bias
         _pre, _est = jit(_pre_kernel), jit(_estimate_kernel)
-        _KERNELS = (_pre, jit(_post_kernel), jit(_pre_est_kernel), _est)
+        post = jit(_post_kernel)
+        # the post and estimate calls take only the corrector's own arrays (float64 / int64, C-contiguous, its
+        # int cycle): their one compiled signature's entry point, without the dispatcher's type matching
+        # (~0.5 us a call); the plausibility calls take the measurement's arrays and keep the dispatcher
+        from numba import types
+
+        f1, i1 = types.Array(types.float64, 1, "C"), types.Array(types.int64, 1, "C")
+        f2 = types.Array(types.float64, 2, "C")
+        try:
+            post_ep, est_ep = post.compile((f1, types.int64, f2, f1, i1)), _est.compile((f1, i1, types.int64))
+        except Exception:                 # noqa: BLE001 - another numba: the dispatchers
+            post_ep, est_ep = post, _est
+        _KERNELS = (_pre, post_ep, jit(_pre_est_kernel), est_ep)
     return _KERNELS

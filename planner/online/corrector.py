@@ -59,6 +59,7 @@ __all__ = ["OnlineCorrector"]
 ENCODER_TOL = 2e-3
 """Slack on the encoder plausibility bounds [rad] (above encoder noise and quantisation; assumption)."""
 _tuple_new = tuple.__new__
+_OK, _FALLBACK, _FINISHED = Status.OK, Status.FALLBACK, Status.FINISHED   # (an enum's attribute: ~0.15 us)
 _F64 = np.dtype(np.float64)   # the compiled cycle's dtype (a dtype compares faster with a dtype than a type)
 PLAN_CELL_TOL = (5e-4, 5e-3)
 """A plan matches the cell when its roller poses are reproduced to 0.5 mm / 0.005 rad (assumption)."""
@@ -492,19 +493,20 @@ class OnlineCorrector:
                     est.feed_serial(T, float(sf.stamp), k, getattr(sf, "cov", None))
             except (TypeError, ValueError, AttributeError):
                 pass
-        if estimated:
-            pass                             # the plausibility call wrote the estimate and its pose
-        elif fast and self._uses_estimate:   # a frame cycle: the same estimate compiled, after the frame
-            self._fast[3](self._B, self._I, k)      # type: ignore[index]
-        elif self._uses_estimate:
-            T_wt = est.estimate(k, self._T_wt)
-            T_pt = np.dot(self.T_platform_world, T_wt, out=self._T_pt)
-            st.pose[:3] = T_pt[:3, 3]
-            st.pose[3:] = euler_zyx(T_pt[:3, :3])
-            st.T_world_top[:] = T_wt
-        elif not fast:
-            st.pose[:] = self._safe_pose
-        if not fast:
+        if fast:
+            # without ``estimated`` (a frame cycle) the same estimate compiled, after the frame; with it the
+            # plausibility call wrote the estimate and its pose
+            if self._uses_estimate and not estimated:
+                self._fast[3](self._B, self._I, k)      # type: ignore[index]
+        else:
+            if self._uses_estimate:
+                T_wt = est.estimate(k, self._T_wt)
+                T_pt = np.dot(self.T_platform_world, T_wt, out=self._T_pt)
+                st.pose[:3] = T_pt[:3, 3]
+                st.pose[3:] = euler_zyx(T_pt[:3, :3])
+                st.T_world_top[:] = T_wt
+            else:
+                st.pose[:] = self._safe_pose
             st.theta[:] = m.theta if m.theta is not None else self._safe_theta
             st.pose_cmd[:] = self._safe_pose
             st.offset_cmd[:] = self._safe_offset
@@ -512,24 +514,24 @@ class OnlineCorrector:
         pol = self.policy
         mover = self.mover
         if k >= n - 1:
-            status, trigger, info = Status.FINISHED, "", None
+            status, trigger, info = _FINISHED, "", None
             off = (mover.move_to(self._safe_offset) if not pol.tracking
                    else mover.track(self._safe_offset, self._zero6))
         else:
             out = pol.decide(st)
             trigger, info = out.trigger, out.info
-            status = Status.OK
+            status = _OK
             tgt = out.target
             tl, vl = tgt.tolist(), out.target_velocity.tolist()
             # all finite (as all_finite: a finite sum has finite terms, else each element is tested)
             if not (math.isfinite(sum(tl) + sum(vl)) or (all(map(math.isfinite, tl))
                                                            and all(map(math.isfinite, vl)))):
-                status = Status.FALLBACK
+                status = _FALLBACK
                 off = (mover.track(self._safe_offset, self._zero6) if pol.tracking
                        else mover.move_to(self._safe_offset))
             else:
                 if not out.ok:
-                    status = Status.FALLBACK    # the policy's own fallback (QP: its last rate, decaying)
+                    status = _FALLBACK    # the policy's own fallback (QP: its last rate, decaying)
                 if pol.tracking:                # the mover takes the lists just made
                     acc = out.target_acceleration
                     off = mover.track_lists(tl, vl, None if acc is None else acc.tolist())

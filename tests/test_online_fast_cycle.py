@@ -102,6 +102,22 @@ def test_compiled_cycle_equals_the_reference_path_under_faults(cell, plan, polic
     assert paths["fast"] + paths["bail"] + paths["reference"] == n
 
 
+def test_a_repeated_output_is_checked_as_a_new_one(cell, plan):
+    """The rule's ``repeats_outputs`` (the corrector reuses its lists and finiteness verdict of an output
+    object returned again): the same faulty stream through a corrector whose rule object does not declare it
+    gives every command bitwise, with the triggers and returns the course has."""
+    corr, ms, cmds, _ = _world_stream(cell, plan, RuleBasedOffsets, 5, 1500)
+    assert corr._repeats
+    pol = RuleBasedOffsets()
+    pol.repeats_outputs = False                    # type: ignore[misc]
+    ref = OnlineCorrector(cell, plan, pol)
+    assert not ref._repeats
+    for m, c in zip(ms, cmds):
+        _same(ref.step(m), c)
+    assert corr.counts == ref.counts
+    assert {c.trigger for c in cmds} >= {"", "wrist", "wrist:return"}, {c.trigger for c in cmds}
+
+
 def test_each_uncommon_cycle_goes_to_the_reference(cell, plan):
     """A bad input goes to the reference step (BAD_INPUT with its reason); a failed serial check (a held
     pair) and a failed platform check are declined by the compiled commit and held by the reference one;

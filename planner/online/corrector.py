@@ -175,6 +175,11 @@ class OnlineCorrector:
         self._srate = float(cell.spindle.velocity) * self.dt
         self._zero6 = np.zeros(6)
         self._uses_estimate = bool(getattr(policy, "uses_estimate", True))
+        # a policy whose repeated output object has the same values (Policy's optional ``repeats_outputs``):
+        # the lists and the finiteness verdict of the last new one are used again
+        self._repeats = bool(getattr(policy, "repeats_outputs", False))
+        self._out_prev: object = None
+        self._out_lists: tuple[list[float], list[float], bool] = ([], [], False)
         self._phi_step = np.r_[np.diff(plan.phi), 0.0].tolist()
         self._plan_pose = plan.pose
         # per plan sample: T(pose), T_world_top, the offset of the plan's pose from itself (what a cycle at
@@ -320,6 +325,7 @@ class OnlineCorrector:
                                      self._safe_T_rf.copy(),
                                      self._corr.copy(), Status.OK, "", None)
         self._first = True
+        self._out_prev = None
         self._counts = [0] * len(Status)
 
     # the last good read's time [s], cycle, cycles called since, spindle [rad]: slots of the compiled cycle's
@@ -522,10 +528,16 @@ class OnlineCorrector:
             trigger, info = out.trigger, out.info
             status = _OK
             tgt = out.target
-            tl, vl = tgt.tolist(), out.target_velocity.tolist()
-            # all finite (as all_finite: a finite sum has finite terms, else each element is tested)
-            if not (math.isfinite(sum(tl) + sum(vl)) or (all(map(math.isfinite, tl))
-                                                           and all(map(math.isfinite, vl)))):
+            if out is self._out_prev:
+                tl, vl, finite = self._out_lists
+            else:
+                tl, vl = tgt.tolist(), out.target_velocity.tolist()
+                # all finite (as all_finite: a finite sum has finite terms, else each element is tested)
+                finite = math.isfinite(sum(tl) + sum(vl)) or (all(map(math.isfinite, tl))
+                                                              and all(map(math.isfinite, vl)))
+                if self._repeats:
+                    self._out_prev, self._out_lists = out, (tl, vl, finite)
+            if not finite:
                 status = _FALLBACK
                 off = (mover.track(self._safe_offset, self._zero6) if pol.tracking
                        else mover.move_to(self._safe_offset))

@@ -221,6 +221,9 @@ class Policy(Protocol):
 
     ``bind`` is called once by the corrector (all set-up work goes there); ``reset`` before a run;
     ``decide`` every cycle (no set-up work, no large allocation).
+
+    Optional: ``repeats_outputs = True`` tells the corrector that a :class:`PolicyOutput` object returned
+    again (``is`` the previous cycle's) holds the same values: it then reuses its checks of that output.
     """
 
     name: str

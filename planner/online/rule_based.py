@@ -116,6 +116,8 @@ class RuleBasedOffsets:
     compensate = True
     tracking = False
     uses_estimate = False
+    repeats_outputs = True
+    """An output object returned again has the same values (:meth:`decide` never writes one in place)."""
 
     def __init__(self, options: RuleOptions | None = None) -> None:
         self.options = options or RuleOptions()

@@ -34,7 +34,7 @@ from __future__ import annotations
 
 import math
 import weakref
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -58,6 +58,8 @@ __all__ = ["OnlineCorrector"]
 
 ENCODER_TOL = 2e-3
 """Slack on the encoder plausibility bounds [rad] (above encoder noise and quantisation; assumption)."""
+_tuple_new = tuple.__new__
+_OK, _FALLBACK, _FINISHED = Status.OK, Status.FALLBACK, Status.FINISHED   # (an enum's attribute: ~0.15 us)
 _F64 = np.dtype(np.float64)   # the compiled cycle's dtype (a dtype compares faster with a dtype than a type)
 PLAN_CELL_TOL = (5e-4, 5e-3)
 """A plan matches the cell when its roller poses are reproduced to 0.5 mm / 0.005 rad (assumption)."""
@@ -154,7 +156,6 @@ class OnlineCorrector:
         self._T_wt_cmd = self._W4[4]
         self._corr = B[fc.O_CORR:fc.O_CORR + 6]
         self._safe_T_rf = B[fc.O_TRF:fc.O_TRF + 16].reshape(4, 4)
-        self._pose_mv: Any = S[fc.ST_POSE].data    # element writes (a tuple's) without numpy's conversion
         # the attach calls after the buffers: a policy may keep views of the estimator's / supervisor's arrays
         attach = getattr(policy, "attach_serial_estimator", None)
         if callable(attach) and policy.compensate:
@@ -174,6 +175,11 @@ class OnlineCorrector:
         self._srate = float(cell.spindle.velocity) * self.dt
         self._zero6 = np.zeros(6)
         self._uses_estimate = bool(getattr(policy, "uses_estimate", True))
+        # a policy whose repeated output object has the same values (Policy's optional ``repeats_outputs``):
+        # the lists and the finiteness verdict of the last new one are used again
+        self._repeats = bool(getattr(policy, "repeats_outputs", False))
+        self._out_prev: object = None
+        self._out_lists: tuple[list[float], list[float], bool] = ([], [], False)
         self._phi_step = np.r_[np.diff(plan.phi), 0.0].tolist()
         self._plan_pose = plan.pose
         # per plan sample: T(pose), T_world_top, the offset of the plan's pose from itself (what a cycle at
@@ -319,6 +325,7 @@ class OnlineCorrector:
                                      self._safe_T_rf.copy(),
                                      self._corr.copy(), Status.OK, "", None)
         self._first = True
+        self._out_prev = None
         self._counts = [0] * len(Status)
 
     # the last good read's time [s], cycle, cycles called since, spindle [rad]: slots of the compiled cycle's
@@ -492,20 +499,20 @@ class OnlineCorrector:
                     est.feed_serial(T, float(sf.stamp), k, getattr(sf, "cov", None))
             except (TypeError, ValueError, AttributeError):
                 pass
-        if estimated:
-            self._pose_mv[3], self._pose_mv[4], self._pose_mv[5] = euler_zyx(self._T_pt[:3, :3])
-        elif fast and self._uses_estimate:   # a frame cycle: the same estimate compiled, after the frame
-            self._fast[3](self._B, self._I, k)      # type: ignore[index]
-            self._pose_mv[3], self._pose_mv[4], self._pose_mv[5] = euler_zyx(self._T_pt[:3, :3])
-        elif self._uses_estimate:
-            T_wt = est.estimate(k, self._T_wt)
-            T_pt = np.dot(self.T_platform_world, T_wt, out=self._T_pt)
-            st.pose[:3] = T_pt[:3, 3]
-            st.pose[3:] = euler_zyx(T_pt[:3, :3])
-            st.T_world_top[:] = T_wt
-        elif not fast:
-            st.pose[:] = self._safe_pose
-        if not fast:
+        if fast:
+            # without ``estimated`` (a frame cycle) the same estimate compiled, after the frame; with it the
+            # plausibility call wrote the estimate and its pose
+            if self._uses_estimate and not estimated:
+                self._fast[3](self._B, self._I, k)      # type: ignore[index]
+        else:
+            if self._uses_estimate:
+                T_wt = est.estimate(k, self._T_wt)
+                T_pt = np.dot(self.T_platform_world, T_wt, out=self._T_pt)
+                st.pose[:3] = T_pt[:3, 3]
+                st.pose[3:] = euler_zyx(T_pt[:3, :3])
+                st.T_world_top[:] = T_wt
+            else:
+                st.pose[:] = self._safe_pose
             st.theta[:] = m.theta if m.theta is not None else self._safe_theta
             st.pose_cmd[:] = self._safe_pose
             st.offset_cmd[:] = self._safe_offset
@@ -513,27 +520,35 @@ class OnlineCorrector:
         pol = self.policy
         mover = self.mover
         if k >= n - 1:
-            status, trigger, info = Status.FINISHED, "", None
+            status, trigger, info = _FINISHED, "", None
             off = (mover.move_to(self._safe_offset) if not pol.tracking
                    else mover.track(self._safe_offset, self._zero6))
         else:
             out = pol.decide(st)
             trigger, info = out.trigger, out.info
-            status = Status.OK
-            tl, vl = out.target.tolist(), out.target_velocity.tolist()
-            # all finite (as all_finite: a finite sum has finite terms, else each element is tested)
-            if not (math.isfinite(sum(tl) + sum(vl)) or (all(map(math.isfinite, tl))
-                                                           and all(map(math.isfinite, vl)))):
-                status = Status.FALLBACK
+            status = _OK
+            tgt = out.target
+            if out is self._out_prev:
+                tl, vl, finite = self._out_lists
+            else:
+                tl, vl = tgt.tolist(), out.target_velocity.tolist()
+                # all finite (as all_finite: a finite sum has finite terms, else each element is tested)
+                finite = math.isfinite(sum(tl) + sum(vl)) or (all(map(math.isfinite, tl))
+                                                              and all(map(math.isfinite, vl)))
+                if self._repeats:
+                    self._out_prev, self._out_lists = out, (tl, vl, finite)
+            if not finite:
+                status = _FALLBACK
                 off = (mover.track(self._safe_offset, self._zero6) if pol.tracking
                        else mover.move_to(self._safe_offset))
             else:
                 if not out.ok:
-                    status = Status.FALLBACK    # the policy's own fallback (QP: its last rate, decaying)
-                if pol.tracking:
-                    off = mover.track(out.target, out.target_velocity, out.target_acceleration)
+                    status = _FALLBACK    # the policy's own fallback (QP: its last rate, decaying)
+                if pol.tracking:                # the mover takes the lists just made
+                    acc = out.target_acceleration
+                    off = mover.track_lists(tl, vl, None if acc is None else acc.tolist())
                 else:
-                    off = mover.move_to(out.target)
+                    off = mover.move_to_list(tgt, tl)
         if fast:
             cmd = self._commit_fast(t, k, kn, off, status, trigger, info)
             if cmd is not None:
@@ -549,9 +564,10 @@ class OnlineCorrector:
         if not self._jfast:
             self.supervisor.accept_joints(self.supervisor.q)
         self._counts[status] += 1
-        cmd = Command(t, kn, self._safe_pose.copy(), self._safe_theta.copy(), self._safe_T_rf.copy(),
-                      self._corr.copy(), status, trigger, info)
-        self.last = cmd
+        # Command(...) without its Python-level __new__ (all fields given)
+        cmd = self.last = _tuple_new(Command, (t, kn, self._safe_pose.copy(), self._safe_theta.copy(),
+                                               self._safe_T_rf.copy(), self._corr.copy(), status, trigger,
+                                               info))
         return cmd
 
     def _commit(self, m: Measurement, t: float, k: int, kn: int, cycles: int, off: Array, status: Status,

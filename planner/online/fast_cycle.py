@@ -44,6 +44,7 @@ _advance = None
 _matvec = None
 _pre = None
 _est = None
+_pft = None
 
 # the per-sample plan table (N, PC_SIZE): pose, T(pose), the offset of the pose from itself, T_world_top, the
 # supervisor's pose-only verdict (1 passed) and cranks, psi, psi T_roller_flange, the planned flange target
@@ -181,7 +182,7 @@ def _pre_est_kernel(q, th, has_th, t, phi, B, I, ek):  # noqa: ANN001, ANN202, E
 def _estimate_kernel(B, I, ek):  # noqa: ANN001, ANN202, E741
     """The platform estimator's ``estimate(ek)`` (its history and bias buffer in ``B`` and ``I``, the bias
     advanced here) into B's ``O_TWT`` (``CellState.T_world_top``), ``T_platform_world T_wt`` into ``O_TPT``
-    and the position rows of the estimated pose (its angles: the caller's). Returns 0."""
+    and its pose vector into the estimated pose's row (``CellState.pose``). Returns 0."""
     # ToolFrameEstimator.estimate(ek): advance, model, apply_bias; then T_platform_world @ T_wt
     C = B[0:C_SIZE]
     pE = B[O_PE:O_PE + 23]
@@ -194,8 +195,7 @@ def _estimate_kernel(B, I, ek):  # noqa: ANN001, ANN202, E741
     Tm = hist[_model(I[0:H], ek - int(C[C_DELAY]))]
     _bias(Tm, pE, pE[22], pE[12:21].reshape((3, 3)), T_wt)    # pE[22] != 0: the bias rotation is applied
     _mm(C[C_TPW:C_TPW + 16].reshape((4, 4)), T_wt, T_pt, 4)
-    for i in range(3):
-        B[O_ST + 6 * ST_POSE + i] = T_pt[i, 3]
+    _pft(T_pt, B[O_ST + 6 * ST_POSE:O_ST + 6 * ST_POSE + 6])   # the estimated pose (pose_from_T_into)
     return 0
 
 
@@ -402,9 +402,11 @@ _KERNELS: tuple | None = None
 
 def fast_cycle_kernels() -> tuple | None:
     """``(pre, post, pre_est, estimate)`` compiled (once per process, cached on disk), or ``None`` without
-    numba."""
+    numba; ``post`` and ``estimate`` are the entry points of their one signature (arguments exactly
+    ``(float64[::1], int, float64[:, ::1], float64[::1], int64[::1])`` and ``(float64[::1], int64[::1],
+    int)``: no other types)."""
     global _KERNELS, _mm, _flange, _serial, _relative, _model, _corr_k, _advance, _matvec, _compose, _bias, \
-        _platform, _pre, _est
+        _platform, _pre, _est, _pft
     if _KERNELS is None:
         from . import compensation, scalar, supervisor
 
@@ -418,9 +420,22 @@ def fast_cycle_kernels() -> tuple | None:
 
         jit = numba.njit(cache=True, fastmath=False)
         _mm, _flange, _serial, _compose, _relative = compensation._mm, fl, sk, pk[0], pk[1]
+        _pft = scalar._pft
         _platform = jit(_platform_kernel)
         _advance, _matvec = adv, jit(_matvec_k)
         _corr_k, _model, _bias = compensation._pose_err, compensation._slot, compensation._bias
         _pre, _est = jit(_pre_kernel), jit(_estimate_kernel)
-        _KERNELS = (_pre, jit(_post_kernel), jit(_pre_est_kernel), _est)
+        post = jit(_post_kernel)
+        # the post and estimate calls take only the corrector's own arrays (float64 / int64, C-contiguous, its
+        # int cycle): their one compiled signature's entry point, without the dispatcher's type matching
+        # (~0.5 us a call); the plausibility calls take the measurement's arrays and keep the dispatcher
+        from numba import types
+
+        f1, i1 = types.Array(types.float64, 1, "C"), types.Array(types.int64, 1, "C")
+        f2 = types.Array(types.float64, 2, "C")
+        try:
+            post_ep, est_ep = post.compile((f1, types.int64, f2, f1, i1)), _est.compile((f1, i1, types.int64))
+        except Exception:                 # noqa: BLE001 - another numba: the dispatchers
+            post_ep, est_ep = post, _est
+        _KERNELS = (_pre, post_ep, jit(_pre_est_kernel), est_ep)
     return _KERNELS

@@ -201,7 +201,8 @@ def test_compiled_output_equals_numpy(cell):
     corrs = [OnlineCorrector(cell, plan, p) for p in pols]
     pols[1]._out_k = None
     pols[1].problem._sol_k = None
-    assert pols[0]._out_k is not None and pols[0].problem._sol_k is not None
+    pols[1]._post = None
+    assert pols[0]._post is not None                  # the solution and the output in one compiled call
     rng = np.random.default_rng(3)
     seen = set()
     for k in range(100, 400, 37):
@@ -289,3 +290,36 @@ def test_the_fused_linearisation_and_fill_equal_the_separate_calls(cell, dip):
         for name in ("qv", "l", "u", "sigma", "_qs", "_lus", "_Axs"):
             assert np.shares_memory(getattr(pol.problem, name), pol.problem._buf), name
         np.testing.assert_array_equal(pol.problem.A.data, pol.problem._Ax)
+
+
+def test_the_fused_linearisation_advances_the_serial_bias_as_the_estimator(cell, dip):
+    """decide's one compiled linearisation advances the serial estimator's applied bias (a ramp towards a
+    learnt bias that rotates, then one that does not, then none) and applies it to the roller as
+    ``ToolFrameEstimator.advance`` and ``apply_bias`` then the separate calls do: the estimator's buffer, the
+    context and the problem's array bitwise, cycle by cycle."""
+    plan, _pol, corr = dip
+    pols = [QpOffsets(), QpOffsets()]
+    sers = []
+    for p in pols:
+        c = OnlineCorrector(cell, plan, p)
+        sers.append(c.estimator.serial)
+    assert pols[0]._lin_fill is not None
+    pols[1]._lin_fill = None
+    rng = np.random.default_rng(11)
+    learnt = (np.r_[2e-3, -1e-3, 5e-4, 1e-3, -2e-3, 5e-4], np.r_[-1e-3, 0.0, 2e-3, 0.0, 0.0, 0.0], np.zeros(6))
+    moved = set()
+    for k in range(60, 90):
+        b = learnt[(k - 60) // 10]
+        for s in sers:
+            s.bias[:] = b
+        st = _state(cell, corr, rng, k)
+        before = sers[0].applied.copy()
+        for p in pols:
+            p.linearise(st, fill=True)
+        assert pols[0]._fused and not pols[1]._fused
+        np.testing.assert_array_equal(sers[0]._E, sers[1]._E)
+        np.testing.assert_array_equal(pols[0].ctx.buffer, pols[1].ctx.buffer)
+        np.testing.assert_array_equal(pols[0].problem._buf, pols[1].problem._buf)
+        moved.add((bool(np.any(sers[0].applied != before)), bool(sers[0]._bias_rot)))
+    assert moved >= {(True, True), (True, False)}
+    assert not sers[0].applied.any()                    # the last learnt bias (none) reached

@@ -63,12 +63,17 @@ class QpContext:
     buffer: Array | None = None
 
     @classmethod
-    def packed(cls) -> QpContext:
+    def packed(cls, W: Array | None = None) -> QpContext:
         """A context whose kernel-side arrays are views of one :attr:`buffer` (one argument per compiled
-        call instead of twelve)."""
+        call instead of twelve): ``W (193,)`` float64, zeroed here (None: a new array)."""
         from .kernel import CTX_LAYOUT, CTX_SIZE
 
-        W = np.zeros(CTX_SIZE)
+        if W is None:
+            W = np.zeros(CTX_SIZE)
+        if W.shape != (CTX_SIZE,) or W.dtype != np.float64:
+            raise ValueError(f"QpContext.packed: W must be float64 of shape ({CTX_SIZE},), got {W.dtype} "
+                             f"{W.shape}")
+        W[:] = 0.0
         views: dict[str, Any] = {name: W[o:o + int(np.prod(shape))].reshape(shape)
                                  for name, o, shape in CTX_LAYOUT if name != "shoulder_distance"}
         views["leg_tangency"][:] = 1.0

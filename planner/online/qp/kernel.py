@@ -31,6 +31,7 @@ import numpy as np
 
 __all__ = ["CTX_LAYOUT", "CTX_SIZE", "OUT_LAYOUT", "OUT_SIZE", "decide_kernel", "decide_output_kernel",
            "fill_kernel", "kernels", "linearise_kernel",
+           "decide_linearise", "decide_linearise_kernel", "solve_output", "solve_output_kernel",
            "linearise_fill", "linearise_fill_kernel", "linearise_packed", "linearise_packed_kernel",
            "margins_views", "pack_margins", "problem_views",
            "numba_available", "output_kernel", "output_kernels",
@@ -515,6 +516,64 @@ def linearise_fill_kernel(
     return _fill(W, J, q, theta_cmd, pose_cmd, wrist_side, FC, IC, qv, lu, Ax, sigma, qs, lus, Axs)
 
 
+# set by decide_linearise: the compiled estimator advance (planner.online.compensation._advance_kernel)
+_advk: Any = None
+
+DECIDE_CONSTANTS = ("C (299: linearise_packed_kernel's) | the serial bias rate (6) | FC (fill_kernel's) | "
+                    "PT (N x 42: PLAN_TABLE's 41, the reference's wrist side)")
+""":func:`decide_linearise_kernel`'s constants ``K``, flat in this order (``FC``'s size from ``P``'s header:
+``84 + nx + 2 m + na``)."""
+
+
+def decide_linearise_kernel(q, pose, pose_cmd, J, theta_cmd, E, phi, k, kn, K, IC, XW, P) -> int:  # noqa: ANN001
+    """:meth:`QpOffsets.linearise` (``fill=True``) in one call: the serial estimator's advance to ``kn`` on
+    its bias buffer ``E (23,)`` (``ToolFrameEstimator.advance``'s compiled kernel), the bias as applied to the
+    identity ``B = [R_b, b]`` (``ToolFrameEstimator.apply_bias``), then :func:`linearise_fill_kernel` with
+    ``has_bias`` = any applied bias and the reference's wrist side of ``kn``. Packed (a compiled call costs
+    ~0.25 us per argument): ``K`` :data:`DECIDE_CONSTANTS`, ``XW = [X (LIN_SCRATCH); W (CTX_LAYOUT)]``, ``P``
+    the problem's array (:func:`problem_views`); ``J`` the controller joints, ``theta_cmd`` the cranks of
+    ``pose_cmd``. Returns 0."""
+    nfc = 84 + int(P[0]) + 2 * int(P[1]) + int(P[2])
+    o = 305 + nfc
+    nt = (K.shape[0] - o) // 42
+    PT = K[o:o + 42 * nt].reshape((nt, 42))
+    nX = XW.shape[0] - CTX_SIZE
+    X, W = XW[0:nX], XW[nX:]
+    _advk(E, K[299:305], kn)
+    B = X[13:29]
+    rot = E[22] != 0.0
+    for i in range(3):
+        for j in range(3):
+            B[4 * i + j] = E[12 + 3 * i + j] if rot else (1.0 if i == j else 0.0)
+        B[4 * i + 3] = 0.0 + E[i]
+    B[12], B[13], B[14], B[15] = 0.0, 0.0, 0.0, 1.0
+    has_bias = False
+    for i in range(6):
+        if E[i] != 0.0:
+            has_bias = True
+    _linp(q, pose, pose_cmd, phi, k, kn, has_bias, K[0:299], PT, X, W)
+    qv, lu, Ax, sigma, qs, lus, Axs = _pviews(P)
+    return _fill(W, J, q, theta_cmd, pose_cmd, PT[kn, 41], K[305:o], IC, qv, lu, Ax, sigma, qs, lus, Axs)
+
+
+# set by solve_output: the compiled unscale_kernel and decide_output_kernel
+_unsc: Any = None
+_dout: Any = None
+
+
+def solve_output_kernel(xs, solved, Z, pose_cmd, offset_cmd, T_plan, kn, S, W):  # noqa: ANN001, ANN201
+    """:meth:`QpProblem.result` and :meth:`QpOffsets.decide`'s output in one call, for a status that needs no
+    row check (solved, ``solved`` True, or not usable, False): :func:`unscale_kernel` of OSQP's solution
+    ``xs`` (if solved) on ``Z = [D; xr; x; slack]`` (the problem's equilibration factors, rates, increments,
+    slacks), then :func:`decide_output_kernel` with ``T_a = T_plan[kn]``, the context buffer ``W``'s
+    ``dp_prev`` and ``dt = S[75]``. Returns ``(ok, max |off|)``."""
+    nx = xs.shape[0]
+    ok = False
+    if solved:
+        ok = _unsc(xs, Z[0:nx], S[75], True, Z[nx:2 * nx], Z[2 * nx:2 * nx + 12], Z[2 * nx + 12:3 * nx])
+    return ok, _dout(Z[2 * nx:2 * nx + 12], ok, pose_cmd, offset_cmd, T_plan[kn], W[187:193], S)
+
+
 # set by decide_kernel: the compiled PoseAlgebra.relative (planner.online.scalar), output_kernel, rate_kernel
 _rel: Any = None
 _step: Any = None
@@ -533,9 +592,10 @@ def decide_output_kernel(x, ok, pose_cmd, offset_cmd, T_a, dp_prev, S) -> float:
     return _rate(off, offset_cmd, S[74], vel_prev, vel, acc)
 
 
-OUT_LAYOUT = "dp | tgt | off | vel | acc | vel_prev | dp_prev2 (6 each) | B (16) | C (16) | 1/dt"
-""":func:`decide_output_kernel`'s state ``S (75,)``, flat in this order."""
-OUT_SIZE = 75
+OUT_LAYOUT = "dp | tgt | off | vel | acc | vel_prev | dp_prev2 (6 each) | B (16) | C (16) | 1/dt | dt"
+""":func:`decide_output_kernel`'s state ``S (76,)``, flat in this order (``dt`` for
+:func:`solve_output_kernel`)."""
+OUT_SIZE = 76
 
 _KERNELS: Any = None
 _OUT_KERNELS: Any = None
@@ -573,6 +633,40 @@ def linearise_fill() -> Any:
         _pviews = numba.njit(cache=True)(problem_views)
         _LIN_FILL = numba.njit(cache=True, fastmath=False, error_model="numpy")(linearise_fill_kernel)
     return _LIN_FILL
+
+
+_DECIDE_LIN: Any = None
+
+
+def decide_linearise() -> Any:
+    """The compiled :func:`decide_linearise_kernel` (compiled on first use, cached on disk)."""
+    global _DECIDE_LIN, _advk
+    if _DECIDE_LIN is None:
+        import numba
+
+        from ..compensation import _advance_fast
+
+        linearise_fill()
+        _advk = _advance_fast()
+        _DECIDE_LIN = numba.njit(cache=True, fastmath=False, error_model="numpy")(decide_linearise_kernel)
+    return _DECIDE_LIN
+
+
+_SOLVE_OUT: Any = None
+
+
+def solve_output() -> Any:
+    """The compiled :func:`solve_output_kernel`, or None (:func:`decide_kernel` unavailable)."""
+    global _SOLVE_OUT, _unsc, _dout
+    if _SOLVE_OUT is None:
+        dk = decide_kernel()
+        if dk is None:
+            return None
+        import numba
+
+        _unsc, _dout = solution_kernel(), dk
+        _SOLVE_OUT = numba.njit(cache=True)(solve_output_kernel)
+    return _SOLVE_OUT
 
 
 def solution_kernel() -> Any:

@@ -27,6 +27,8 @@ Array = np.ndarray
 
 __all__ = ["QpOffsets", "QpOptions"]
 
+_new_output = tuple.__new__     # a PolicyOutput from its six fields without the NamedTuple's Python __new__
+
 
 @dataclass(frozen=True)
 class QpOptions:
@@ -132,6 +134,7 @@ class QpOffsets:
         linearisation: the roller frame is the model's with its applied bias, the frame the compensation
         pose's flange target puts on the plan (None: the model's)."""
         self._serial = serial
+        self._set_bias_rate()
 
     def attach_supervisor(self, supervisor: SafetySupervisor | None) -> None:
         """Linearise the serial side at ``supervisor.q`` (the DH joints last commanded, the ones its rate
@@ -192,7 +195,15 @@ class QpOffsets:
         self._q_ref_step = np.vstack([np.diff(self.q_ref, axis=0), np.zeros((1, 6))])
         self._s5_list = self.s5.tolist()
         self.phi_plan = data.plan.phi
-        self.ctx = QpContext.packed()
+        from constraints.cell_margins import CellMargins
+        self._margins = CellMargins(cell, min_tangency=S.min_tangency)
+        # the linearisation's scratch and state (kernel.LIN_SCRATCH) and the context: views of one array
+        m = self._margins.size
+        nX = 36 + 14 * m
+        from .kernel import CTX_SIZE
+
+        XW = self._XW = np.zeros(nX + CTX_SIZE)
+        self.ctx = QpContext.packed(XW[nX:])
         self._pose_plan = data.plan.pose
         # T(plan.pose[k]) as the corrector computes it (PlanData): the target's offset in one compiled call
         self._T_plan = data.T_platform_top
@@ -204,6 +215,7 @@ class QpOffsets:
         # decide's output state, views of one array (decide_output_kernel's layout, kernel.OUT_LAYOUT)
         self._S = np.zeros(OUT_SIZE)
         self._S[74] = 1.0 / dt
+        self._S[75] = self.problem.dt
         self._off, self._vel_prev = self._S[12:18], self._S[30:36]
         self.ctx.dp_prev2 = self._S[36:42]
         self._S[42:58] = self._S[58:74] = np.eye(4).ravel()        # the kernel's T(b) and T(a)^-1 T(b)
@@ -222,13 +234,9 @@ class QpOffsets:
         self._dp, self._tgt, self._vel, self._acc = (self._S[i:i + 6] for i in (0, 6, 18, 24))
         self._inv_dt = 1.0 / dt
         self._zero6 = np.zeros(6)
-        from constraints.cell_margins import CellMargins
-        self._margins = CellMargins(cell, min_tangency=S.min_tangency)
         self._ic = self._margins.names.index("crank1_lower")
         self._it = self._margins.names.index("leg1_tangency")
-        # the linearisation's scratch and state, views of one array (kernel.LIN_SCRATCH)
-        m = self._margins.size
-        X = self._X = np.zeros(36 + 14 * m)
+        X = self._X = XW[:nX]
         self._x13, self._B, self._pose_cmd_prev = X[0:13], X[13:29].reshape(4, 4), X[29:35]
         self._B[:] = np.eye(4)
         self._mval, self._mgrad = X[36:36 + m], X[36 + m:].reshape(m, 13)
@@ -246,9 +254,29 @@ class QpOffsets:
                        theta_cmd=data.plan.theta[0].copy())
         self.problem.setup(self.linearise(st))
         fa = self.problem.fill_arguments() if self._lin_m is not None else None
-        # the linearisation and the fill in one compiled call (kernel.linearise_fill_kernel)
-        self._lin_fill = None if fa is None else (kernel.linearise_fill(), *fa)
+        # the serial estimator's advance, the linearisation and the fill in one compiled call
+        # (kernel.decide_linearise_kernel), its constants in one array (kernel.DECIDE_CONSTANTS)
+        self._lin_fill: tuple | None = None
+        self._E0 = np.zeros(23)                 # the bias buffer without a serial estimator (no bias)
+        if fa is not None and self._lin_args is not None:
+            C, PT = self._lin_args[1], self._lin_args[2]
+            K = np.concatenate([C, np.zeros(6), fa[0], np.hstack([PT, self.s5[:, None]]).ravel()])
+            self._lin_fill = (kernel.decide_linearise(), K, fa[1], fa[2])
+            self._set_bias_rate()
+        # OSQP's solve, then the unscaling and the output in one compiled call (kernel.solve_output_kernel)
+        raw = self.problem.raw()
+        fo = kernel.solve_output() if self._out_k is not None and self._T_plan is not None else None
+        self._post: tuple | None = None
+        if raw is not None and fo is not None and self.problem._sol_k is not None:
+            self._post = (fo, *raw, self.ctx.buffer, np.zeros(self.problem.nx))
         self.reset(None)
+
+    def _set_bias_rate(self) -> None:
+        """The serial estimator's bias rate into the compiled linearisation's constants (zeros: none)."""
+        lf = getattr(self, "_lin_fill", None)
+        if lf is not None:
+            ser = self._serial
+            lf[1][299:305] = 0.0 if ser is None else ser._rate_a
 
     def reset(self, state: CellState | None) -> None:
         """Zero warm start and rates."""
@@ -324,6 +352,18 @@ class QpOffsets:
         kn = state.k_next
         ctx.k_next = kn
         ser = self._serial
+        W: Array = ctx.buffer  # type: ignore[assignment]  # bind's context is packed
+        lf = self._lin_fill if fill else None
+        if lf is not None:
+            # the serial estimator's advance, then as below, and the problem's fill (QpProblem.fill's
+            # compiled kernel), in one call
+            lf[0](q, state.pose, state.pose_cmd, ctx.controller_joints, state.theta_cmd,
+                  self._E0 if ser is None else ser._E, float(state.phi), state.k, kn, lf[1], lf[2], self._XW,
+                  lf[3])
+            ctx.shoulder_distance = float(W[84])
+            ctx.wrist_side = self._s5_list[kn]
+            self._fused = True
+            return ctx
         if ser is not None:
             ser.advance(kn)
             a = ser.applied.tolist()
@@ -334,17 +374,6 @@ class QpOffsets:
                 self._has_bias = any(a)
         elif self._has_bias:
             self._has_bias, self._applied = False, [0.0] * 6
-        W: Array = ctx.buffer  # type: ignore[assignment]  # bind's context is packed
-        lf = self._lin_fill if fill else None
-        if lf is not None:
-            # as below, and the problem's fill (QpProblem.fill's compiled kernel) in the same call
-            ws = self._s5_list[kn]
-            lf[0](q, state.pose, state.pose_cmd, float(state.phi), state.k, kn, self._has_bias, C, PT,
-                  self._X, W, ctx.controller_joints, state.theta_cmd, ws, lf[1], lf[2], lf[3])
-            ctx.shoulder_distance = float(W[84])
-            ctx.wrist_side = ws
-            self._fused = True
-            return ctx
         self._fused = False
         fm = self._lin_m
         if fm is not None:
@@ -493,10 +522,30 @@ class QpOffsets:
         linearisation or solve is reported with ``ok=False`` (and the last rate, decaying)."""
         ctx = self.ctx
         prob = self.problem
+        post = self._post
         try:
             self.linearise(state, True)         # the fill included
             prob.push(self._fused)
-            ok, info = prob.solve()
+            if post is None:
+                ok, info = prob.solve()
+            else:
+                fn, ext, inf, sol, names, Z, W, zx = post
+                ext.solve()
+                sv = inf.status_val
+                if sv != 2:
+                    # solved, or not usable: QpProblem.result's unscaling and the output below, compiled
+                    status = names.get(sv)
+                    if status is None:
+                        status = names[sv] = inf.status
+                    info = {"status": status, "iter": inf.iter, "run_time": inf.run_time}
+                    xs = sol.x if sv == 1 else zx
+                    if xs is not None:
+                        ok, mx = fn(xs, sv == 1, Z, state.pose_cmd, state.offset_cmd, self._T_plan,
+                                    state.k_next, self._S, W)
+                        self.last_info = info
+                        return _new_output(PolicyOutput, (self._off, self._vel, "qp" if mx > 1e-9 else "", ok,
+                                                          info, self._acc))
+                ok, info = prob.result()    # solved inaccurate: its rows are checked
         except Exception as exc:          # noqa: BLE001 - the control loop must go on
             ok, info = False, {"status": f"error: {type(exc).__name__}", "iter": 0, "run_time": 0.0}
         self.last_info = info

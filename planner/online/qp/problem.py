@@ -248,7 +248,13 @@ class QpProblem:
             from .kernel import CTX_SIZE
 
             self._W = np.zeros(CTX_SIZE)
-        self._xr = np.zeros(self.nx)                     # the solution's rates (unequilibrated)
+        # D, the solution's rates (unequilibrated), the increments and the slacks: views of one array (the
+        # compiled solution's argument, kernel.solve_output_kernel)
+        nx = self.nx
+        self._Z = np.zeros(3 * nx)
+        self._Z[:nx] = D
+        self.D, self._xr, self.x, self.slack = (self._Z[:nx], self._Z[nx:2 * nx], self._Z[2 * nx:2 * nx + NX],
+                                                self._Z[2 * nx + NX:])
         self._xr_views = (self._xr[:NX], self._xr[NX:])
         self._scale()
         Ps = sp.diags(c * D * D * self.P.diagonal()).tocsc()
@@ -322,6 +328,22 @@ class QpProblem:
         """Solve; returns (solved, info) with info = status, iter, run_time [s]; :attr:`x` = increments."""
         if self._ext is not None:
             self._ext.solve()
+            return self.result()
+        return self.result(self.solver.solve(raise_error=False))
+
+    def raw(self) -> tuple[Any, Any, Any, dict[int, str], Array] | None:
+        """For a caller that solves itself (:meth:`QpOffsets.decide`): OSQP's compiled solver object, its info
+        and solution structs, the status names read so far (status value: name) and ``Z = [D; rates;`` the
+        increments :attr:`x`; the slacks ``]`` (:func:`planner.online.qp.kernel.solve_output_kernel`); after
+        ``ext.solve()`` it calls :meth:`result` or that kernel. None without the compiled solver object."""
+        if self._ext is None:
+            return None
+        return self._ext, self._info, self._sol, self._status_names, self._Z
+
+    def result(self, res: Any = None) -> tuple[bool, dict[str, Any]]:
+        """:meth:`solve`'s answer for the solve just done (``res``: the OSQP wrapper's result, without the
+        compiled solver object)."""
+        if res is None:
             info = self._info
             x = self._sol.x
             sv = info.status_val
@@ -329,7 +351,6 @@ class QpProblem:
             if status is None:
                 status = self._status_names[sv] = info.status
         else:
-            res = self.solver.solve(raise_error=False)
             info, x = res.info, res.x
             sv, status = info.status_val, info.status
         ok = (sv == 1 or sv == 2) and x is not None

@@ -306,7 +306,8 @@ def test_the_fused_linearisation_advances_the_serial_bias_as_the_estimator(cell,
     assert pols[0]._lin_fill is not None
     pols[1]._lin_fill = None
     rng = np.random.default_rng(11)
-    learnt = (np.r_[2e-3, -1e-3, 5e-4, 1e-3, -2e-3, 5e-4], np.r_[-1e-3, 0.0, 2e-3, 0.0, 0.0, 0.0], np.zeros(6))
+    learnt = (np.r_[2e-3, -1e-3, 5e-4, 1e-3, -2e-3, 5e-4], np.r_[-1e-3, 0.0, 2e-3, 0.0, 0.0, 0.0],
+              np.zeros(6))
     moved = set()
     for k in range(60, 90):
         b = learnt[(k - 60) // 10]

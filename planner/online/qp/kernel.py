@@ -31,7 +31,8 @@ import numpy as np
 
 __all__ = ["CTX_LAYOUT", "CTX_SIZE", "OUT_LAYOUT", "OUT_SIZE", "decide_kernel", "decide_output_kernel",
            "fill_kernel", "kernels", "linearise_kernel",
-           "decide_linearise", "decide_linearise_kernel", "solve_output", "solve_output_kernel",
+           "decide_linearise", "decide_linearise_based_kernel", "decide_linearise_kernel", "solve_output",
+           "solve_output_based_kernel", "solve_output_kernel",
            "linearise_fill", "linearise_fill_kernel", "linearise_packed", "linearise_packed_kernel",
            "margins_views", "pack_margins", "problem_views",
            "numba_available", "output_kernel", "output_kernels",
@@ -525,20 +526,27 @@ DECIDE_CONSTANTS = ("C (299: linearise_packed_kernel's) | the serial bias rate (
 ``84 + nx + 2 m + na``)."""
 
 
+DECIDE_SCRATCH = ("X (LIN_SCRATCH) | W (CTX_LAYOUT, 193) | S (OUT_LAYOUT, 76) | the inputs' offsets in their "
+                  "owner (7)")
+""":func:`decide_linearise_kernel`'s and :func:`solve_output_kernel`'s scratch ``XW``, flat in this order;
+the offsets (of ``q, J, pose, pose_cmd, theta_cmd, E, offset_cmd``) are the based kernels'."""
+XW_TAIL = CTX_SIZE + 76 + 7
+
+
 def decide_linearise_kernel(q, pose, pose_cmd, J, theta_cmd, E, phi, k, kn, K, IC, XW, P) -> int:  # noqa: ANN001
     """:meth:`QpOffsets.linearise` (``fill=True``) in one call: the serial estimator's advance to ``kn`` on
     its bias buffer ``E (23,)`` (``ToolFrameEstimator.advance``'s compiled kernel), the bias as applied to the
     identity ``B = [R_b, b]`` (``ToolFrameEstimator.apply_bias``), then :func:`linearise_fill_kernel` with
     ``has_bias`` = any applied bias and the reference's wrist side of ``kn``. Packed (a compiled call costs
-    ~0.25 us per argument): ``K`` :data:`DECIDE_CONSTANTS`, ``XW = [X (LIN_SCRATCH); W (CTX_LAYOUT)]``, ``P``
-    the problem's array (:func:`problem_views`); ``J`` the controller joints, ``theta_cmd`` the cranks of
-    ``pose_cmd``. Returns 0."""
+    ~0.25 us per argument): ``K`` :data:`DECIDE_CONSTANTS`, ``XW`` :data:`DECIDE_SCRATCH`, ``P`` the problem's
+    array (:func:`problem_views`); ``J`` the controller joints, ``theta_cmd`` the cranks of ``pose_cmd``.
+    Returns 0."""
     nfc = 84 + int(P[0]) + 2 * int(P[1]) + int(P[2])
     o = 305 + nfc
     nt = (K.shape[0] - o) // 42
     PT = K[o:o + 42 * nt].reshape((nt, 42))
-    nX = XW.shape[0] - CTX_SIZE
-    X, W = XW[0:nX], XW[nX:]
+    nX = XW.shape[0] - XW_TAIL
+    X, W = XW[0:nX], XW[nX:nX + CTX_SIZE]
     _advk(E, K[299:305], kn)
     B = X[13:29]
     rot = E[22] != 0.0
@@ -561,17 +569,39 @@ _unsc: Any = None
 _dout: Any = None
 
 
-def solve_output_kernel(xs, solved, Z, pose_cmd, offset_cmd, T_plan, kn, S, W):  # noqa: ANN001, ANN201
+def decide_linearise_based_kernel(base, phi, k, kn, K, IC, XW, P) -> int:  # noqa: ANN001
+    """:func:`decide_linearise_kernel` with its six inputs ``q, pose, pose_cmd, J, theta_cmd, E`` read from
+    the one array that owns them, ``base``, at the offsets stored in ``XW`` (:data:`DECIDE_SCRATCH`): five
+    arguments fewer to unbox."""
+    n = XW.shape[0]
+    o = XW[n - 7:n]
+    oq, oj, op, oc, ot, oe = int(o[0]), int(o[1]), int(o[2]), int(o[3]), int(o[4]), int(o[5])
+    return _dlin(base[oq:oq + 6], base[op:op + 6], base[oc:oc + 6], base[oj:oj + 6], base[ot:ot + 6],
+                 base[oe:oe + 23], phi, k, kn, K, IC, XW, P)
+
+
+def solve_output_kernel(xs, solved, Z, pose_cmd, offset_cmd, T_plan, kn, XW):  # noqa: ANN001, ANN201
     """:meth:`QpProblem.result` and :meth:`QpOffsets.decide`'s output in one call, for a status that needs no
     row check (solved, ``solved`` True, or not usable, False): :func:`unscale_kernel` of OSQP's solution
     ``xs`` (if solved) on ``Z = [D; xr; x; slack]`` (the problem's equilibration factors, rates, increments,
     slacks), then :func:`decide_output_kernel` with ``T_a = T_plan[kn]``, the context buffer ``W``'s
-    ``dp_prev`` and ``dt = S[75]``. Returns ``(ok, max |off|)``."""
+    ``dp_prev`` and ``dt = S[75]`` (``W``, ``S`` in ``XW``, :data:`DECIDE_SCRATCH`). Returns ``(ok, max
+    |off|)``."""
     nx = xs.shape[0]
+    n = XW.shape[0]
+    W, S = XW[n - XW_TAIL:n - 83], XW[n - 83:n - 7]
     ok = False
     if solved:
         ok = _unsc(xs, Z[0:nx], S[75], True, Z[nx:2 * nx], Z[2 * nx:2 * nx + 12], Z[2 * nx + 12:3 * nx])
     return ok, _dout(Z[2 * nx:2 * nx + 12], ok, pose_cmd, offset_cmd, T_plan[kn], W[187:193], S)
+
+
+def solve_output_based_kernel(xs, solved, Z, base, T_plan, kn, XW):  # noqa: ANN001, ANN201
+    """:func:`solve_output_kernel` with ``pose_cmd`` and ``offset_cmd`` read from ``base`` at the offsets in
+    ``XW`` (as :func:`decide_linearise_based_kernel`)."""
+    n = XW.shape[0]
+    oc, of = int(XW[n - 4]), int(XW[n - 1])
+    return _sout(xs, solved, Z, base[oc:oc + 6], base[of:of + 6], T_plan, kn, XW)
 
 
 # set by decide_kernel: the compiled PoseAlgebra.relative (planner.online.scalar), output_kernel, rate_kernel
@@ -636,11 +666,14 @@ def linearise_fill() -> Any:
 
 
 _DECIDE_LIN: Any = None
+_dlin: Any = None   # the compiled decide_linearise_kernel (for the based one)
+_sout: Any = None   # the compiled solve_output_kernel (for the based one)
 
 
-def decide_linearise() -> Any:
-    """The compiled :func:`decide_linearise_kernel` (compiled on first use, cached on disk)."""
-    global _DECIDE_LIN, _advk
+def decide_linearise() -> tuple[Any, Any]:
+    """The compiled ``(decide_linearise_kernel, decide_linearise_based_kernel)`` (compiled on first use,
+    cached on disk)."""
+    global _DECIDE_LIN, _advk, _dlin
     if _DECIDE_LIN is None:
         import numba
 
@@ -648,16 +681,18 @@ def decide_linearise() -> Any:
 
         linearise_fill()
         _advk = _advance_fast()
-        _DECIDE_LIN = numba.njit(cache=True, fastmath=False, error_model="numpy")(decide_linearise_kernel)
+        _dlin = numba.njit(cache=True, fastmath=False, error_model="numpy")(decide_linearise_kernel)
+        _DECIDE_LIN = (_dlin, numba.njit(cache=True)(decide_linearise_based_kernel))
     return _DECIDE_LIN
 
 
 _SOLVE_OUT: Any = None
 
 
-def solve_output() -> Any:
-    """The compiled :func:`solve_output_kernel`, or None (:func:`decide_kernel` unavailable)."""
-    global _SOLVE_OUT, _unsc, _dout
+def solve_output() -> tuple[Any, Any] | None:
+    """The compiled ``(solve_output_kernel, solve_output_based_kernel)``, or None (:func:`decide_kernel`
+    unavailable)."""
+    global _SOLVE_OUT, _unsc, _dout, _sout
     if _SOLVE_OUT is None:
         dk = decide_kernel()
         if dk is None:
@@ -665,7 +700,8 @@ def solve_output() -> Any:
         import numba
 
         _unsc, _dout = solution_kernel(), dk
-        _SOLVE_OUT = numba.njit(cache=True)(solve_output_kernel)
+        _sout = numba.njit(cache=True)(solve_output_kernel)
+        _SOLVE_OUT = (_sout, numba.njit(cache=True)(solve_output_based_kernel))
     return _SOLVE_OUT
 
 

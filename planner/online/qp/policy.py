@@ -200,20 +200,20 @@ class QpOffsets:
         # the linearisation's scratch and state (kernel.LIN_SCRATCH) and the context: views of one array
         m = self._margins.size
         nX = 36 + 14 * m
-        from .kernel import CTX_SIZE
+        from .kernel import CTX_SIZE, OUT_SIZE, XW_TAIL
 
-        XW = self._XW = np.zeros(nX + CTX_SIZE)
-        self.ctx = QpContext.packed(XW[nX:])
+        XW = self._XW = np.zeros(nX + XW_TAIL)                  # kernel.DECIDE_SCRATCH
+        self.ctx = QpContext.packed(XW[nX:nX + CTX_SIZE])
+        self._S = XW[nX + CTX_SIZE:nX + CTX_SIZE + OUT_SIZE]
+        self._src: tuple | None = None          # the based kernels' inputs and their owner (_inputs_owner)
+        self._based = False                     # the last linearise read them from their owner
         self._pose_plan = data.plan.pose
         # T(plan.pose[k]) as the corrector computes it (PlanData): the target's offset in one compiled call
         self._T_plan = data.T_platform_top
         self._dp_plan = np.vstack([np.diff(data.plan.pose, axis=0), np.zeros((1, 6))])
         from ..scalar import PoseAlgebra
         self._alg = PoseAlgebra()
-        from .kernel import OUT_SIZE
-
         # decide's output state, views of one array (decide_output_kernel's layout, kernel.OUT_LAYOUT)
-        self._S = np.zeros(OUT_SIZE)
         self._S[74] = 1.0 / dt
         self._S[75] = self.problem.dt
         self._off, self._vel_prev = self._S[12:18], self._S[30:36]
@@ -261,14 +261,15 @@ class QpOffsets:
         if fa is not None and self._lin_args is not None:
             C, PT = self._lin_args[1], self._lin_args[2]
             K = np.concatenate([C, np.zeros(6), fa[0], np.hstack([PT, self.s5[:, None]]).ravel()])
-            self._lin_fill = (kernel.decide_linearise(), K, fa[1], fa[2])
+            fns = kernel.decide_linearise()
+            self._lin_fill = (fns[0], K, fa[1], fa[2], fns[1])
             self._set_bias_rate()
         # OSQP's solve, then the unscaling and the output in one compiled call (kernel.solve_output_kernel)
         raw = self.problem.raw()
         fo = kernel.solve_output() if self._out_k is not None and self._T_plan is not None else None
         self._post: tuple | None = None
         if raw is not None and fo is not None and self.problem._sol_k is not None:
-            self._post = (fo, *raw, self.ctx.buffer, np.zeros(self.problem.nx))
+            self._post = (fo[0], *raw, np.zeros(self.problem.nx), fo[1])
         self.reset(None)
 
     def _set_bias_rate(self) -> None:
@@ -357,9 +358,19 @@ class QpOffsets:
         if lf is not None:
             # the serial estimator's advance, then as below, and the problem's fill (QpProblem.fill's
             # compiled kernel), in one call
-            lf[0](q, state.pose, state.pose_cmd, ctx.controller_joints, state.theta_cmd,
-                  self._E0 if ser is None else ser._E, float(state.phi), state.k, kn, lf[1], lf[2], self._XW,
-                  lf[3])
+            E = self._E0 if ser is None else ser._E
+            src = self._src
+            if src is None or not (src[0] is q and src[1] is ctx.controller_joints and src[2] is state.pose
+                                   and src[3] is state.pose_cmd and src[4] is state.theta_cmd and src[5] is E
+                                   and src[6] is state.offset_cmd):
+                src = self._src = self._inputs_owner(q, ctx.controller_joints, state.pose, state.pose_cmd,
+                                                     state.theta_cmd, E, state.offset_cmd)
+            self._based = src[7] is not None
+            if self._based:
+                lf[4](src[7], float(state.phi), state.k, kn, lf[1], lf[2], self._XW, lf[3])
+            else:
+                lf[0](q, state.pose, state.pose_cmd, ctx.controller_joints, state.theta_cmd, E,
+                      float(state.phi), state.k, kn, lf[1], lf[2], self._XW, lf[3])
             ctx.shoulder_distance = float(W[84])
             ctx.wrist_side = self._s5_list[kn]
             self._fused = True
@@ -410,6 +421,28 @@ class QpOffsets:
         if fill:
             self.problem.fill(ctx)
         return ctx
+
+    def _inputs_owner(self, *arrays: Array) -> tuple:
+        """``(*arrays, owner)``: ``owner`` the one float64 array (the corrector's buffer) that the compiled
+        linearisation's and output's inputs (``q, J, pose, pose_cmd, theta_cmd`` (6,), the serial bias buffer
+        (23,), ``offset_cmd`` (6,)) are contiguous views of, their offsets in it written to the scratch's tail
+        (kernel.DECIDE_SCRATCH); None if they are not all views of one."""
+        base = getattr(arrays[0], "base", None)
+        if (type(base) is not np.ndarray or base.dtype != np.float64 or base.ndim != 1
+                or not base.flags.c_contiguous):
+            return (*arrays, None)
+        p0 = base.__array_interface__["data"][0]
+        offs = []
+        for a, n in zip(arrays, (6, 6, 6, 6, 6, 23, 6)):
+            if (type(a) is not np.ndarray or a.base is not base or a.dtype != np.float64 or a.shape != (n,)
+                    or a.strides != (8,)):
+                return (*arrays, None)
+            d = a.__array_interface__["data"][0] - p0
+            if d < 0 or d % 8 or d // 8 + n > base.size:
+                return (*arrays, None)
+            offs.append(d // 8)
+        self._XW[-7:] = offs
+        return (*arrays, base)
 
     def linearise_reference(self, state: CellState) -> QpContext:
         """:meth:`linearise` by pinocchio, numpy and :class:`constraints.cell_margins.CellMargins` (the
@@ -529,7 +562,7 @@ class QpOffsets:
             if post is None:
                 ok, info = prob.solve()
             else:
-                fn, ext, inf, sol, names, Z, W, zx = post
+                fn, ext, inf, sol, names, Z, zx, fn_based = post
                 ext.solve()
                 sv = inf.status_val
                 if sv != 2:
@@ -540,8 +573,12 @@ class QpOffsets:
                     info = {"status": status, "iter": inf.iter, "run_time": inf.run_time}
                     xs = sol.x if sv == 1 else zx
                     if xs is not None:
-                        ok, mx = fn(xs, sv == 1, Z, state.pose_cmd, state.offset_cmd, self._T_plan,
-                                    state.k_next, self._S, W)
+                        if self._based:         # pose_cmd, offset_cmd read from their owner
+                            ok, mx = fn_based(xs, sv == 1, Z, self._src[7], self._T_plan, state.k_next,
+                                              self._XW)
+                        else:
+                            ok, mx = fn(xs, sv == 1, Z, state.pose_cmd, state.offset_cmd, self._T_plan,
+                                        state.k_next, self._XW)
                         self.last_info = info
                         return _new_output(PolicyOutput, (self._off, self._vel, "qp" if mx > 1e-9 else "", ok,
                                                           info, self._acc))

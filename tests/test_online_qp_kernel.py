@@ -324,3 +324,30 @@ def test_the_fused_linearisation_advances_the_serial_bias_as_the_estimator(cell,
         moved.add((bool(np.any(sers[0].applied != before)), bool(sers[0]._bias_rot)))
     assert moved >= {(True, True), (True, False)}
     assert not sers[0].applied.any()                    # the last learnt bias (none) reached
+
+
+def test_decide_from_the_owner_array_equals_the_explicit_and_the_separate_calls(cell, wrist_dip_plan):
+    """A closed-loop run of the simulator's uncalibrated world (a serial bias that is learnt and ramped in)
+    replayed through three QP correctors: decide's compiled calls reading their inputs from the corrector's
+    buffer (the based kernels), the same kernels given the arrays, and the separate calls (linearise, fill,
+    solve, output): the commands bitwise equal."""
+    from planner.scenarios import crop_plan
+    from planner.simulate import Truth, simulate
+
+    plan = crop_plan(wrist_dip_plan, 0, 400)
+    r = simulate(cell, plan, QpOffsets(), seed=1, record=True, truth=Truth.uncalibrated(cell))
+    pols = [QpOffsets(), QpOffsets(), QpOffsets()]
+    corrs = [OnlineCorrector(cell, plan, p) for p in pols]
+    pols[1]._inputs_owner = lambda *a: (*a, None)           # type: ignore[method-assign]
+    pols[2]._lin_fill = pols[2]._post = None
+    based, biased = 0, 0
+    for m in r.measurements:
+        cmds = [c.step(m) for c in corrs]
+        based += pols[0]._based
+        biased += bool(corrs[0].estimator.serial.applied.any())
+        assert not pols[1]._based
+        for c in cmds[1:]:
+            for f in ("platform_pose", "platform_theta", "T_robot_flange", "correction"):
+                assert getattr(c, f).tobytes() == getattr(cmds[0], f).tobytes(), f
+            assert (c.status, c.trigger) == (cmds[0].status, cmds[0].trigger)
+    assert based > 0.9 * len(r.measurements) and biased > 0.5 * len(r.measurements)

@@ -51,10 +51,62 @@ CTX_LAYOUT = (("relative_jacobian", 0, (6, 12)), ("relative_error", 72, (6,)),
 CTX_SIZE = 193
 
 
+def _view(a, o, shape):  # noqa: ANN001, ANN201
+    """``a``'s elements from flat index ``o`` on as an array of ``shape`` (C order, a view; ``a``
+    C-contiguous). Compiled (:func:`_register_view`): a view on the data pointer, without numba's
+    ``reshape`` (~70 ns a call, a C helper) or a reference count; the size is checked."""
+    n = 1
+    for d in shape:
+        n *= d
+    return a.reshape(-1)[o:o + n].reshape(shape)
+
+
+_VIEW_REGISTERED = False
+
+
+def _register_view() -> None:
+    """Register the compiled :func:`_view` (numba's ``carray`` on a pointer into a C-contiguous float64
+    array), once, before the kernels that call it are compiled."""
+    global _VIEW_REGISTERED
+    if _VIEW_REGISTERED:
+        return
+    import numba
+    from numba import types
+    from numba.extending import intrinsic, overload
+    from numba.np.arrayobj import make_array
+
+    @intrinsic
+    def _ptr(typingctx, a, o):  # noqa: ANN001, ANN202, ARG001
+        if not (isinstance(a, types.Array) and a.layout == "C" and a.dtype == types.float64
+                and isinstance(o, types.Integer)):
+            return None
+        sig = types.CPointer(types.float64)(a, o)
+
+        def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202, ARG001
+            ary = make_array(signature.args[0])(context, builder, args[0])
+            return builder.gep(ary.data, [args[1]])
+
+        return sig, codegen
+
+    @overload(_view, inline="always")
+    def _view_compiled(a, o, shape):  # noqa: ANN001, ANN202, ARG001
+        def impl(a, o, shape):  # noqa: ANN001, ANN202
+            n = 1
+            for d in shape:
+                n *= d
+            if o < 0 or o + n > a.size:
+                raise IndexError("_view: out of the array")
+            return numba.carray(_ptr(a, o), shape)
+
+        return impl
+
+    _VIEW_REGISTERED = True
+
+
 def ctx_views(W):  # noqa: ANN001, ANN201
     """The context buffer ``W (193,)`` as its twelve views, in :data:`CTX_LAYOUT`'s order."""
-    return (W[0:72].reshape((6, 12)), W[72:78], W[78:84], W[84:85], W[85:121].reshape((6, 6)), W[121:127],
-            W[127:163].reshape((6, 6)), W[163:169], W[169:175], W[175:181], W[181:187], W[187:193])
+    return (_view(W, 0, (6, 12)), W[72:78], W[78:84], W[84:85], _view(W, 85, (6, 6)), W[121:127],
+            _view(W, 127, (6, 6)), W[163:169], W[169:175], W[175:181], W[181:187], W[187:193])
 
 
 _views = ctx_views   # compiled by kernels() before the kernels that call it
@@ -70,9 +122,9 @@ def linearise_kernel(q, pose, phi, k, kn, B, has_bias, C, PT, mval, mgrad, m_ok,
     """Fill the context arrays of one cycle (see the module docstring) in ``W`` (:data:`CTX_LAYOUT`); ``C``
     the constants (:data:`LIN_CONSTANTS`), ``PT`` the plan's table (a row per sample, :data:`PLAN_TABLE`);
     returns 0. (Packed: a compiled call costs ~0.25 us per argument.)"""
-    PL = C[0:96].reshape((6, 4, 4))
-    M_tool = C[96:112].reshape((4, 4))
-    T_pr = C[112:128].reshape((4, 4))
+    PL = _view(C, 0, (6, 4, 4))
+    M_tool = _view(C, 96, (4, 4))
+    T_pr = _view(C, 112, (4, 4))
     arm = C[128:134]
     gain = C[134]
     ic, it = int(C[135]), int(C[136])
@@ -184,7 +236,7 @@ def linearise_kernel(q, pose, phi, k, kn, B, has_bias, C, PT, mval, mgrad, m_ok,
     u10, u11, u12 = sa * cb, sa * sb * sgm + ca * cg, sa * sb * cg - ca * sgm
     u20, u21, u22 = -sb, cb * sgm, cb * cg
     cp, sp = math.cos(phi), math.sin(phi)
-    W4 = PT[kn, 0:16].reshape((4, 4))
+    W4 = _view(PT, kn * PT.shape[1], (4, 4))
     g = np.empty((3, 4))
     for b in range(4):
         w0 = cp * W4[0, b] - sp * W4[1, b]
@@ -258,7 +310,7 @@ def fill_kernel(
     acceleration, 1 if the crank range rows are braking-aware (else 0: the plain range)."""
     (Jr, err, sgrad, sdist, crank_jac, tang, tang_grad, dq_ref, pose_plan, dp_plan, dp_plan_prev,
      dp_prev) = _views(W)
-    V = FC[0:72].reshape((12, 6))
+    V = _view(FC, 0, (12, 6))
     S = FC[72:84]
     m = int(S[8])
     inv = S[7]
@@ -442,8 +494,8 @@ def pack_margins(margs: tuple) -> np.ndarray | None:
 
 def margins_views(M):  # noqa: ANN001, ANN201
     """The inverse of :func:`pack_margins`: ``M (162,)`` as the kernel constants' tuple (views, floats)."""
-    return (M[0:36].reshape((6, 6)), M[36:42], M[42:48], M[48:54], M[54:72].reshape((6, 3)),
-            M[72:90].reshape((6, 3)), M[90:108].reshape((6, 3)), M[108:114], M[114:120], M[120:126],
+    return (_view(M, 0, (6, 6)), M[36:42], M[42:48], M[48:54], _view(M, 54, (6, 3)),
+            _view(M, 72, (6, 3)), _view(M, 90, (6, 3)), M[108:114], M[114:120], M[120:126],
             M[126:132], M[132:138], M[138], M[139:145], M[145], M[146:153], M[153:156], M[156:159],
             M[159:162])
 
@@ -462,9 +514,9 @@ def linearise_packed_kernel(q, pose, pose_cmd, phi, k, kn, has_bias, C, PT, X, W
     = they were evaluated and every leg is in reach. Packed (a compiled call costs ~0.25 us per argument,
     ~5 us for CellMargins' 19 constants): ``C = [linearise_kernel's C (137); pack_margins (162)]``, ``X``
     :data:`LIN_SCRATCH` (``B`` the serial bias as applied to the identity, ``[R_b, b]``)."""
-    x13, B, prev = X[0:13], X[13:29].reshape((4, 4)), X[29:35]
+    x13, B, prev = X[0:13], _view(X, 13, (4, 4)), X[29:35]
     m = (X.shape[0] - 36) // 14
-    mval, mgrad = X[36:36 + m], X[36 + m:36 + 14 * m].reshape((m, 13))
+    mval, mgrad = X[36:36 + m], _view(X, 36 + m, (m, 13))
     dp_prev = W[187:193]
     if X[35] != 0.0:
         for j in range(6):
@@ -544,7 +596,7 @@ def decide_linearise_kernel(q, pose, pose_cmd, J, theta_cmd, E, phi, k, kn, K, I
     nfc = 84 + int(P[0]) + 2 * int(P[1]) + int(P[2])
     o = 305 + nfc
     nt = (K.shape[0] - o) // 42
-    PT = K[o:o + 42 * nt].reshape((nt, 42))
+    PT = _view(K, o, (nt, 42))
     nX = XW.shape[0] - XW_TAIL
     X, W = XW[0:nX], XW[nX:nX + CTX_SIZE]
     _advk(E, K[299:305], kn)
@@ -616,7 +668,7 @@ def decide_output_kernel(x, ok, pose_cmd, offset_cmd, T_a, dp_prev, S) -> float:
     call; ``S (75,)`` the policy's state, :data:`OUT_LAYOUT`; returns ``max |off|`` (NaN if any is)."""
     dp, tgt, off = S[0:6], S[6:12], S[12:18]
     vel, acc, vel_prev, dp_prev2 = S[18:24], S[24:30], S[30:36], S[36:42]
-    B, C = S[42:58].reshape((4, 4)), S[58:74].reshape((4, 4))
+    B, C = _view(S, 42, (4, 4)), _view(S, 58, (4, 4))
     _step(x, ok, dp_prev, dp_prev2, pose_cmd, dp, tgt)
     _rel(T_a, tgt, B, C, off)
     return _rate(off, offset_cmd, S[74], vel_prev, vel, acc)
@@ -728,6 +780,7 @@ def decide_kernel() -> Any:
 
         _rel = pk[1]
         _step, _rate = output_kernels()
+        _register_view()
         _DECIDE_KERNEL = numba.njit(cache=True)(decide_output_kernel)
     return _DECIDE_KERNEL
 
@@ -756,6 +809,8 @@ def kernels() -> tuple[Any, Any]:
     global _KERNELS, _views
     if _KERNELS is None:
         import numba
+
+        _register_view()
 
         _views = numba.njit(cache=True)(ctx_views)
         _KERNELS = (numba.njit(cache=True, fastmath=False)(linearise_kernel),

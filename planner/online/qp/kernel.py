@@ -16,10 +16,12 @@ columns, the relative-pose error (and the spindle's planned step), the shoulder 
 the L1 slacks' sides, the tasks' linear terms, everything scaled to rates (``1 / dt``) and clipped to OSQP's
 infinity; and their equilibrated copies (the set-up's constant equilibration factors), as OSQP gets them.
 
-Around them, so that ``QpOffsets.decide`` makes three compiled calls a cycle besides OSQP's:
-:func:`linearise_fill_kernel` (:func:`linearise_packed_kernel` — the last step, ``CellMargins``' rows, then
-:func:`linearise_kernel` —, then :func:`fill_kernel`), :func:`unscale_kernel` (OSQP's solution to the
-increments) and :func:`decide_output_kernel` (the step, the target's offset and its rates).
+Around them, so that ``QpOffsets.decide`` makes two compiled calls a cycle besides OSQP's:
+:func:`decide_linearise_kernel` (the serial estimator's advance and applied bias, then
+:func:`linearise_fill_kernel`: :func:`linearise_packed_kernel` — the last step, ``CellMargins``' rows, then
+:func:`linearise_kernel` —, then :func:`fill_kernel`) and :func:`solve_output_kernel` (:func:`unscale_kernel`:
+OSQP's solution to the increments, then :func:`decide_output_kernel`: the step, the target's offset and its
+rates); their ``*_based_kernel`` forms read the corrector's inputs from the one array that owns them.
 """
 
 from __future__ import annotations

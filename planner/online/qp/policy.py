@@ -205,7 +205,7 @@ class QpOffsets:
         XW = self._XW = np.zeros(nX + XW_TAIL)                  # kernel.DECIDE_SCRATCH
         self.ctx = QpContext.packed(XW[nX:nX + CTX_SIZE])
         self._S = XW[nX + CTX_SIZE:nX + CTX_SIZE + OUT_SIZE]
-        self._src: tuple | None = None          # the based kernels' inputs and their owner (_inputs_owner)
+        self._src: Any = None                   # the based kernels' inputs and their owner (_inputs_owner)
         self._based = False                     # the last linearise read them from their owner
         self._pose_plan = data.plan.pose
         # T(plan.pose[k]) as the corrector computes it (PlanData): the target's offset in one compiled call
@@ -256,7 +256,7 @@ class QpOffsets:
         fa = self.problem.fill_arguments() if self._lin_m is not None else None
         # the serial estimator's advance, the linearisation and the fill in one compiled call
         # (kernel.decide_linearise_kernel), its constants in one array (kernel.DECIDE_CONSTANTS)
-        self._lin_fill: tuple | None = None
+        self._lin_fill = None
         self._E0 = np.zeros(23)                 # the bias buffer without a serial estimator (no bias)
         if fa is not None and self._lin_args is not None:
             C, PT = self._lin_args[1], self._lin_args[2]

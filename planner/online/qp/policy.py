@@ -331,7 +331,7 @@ class QpOffsets:
         args = self._lin_args
         if args is None:
             self.linearise_reference(state)
-            self._fused = False
+            self._fused = self._based = False
             if fill:
                 self.problem.fill(self.ctx)
             return self.ctx
@@ -385,7 +385,7 @@ class QpOffsets:
                 self._has_bias = any(a)
         elif self._has_bias:
             self._has_bias, self._applied = False, [0.0] * 6
-        self._fused = False
+        self._fused = self._based = False
         fm = self._lin_m
         if fm is not None:
             # the step commanded last cycle (as below), the margins and the linearisation: one call

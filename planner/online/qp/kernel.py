@@ -16,10 +16,12 @@ columns, the relative-pose error (and the spindle's planned step), the shoulder 
 the L1 slacks' sides, the tasks' linear terms, everything scaled to rates (``1 / dt``) and clipped to OSQP's
 infinity; and their equilibrated copies (the set-up's constant equilibration factors), as OSQP gets them.
 
-Around them, so that ``QpOffsets.decide`` makes three compiled calls a cycle besides OSQP's:
-:func:`linearise_fill_kernel` (:func:`linearise_packed_kernel` — the last step, ``CellMargins``' rows, then
-:func:`linearise_kernel` —, then :func:`fill_kernel`), :func:`unscale_kernel` (OSQP's solution to the
-increments) and :func:`decide_output_kernel` (the step, the target's offset and its rates).
+Around them, so that ``QpOffsets.decide`` makes two compiled calls a cycle besides OSQP's:
+:func:`decide_linearise_kernel` (the serial estimator's advance and applied bias, then
+:func:`linearise_fill_kernel`: :func:`linearise_packed_kernel` — the last step, ``CellMargins``' rows, then
+:func:`linearise_kernel` —, then :func:`fill_kernel`) and :func:`solve_output_kernel` (:func:`unscale_kernel`:
+OSQP's solution to the increments, then :func:`decide_output_kernel`: the step, the target's offset and its
+rates); their ``*_based_kernel`` forms read the corrector's inputs from the one array that owns them.
 """
 
 from __future__ import annotations
@@ -31,6 +33,8 @@ import numpy as np
 
 __all__ = ["CTX_LAYOUT", "CTX_SIZE", "OUT_LAYOUT", "OUT_SIZE", "decide_kernel", "decide_output_kernel",
            "fill_kernel", "kernels", "linearise_kernel",
+           "decide_linearise", "decide_linearise_based_kernel", "decide_linearise_kernel", "solve_output",
+           "solve_output_based_kernel", "solve_output_kernel",
            "linearise_fill", "linearise_fill_kernel", "linearise_packed", "linearise_packed_kernel",
            "margins_views", "pack_margins", "problem_views",
            "numba_available", "output_kernel", "output_kernels",
@@ -49,10 +53,62 @@ CTX_LAYOUT = (("relative_jacobian", 0, (6, 12)), ("relative_error", 72, (6,)),
 CTX_SIZE = 193
 
 
+def _view(a, o, shape):  # noqa: ANN001, ANN201
+    """``a``'s elements from flat index ``o`` on as an array of ``shape`` (C order, a view; ``a``
+    C-contiguous). Compiled (:func:`_register_view`): a view on the data pointer, without numba's
+    ``reshape`` (~70 ns a call, a C helper) or a reference count; the size is checked."""
+    n = 1
+    for d in shape:
+        n *= d
+    return a.reshape(-1)[o:o + n].reshape(shape)
+
+
+_VIEW_REGISTERED = False
+
+
+def _register_view() -> None:
+    """Register the compiled :func:`_view` (numba's ``carray`` on a pointer into a C-contiguous float64
+    array), once, before the kernels that call it are compiled."""
+    global _VIEW_REGISTERED
+    if _VIEW_REGISTERED:
+        return
+    import numba
+    from numba import types
+    from numba.extending import intrinsic, overload
+    from numba.np.arrayobj import make_array
+
+    @intrinsic
+    def _ptr(typingctx, a, o):  # noqa: ANN001, ANN202, ARG001
+        if not (isinstance(a, types.Array) and a.layout == "C" and a.dtype == types.float64
+                and isinstance(o, types.Integer)):
+            return None
+        sig = types.CPointer(types.float64)(a, o)
+
+        def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202, ARG001
+            ary = make_array(signature.args[0])(context, builder, args[0])
+            return builder.gep(ary.data, [args[1]])
+
+        return sig, codegen
+
+    @overload(_view, inline="always")
+    def _view_compiled(a, o, shape):  # noqa: ANN001, ANN202, ARG001
+        def impl(a, o, shape):  # noqa: ANN001, ANN202
+            n = 1
+            for d in shape:
+                n *= d
+            if o < 0 or o + n > a.size:
+                raise IndexError("_view: out of the array")
+            return numba.carray(_ptr(a, o), shape)
+
+        return impl
+
+    _VIEW_REGISTERED = True
+
+
 def ctx_views(W):  # noqa: ANN001, ANN201
     """The context buffer ``W (193,)`` as its twelve views, in :data:`CTX_LAYOUT`'s order."""
-    return (W[0:72].reshape((6, 12)), W[72:78], W[78:84], W[84:85], W[85:121].reshape((6, 6)), W[121:127],
-            W[127:163].reshape((6, 6)), W[163:169], W[169:175], W[175:181], W[181:187], W[187:193])
+    return (_view(W, 0, (6, 12)), W[72:78], W[78:84], W[84:85], _view(W, 85, (6, 6)), W[121:127],
+            _view(W, 127, (6, 6)), W[163:169], W[169:175], W[175:181], W[181:187], W[187:193])
 
 
 _views = ctx_views   # compiled by kernels() before the kernels that call it
@@ -68,9 +124,9 @@ def linearise_kernel(q, pose, phi, k, kn, B, has_bias, C, PT, mval, mgrad, m_ok,
     """Fill the context arrays of one cycle (see the module docstring) in ``W`` (:data:`CTX_LAYOUT`); ``C``
     the constants (:data:`LIN_CONSTANTS`), ``PT`` the plan's table (a row per sample, :data:`PLAN_TABLE`);
     returns 0. (Packed: a compiled call costs ~0.25 us per argument.)"""
-    PL = C[0:96].reshape((6, 4, 4))
-    M_tool = C[96:112].reshape((4, 4))
-    T_pr = C[112:128].reshape((4, 4))
+    PL = _view(C, 0, (6, 4, 4))
+    M_tool = _view(C, 96, (4, 4))
+    T_pr = _view(C, 112, (4, 4))
     arm = C[128:134]
     gain = C[134]
     ic, it = int(C[135]), int(C[136])
@@ -182,7 +238,7 @@ def linearise_kernel(q, pose, phi, k, kn, B, has_bias, C, PT, mval, mgrad, m_ok,
     u10, u11, u12 = sa * cb, sa * sb * sgm + ca * cg, sa * sb * cg - ca * sgm
     u20, u21, u22 = -sb, cb * sgm, cb * cg
     cp, sp = math.cos(phi), math.sin(phi)
-    W4 = PT[kn, 0:16].reshape((4, 4))
+    W4 = _view(PT, kn * PT.shape[1], (4, 4))
     g = np.empty((3, 4))
     for b in range(4):
         w0 = cp * W4[0, b] - sp * W4[1, b]
@@ -256,7 +312,7 @@ def fill_kernel(
     acceleration, 1 if the crank range rows are braking-aware (else 0: the plain range)."""
     (Jr, err, sgrad, sdist, crank_jac, tang, tang_grad, dq_ref, pose_plan, dp_plan, dp_plan_prev,
      dp_prev) = _views(W)
-    V = FC[0:72].reshape((12, 6))
+    V = _view(FC, 0, (12, 6))
     S = FC[72:84]
     m = int(S[8])
     inv = S[7]
@@ -440,8 +496,8 @@ def pack_margins(margs: tuple) -> np.ndarray | None:
 
 def margins_views(M):  # noqa: ANN001, ANN201
     """The inverse of :func:`pack_margins`: ``M (162,)`` as the kernel constants' tuple (views, floats)."""
-    return (M[0:36].reshape((6, 6)), M[36:42], M[42:48], M[48:54], M[54:72].reshape((6, 3)),
-            M[72:90].reshape((6, 3)), M[90:108].reshape((6, 3)), M[108:114], M[114:120], M[120:126],
+    return (_view(M, 0, (6, 6)), M[36:42], M[42:48], M[48:54], _view(M, 54, (6, 3)),
+            _view(M, 72, (6, 3)), _view(M, 90, (6, 3)), M[108:114], M[114:120], M[120:126],
             M[126:132], M[132:138], M[138], M[139:145], M[145], M[146:153], M[153:156], M[156:159],
             M[159:162])
 
@@ -460,9 +516,9 @@ def linearise_packed_kernel(q, pose, pose_cmd, phi, k, kn, has_bias, C, PT, X, W
     = they were evaluated and every leg is in reach. Packed (a compiled call costs ~0.25 us per argument,
     ~5 us for CellMargins' 19 constants): ``C = [linearise_kernel's C (137); pack_margins (162)]``, ``X``
     :data:`LIN_SCRATCH` (``B`` the serial bias as applied to the identity, ``[R_b, b]``)."""
-    x13, B, prev = X[0:13], X[13:29].reshape((4, 4)), X[29:35]
+    x13, B, prev = X[0:13], _view(X, 13, (4, 4)), X[29:35]
     m = (X.shape[0] - 36) // 14
-    mval, mgrad = X[36:36 + m], X[36 + m:36 + 14 * m].reshape((m, 13))
+    mval, mgrad = X[36:36 + m], _view(X, 36 + m, (m, 13))
     dp_prev = W[187:193]
     if X[35] != 0.0:
         for j in range(6):
@@ -515,6 +571,93 @@ def linearise_fill_kernel(
     return _fill(W, J, q, theta_cmd, pose_cmd, wrist_side, FC, IC, qv, lu, Ax, sigma, qs, lus, Axs)
 
 
+# set by decide_linearise: the compiled estimator advance (planner.online.compensation._advance_kernel)
+_advk: Any = None
+
+DECIDE_CONSTANTS = ("C (299: linearise_packed_kernel's) | the serial bias rate (6) | FC (fill_kernel's) | "
+                    "PT (N x 42: PLAN_TABLE's 41, the reference's wrist side)")
+""":func:`decide_linearise_kernel`'s constants ``K``, flat in this order (``FC``'s size from ``P``'s header:
+``84 + nx + 2 m + na``)."""
+
+
+DECIDE_SCRATCH = ("X (LIN_SCRATCH) | W (CTX_LAYOUT, 193) | S (OUT_LAYOUT, 76) | the inputs' offsets in their "
+                  "owner (7)")
+""":func:`decide_linearise_kernel`'s and :func:`solve_output_kernel`'s scratch ``XW``, flat in this order;
+the offsets (of ``q, J, pose, pose_cmd, theta_cmd, E, offset_cmd``) are the based kernels'."""
+XW_TAIL = CTX_SIZE + 76 + 7
+
+
+def decide_linearise_kernel(q, pose, pose_cmd, J, theta_cmd, E, phi, k, kn, K, IC, XW, P) -> int:  # noqa: ANN001
+    """:meth:`QpOffsets.linearise` (``fill=True``) in one call: the serial estimator's advance to ``kn`` on
+    its bias buffer ``E (23,)`` (``ToolFrameEstimator.advance``'s compiled kernel), the bias as applied to the
+    identity ``B = [R_b, b]`` (``ToolFrameEstimator.apply_bias``), then :func:`linearise_fill_kernel` with
+    ``has_bias`` = any applied bias and the reference's wrist side of ``kn``. Packed (a compiled call costs
+    ~0.25 us per argument): ``K`` :data:`DECIDE_CONSTANTS`, ``XW`` :data:`DECIDE_SCRATCH`, ``P`` the problem's
+    array (:func:`problem_views`); ``J`` the controller joints, ``theta_cmd`` the cranks of ``pose_cmd``.
+    Returns 0."""
+    nfc = 84 + int(P[0]) + 2 * int(P[1]) + int(P[2])
+    o = 305 + nfc
+    nt = (K.shape[0] - o) // 42
+    PT = _view(K, o, (nt, 42))
+    nX = XW.shape[0] - XW_TAIL
+    X, W = XW[0:nX], XW[nX:nX + CTX_SIZE]
+    _advk(E, K[299:305], kn)
+    B = X[13:29]
+    rot = E[22] != 0.0
+    for i in range(3):
+        for j in range(3):
+            B[4 * i + j] = E[12 + 3 * i + j] if rot else (1.0 if i == j else 0.0)
+        B[4 * i + 3] = 0.0 + E[i]
+    B[12], B[13], B[14], B[15] = 0.0, 0.0, 0.0, 1.0
+    has_bias = False
+    for i in range(6):
+        if E[i] != 0.0:
+            has_bias = True
+    _linp(q, pose, pose_cmd, phi, k, kn, has_bias, K[0:299], PT, X, W)
+    qv, lu, Ax, sigma, qs, lus, Axs = _pviews(P)
+    return _fill(W, J, q, theta_cmd, pose_cmd, PT[kn, 41], K[305:o], IC, qv, lu, Ax, sigma, qs, lus, Axs)
+
+
+# set by solve_output: the compiled unscale_kernel and decide_output_kernel
+_unsc: Any = None
+_dout: Any = None
+
+
+def decide_linearise_based_kernel(base, phi, k, kn, K, IC, XW, P) -> int:  # noqa: ANN001
+    """:func:`decide_linearise_kernel` with its six inputs ``q, pose, pose_cmd, J, theta_cmd, E`` read from
+    the one array that owns them, ``base``, at the offsets stored in ``XW`` (:data:`DECIDE_SCRATCH`): five
+    arguments fewer to unbox."""
+    n = XW.shape[0]
+    o = XW[n - 7:n]
+    oq, oj, op, oc, ot, oe = int(o[0]), int(o[1]), int(o[2]), int(o[3]), int(o[4]), int(o[5])
+    return _dlin(base[oq:oq + 6], base[op:op + 6], base[oc:oc + 6], base[oj:oj + 6], base[ot:ot + 6],
+                 base[oe:oe + 23], phi, k, kn, K, IC, XW, P)
+
+
+def solve_output_kernel(xs, solved, Z, pose_cmd, offset_cmd, T_plan, kn, XW):  # noqa: ANN001, ANN201
+    """:meth:`QpProblem.result` and :meth:`QpOffsets.decide`'s output in one call, for a status that needs no
+    row check (solved, ``solved`` True, or not usable, False): :func:`unscale_kernel` of OSQP's solution
+    ``xs`` (if solved) on ``Z = [D; xr; x; slack]`` (the problem's equilibration factors, rates, increments,
+    slacks), then :func:`decide_output_kernel` with ``T_a = T_plan[kn]``, the context buffer ``W``'s
+    ``dp_prev`` and ``dt = S[75]`` (``W``, ``S`` in ``XW``, :data:`DECIDE_SCRATCH`). Returns ``(ok, max
+    |off|)``."""
+    nx = xs.shape[0]
+    n = XW.shape[0]
+    W, S = XW[n - XW_TAIL:n - 83], XW[n - 83:n - 7]
+    ok = False
+    if solved:
+        ok = _unsc(xs, Z[0:nx], S[75], True, Z[nx:2 * nx], Z[2 * nx:2 * nx + 12], Z[2 * nx + 12:3 * nx])
+    return ok, _dout(Z[2 * nx:2 * nx + 12], ok, pose_cmd, offset_cmd, T_plan[kn], W[187:193], S)
+
+
+def solve_output_based_kernel(xs, solved, Z, base, T_plan, kn, XW):  # noqa: ANN001, ANN201
+    """:func:`solve_output_kernel` with ``pose_cmd`` and ``offset_cmd`` read from ``base`` at the offsets in
+    ``XW`` (as :func:`decide_linearise_based_kernel`)."""
+    n = XW.shape[0]
+    oc, of = int(XW[n - 4]), int(XW[n - 1])
+    return _sout(xs, solved, Z, base[oc:oc + 6], base[of:of + 6], T_plan, kn, XW)
+
+
 # set by decide_kernel: the compiled PoseAlgebra.relative (planner.online.scalar), output_kernel, rate_kernel
 _rel: Any = None
 _step: Any = None
@@ -527,15 +670,16 @@ def decide_output_kernel(x, ok, pose_cmd, offset_cmd, T_a, dp_prev, S) -> float:
     call; ``S (75,)`` the policy's state, :data:`OUT_LAYOUT`; returns ``max |off|`` (NaN if any is)."""
     dp, tgt, off = S[0:6], S[6:12], S[12:18]
     vel, acc, vel_prev, dp_prev2 = S[18:24], S[24:30], S[30:36], S[36:42]
-    B, C = S[42:58].reshape((4, 4)), S[58:74].reshape((4, 4))
+    B, C = _view(S, 42, (4, 4)), _view(S, 58, (4, 4))
     _step(x, ok, dp_prev, dp_prev2, pose_cmd, dp, tgt)
     _rel(T_a, tgt, B, C, off)
     return _rate(off, offset_cmd, S[74], vel_prev, vel, acc)
 
 
-OUT_LAYOUT = "dp | tgt | off | vel | acc | vel_prev | dp_prev2 (6 each) | B (16) | C (16) | 1/dt"
-""":func:`decide_output_kernel`'s state ``S (75,)``, flat in this order."""
-OUT_SIZE = 75
+OUT_LAYOUT = "dp | tgt | off | vel | acc | vel_prev | dp_prev2 (6 each) | B (16) | C (16) | 1/dt | dt"
+""":func:`decide_output_kernel`'s state ``S (76,)``, flat in this order (``dt`` for
+:func:`solve_output_kernel`)."""
+OUT_SIZE = 76
 
 _KERNELS: Any = None
 _OUT_KERNELS: Any = None
@@ -575,6 +719,46 @@ def linearise_fill() -> Any:
     return _LIN_FILL
 
 
+_DECIDE_LIN: Any = None
+_dlin: Any = None   # the compiled decide_linearise_kernel (for the based one)
+_sout: Any = None   # the compiled solve_output_kernel (for the based one)
+
+
+def decide_linearise() -> tuple[Any, Any]:
+    """The compiled ``(decide_linearise_kernel, decide_linearise_based_kernel)`` (compiled on first use,
+    cached on disk)."""
+    global _DECIDE_LIN, _advk, _dlin
+    if _DECIDE_LIN is None:
+        import numba
+
+        from ..compensation import _advance_fast
+
+        linearise_fill()
+        _advk = _advance_fast()
+        _dlin = numba.njit(cache=True, fastmath=False, error_model="numpy")(decide_linearise_kernel)
+        _DECIDE_LIN = (_dlin, numba.njit(cache=True)(decide_linearise_based_kernel))
+    return _DECIDE_LIN
+
+
+_SOLVE_OUT: Any = None
+
+
+def solve_output() -> tuple[Any, Any] | None:
+    """The compiled ``(solve_output_kernel, solve_output_based_kernel)``, or None (:func:`decide_kernel`
+    unavailable)."""
+    global _SOLVE_OUT, _unsc, _dout, _sout
+    if _SOLVE_OUT is None:
+        dk = decide_kernel()
+        if dk is None:
+            return None
+        import numba
+
+        _unsc, _dout = solution_kernel(), dk
+        _sout = numba.njit(cache=True)(solve_output_kernel)
+        _SOLVE_OUT = (_sout, numba.njit(cache=True)(solve_output_based_kernel))
+    return _SOLVE_OUT
+
+
 def solution_kernel() -> Any:
     """The compiled :func:`unscale_kernel` (compiled on first use, cached on disk)."""
     global _SOL_KERNEL
@@ -598,6 +782,7 @@ def decide_kernel() -> Any:
 
         _rel = pk[1]
         _step, _rate = output_kernels()
+        _register_view()
         _DECIDE_KERNEL = numba.njit(cache=True)(decide_output_kernel)
     return _DECIDE_KERNEL
 
@@ -626,6 +811,8 @@ def kernels() -> tuple[Any, Any]:
     global _KERNELS, _views
     if _KERNELS is None:
         import numba
+
+        _register_view()
 
         _views = numba.njit(cache=True)(ctx_views)
         _KERNELS = (numba.njit(cache=True, fastmath=False)(linearise_kernel),

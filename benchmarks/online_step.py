@@ -17,11 +17,12 @@ compiled in the common case, else the reference path) and, for the QP, is given 
 solve of the same problem in the same run (``osqp_p50_us``: OSQP's own ``info.run_time`` of each cycle's
 solve; ``ratio_p50`` = step p50 / solve p50). The QP's own part of the step is timed per cycle too
 (``linearise`` with the ``fill`` of ``q, l, u, Ax``, one compiled call; ``push`` = OSQP's ``update_data_*``
-with the KKT refactor; ``solve``: ``*_p50_us``, and their sum ``qp_part_p50_us`` / ``qp_part_p99_us``). Last
-line with ``--json``: ``{"qp": {"p50_us", "p99_us", "cpu_p50_us", "cpu_p99_us", "in_sim_p50_us",
-"in_sim_p99_us", "commit_p50_us", "commit_p99_us", "osqp_p50_us", "osqp_p99_us", "ratio_p50", "ratio_p99",
-"linearise_p50_us", "push_p50_us", "solve_p50_us", "qp_part_p50_us", "qp_part_p99_us", "decide_cpu_p50_us",
-"decide_cpu_p99_us"}, "rule": {...}, "cycles", "load"}``.
+with the KKT refactor; ``solve`` (or ``solve_status``): OSQP's solve; ``*_p50_us``, and their sum
+``qp_part_p50_us`` / ``qp_part_p99_us``). Last line with ``--json``: ``{"qp": {"p50_us", "p99_us",
+"cpu_p50_us", "cpu_p99_us", "in_sim_p50_us", "in_sim_p99_us", "commit_p50_us", "commit_p99_us",
+"osqp_p50_us", "osqp_p99_us", "ratio_p50", "ratio_p99", "linearise_p50_us", "push_p50_us", "solve_p50_us",
+"qp_part_p50_us", "qp_part_p99_us", "decide_cpu_p50_us", "decide_cpu_p99_us"}, "rule": {...}, "cycles",
+"load"}``.
 
 ``--commands FILE`` (a check of a pure optimisation, not a benchmark): if FILE does not exist, the recorded
 measurement streams and the commands computed from them (platform pose, flange target) are written to it
@@ -54,7 +55,8 @@ from planner.simulate import simulate
 
 PARTS = ("linearise", "push", "solve")
 """The QP's own parts of a step (``QpOffsets.linearise``, which fills the problem too — in its compiled call,
-or by ``QpProblem.fill`` —, ``QpProblem.push``, ``.solve``)."""
+or by ``QpProblem.fill`` —, ``QpProblem.push``, and ``.solve`` or ``.solve_status``: OSQP's solve and its
+status read; the unscaling and the output then run in ``decide``'s own compiled call, outside the parts)."""
 TIMED = (*PARTS, "decide")
 """Timed per cycle: the parts, and the whole ``QpOffsets.decide`` (the parts, its Python around them and the
 output: the QP's own cost in the step), this one in thread CPU time."""
@@ -93,8 +95,10 @@ def bench(policy_cls, cycles: int) -> dict:
         pol = corr.policy
         prob = getattr(pol, "problem", None)
         if prob is not None:
-            for nm, obj in (("linearise", pol), ("push", prob), ("solve", prob)):
-                f = getattr(obj, nm)
+            # solve: QpProblem.solve, or solve_status when decide unscales the solution in its own call
+            for nm, obj, meth in (("linearise", pol, "linearise"), ("push", prob, "push"),
+                                  ("solve", prob, "solve"), ("solve", prob, "solve_status")):
+                f = getattr(obj, meth)
 
                 def timed_part(*a, _f=f, _t=part_t[nm]):
                     t0 = time.perf_counter()
@@ -102,7 +106,7 @@ def bench(policy_cls, cycles: int) -> dict:
                         return _f(*a)
                     finally:
                         _t[0] += time.perf_counter() - t0
-                setattr(obj, nm, timed_part)
+                setattr(obj, meth, timed_part)
             dec = pol.decide
 
             def timed_decide(st, _f=dec, _t=part_t["decide"]):

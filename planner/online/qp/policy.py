@@ -265,11 +265,11 @@ class QpOffsets:
             self._lin_fill = (fns[0], K, fa[1], fa[2], fns[1])
             self._set_bias_rate()
         # OSQP's solve, then the unscaling and the output in one compiled call (kernel.solve_output_kernel)
-        raw = self.problem.raw()
+        Z = self.problem.compiled_solution()
         fo = kernel.solve_output() if self._out_k is not None and self._T_plan is not None else None
         self._post: tuple | None = None
-        if raw is not None and fo is not None and self.problem._sol_k is not None:
-            self._post = (fo[0], *raw, np.zeros(self.problem.nx), fo[1])
+        if Z is not None and fo is not None and self.problem._sol_k is not None:
+            self._post = (fo[0], Z, np.zeros(self.problem.nx), fo[1])
         self.reset(None)
 
     def _set_bias_rate(self) -> None:
@@ -562,26 +562,21 @@ class QpOffsets:
             if post is None:
                 ok, info = prob.solve()
             else:
-                fn, ext, inf, sol, names, Z, zx, fn_based = post
-                ext.solve()
-                sv = inf.status_val
-                if sv != 2:
+                fn, Z, zx, fn_based = post
+                sv, xs, sinfo = prob.solve_status()
+                if sinfo is not None and (xs is not None or sv != 1):
+                    info = sinfo
                     # solved, or not usable: QpProblem.result's unscaling and the output below, compiled
-                    status = names.get(sv)
-                    if status is None:
-                        status = names[sv] = inf.status
-                    info = {"status": status, "iter": inf.iter, "run_time": inf.run_time}
-                    xs = sol.x if sv == 1 else zx
-                    if xs is not None:
-                        if self._based:         # pose_cmd, offset_cmd read from their owner
-                            ok, mx = fn_based(xs, sv == 1, Z, self._src[7], self._T_plan, state.k_next,
-                                              self._XW)
-                        else:
-                            ok, mx = fn(xs, sv == 1, Z, state.pose_cmd, state.offset_cmd, self._T_plan,
-                                        state.k_next, self._XW)
-                        self.last_info = info
-                        return _new_output(PolicyOutput, (self._off, self._vel, "qp" if mx > 1e-9 else "", ok,
-                                                          info, self._acc))
+                    if xs is None:
+                        xs = zx
+                    if self._based:         # pose_cmd, offset_cmd read from their owner
+                        ok, mx = fn_based(xs, sv == 1, Z, self._src[7], self._T_plan, state.k_next, self._XW)
+                    else:
+                        ok, mx = fn(xs, sv == 1, Z, state.pose_cmd, state.offset_cmd, self._T_plan,
+                                    state.k_next, self._XW)
+                    self.last_info = info
+                    return _new_output(PolicyOutput, (self._off, self._vel, "qp" if mx > 1e-9 else "", ok,
+                                                      info, self._acc))
                 ok, info = prob.result()    # solved inaccurate: its rows are checked
         except Exception as exc:          # noqa: BLE001 - the control loop must go on
             ok, info = False, {"status": f"error: {type(exc).__name__}", "iter": 0, "run_time": 0.0}

@@ -331,14 +331,27 @@ class QpProblem:
             return self.result()
         return self.result(self.solver.solve(raise_error=False))
 
-    def raw(self) -> tuple[Any, Any, Any, dict[int, str], Array] | None:
-        """For a caller that solves itself (:meth:`QpOffsets.decide`): OSQP's compiled solver object, its info
-        and solution structs, the status names read so far (status value: name) and ``Z = [D; rates;`` the
-        increments :attr:`x`; the slacks ``]`` (:func:`planner.online.qp.kernel.solve_output_kernel`); after
-        ``ext.solve()`` it calls :meth:`result` or that kernel. None without the compiled solver object."""
-        if self._ext is None:
-            return None
-        return self._ext, self._info, self._sol, self._status_names, self._Z
+    def compiled_solution(self) -> Array | None:
+        """``Z = [D; rates;`` the increments :attr:`x`; the slacks ``]``, the array a caller's compiled call
+        unscales OSQP's solution into after :meth:`solve_status` (:func:`planner.online.qp.kernel.
+        solve_output_kernel`); None without OSQP's compiled solver object (then use :meth:`solve`)."""
+        return None if self._ext is None else self._Z
+
+    def solve_status(self) -> tuple[int, Array | None, dict[str, Any] | None]:
+        """OSQP's solve for a caller that unscales the solution itself (:meth:`compiled_solution`): ``(status
+        value, OSQP's equilibrated solution or None if not solved, info)``. For "solved inaccurate" (2) the
+        solution and info are None: call :meth:`result`, which checks its rows. Needs the compiled solver
+        object."""
+        self._ext.solve()  # type: ignore[union-attr]
+        inf = self._info
+        sv = inf.status_val
+        if sv == 2:
+            return sv, None, None
+        status = self._status_names.get(sv)
+        if status is None:
+            status = self._status_names[sv] = inf.status
+        return sv, (self._sol.x if sv == 1 else None), {"status": status, "iter": inf.iter,
+                                                         "run_time": inf.run_time}
 
     def result(self, res: Any = None) -> tuple[bool, dict[str, Any]]:
         """:meth:`solve`'s answer for the solve just done (``res``: the OSQP wrapper's result, without the

@@ -92,14 +92,21 @@ def _register_view() -> None:
 
     @overload(_view, inline="always")
     def _view_compiled(a, o, shape):  # noqa: ANN001, ANN202, ARG001
-        def impl(a, o, shape):  # noqa: ANN001, ANN202
-            n = 1
-            for d in shape:
-                n *= d
-            if o < 0 or o + n > a.size:
-                raise IndexError("_view: out of the array")
-            return numba.carray(_ptr(a, o), shape)
-
+        # one impl per rank, the size without a loop: a loop-carried variable in an inlined impl trips
+        # numba's SSA check (NumbaIRAssumptionWarning at compile time)
+        nd = len(shape)
+        if nd == 2:
+            def impl(a, o, shape):  # noqa: ANN001, ANN202
+                if o < 0 or o + shape[0] * shape[1] > a.size:
+                    raise IndexError("_view: out of the array")
+                return numba.carray(_ptr(a, o), shape)
+        elif nd == 3:
+            def impl(a, o, shape):  # noqa: ANN001, ANN202
+                if o < 0 or o + shape[0] * shape[1] * shape[2] > a.size:
+                    raise IndexError("_view: out of the array")
+                return numba.carray(_ptr(a, o), shape)
+        else:
+            return None
         return impl
 
     _VIEW_REGISTERED = True

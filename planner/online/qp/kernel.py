@@ -32,7 +32,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["CTX_LAYOUT", "CTX_SIZE", "OUT_LAYOUT", "OUT_SIZE", "decide_kernel", "decide_output_kernel",
-           "fill_kernel", "kernels", "linearise_kernel",
+           "fill_kernel", "interior", "interior_kernel", "kernels", "linearise_kernel",
            "decide_linearise", "decide_linearise_based_kernel", "decide_linearise_kernel", "solve_output",
            "solve_output_based_kernel", "solve_output_kernel",
            "linearise_fill", "linearise_fill_kernel", "linearise_packed", "linearise_packed_kernel",
@@ -665,6 +665,121 @@ def solve_output_based_kernel(xs, solved, Z, base, T_plan, kn, XW):  # noqa: ANN
     return _sout(xs, solved, Z, base[oc:oc + 6], base[of:of + 6], T_plan, kn, XW)
 
 
+INTERIOR_LAYOUT = ("F: Pd (nx) | C (12 x 12) | M (12 x 12) | r (12) | lam (12) | v (m) | x (12); "
+                   "I: nv | m_lim | A's indptr (nx + 1) | its indices (na) | row -> equality (m) | "
+                   "equality -> row (12)")
+""":func:`interior_kernel`'s constants and scratch, flat in this order (``Pd`` the equilibrated cost's
+diagonal, ``nv`` = 12 the columns that are not slacks, ``m_lim`` the first slack bound row)."""
+NE_MAX = 12
+
+
+def interior_kernel(P, F, I, xs, y) -> bool:  # noqa: ANN001, E741
+    """:meth:`planner.online.qp.QpProblem.interior_reference` compiled: on the equilibrated problem in ``P``
+    (:func:`problem_views`: ``qs``, ``[ls; us]``, ``Axs``) the minimiser of the cost (diagonal ``Pd``) subject
+    to the equality rows (``l == u``) alone, the slacks at zero, by the Cholesky factor of ``C Pd^-1 C'``;
+    True if it holds every other row, with the solution in ``xs (nx,)`` and the multipliers (OSQP's sign: the
+    Lagrangian's ``+ y' A x``) in ``y (m,)``; False (nothing usable written) if a row is violated, a slack's
+    price is negative, an equality row holds a slack or the equalities are degenerate."""
+    nx, m = int(P[0]), int(P[1])
+    _qv, _lu, _Ax, _sg, qs, lus, Axs = _pviews(P)
+    nv, m_lim = I[0], I[1]
+    indptr = I[2:2 + nx + 1]
+    o = 3 + nx
+    na = indptr[nx]
+    indices = I[o:o + na]
+    eqi = I[o + na:o + na + m]
+    eqr = I[o + na + m:o + na + m + NE_MAX]
+    pd = F[0:nx]
+    C = _view(F, nx, (NE_MAX, NE_MAX))
+    M = _view(F, nx + NE_MAX * NE_MAX, (NE_MAX, NE_MAX))
+    o = nx + 2 * NE_MAX * NE_MAX
+    r, lam = F[o:o + NE_MAX], F[o + NE_MAX:o + 2 * NE_MAX]
+    v, x = F[o + 2 * NE_MAX:o + 2 * NE_MAX + m], F[o + 2 * NE_MAX + m:o + 3 * NE_MAX + m]
+    ne = 0
+    for i in range(m):
+        if lus[i] == lus[m + i]:
+            if ne == NE_MAX:
+                return False
+            eqi[i] = ne
+            eqr[ne] = i
+            ne += 1
+        else:
+            eqi[i] = -1
+    for j in range(nv, nx):
+        if not qs[j] >= 0.0:
+            return False
+        for k in range(indptr[j], indptr[j + 1]):
+            if eqi[indices[k]] >= 0:
+                return False
+    for a in range(ne):
+        for j in range(nv):
+            C[a, j] = 0.0
+    for j in range(nv):
+        for k in range(indptr[j], indptr[j + 1]):
+            e = eqi[indices[k]]
+            if e >= 0:
+                C[e, j] = Axs[k]
+    for a in range(ne):
+        s = lus[eqr[a]]
+        for j in range(nv):
+            s += C[a, j] * qs[j] / pd[j]
+        r[a] = -s
+        for b in range(a + 1):
+            s = 0.0
+            for j in range(nv):
+                s += C[a, j] * C[b, j] / pd[j]
+            M[a, b] = s
+    for a in range(ne):                 # Cholesky, lower, in place
+        s = M[a, a]
+        for c in range(a):
+            s -= M[a, c] * M[a, c]
+        if not s > 0.0:
+            return False
+        d = math.sqrt(s)
+        M[a, a] = d
+        for b in range(a + 1, ne):
+            s = M[b, a]
+            for c in range(a):
+                s -= M[b, c] * M[a, c]
+            M[b, a] = s / d
+    for a in range(ne):                 # L z = r
+        s = r[a]
+        for c in range(a):
+            s -= M[a, c] * lam[c]
+        lam[a] = s / M[a, a]
+    for a in range(ne - 1, -1, -1):     # L' lam = z
+        s = lam[a]
+        for c in range(a + 1, ne):
+            s -= M[c, a] * lam[c]
+        lam[a] = s / M[a, a]
+    for i in range(m):
+        v[i] = 0.0
+    for j in range(nv):
+        s = qs[j]
+        for a in range(ne):
+            s += C[a, j] * lam[a]
+        xj = -s / pd[j]
+        for k in range(indptr[j], indptr[j + 1]):
+            v[indices[k]] += Axs[k] * xj
+        x[j] = xj
+    for i in range(m):
+        if eqi[i] < 0 and not (lus[i] <= v[i] <= lus[m + i]):
+            return False
+    for j in range(nv):
+        xs[j] = x[j]
+    for j in range(nv, nx):
+        xs[j] = 0.0
+    for i in range(m):
+        y[i] = 0.0
+    for a in range(ne):
+        y[eqr[a]] = lam[a]
+    for j in range(nv, nx):              # s_j >= 0 active: its bound row's multiplier pays the price
+        for k in range(indptr[j], indptr[j + 1]):
+            if indices[k] >= m_lim:
+                y[indices[k]] = -qs[j] / Axs[k]
+    return True
+
+
 # set by decide_kernel: the compiled PoseAlgebra.relative (planner.online.scalar), output_kernel, rate_kernel
 _rel: Any = None
 _step: Any = None
@@ -748,6 +863,20 @@ def decide_linearise() -> tuple[Any, Any]:
 
 
 _SOLVE_OUT: Any = None
+_INTERIOR: Any = None
+
+
+def interior() -> Any:
+    """The compiled :func:`interior_kernel` (compiled on first use, cached on disk)."""
+    global _INTERIOR, _pviews
+    if _INTERIOR is None:
+        import numba
+
+        _register_view()
+        if _pviews is None:
+            _pviews = numba.njit(cache=True)(problem_views)
+        _INTERIOR = numba.njit(cache=True, fastmath=False, error_model="numpy")(interior_kernel)
+    return _INTERIOR
 
 
 def solve_output() -> tuple[Any, Any] | None:

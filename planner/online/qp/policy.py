@@ -286,7 +286,7 @@ class QpOffsets:
         self._have_cmd_prev = False
         self._vel_prev[:] = 0.0
         self._Theta_list = [math.inf] * 6
-        self.problem.solver.warm_start(x=np.zeros(self.problem.nx), y=np.zeros(self.problem.m))
+        self.problem.warm_start_zero()
         self.last_info: dict[str, Any] = {}
 
     def _kernel_constants(self) -> tuple | None:
@@ -551,19 +551,25 @@ class QpOffsets:
 
     # ------------------------------------------------------------------ the cycle
     def decide(self, state: CellState) -> PolicyOutput:
-        """Linearise, update, solve; the target is the commanded pose plus ``dp``. Never raises: a failed
-        linearisation or solve is reported with ``ok=False`` (and the last rate, decaying)."""
+        """Linearise, then the equality-constrained optimum if it holds every row
+        (:meth:`QpProblem.interior`), else OSQP's update and solve; the target is the commanded pose plus
+        ``dp``. Never raises: a failed linearisation or solve is reported with ``ok=False`` (and the last
+        rate, decaying)."""
         ctx = self.ctx
         prob = self.problem
         post = self._post
         try:
             self.linearise(state, True)         # the fill included
-            prob.push(self._fused)
+            # no inequality row active at the equality-constrained optimum (most cycles): it is the
+            # QP's exact optimum, and OSQP is not called
+            interior = prob.interior(self._fused)
+            if not interior:
+                prob.push(self._fused)
             if post is None:
-                ok, info = prob.solve()
+                ok, info = prob.interior_result() if interior else prob.solve()
             else:
                 fn, Z, zx, fn_based = post
-                sv, xs, sinfo = prob.solve_status()
+                sv, xs, sinfo = (1, prob.xi, prob.interior_info) if interior else prob.solve_status()
                 if sinfo is not None and (xs is not None or sv != 1):
                     info = sinfo
                     # solved, or not usable: QpProblem.result's unscaling and the output below, compiled

@@ -279,6 +279,23 @@ class QpProblem:
         from . import kernel
 
         self._sol_k = kernel.solution_kernel() if kernel.numba_available() else None
+        # the equality-constrained optimum (interior): the equilibrated cost's diagonal, the solution and
+        # multipliers (xi, yi: OSQP's warm start after cycles it did not solve), the compiled form's arrays
+        Pd = c * D * D * self.P.diagonal()
+        if not (Pd > 0.0).all():
+            raise ValueError("QpProblem: the cost must be positive definite on every column")
+        self.xi, self.yi = np.zeros(nx), np.zeros(self.m)
+        self._warm_pending = False
+        self.interior_info: dict[str, Any] = {"status": "solved", "iter": 0, "run_time": 0.0}
+        self._int_k = None
+        if kernel.numba_available():
+            self._int_k = kernel.interior()
+            n_int = nx + 2 * kernel.NE_MAX ** 2 + 3 * kernel.NE_MAX + self.m
+            self._int_F = np.zeros(n_int)
+            self._int_F[:nx] = Pd
+            self._int_I = np.concatenate([[NX, self._m_lim], self.A.indptr, self.A.indices,
+                                          np.zeros(self.m + kernel.NE_MAX)]).astype(np.int64)
+        self._Pd = Pd
 
     def _scale(self) -> None:
         """The equilibrated ``q``, ``[l; u]`` (clipped to OSQP's infinity) and ``A.data`` OSQP is given."""
@@ -325,11 +342,79 @@ class QpProblem:
         return A
 
     def solve(self) -> tuple[bool, dict[str, Any]]:
-        """Solve; returns (solved, info) with info = status, iter, run_time [s]; :attr:`x` = increments."""
+        """OSQP's solve; returns (solved, info) with info = status, iter, run_time [s]; :attr:`x` =
+        increments."""
+        self._warm()
         if self._ext is not None:
             self._ext.solve()
             return self.result()
         return self.result(self.solver.solve(raise_error=False))
+
+    def interior(self, filled: bool = False) -> bool:
+        """Whether the QP's optimum is its equality-constrained one, found without OSQP: the minimiser of the
+        cost subject to the equality rows (``l == u``: the relative pose) alone, the slacks at zero. If it
+        holds every other row it is the QP's exact optimum (its other rows' multipliers zero, the slacks' at
+        their price); then it is in :attr:`xi` (equilibrated, as OSQP's solution), its multipliers in
+        :attr:`yi` (OSQP's next solve is warm-started from them), and True. After the fill (``filled``: by a
+        caller's fused call, which equilibrated it too). The compiled :func:`planner.online.qp.kernel.
+        interior_kernel` when numba is installed, else :meth:`interior_reference` (tested equal)."""
+        if not (self._scaled or filled):
+            self._scale()
+            self._scaled = True
+        ok = (self._int_k(self._buf, self._int_F, self._int_I, self.xi, self.yi) if self._int_k is not None
+              else self.interior_reference())
+        if ok:
+            self._warm_pending = True
+        return bool(ok)
+
+    def interior_reference(self) -> bool:
+        """:meth:`interior` with numpy on the equilibrated problem OSQP would get (dense; the definition the
+        compiled kernel is tested equal to)."""
+        m, nv = self.m, NX
+        A = self.A.copy()
+        A.data[:] = self._Axs
+        Ad = A.toarray()
+        qs, ls, us = self._qs, self._lus[:m], self._lus[m:]
+        eq = ls == us
+        if (qs[nv:] < 0.0).any() or not np.isfinite(qs[nv:]).all() or Ad[eq][:, nv:].any():
+            return False
+        C, pinv = Ad[eq][:, :nv], 1.0 / self._Pd[:nv]
+        try:
+            L = np.linalg.cholesky((C * pinv) @ C.T)
+        except np.linalg.LinAlgError:
+            return False
+        lam = np.linalg.solve(L.T, np.linalg.solve(L, -(ls[eq] + C @ (pinv * qs[:nv]))))
+        x = np.zeros(self.nx)
+        x[:nv] = -pinv * (qs[:nv] + C.T @ lam)
+        v = Ad @ x
+        if not ((ls <= v) & (v <= us))[~eq].all():
+            return False
+        self.xi[:] = x
+        self.yi[:] = 0.0
+        self.yi[eq] = lam
+        Ab = Ad[self._m_lim:, nv:]                  # the slacks' bound rows s >= 0, active at s = 0
+        rows, cols = np.nonzero(Ab)
+        self.yi[self._m_lim + rows] = -qs[nv + cols] / Ab[rows, cols]
+        return True
+
+    def interior_result(self) -> tuple[bool, dict[str, Any]]:
+        """:meth:`solve`'s answer for a cycle :meth:`interior` solved (``iter`` 0: OSQP was not called)."""
+        return self.result(None, (1, self.xi, self.interior_info["status"], 0, 0.0))
+
+    def _warm(self) -> None:
+        """Before OSQP's solve: after cycles :meth:`interior` solved, warm-start from the last one's
+        solution and multipliers (OSQP's own iterate is older)."""
+        if self._warm_pending:
+            self._warm_pending = False
+            if self._ext is not None:
+                self._ext.warm_start(self.xi, self.yi)
+            else:
+                self.solver.warm_start(x=self.xi, y=self.yi)
+
+    def warm_start_zero(self) -> None:
+        """Reset OSQP's warm start to zero (the policy's reset)."""
+        self._warm_pending = False
+        self.solver.warm_start(x=np.zeros(self.nx), y=np.zeros(self.m))
 
     def compiled_solution(self) -> Array | None:
         """``Z = [D; rates;`` the increments :attr:`x`; the slacks ``]``, the array a caller's compiled call
@@ -342,6 +427,7 @@ class QpProblem:
         value, OSQP's equilibrated solution or None if not solved, info)``. For "solved inaccurate" (2) the
         solution and info are None: call :meth:`result`, which checks its rows. Needs the compiled solver
         object."""
+        self._warm()
         self._ext.solve()  # type: ignore[union-attr]
         inf = self._info
         sv = inf.status_val
@@ -353,10 +439,14 @@ class QpProblem:
         return sv, (self._sol.x if sv == 1 else None), {"status": status, "iter": inf.iter,
                                                          "run_time": inf.run_time}
 
-    def result(self, res: Any = None) -> tuple[bool, dict[str, Any]]:
+    def result(self, res: Any = None, given: tuple | None = None) -> tuple[bool, dict[str, Any]]:
         """:meth:`solve`'s answer for the solve just done (``res``: the OSQP wrapper's result, without the
-        compiled solver object)."""
-        if res is None:
+        compiled solver object; ``given``: ``(status value, equilibrated solution, status, iter, run_time)``
+        of a solve not OSQP's)."""
+        if given is not None:
+            sv, x, status, it, rt = given
+            info = _Info(it, rt)
+        elif res is None:
             info = self._info
             x = self._sol.x
             sv = info.status_val
@@ -393,6 +483,15 @@ class QpProblem:
         Av = self.A @ v
         tol = self.settings.accept_tol
         return bool((Av >= self.l - tol).all() and (Av <= self.u + tol).all())
+
+
+class _Info:
+    """OSQP's ``info`` fields :meth:`QpProblem.result` reads, for a solve not OSQP's."""
+
+    __slots__ = ("iter", "run_time")
+
+    def __init__(self, it: int, run_time: float):
+        self.iter, self.run_time = it, run_time
 
 
 _MIN_SCALING, _MAX_SCALING = 1e-4, 1e4

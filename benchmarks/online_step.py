@@ -14,14 +14,17 @@ core), the CPU time is the step's own. The step includes the safety supervisor; 
 commit (``commit_p50_us``: everything after the policy and the platform mover — the platform command and its
 checks, the estimators' update, the flange target, its IK and checks, the new safe pair, the ``Command`` —,
 compiled in the common case, else the reference path) and, for the QP, is given as a ratio to the raw OSQP
-solve of the same problem in the same run (``osqp_p50_us``: OSQP's own ``info.run_time`` of each cycle's
-solve; ``ratio_p50`` = step p50 / solve p50). The QP's own part of the step is timed per cycle too
-(``linearise`` with the ``fill`` of ``q, l, u, Ax``, one compiled call; ``push`` = OSQP's ``update_data_*``
+solve of the same problem in the same run (``osqp_p50_us``: OSQP's own ``info.run_time`` for each cycle's
+problem, solved by a shadow solver set up as the policy's — the policy itself calls OSQP only on the cycles
+where the equality-constrained optimum violates a row; ``interior_fraction``: the share where it does not;
+``ratio_p50`` = step p50 / solve p50). The QP's own part of the step is timed per cycle too
+(``linearise`` with the ``fill`` of ``q, l, u, Ax``, one compiled call; ``interior``: the equality-constrained
+optimum and its rows' check; ``push`` = OSQP's ``update_data_*``
 with the KKT refactor; ``solve`` (or ``solve_status``): OSQP's solve; ``*_p50_us``, and their sum
 ``qp_part_p50_us`` / ``qp_part_p99_us``). Last line with ``--json``: ``{"qp": {"p50_us", "p99_us",
 "cpu_p50_us", "cpu_p99_us", "in_sim_p50_us", "in_sim_p99_us", "commit_p50_us", "commit_p99_us",
-"osqp_p50_us", "osqp_p99_us", "ratio_p50", "ratio_p99", "linearise_p50_us", "push_p50_us", "solve_p50_us",
-"qp_part_p50_us", "qp_part_p99_us", "decide_cpu_p50_us", "decide_cpu_p99_us"}, "rule": {...}, "cycles",
+"osqp_p50_us", "osqp_p99_us", "ratio_p50", "ratio_p99", "interior_fraction", "linearise_p50_us",
+"interior_p50_us", "push_p50_us", "solve_p50_us", "qp_part_p50_us", "qp_part_p99_us", "decide_cpu_p50_us", "decide_cpu_p99_us"}, "rule": {...}, "cycles",
 "load"}``.
 
 ``--commands FILE`` (a check of a pure optimisation, not a benchmark): if FILE does not exist, the recorded
@@ -53,10 +56,12 @@ from planner.online import NoCorrection, QpOffsets, RuleBasedOffsets
 from planner.scenarios import JOINT_LIMIT, WRIST_CROSSING, WRIST_DIP, default_course_plan
 from planner.simulate import simulate
 
-PARTS = ("linearise", "push", "solve")
+PARTS = ("linearise", "interior", "push", "solve")
 """The QP's own parts of a step (``QpOffsets.linearise``, which fills the problem too — in its compiled call,
-or by ``QpProblem.fill`` —, ``QpProblem.push``, and ``.solve`` or ``.solve_status``: OSQP's solve and its
-status read; the unscaling and the output then run in ``decide``'s own compiled call, outside the parts)."""
+or by ``QpProblem.fill`` —, ``QpProblem.interior``: the equality-constrained optimum and its row check, and
+on the cycles it does not hold ``QpProblem.push`` and ``.solve`` or ``.solve_status``: OSQP's update, solve
+and status read; the unscaling and the output then run in ``decide``'s own compiled call, outside the
+parts)."""
 TIMED = (*PARTS, "decide")
 """Timed per cycle: the parts, and the whole ``QpOffsets.decide`` (the parts, its Python around them and the
 output: the QP's own cost in the step), this one in thread CPU time."""
@@ -69,7 +74,7 @@ def bench(policy_cls, cycles: int) -> dict:
 
     cell = Cell.default()
     specs = [WRIST_DIP, WRIST_CROSSING, JOINT_LIMIT]
-    replay, cpu_t, in_sim, sv, solve, fallbacks, seed = [], [], [], [], [], 0, 0
+    replay, cpu_t, in_sim, sv, solve, interiors, fallbacks, seed = [], [], [], [], [], [], 0, 0
     part_all: dict[str, list] = {nm: [] for nm in TIMED}
     while sum(len(t) for t in replay) < cycles:
         plan = default_course_plan(specs[seed % len(specs)])
@@ -96,8 +101,9 @@ def bench(policy_cls, cycles: int) -> dict:
         prob = getattr(pol, "problem", None)
         if prob is not None:
             # solve: QpProblem.solve, or solve_status when decide unscales the solution in its own call
-            for nm, obj, meth in (("linearise", pol, "linearise"), ("push", prob, "push"),
-                                  ("solve", prob, "solve"), ("solve", prob, "solve_status")):
+            for nm, obj, meth in (("linearise", pol, "linearise"), ("interior", prob, "interior"),
+                                  ("push", prob, "push"), ("solve", prob, "solve"),
+                                  ("solve", prob, "solve_status")):
                 f = getattr(obj, meth)
 
                 def timed_part(*a, _f=f, _t=part_t[nm]):
@@ -116,6 +122,13 @@ def bench(policy_cls, cycles: int) -> dict:
                 finally:
                     _t[0] += time.thread_time() - c0
             pol.decide = timed_decide
+        # each cycle's equilibrated problem, for the raw OSQP solve of it by a shadow solver after the timed
+        # loop (the policy calls OSQP only on the cycles where the equality-constrained optimum violates a row)
+        n_m = len(r.measurements)
+        interior = np.zeros(n_m, dtype=bool)
+        has_qp = np.zeros(n_m, dtype=bool)
+        if prob is not None:
+            data = [np.empty((n_m, a.size)) for a in (prob._qs, prob._lus, prob._Axs)]
         svt = np.empty(len(r.measurements))
         osq = np.full(len(r.measurements), np.nan)
         ts = np.empty(len(r.measurements))
@@ -135,12 +148,22 @@ def bench(policy_cls, cycles: int) -> dict:
             svt[i] = sup_t[0]
             for nm, t in part_t.items():
                 parts[nm][i] = t[0]
-            if cmd.info and "run_time" in cmd.info:
-                osq[i] = cmd.info["run_time"]
+            if prob is not None and cmd.info and "iter" in cmd.info:
+                interior[i] = cmd.info["iter"] == 0
+                has_qp[i] = True
+                for d, a in zip(data, (prob._qs, prob._lus, prob._Axs)):
+                    d[i] = a
             poses[i] = cmd.platform_pose
+        if prob is not None:
+            shadow = prob.new_solver()
+            m = prob.m
+            for i in np.flatnonzero(has_qp):
+                shadow.update(q=data[0][i], l=data[1][i, :m], u=data[1][i, m:], Ax=data[2][i])
+                osq[i] = shadow.solve(raise_error=False).info.run_time
         if not np.array_equal(poses, r.log.pose_cmd[1: len(poses) + 1]):
             raise RuntimeError("replay differs from the run: the corrector is not deterministic")
         replay.append(ts * 1e6)
+        interiors.append(interior)
         cpu_t.append(cs * 1e6)
         sv.append(svt * 1e6)
         solve.append(osq * 1e6)
@@ -150,6 +173,7 @@ def bench(policy_cls, cycles: int) -> dict:
     return {**{f"part_{nm}": np.concatenate(part_all[nm]) for nm in TIMED},
             "replay": np.concatenate(replay), "cpu": np.concatenate(cpu_t), "in_sim": np.concatenate(in_sim),
             "commit": np.concatenate(sv), "osqp": np.concatenate(solve), "fallback_cycles": fallbacks,
+            "interior": np.concatenate(interiors),
             "runs": seed}
 
 
@@ -263,8 +287,10 @@ def main(argv: list[str] | None = None) -> None:
             out[name].update({"osqp_p50_us": round(float(o50), 1), "osqp_p99_us": round(float(o99), 1),
                               "ratio_p50": round(float(p50 / o50), 2),
                               "ratio_p99": round(float(p99 / o99), 2)})
+            fi = float(b["interior"].mean())
+            out[name]["interior_fraction"] = round(fi, 4)
             extra += (f" | raw OSQP solve p50={o50:6.1f} p99={o99:6.1f} us, step/solve p50 {p50 / o50:.2f}x"
-                      f" p99 {p99 / o99:.2f}x")
+                      f" p99 {p99 / o99:.2f}x | OSQP not called (interior optimum) on {100 * fi:.1f} % of cycles")
         if b["part_solve"].any():
             qp_part = sum(b[f"part_{nm}"] for nm in PARTS)
             for nm in PARTS:
@@ -275,7 +301,7 @@ def main(argv: list[str] | None = None) -> None:
             d50, d99 = np.percentile(b["part_decide"], [50, 99])
             out[name]["decide_cpu_p50_us"] = round(float(d50), 1)
             out[name]["decide_cpu_p99_us"] = round(float(d99), 1)
-            extra += (" | QP part (linearise with the fill + push + solve) p50="
+            extra += (" | QP part (linearise with the fill + interior + push + solve) p50="
                       + f"{q50:6.1f} p99={q99:6.1f} us ("
                       + ", ".join(f"{nm} {out[name][nm + '_p50_us']}" for nm in PARTS) + ")"
                       + f" | QpOffsets.decide thread CPU p50={d50:6.1f} p99={d99:6.1f} us")

@@ -34,16 +34,21 @@ jerk is ruckig's).
 
 The sparsity is fixed: :func:`build_qp` lays out the rows once, OSQP is set up once, and each cycle only
 ``q``, ``l``, ``u`` and the values of the state-dependent blocks (``Ax``) are updated, warm-started from the
-previous solution. The problem's equilibration (OSQP's Ruiz scaling) is computed once at set-up and applied in
-the compiled fill; OSQP's own scaling is off (it would redo it on every matrix update). The crank range rows
-are braking-aware (:class:`CrankRangeLimit`: a crank may approach its margin only as fast as it can still stop
-before it), and the rate rows are relative to the platform step really commanded (the mover's, jerk-limited),
-not to the QP's own last step. Margin rows are soft, one exact L1 slack each (its side chosen per cycle, see
-:class:`QpProblem`: 32 columns and 64 rows; with a slack pair per soft row it was 52 and 84); physical rate
-rows are hard. Settings are fixed (no adaptive rho, no polishing, an iteration budget ``max_iter``) so the run
-time cannot drift and the result is deterministic. A failed solve (infeasible, or not solved within the
-budget, or "solved inaccurate" with a row violated) is reported (``ok=False``) and the policy falls back to
-its last platform rate, decaying; the corrector still shapes and checks that command.
+previous solution. Before OSQP, each cycle computes the cost's minimiser subject to the equality alone (the
+slacks at zero; the cost's Hessian is diagonal, so this is one 6 x 6 Cholesky solve,
+:meth:`QpProblem.interior`): when it holds every other row it *is* the QP's exact optimum, and OSQP is not
+called (on the thesis's courses ~94-99.7 % of cycles; the margins bind only near a limit). OSQP, warm-started
+from the last such optimum, solves the others. The problem's equilibration (OSQP's Ruiz scaling) is computed
+once at set-up and applied in the compiled fill; OSQP's own scaling is off (it would redo it on every matrix
+update). The crank range rows are braking-aware (:class:`CrankRangeLimit`: a crank may approach its margin
+only as fast as it can still stop before it), and the rate rows are relative to the platform step really
+commanded (the mover's, jerk-limited), not to the QP's own last step. Margin rows are soft, one exact L1 slack
+each (its side chosen per cycle, see :class:`QpProblem`: 32 columns and 64 rows; with a slack pair per soft
+row it was 52 and 84); physical rate rows are hard. Settings are fixed (no adaptive rho, no polishing, an
+iteration budget ``max_iter``) so the run time cannot drift and the result is deterministic. A failed solve
+(infeasible, or not solved within the budget, or "solved inaccurate" with a row violated) is reported
+(``ok=False``) and the policy falls back to its last platform rate, decaying; the corrector still shapes and
+checks that command.
 
 **Reference (set up once).** The plan itself wherever it keeps the QP's margins (every NLP plan). Where the
 plan passes a joint's box the reference is the plan softly clamped inside it. Where the plan's wrist comes

@@ -665,7 +665,8 @@ def solve_output_based_kernel(xs, solved, Z, base, T_plan, kn, XW):  # noqa: ANN
     return _sout(xs, solved, Z, base[oc:oc + 6], base[of:of + 6], T_plan, kn, XW)
 
 
-INTERIOR_LAYOUT = ("F: Pd (nx) | C (12 x 12) | M (12 x 12) | r (12) | lam (12) | v (m) | x (12); "
+INTERIOR_LAYOUT = ("F: 1 / Pd (nx) | C (12 x 12) | C Pd^-1 (12 x 12) | M (12 x 12) | r (12) | lam (12) | "
+                   "v (m) | x (12); "
                    "I: nv | m_lim | A's indptr (nx + 1) | its indices (na) | row -> equality (m) | "
                    "equality -> row (12)")
 """:func:`interior_kernel`'s constants and scratch, flat in this order (``Pd`` the equilibrated cost's
@@ -676,7 +677,8 @@ NE_MAX = 12
 def interior_kernel(P, F, I, xs, y) -> bool:  # noqa: ANN001, E741
     """:meth:`planner.online.qp.QpProblem.interior_reference` compiled: on the equilibrated problem in ``P``
     (:func:`problem_views`: ``qs``, ``[ls; us]``, ``Axs``) the minimiser of the cost (diagonal ``Pd``) subject
-    to the equality rows (``l == u``) alone, the slacks at zero, by the Cholesky factor of ``C Pd^-1 C'``;
+    to the equality rows ``C`` (``l == u``) alone, the slacks at zero, by the Cholesky factor of
+    ``C Pd^-1 C'``;
     True if it holds every other row, with the solution in ``xs (nx,)`` and the multipliers (OSQP's sign: the
     Lagrangian's ``+ y' A x``) in ``y (m,)``; False (nothing usable written) if a row is violated, a slack's
     price is negative, an equality row holds a slack or the equalities are degenerate."""
@@ -689,10 +691,11 @@ def interior_kernel(P, F, I, xs, y) -> bool:  # noqa: ANN001, E741
     indices = I[o:o + na]
     eqi = I[o + na:o + na + m]
     eqr = I[o + na + m:o + na + m + NE_MAX]
-    pd = F[0:nx]
+    ipd = F[0:nx]
     C = _view(F, nx, (NE_MAX, NE_MAX))
-    M = _view(F, nx + NE_MAX * NE_MAX, (NE_MAX, NE_MAX))
-    o = nx + 2 * NE_MAX * NE_MAX
+    Cp = _view(F, nx + NE_MAX * NE_MAX, (NE_MAX, NE_MAX))
+    M = _view(F, nx + 2 * NE_MAX * NE_MAX, (NE_MAX, NE_MAX))
+    o = nx + 3 * NE_MAX * NE_MAX
     r, lam = F[o:o + NE_MAX], F[o + NE_MAX:o + 2 * NE_MAX]
     v, x = F[o + 2 * NE_MAX:o + 2 * NE_MAX + m], F[o + 2 * NE_MAX + m:o + 3 * NE_MAX + m]
     ne = 0
@@ -719,15 +722,17 @@ def interior_kernel(P, F, I, xs, y) -> bool:  # noqa: ANN001, E741
             e = eqi[indices[k]]
             if e >= 0:
                 C[e, j] = Axs[k]
-    for a in range(ne):
+    for a in range(ne):                 # M = C Pd^-1 C', r = -(l_eq + C Pd^-1 q)
         s = lus[eqr[a]]
         for j in range(nv):
-            s += C[a, j] * qs[j] / pd[j]
+            cp = C[a, j] * ipd[j]
+            Cp[a, j] = cp
+            s += cp * qs[j]
         r[a] = -s
         for b in range(a + 1):
             s = 0.0
             for j in range(nv):
-                s += C[a, j] * C[b, j] / pd[j]
+                s += Cp[a, j] * C[b, j]
             M[a, b] = s
     for a in range(ne):                 # Cholesky, lower, in place
         s = M[a, a]
@@ -758,7 +763,7 @@ def interior_kernel(P, F, I, xs, y) -> bool:  # noqa: ANN001, E741
         s = qs[j]
         for a in range(ne):
             s += C[a, j] * lam[a]
-        xj = -s / pd[j]
+        xj = -s * ipd[j]
         for k in range(indptr[j], indptr[j + 1]):
             v[indices[k]] += Axs[k] * xj
         x[j] = xj

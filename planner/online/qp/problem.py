@@ -233,6 +233,9 @@ class QpProblem:
         s = self.settings
         D, E, c = ruiz_equilibration(self.P, self.A, self.qv, int(s.scaling))
         self.D, self.E, self.cost_scale = D, E, c
+        self._Pd = c * D * D * self.P.diagonal()        # the equilibrated cost's diagonal (P is diagonal)
+        if not (self._Pd > 0.0).all():
+            raise ValueError("QpProblem: the cost must be positive definite on every column")
         cols = np.repeat(np.arange(self.nx), np.diff(self.A.indptr))
         # per entry of q, [l; u] and A.data (in its order): the factor of the equilibrated problem
         self._Fq = c * D
@@ -257,14 +260,7 @@ class QpProblem:
                                                 self._Z[2 * nx + NX:])
         self._xr_views = (self._xr[:NX], self._xr[NX:])
         self._scale()
-        Ps = sp.diags(c * D * D * self.P.diagonal()).tocsc()
-        As = self.A.copy()
-        As.data[:] = self._Axs
-        self.solver = self._osqp.OSQP()
-        self.solver.setup(Ps, self._qs, As, self._lus[:self.m], self._lus[self.m:], verbose=False,
-                          polishing=False, warm_starting=True, adaptive_rho=False, rho=s.rho, sigma=1e-6,
-                          max_iter=s.max_iter, eps_abs=s.eps, eps_rel=s.eps_rel,
-                          check_termination=s.check_termination, time_limit=s.time_limit, scaling=0)
+        self.solver = self.new_solver()
         # the compiled solver object behind osqp's Python wrapper: its update/solve without the wrapper's
         # per-call bookkeeping (derivative cache, info namespace), ~30 us a cycle; public API as fallback
         self._ext = getattr(self.solver, "_solver", None)
@@ -279,23 +275,34 @@ class QpProblem:
         from . import kernel
 
         self._sol_k = kernel.solution_kernel() if kernel.numba_available() else None
-        # the equality-constrained optimum (interior): the equilibrated cost's diagonal, the solution and
-        # multipliers (xi, yi: OSQP's warm start after cycles it did not solve), the compiled form's arrays
-        Pd = c * D * D * self.P.diagonal()
-        if not (Pd > 0.0).all():
-            raise ValueError("QpProblem: the cost must be positive definite on every column")
+        # the equality-constrained optimum (interior): its solution and multipliers (xi, yi: OSQP's warm
+        # start after cycles it did not solve), the compiled form's constants and scratch
         self.xi, self.yi = np.zeros(nx), np.zeros(self.m)
         self._warm_pending = False
         self.interior_info: dict[str, Any] = {"status": "solved", "iter": 0, "run_time": 0.0}
         self._int_k = None
         if kernel.numba_available():
             self._int_k = kernel.interior()
-            n_int = nx + 2 * kernel.NE_MAX ** 2 + 3 * kernel.NE_MAX + self.m
+            n_int = nx + 3 * kernel.NE_MAX ** 2 + 3 * kernel.NE_MAX + self.m
             self._int_F = np.zeros(n_int)
-            self._int_F[:nx] = Pd
+            self._int_F[:nx] = 1.0 / self._Pd
             self._int_I = np.concatenate([[NX, self._m_lim], self.A.indptr, self.A.indices,
                                           np.zeros(self.m + kernel.NE_MAX)]).astype(np.int64)
-        self._Pd = Pd
+
+    def new_solver(self) -> Any:
+        """A new OSQP solver of this problem, set up with the settings of :meth:`setup` on the equilibrated
+        data last filled (the policy's own, made in :meth:`setup`; a benchmark's shadow solve of the same
+        problem)."""
+        s = self.settings
+        Ps = sp.diags(self._Pd).tocsc()
+        As = self.A.copy()
+        As.data[:] = self._Axs
+        solver = self._osqp.OSQP()
+        solver.setup(Ps, self._qs, As, self._lus[:self.m], self._lus[self.m:], verbose=False,
+                     polishing=False, warm_starting=True, adaptive_rho=False, rho=s.rho, sigma=1e-6,
+                     max_iter=s.max_iter, eps_abs=s.eps, eps_rel=s.eps_rel,
+                     check_termination=s.check_termination, time_limit=s.time_limit, scaling=0)
+        return solver
 
     def _scale(self) -> None:
         """The equilibrated ``q``, ``[l; u]`` (clipped to OSQP's infinity) and ``A.data`` OSQP is given."""

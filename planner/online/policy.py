@@ -171,7 +171,8 @@ class PolicyOutput(NamedTuple):
             move).
         trigger: the active avoidance (``""``, ``"wrist"``, ``"elbow"``, ``"shoulder"``, ``"joint5"``, ...).
         ok: False if the policy failed this cycle (the corrector then uses the fallback).
-        info: solver statistics (QP: status, iterations, run time [s]).
+        info: solver statistics (QP: status, iterations, run time [s]; iterations 0: the equality-constrained
+            optimum held every row and OSQP was not called, :meth:`planner.online.qp.QpProblem.interior`).
         target_acceleration: ``(6,)`` the target's acceleration, or ``None`` (tracking policies).
     """
 

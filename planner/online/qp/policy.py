@@ -569,7 +569,7 @@ class QpOffsets:
                 ok, info = prob.interior_result() if interior else prob.solve()
             else:
                 fn, Z, zx, fn_based = post
-                sv, xs, sinfo = (1, prob.xi, prob.interior_info) if interior else prob.solve_status()
+                sv, xs, sinfo = (1, prob.xi, prob.interior_info.copy()) if interior else prob.solve_status()
                 if sinfo is not None and (xs is not None or sv != 1):
                     info = sinfo
                     # solved, or not usable: QpProblem.result's unscaling and the output below, compiled

@@ -18,14 +18,14 @@ solve of the same problem in the same run (``osqp_p50_us``: OSQP's own ``info.ru
 problem, solved by a shadow solver set up as the policy's — the policy itself calls OSQP only on the cycles
 where the equality-constrained optimum violates a row; ``interior_fraction``: the share where it does not;
 ``ratio_p50`` = step p50 / solve p50). The QP's own part of the step is timed per cycle too
-(``linearise`` with the ``fill`` of ``q, l, u, Ax``, one compiled call; ``interior``: the equality-constrained
-optimum and its rows' check; ``push`` = OSQP's ``update_data_*``
-with the KKT refactor; ``solve`` (or ``solve_status``): OSQP's solve; ``*_p50_us``, and their sum
-``qp_part_p50_us`` / ``qp_part_p99_us``). Last line with ``--json``: ``{"qp": {"p50_us", "p99_us",
-"cpu_p50_us", "cpu_p99_us", "in_sim_p50_us", "in_sim_p99_us", "commit_p50_us", "commit_p99_us",
-"osqp_p50_us", "osqp_p99_us", "ratio_p50", "ratio_p99", "interior_fraction", "linearise_p50_us",
-"interior_p50_us", "push_p50_us", "solve_p50_us", "qp_part_p50_us", "qp_part_p99_us", "decide_cpu_p50_us", "decide_cpu_p99_us"}, "rule": {...}, "cycles",
-"load"}``.
+(``linearise`` with the ``fill`` of ``q, l, u, Ax``, one compiled call; ``interior``: the
+equality-constrained optimum and its rows' check; ``push`` = OSQP's ``update_data_*`` with the KKT refactor;
+``solve`` (or ``solve_status``): OSQP's solve; ``*_p50_us``, and their sum ``qp_part_p50_us`` /
+``qp_part_p99_us``). Last line with ``--json``: ``{"qp": {"p50_us", "p99_us", "cpu_p50_us", "cpu_p99_us",
+"in_sim_p50_us", "in_sim_p99_us", "commit_p50_us", "commit_p99_us", "osqp_p50_us", "osqp_p99_us",
+"ratio_p50", "ratio_p99", "interior_fraction", "linearise_p50_us", "interior_p50_us", "push_p50_us",
+"solve_p50_us", "qp_part_p50_us", "qp_part_p99_us", "decide_cpu_p50_us", "decide_cpu_p99_us"}, "rule":
+{...}, "cycles", "load"}``.
 
 ``--commands FILE`` (a check of a pure optimisation, not a benchmark): if FILE does not exist, the recorded
 measurement streams and the commands computed from them (platform pose, flange target) are written to it
@@ -149,7 +149,7 @@ def bench(policy_cls, cycles: int) -> dict:
             for nm, t in part_t.items():
                 parts[nm][i] = t[0]
             if prob is not None and cmd.info and "iter" in cmd.info:
-                interior[i] = cmd.info["iter"] == 0
+                interior[i] = cmd.info["iter"] == 0 and cmd.info.get("status") == "solved"
                 has_qp[i] = True
                 for d, a in zip(data, (prob._qs, prob._lus, prob._Axs)):
                     d[i] = a

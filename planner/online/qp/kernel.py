@@ -841,7 +841,8 @@ def linearise_fill() -> Any:
         import numba
 
         _linp, _fill = linearise_packed(), kernels()[1]
-        _pviews = numba.njit(cache=True)(problem_views)
+        if _pviews is None:                 # one dispatcher, shared with interior()
+            _pviews = numba.njit(cache=True)(problem_views)
         _LIN_FILL = numba.njit(cache=True, fastmath=False, error_model="numpy")(linearise_fill_kernel)
     return _LIN_FILL
 
